@@ -1,0 +1,219 @@
+"""The master half and the slave half of every architecture.
+
+Each half sees only its own device's sensor readings and the payload of the newest packet its
+receiver accepted, and produces (1) the payload of the packet it sends and (2) an actuator command
+in impedance form (f0, c, k): the device renders F = f0 - c v' - k x' over the period, i.e. the
+controller's gains on the device's own state are applied by the actuator's servo (implicitly in
+simulation, see blocks/device.py). Observers and PCs work on the sampled values at the command
+instant -- what a real controller can know. The same two functions run in the reference loop, the
+compiled batch engine and the live nodes.
+
+Force conventions: f_fb (felt by the operator) = -(force applied to the master device);
+f_s = force applied to the slave by its coupling controller.
+"""
+
+import math
+
+from .._jit import jitable
+from ..blocks.observers import power_observer_master, split_energy
+from ..blocks.passivity import (
+    adaptive_damping,
+    master_impedance_pc,
+    slave_admittance_pc,
+    tdpa_master_pc,
+    tdpa_slave_pc,
+)
+from ..blocks.wave import wave_master, wave_slave
+from .layout import (
+    ARCH_DIRECT, ARCH_POWERPC, ARCH_PROPOSED, ARCH_RPASS, ARCH_TDPA, ARCH_WAVE,
+    BW_ENERGY, BW_F, BW_V, BW_WAVE, BW_X, FW_ENERGY, FW_R, FW_V, FW_WAVE, FW_X,
+    MS_ALPHA, MS_BACT, MS_E, MS_E_BACT, MS_E_IN, MS_E_OBS, MS_E_OUT, MS_F_RX, MS_P, MS_P_OBS,
+    MS_R, MS_WAVE,
+    P_ALPHA_MAX, P_B_COUPLE, P_E0, P_BACT_CONST, P_BACT_MAX, P_DT, P_F_EPS, P_K_COUPLE, P_K_PR,
+    P_LAMBDA, P_M_LOC_B, P_M_LOC_K, P_R_EPS, P_S_LOC_B, P_S_LOC_K, P_WAVE_B, P_ZETA,
+    SS_BETA, SS_E, SS_E_IN, SS_E_OBS, SS_E_OUT, SS_F, SS_P, SS_P_OBS, SS_R_SD, SS_R_SM, SS_WAVE,
+    SS_X_SD,
+)
+from ..blocks.observers import power_observer_slave
+
+NAN = math.nan
+
+
+@jitable
+def master_step(arch, p, ms, rx, tdot2, x_m, v_m, tx):
+    """One period of the master half. Returns the master actuator command (f0, c, k).
+
+    p: parameters, ms: master state (in/out), rx: payload of the newest accepted backward packet,
+    tdot2: estimated backward delay rate, x_m/v_m: measured master position/velocity,
+    tx: forward payload to send (out).
+    """
+    dt = p[P_DT]
+    lam = p[P_LAMBDA]
+    b = p[P_WAVE_B]
+    f_m = rx[BW_F]
+    r_m = v_m + lam * x_m
+    tx[FW_X] = x_m
+    tx[FW_V] = v_m
+    tx[FW_R] = r_m
+    tx[FW_WAVE] = 0.0
+    tx[FW_ENERGY] = 0.0
+    ms[MS_F_RX] = f_m
+    ms[MS_R] = r_m
+    ms[MS_ALPHA] = NAN
+    ms[MS_BACT] = NAN
+    ms[MS_WAVE] = NAN
+    f0 = -f_m
+    c = p[P_M_LOC_B]
+    k = p[P_M_LOC_K]
+
+    if arch == ARCH_DIRECT:
+        ms[MS_P_OBS] = f_m * v_m
+        ms[MS_P] = f_m * v_m
+        ms[MS_E] = NAN
+        ms[MS_E_OBS] = NAN
+    elif arch == ARCH_WAVE:
+        f_wave, u_m = wave_master(v_m, rx[BW_WAVE], b)
+        tx[FW_WAVE] = u_m
+        ms[MS_WAVE] = u_m
+        ms[MS_F_RX] = f_wave
+        ms[MS_P_OBS] = f_wave * v_m
+        ms[MS_P] = f_wave * v_m
+        ms[MS_E] += f_wave * v_m * dt  # energy put into the channel
+        ms[MS_E_OBS] = ms[MS_E]
+        f0 = -(f_wave - b * v_m)  # = sqrt(2b) w; the b v term is rendered as damping
+        c += b
+    elif arch == ARCH_TDPA:
+        e_avail = p[P_E0] + rx[BW_ENERGY] - ms[MS_E_OUT]
+        alpha = tdpa_master_pc(f_m, v_m, e_avail, dt, p[P_R_EPS], p[P_ALPHA_MAX])
+        p_raw = f_m * v_m
+        p_post = (f_m + alpha * v_m) * v_m
+        ms[MS_E_IN], ms[MS_E_OUT] = split_energy(ms[MS_E_IN], ms[MS_E_OUT], p_post, dt)
+        tx[FW_ENERGY] = ms[MS_E_IN]
+        ms[MS_ALPHA] = alpha
+        ms[MS_P_OBS] = p_raw
+        ms[MS_P] = p_post
+        ms[MS_E] = p[P_E0] + rx[BW_ENERGY] - ms[MS_E_OUT]
+        ms[MS_E_OBS] = ms[MS_E]
+        c += alpha
+    else:
+        # r-passivity family: the channel carries r (eq 21); observer eq 27 on (f_m, r_m).
+        p_obs = power_observer_master(f_m, r_m, tdot2, b)
+        ms[MS_P_OBS] = p_obs
+        ms[MS_E_OBS] += p_obs * dt
+        if arch == ARCH_POWERPC:
+            alpha = master_impedance_pc(p_obs, r_m, p[P_R_EPS], p[P_ALPHA_MAX])
+            ms[MS_ALPHA] = alpha
+            p_post = p_obs + alpha * r_m * r_m
+            c += alpha  # felt force f_m + alpha r_m = f_m + alpha (v + lambda x)
+            k += alpha * lam
+        elif arch == ARCH_PROPOSED:
+            b_act = adaptive_damping(p_obs, p[P_ZETA], p[P_BACT_CONST], p[P_BACT_MAX])
+            ms[MS_BACT] = b_act
+            # The master energy balance counts what the damping dissipates, B_act v_m^2 (eq 29).
+            ms[MS_E_BACT] += b_act * v_m * v_m * dt
+            p_post = p_obs + b_act * v_m * v_m
+            c += b_act
+        else:
+            p_post = p_obs
+        ms[MS_P] = p_post
+        ms[MS_E] += p_post * dt
+    return f0, c, k
+
+
+@jitable
+def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, tx):
+    """One period of the slave half. Returns the slave actuator command (f0, c, k).
+
+    ss: slave state (in/out), rx: payload of the newest accepted forward packet, tdot1: estimated
+    forward delay rate, x_s/v_s: measured slave position/velocity, tx: backward payload (out).
+    """
+    dt = p[P_DT]
+    lam = p[P_LAMBDA]
+    b = p[P_WAVE_B]
+    kc = p[P_K_COUPLE]
+    bc = p[P_B_COUPLE]
+    c = p[P_S_LOC_B]
+    k = p[P_S_LOC_K]
+    ss[SS_BETA] = NAN
+    ss[SS_WAVE] = NAN
+    tx[BW_X] = x_s
+    tx[BW_V] = v_s
+    tx[BW_WAVE] = 0.0
+    tx[BW_ENERGY] = 0.0
+
+    if arch == ARCH_DIRECT:
+        x_d = rx[FW_X]
+        v_d = rx[FW_V]
+        f = kc * (x_d - x_s) + bc * (v_d - v_s)
+        ss[SS_X_SD] = x_d
+        ss[SS_R_SD] = v_d
+        ss[SS_R_SM] = v_d
+        ss[SS_P_OBS] = f * v_d
+        ss[SS_P] = f * v_d
+        ss[SS_E] = NAN
+        ss[SS_E_OBS] = NAN
+        f0 = kc * x_d + bc * v_d
+        c += bc
+        k += kc
+    elif arch == ARCH_WAVE or arch == ARCH_TDPA:
+        # PD on the integrated desired position: f = gain v_cmd + offset at the sample instant.
+        gain = kc * dt + bc
+        offset = kc * (ss[SS_X_SD] - x_s) - bc * v_s
+        if arch == ARCH_WAVE:
+            v_cmd, f, w_s = wave_slave(rx[FW_WAVE], gain, offset, b)
+            tx[BW_WAVE] = w_s
+            ss[SS_WAVE] = w_s
+            ss[SS_R_SD] = v_cmd
+            ss[SS_P_OBS] = f * v_cmd
+            ss[SS_P] = f * v_cmd
+            ss[SS_E] += f * v_cmd * dt  # energy taken out of the channel
+            ss[SS_E_OBS] = ss[SS_E]
+        else:
+            v_sd = rx[FW_V]
+            e_avail = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
+            v_cmd = tdpa_slave_pc(v_sd, gain, offset, e_avail, dt)
+            f = gain * v_cmd + offset
+            ss[SS_R_SD] = v_sd
+            ss[SS_BETA] = (v_cmd - v_sd) / f if abs(f) > p[P_F_EPS] else 0.0
+            ss[SS_P_OBS] = (gain * v_sd + offset) * v_sd
+            ss[SS_P] = f * v_cmd
+            # Energy flowing out of the channel here is positive f v; into it, negative.
+            ss[SS_E_IN], ss[SS_E_OUT] = split_energy(ss[SS_E_IN], ss[SS_E_OUT], -f * v_cmd, dt)
+            tx[BW_ENERGY] = ss[SS_E_IN]
+            ss[SS_E] = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
+            ss[SS_E_OBS] = ss[SS_E]
+        ss[SS_X_SD] += dt * v_cmd
+        ss[SS_R_SM] = v_cmd
+        f0 = kc * ss[SS_X_SD] + bc * v_cmd
+        c += bc
+        k += kc
+    else:
+        # Eq 25: f_s = K_pr (r_sd - r_s), r_s = v_s + lambda x_s.
+        kpr = p[P_K_PR]
+        r_sd = rx[FW_R]
+        f_nom = kpr * (r_sd - (v_s + lam * x_s))
+        if arch == ARCH_RPASS:
+            f = f_nom
+            beta = 0.0
+            p_obs = power_observer_slave(f, r_sd, tdot1, b)
+            ss[SS_P] = p_obs
+        else:
+            f, beta, p_obs = slave_admittance_pc(f_nom, r_sd, kpr, tdot1, b, p[P_F_EPS])
+            ss[SS_BETA] = beta
+            # After the PC: the observer plus what the PC dissipated, -beta f^2 (= 0 when acting).
+            ss[SS_P] = p_obs - beta * f * f
+        r_sm = r_sd + beta * f  # eq 31
+        if f == 0.0 and f_nom != 0.0:
+            r_sm = v_s + lam * x_s  # port opened by the PC
+        ss[SS_P_OBS] = p_obs
+        ss[SS_E_OBS] += p_obs * dt
+        ss[SS_E] += ss[SS_P] * dt
+        ss[SS_R_SD] = r_sd
+        ss[SS_R_SM] = r_sm
+        ss[SS_X_SD] = NAN
+        f0 = kpr * r_sm
+        c += kpr
+        k += kpr * lam
+    ss[SS_F] = f
+    tx[BW_F] = f
+    return f0, c, k

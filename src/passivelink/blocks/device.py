@@ -1,0 +1,46 @@
+"""1-DOF device, eq 22-24: m x'' + b x' = f_con + f_ext, f_con = -B x' - K x + f (eq 23-24).
+
+Integration: backward Euler on every linear term (physical viscosity, eq 24 local feedback, the
+controller's own-state gains, the operator's hand), explicit on the rest. A 0.01 kg device with
+10 N s/m viscosity has a 1 ms time constant -- equal to the control period -- so an explicit step
+would make the integrator, not the model, decide stability. With the implicit step the damping
+terms are unconditionally stable and dissipative; the device still sees every force as a
+zero-order hold over the period.
+"""
+
+from .._jit import jitable
+
+
+@jitable
+def device_step(x, v, mass, damping, stiffness, force, dt):
+    """Advance one period with F = force - damping*v' - stiffness*x' (primed: end of period).
+
+    Args are SI: x [m], v [m/s], mass [kg], damping [N s/m], stiffness [N/m], force [N], dt [s].
+    Returns (x', v'). Solves m (v' - v)/dt = force - damping v' - stiffness (x + dt v').
+    """
+    v1 = (mass * v + dt * (force - stiffness * x)) / (mass + dt * damping + dt * dt * stiffness)
+    return x + dt * v1, v1
+
+
+@jitable
+def actuated_step(x, v, mass, viscosity, k_ext, c_ext, f_ext, f0, c_act, k_act, f_max, dt):
+    """Device step with a saturating actuator.
+
+    The actuator renders the impedance command F_act = f0 - c_act v' - k_act x' (a controller's
+    feed-forward force plus the gains that act on the device's own state, eq 24/25/29). Passive
+    external terms (operator hand, environment) enter as f_ext - c_ext v' - k_ext x'.
+    If |F_act| would exceed f_max, the step is redone with F_act held at +-f_max.
+    Returns (x', v', F_act applied [N]).
+    """
+    x1, v1 = device_step(x, v, mass, viscosity + c_ext + c_act, k_ext + k_act, f_ext + f0, dt)
+    f_act = f0 - c_act * v1 - k_act * x1
+    if f_act > f_max or f_act < -f_max:
+        f_act = f_max if f_act > 0.0 else -f_max
+        x1, v1 = device_step(x, v, mass, viscosity + c_ext, k_ext, f_ext + f_act, dt)
+    return x1, v1, f_act
+
+
+@jitable
+def r_passivity_margin(mass, viscosity, local_damping, lam):
+    """Device r-passivity condition: b + B >= lambda m (section II-C). Returns b + B - lambda m."""
+    return viscosity + local_damping - lam * mass

@@ -1,0 +1,105 @@
+"""Passivity controllers: the paper's (eq 30-32) and the classical TDPA ones."""
+
+import math
+
+from .._jit import jitable
+from .observers import power_observer_slave
+
+
+@jitable
+def adaptive_damping(p_m, zeta, b_const, b_max):
+    """Eq 30 with the sign corrected so that it dissipates.
+
+    As printed, B_act = P_m/zeta for P_m < 0 is a negative damping. We use B_act = -P_m/zeta when
+    P_m < 0 (the observed deficit turned into damping), the constant branch otherwise, both bounded
+    to [0, b_max], the largest damping the master actuator can render. Units: P_m [W], zeta [m^2/s^2],
+    B_act [N s/m].
+    """
+    if p_m < 0.0:
+        b_act = -p_m / zeta
+    else:
+        b_act = b_const
+    if b_act > b_max:
+        b_act = b_max
+    if b_act < 0.0:
+        b_act = 0.0
+    return b_act
+
+
+@jitable
+def master_impedance_pc(p_obs, r_m, r_eps, alpha_max):
+    """Impedance-type PC at the master port (power-based benchmark, Fig. 5).
+
+    The felt force becomes f_m + alpha r_m; alpha = -P/r_m^2 absorbs the deficit exactly when the
+    observer power P < 0. Bounded by alpha_max (and off when |r_m| < r_eps). Returns alpha >= 0.
+    """
+    if p_obs >= 0.0 or abs(r_m) < r_eps:
+        return 0.0
+    alpha = -p_obs / (r_m * r_m)
+    return alpha if alpha < alpha_max else alpha_max
+
+
+@jitable
+def slave_admittance_pc(f0, r_sd, gain, tdot1, b, f_eps):
+    """Eq 31-32: slave PC modifying r, r_sm = r_sd + beta f_s, beta = P_s^o/f_s^2 when P_s^o < 0.
+
+    The coupling force depends on the modified signal, f_s = f0 + gain * beta * f_s with
+    f0 = K_pr (r_sd - r_s) (eq 25), so beta and f_s are solved together: the PC dissipates exactly
+    the observed deficit at the force it actually produces. With P(f) the eq 28 power, the
+    consistent force solves (1 + K/2b) f^2 + (K r_sd - f0) f - K c = 0, c = (b/2)(1 - Tdot1) r_sd^2;
+    the root between 0 and f0 exists whenever P(f0) < 0 (the quadratic is <= 0 at 0 and > 0 at f0),
+    so |f_s| < |f0| and beta < 0. Returns (f_s, beta, P_s^o before the PC at f_s).
+    """
+    p0 = power_observer_slave(f0, r_sd, tdot1, b)
+    if p0 >= 0.0 or abs(f0) < f_eps:
+        return f0, 0.0, p0
+    a = 1.0 + gain / (2.0 * b)
+    bq = gain * r_sd - f0
+    c = 0.5 * b * (1.0 - tdot1) * r_sd * r_sd
+    disc = math.sqrt(bq * bq + 4.0 * a * gain * c)
+    if f0 > 0.0:
+        f = (-bq + disc) / (2.0 * a)
+    else:
+        f = (-bq - disc) / (2.0 * a)
+    if abs(f) < f_eps:
+        # The port is opened: zero force is passive whatever r_sd is (P(0) = c >= 0).
+        return 0.0, 0.0, power_observer_slave(0.0, r_sd, tdot1, b)
+    beta = (f - f0) / (gain * f)
+    return f, beta, power_observer_slave(f, r_sd, tdot1, b)
+
+
+@jitable
+def tdpa_master_pc(f_m, v_m, e_available, dt, v_eps, alpha_max):
+    """Energy-based impedance PC at the master (Ryu/Hannaford/Artigas).
+
+    When the energy leaving at this port in this period, -f_m v_m dt, exceeds what the other port
+    has put in and not yet taken out (e_available), alpha makes the outflow equal to it exactly.
+    Returns alpha >= 0; the felt force is f_m + alpha v_m.
+    """
+    out = -f_m * v_m * dt
+    if out <= e_available or abs(v_m) < v_eps:
+        return 0.0
+    alpha = (out - e_available) / (v_m * v_m * dt)
+    return alpha if alpha < alpha_max else alpha_max
+
+
+@jitable
+def tdpa_slave_pc(v_sd, gain, offset, e_available, dt):
+    """Energy-based admittance PC at the slave: limit the desired velocity.
+
+    The slave force is affine in the commanded velocity, f = gain v + offset, so the output power
+    (gain v + offset) v must stay <= e_available/dt. The admissible velocities form the interval
+    between the roots of gain v^2 + offset v - e_available/dt (it contains 0 since e_available >= 0);
+    v_sd is clipped into it. Returns the modified velocity.
+    """
+    limit = max(e_available, 0.0) / dt
+    if (gain * v_sd + offset) * v_sd <= limit:
+        return v_sd
+    if gain <= 1e-12:
+        if abs(offset) < 1e-300:
+            return v_sd
+        return limit / offset
+    disc = math.sqrt(offset * offset + 4.0 * gain * limit)
+    lo = (-offset - disc) / (2.0 * gain)
+    hi = (-offset + disc) / (2.0 * gain)
+    return min(max(v_sd, lo), hi)

@@ -1,0 +1,129 @@
+"""Channel models: the delay and the fate of every packet, one direction at a time.
+
+Packets are sent once per control period; packet k leaves at t_k = k dt. A model gives each packet a
+delay [s] or NaN (lost). Sampling is vectorised numpy, seeded per direction, so the same scenario
+yields the same packets in the reference engine, the batch engine and the live proxy.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from ..scenario import config as cfg
+
+
+class ChannelInputError(ValueError):
+    """A channel input (e.g. a delay trace file) cannot be used; the message names it."""
+
+
+def sample_delays(delay: cfg.Delay, rng: np.random.Generator, send_times_s: np.ndarray) -> np.ndarray:
+    """Delay [s] of each packet sent at `send_times_s` (no loss applied)."""
+    n = send_times_s.shape[0]
+    if isinstance(delay, cfg.ConstantDelay):
+        return np.full(n, delay.value_s)
+    if isinstance(delay, cfg.SinusoidalDelay):
+        return delay.mean_s + delay.amplitude_s * np.sin(2 * np.pi * delay.frequency_hz * send_times_s)
+    if isinstance(delay, cfg.UniformDelay):
+        return rng.uniform(delay.low_s, delay.high_s, n)
+    if isinstance(delay, cfg.NormalDelay):
+        return _truncated_normal(rng, delay.mean_s, delay.std_s, delay.low_s, delay.high_s, n)
+    if isinstance(delay, cfg.ExponentialDelay):
+        # Inverse CDF of the exponential truncated to [0, max - shift].
+        span = delay.max_s - delay.shift_s
+        u = rng.random(n) * (1.0 - np.exp(-span / delay.scale_s))
+        return delay.shift_s - delay.scale_s * np.log1p(-u)
+    if isinstance(delay, cfg.TraceDelay):
+        return _trace_delays(delay.path, send_times_s)
+    raise TypeError(f"unknown delay model {delay!r}")
+
+
+def _truncated_normal(rng, mean, std, low, high, n):
+    if std == 0.0:
+        return np.full(n, min(max(mean, low), high))
+    out = rng.normal(mean, std, n)
+    bad = (out < low) | (out > high)
+    for _ in range(200):  # rejection; each round keeps the accepted samples
+        if not bad.any():
+            break
+        out[bad] = rng.normal(mean, std, int(bad.sum()))
+        bad = (out < low) | (out > high)
+    return np.clip(out, low, high)
+
+
+def read_delay_trace(path: Path) -> tuple[np.ndarray | None, np.ndarray]:
+    """Read a delay trace CSV: column `delay_s` and optional `t`. Raises ChannelInputError."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise ChannelInputError(f"channel delay trace {str(path)!r}: cannot read ({exc.strerror})") from None
+    if not rows or "delay_s" not in rows[0]:
+        raise ChannelInputError(f"channel delay trace {str(path)!r}: needs a header with column 'delay_s' (and optionally 't')")
+    try:
+        d = np.array([float(r["delay_s"]) for r in rows])
+        t = np.array([float(r["t"]) for r in rows]) if "t" in rows[0] else None
+    except (TypeError, ValueError):
+        raise ChannelInputError(f"channel delay trace {str(path)!r}: non-numeric value") from None
+    if not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise ChannelInputError(f"channel delay trace {str(path)!r}: delay_s must be finite and >= 0")
+    if t is not None and np.any(np.diff(t) <= 0):
+        raise ChannelInputError(f"channel delay trace {str(path)!r}: column t must increase")
+    return t, d
+
+
+def _trace_delays(path, send_times_s):
+    t, d = read_delay_trace(path)
+    if t is None:
+        return np.resize(d, send_times_s.shape[0])  # one delay per packet, cycled
+    return np.interp(send_times_s, t, d)
+
+
+def sample_losses(loss: cfg.Loss, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Boolean mask of lost packets."""
+    if isinstance(loss, cfg.NoLoss):
+        return np.zeros(n, dtype=bool)
+    if isinstance(loss, cfg.BernoulliLoss):
+        return rng.random(n) < loss.probability
+    if isinstance(loss, cfg.GilbertElliottLoss):
+        bad = gilbert_elliott_states(rng, n, loss.p_good_to_bad, loss.p_bad_to_good)
+        p = np.where(bad, loss.loss_bad, loss.loss_good)
+        return rng.random(n) < p
+    raise TypeError(f"unknown loss model {loss!r}")
+
+
+def gilbert_elliott_states(rng, n, p_gb, p_bg):
+    """Markov chain good(False)/bad(True) for n packets, starting good.
+
+    Sojourn times of a two-state chain are geometric, so the chain is built from alternating
+    geometric run lengths instead of a per-packet loop.
+    """
+    if p_gb <= 0.0:
+        return np.zeros(n, dtype=bool)
+    states = np.empty(0, dtype=bool)
+    bad = False
+    lengths, kinds = [], []
+    total = 0
+    while total < n:
+        p_leave = p_bg if bad else p_gb
+        run = n if p_leave <= 0.0 else int(rng.geometric(p_leave))
+        lengths.append(run)
+        kinds.append(bad)
+        total += run
+        bad = not bad
+    states = np.repeat(np.array(kinds, dtype=bool), lengths)
+    return states[:n]
+
+
+def link_delays(link: cfg.Link, seed: int, stream: int, n: int, dt: float) -> np.ndarray:
+    """Per-packet delay [s] of one direction, NaN where the packet is lost."""
+    rng_delay = np.random.default_rng([seed, stream, 0])
+    rng_loss = np.random.default_rng([seed, stream, 1])
+    send_t = np.arange(n) * dt
+    d = sample_delays(link.delay, rng_delay, send_t)
+    lost = sample_losses(link.loss, rng_loss, n)
+    d = d.astype(np.float64, copy=True)
+    d[lost] = np.nan
+    return d

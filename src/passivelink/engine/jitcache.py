@@ -1,0 +1,36 @@
+"""Numba's on-disk cache, keyed by the source of every module the compiled loop inlines.
+
+Numba invalidates a cached function only when *its own* file changes; the blocks it inlines
+(register_jitable) live in other files, so an edited block would silently run stale machine code.
+We therefore point Numba's cache at a directory named by a hash of all package sources.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+_PKG = Path(__file__).resolve().parent.parent
+
+
+def source_hash() -> str:
+    h = hashlib.sha256()
+    for path in sorted(_PKG.rglob("*.py")):
+        h.update(path.relative_to(_PKG).as_posix().encode())
+        h.update(path.read_bytes())
+    h.update(numba.__version__.encode())
+    return h.hexdigest()[:16]
+
+
+def configure_cache() -> Path:
+    """Set numba.config.CACHE_DIR (unless the user set NUMBA_CACHE_DIR) and return it."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "passivelink" / "numba"
+    path = base / source_hash()
+    path.mkdir(parents=True, exist_ok=True)
+    numba.config.CACHE_DIR = str(path)
+    return path

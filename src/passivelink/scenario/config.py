@@ -1,0 +1,276 @@
+"""Typed scenario configuration (pydantic), loaded from TOML.
+
+Every field is SI and carries its unit in its name or description. Unknown keys are errors.
+A scenario holds everything a run needs, its seed included: same scenario, same trace.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PosFloat = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Prob = Annotated[float, Field(ge=0, le=1)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+# --- devices -----------------------------------------------------------------------------------
+class Encoder(Strict):
+    """Optional incremental encoder on a pulley; velocity then comes from filtered differences."""
+
+    enabled: bool = False
+    counts_per_rev: Annotated[int, Field(gt=0)] = 32000  # the paper's rig: 32,000 PPR
+    pulley_radius_m: PosFloat = 0.013  # the paper's rig: R = 13 mm
+    velocity_cutoff_hz: PosFloat = 100.0  # first-order low-pass on the backward difference
+
+
+class Device(Strict):
+    """A 1-DOF device, eq 22-24."""
+
+    mass_kg: PosFloat = 0.01
+    viscosity_Ns_per_m: NonNeg = 10.0  # physical b_i of eq 22
+    local_damping_Ns_per_m: NonNeg = 0.0  # B_i of eq 24 (local feedback)
+    local_stiffness_N_per_m: NonNeg = 0.0  # K_i of eq 24 (local feedback)
+    force_limit_N: PosFloat = math.inf  # actuator saturation
+    encoder: Encoder = Encoder()
+
+
+# --- operator ----------------------------------------------------------------------------------
+class Sinusoid(Strict):
+    kind: Literal["sinusoid"] = "sinusoid"
+    amplitude_m: float = 0.01
+    frequency_hz: NonNeg = 0.5
+    offset_m: float = 0.0
+    phase_rad: float = 0.0
+
+
+class Move(Strict):
+    """One segment: go to `to_m` in `duration_s` (smooth min-jerk), or hold if `to_m` is omitted."""
+
+    duration_s: PosFloat
+    to_m: float | None = None
+
+
+class Moves(Strict):
+    """A sequence of reach-hold-return segments, starting at x = 0."""
+
+    kind: Literal["moves"] = "moves"
+    segments: list[Move] = Field(min_length=1)
+
+
+class CsvReference(Strict):
+    """Reference from a CSV file with columns `t` [s] and `x` [m] (linear interpolation)."""
+
+    kind: Literal["csv"] = "csv"
+    path: Path
+
+
+Reference = Annotated[Union[Sinusoid, Moves, CsvReference], Field(discriminator="kind")]
+
+
+class ForceStep(Strict):
+    """Scripted operator force: `force_N` applied from `start_s` to `stop_s`."""
+
+    start_s: NonNeg = 0.0
+    stop_s: float = math.inf
+    force_N: float = 0.0
+
+
+class Operator(Strict):
+    """Human operator: a hand (PD spring-damper) tracking a reference, plus scripted forces."""
+
+    kind: Literal["hand", "force"] = "hand"
+    stiffness_N_per_m: NonNeg = 300.0
+    damping_Ns_per_m: NonNeg = 2.0
+    reference: Reference = Sinusoid()
+    forces: list[ForceStep] = []
+
+
+# --- environment -------------------------------------------------------------------------------
+class Wall(Strict):
+    """A unilateral wall at `position_m`; side +1 occupies x > position, -1 x < position."""
+
+    position_m: float = 0.01
+    side: Literal[1, -1] = 1
+    stiffness_N_per_m: NonNeg = 2000.0
+    damping_Ns_per_m: NonNeg = 2.0
+    model: Literal["kelvin-voigt", "hunt-crossley"] = "kelvin-voigt"
+    exponent: PosFloat = 1.5  # Hunt-Crossley exponent n
+
+
+class Environment(Strict):
+    walls: list[Wall] = Field(default=[], max_length=4)
+
+
+# --- channel -----------------------------------------------------------------------------------
+class ConstantDelay(Strict):
+    kind: Literal["constant"] = "constant"
+    value_s: NonNeg = 0.0
+
+
+class SinusoidalDelay(Strict):
+    kind: Literal["sinusoidal"] = "sinusoidal"
+    mean_s: NonNeg = 0.1
+    amplitude_s: NonNeg = 0.02
+    frequency_hz: NonNeg = 0.5
+
+    @model_validator(mode="after")
+    def _nonneg(self):
+        if self.amplitude_s > self.mean_s:
+            raise ValueError("amplitude_s must be <= mean_s (delay >= 0)")
+        return self
+
+
+class UniformDelay(Strict):
+    kind: Literal["uniform"] = "uniform"
+    low_s: NonNeg = 0.05
+    high_s: NonNeg = 0.1
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.high_s < self.low_s:
+            raise ValueError("high_s must be >= low_s")
+        return self
+
+
+class NormalDelay(Strict):
+    """Normal distribution truncated to [low_s, high_s]."""
+
+    kind: Literal["normal"] = "normal"
+    mean_s: NonNeg = 0.1
+    std_s: NonNeg = 0.02
+    low_s: NonNeg = 0.0
+    high_s: NonNeg = 1.0
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.high_s < self.low_s:
+            raise ValueError("high_s must be >= low_s")
+        return self
+
+
+class ExponentialDelay(Strict):
+    """shift_s + Exp(scale_s), truncated at max_s."""
+
+    kind: Literal["exponential"] = "exponential"
+    shift_s: NonNeg = 0.05
+    scale_s: PosFloat = 0.02
+    max_s: PosFloat = 1.0
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.max_s < self.shift_s:
+            raise ValueError("max_s must be >= shift_s")
+        return self
+
+
+class TraceDelay(Strict):
+    """Replay of recorded delays from CSV: column `delay_s`, optional `t` [s] (else one per packet)."""
+
+    kind: Literal["trace"] = "trace"
+    path: Path
+
+
+Delay = Annotated[
+    Union[ConstantDelay, SinusoidalDelay, UniformDelay, NormalDelay, ExponentialDelay, TraceDelay],
+    Field(discriminator="kind"),
+]
+
+
+class NoLoss(Strict):
+    kind: Literal["none"] = "none"
+
+
+class BernoulliLoss(Strict):
+    kind: Literal["bernoulli"] = "bernoulli"
+    probability: Prob = 0.0
+
+
+class GilbertElliottLoss(Strict):
+    """Two-state burst loss: good <-> bad with per-packet transition probabilities."""
+
+    kind: Literal["gilbert-elliott"] = "gilbert-elliott"
+    p_good_to_bad: Prob = 0.01
+    p_bad_to_good: Prob = 0.3
+    loss_good: Prob = 0.0
+    loss_bad: Prob = 1.0
+
+
+Loss = Annotated[Union[NoLoss, BernoulliLoss, GilbertElliottLoss], Field(discriminator="kind")]
+
+
+class Link(Strict):
+    """One direction of the channel."""
+
+    delay: Delay = ConstantDelay()
+    loss: Loss = NoLoss()
+
+
+class Channel(Strict):
+    forward: Link = Link()  # master -> slave (T1)
+    backward: Link = Link()  # slave -> master (T2)
+    max_delay_s: PosFloat = 2.0  # packets delayed beyond this are dropped (sizes the buffers)
+
+
+# --- controller --------------------------------------------------------------------------------
+class Gains(Strict):
+    """Controller parameters of all architectures (each uses the ones it needs)."""
+
+    coupling_stiffness_N_per_m: NonNeg = 250.0  # slave PD K for direct/wave/tdpa (Table I K_s)
+    coupling_damping_Ns_per_m: NonNeg = 31.0  # slave PD B for direct/wave/tdpa (Table I, 0.031 N s/mm)
+    k_pr_Ns_per_m: PosFloat = 32.0  # eq 25 K_pr (Table I, 0.032 N s/mm)
+    lambda_per_s: PosFloat = 2.0  # eq 21 lambda
+    wave_impedance_Ns_per_m: PosFloat = 100.0  # b: wave channel and eq 27-28 observers
+    zeta_m2_per_s2: PosFloat = 0.01  # eq 30: B_act = -P_m/zeta
+    b_act_const_Ns_per_m: NonNeg = 0.0  # eq 30 constant branch
+    b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render
+    alpha_max_Ns_per_m: NonNeg = 1000.0  # bound of the master impedance-PC gain
+    tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
+    tdot_bound: Annotated[float, Field(ge=0, lt=1)] = 0.5  # |Tdot| bound
+    # E_i of eq 1: without a small initial credit an energy-based TDPA never starts (no energy has
+    # entered either port, so neither PC lets any out).
+    tdpa_initial_energy_J: NonNeg = 1e-3
+    force_eps_N: PosFloat = 1e-6  # PCs do not divide by |f| below this
+    velocity_eps_m_per_s: PosFloat = 1e-6  # PCs do not divide by |r| or |v| below this
+
+
+class Simulation(Strict):
+    dt_s: PosFloat = 0.001  # control period (1 kHz)
+    duration_s: PosFloat = 10.0
+    seed: Annotated[int, Field(ge=0)] = 0
+    position_bound_m: PosFloat = 1.0  # |x| beyond this = diverged
+    velocity_bound_m_per_s: PosFloat = 50.0  # |v| beyond this = diverged
+
+
+class Metrics(Strict):
+    contact_threshold_N: PosFloat = 1e-3  # |f_e| above this counts as contact
+    free_motion_guard_s: NonNeg = 0.3  # free motion = no contact within +- this
+    energy_eps_J: PosFloat = 1e-9  # tolerance of the energy passivity checks
+    power_eps_W: PosFloat = 1e-9  # tolerance of the power passivity checks
+
+
+class Scenario(Strict):
+    """A complete, reproducible teleoperation experiment."""
+
+    name: str = "custom"
+    description: str = ""
+    controller: str = "proposed"
+    simulation: Simulation = Simulation()
+    master: Device = Device()
+    slave: Device = Device()
+    operator: Operator = Operator()
+    environment: Environment = Environment()
+    channel: Channel = Channel()
+    gains: Gains = Gains()
+    metrics: Metrics = Metrics()
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.simulation.duration_s / self.simulation.dt_s))
