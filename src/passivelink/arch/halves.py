@@ -15,6 +15,7 @@ f_s = force applied to the slave by its coupling controller.
 import math
 
 from .._jit import jitable
+from ..blocks.device import impedance_response
 from ..blocks.observers import power_observer_master, split_energy
 from ..blocks.passivity import (
     adaptive_damping,
@@ -30,7 +31,7 @@ from .layout import (
     MS_ALPHA, MS_BACT, MS_E, MS_E_BACT, MS_E_IN, MS_E_OBS, MS_E_OUT, MS_F_RX, MS_P, MS_P_OBS,
     MS_R, MS_WAVE,
     P_ALPHA_MAX, P_B_COUPLE, P_E0, P_BACT_CONST, P_BACT_MAX, P_DT, P_F_EPS, P_K_COUPLE, P_K_PR,
-    P_LAMBDA, P_M_LOC_B, P_M_LOC_K, P_R_EPS, P_S_LOC_B, P_S_LOC_K, P_WAVE_B, P_ZETA,
+    P_LAMBDA, P_M_LOC_B, P_OBS_B, P_M_LOC_K, P_R_EPS, P_S_LOC_B, P_S_LOC_K, P_S_MASS, P_S_VISC, P_WAVE_B, P_ZETA,
     SS_BETA, SS_E, SS_E_IN, SS_E_OBS, SS_E_OUT, SS_F, SS_P, SS_P_OBS, SS_R_SD, SS_R_SM, SS_WAVE,
     SS_X_SD,
 )
@@ -49,7 +50,7 @@ def master_step(arch, p, ms, rx, tdot2, x_m, v_m, tx):
     """
     dt = p[P_DT]
     lam = p[P_LAMBDA]
-    b = p[P_WAVE_B]
+    b = p[P_WAVE_B] if arch == ARCH_WAVE else p[P_OBS_B]
     f_m = rx[BW_F]
     r_m = v_m + lam * x_m
     tx[FW_X] = x_m
@@ -72,6 +73,8 @@ def master_step(arch, p, ms, rx, tdot2, x_m, v_m, tx):
         ms[MS_E] = NAN
         ms[MS_E_OBS] = NAN
     elif arch == ARCH_WAVE:
+        # The wave damping b v_m is applied from the sampled velocity, as a digital master does:
+        # dt b / m_m bounds the b a master can render (about 20 N s/m for 10 g at 1 kHz).
         f_wave, u_m = wave_master(v_m, rx[BW_WAVE], b)
         tx[FW_WAVE] = u_m
         ms[MS_WAVE] = u_m
@@ -80,8 +83,7 @@ def master_step(arch, p, ms, rx, tdot2, x_m, v_m, tx):
         ms[MS_P] = f_wave * v_m
         ms[MS_E] += f_wave * v_m * dt  # energy put into the channel
         ms[MS_E_OBS] = ms[MS_E]
-        f0 = -(f_wave - b * v_m)  # = sqrt(2b) w; the b v term is rendered as damping
-        c += b
+        f0 = -f_wave
     elif arch == ARCH_TDPA:
         e_avail = p[P_E0] + rx[BW_ENERGY] - ms[MS_E_OUT]
         alpha = tdpa_master_pc(f_m, v_m, e_avail, dt, p[P_R_EPS], p[P_ALPHA_MAX])
@@ -121,15 +123,21 @@ def master_step(arch, p, ms, rx, tdot2, x_m, v_m, tx):
 
 
 @jitable
-def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, tx):
+def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
     """One period of the slave half. Returns the slave actuator command (f0, c, k).
 
     ss: slave state (in/out), rx: payload of the newest accepted forward packet, tdot1: estimated
-    forward delay rate, x_s/v_s: measured slave position/velocity, tx: backward payload (out).
+    forward delay rate, x_s/v_s: measured slave position/velocity, f_env: measured force the slave
+    applies to the environment [N], tx: backward payload (out).
+
+    The coupling gains act on the slave's own state and are rendered over the period
+    (blocks/device.py); with the device model (blocks/device.impedance_response) the half knows the
+    force it will actually apply, f = rho f0 + f_free, so what it observes, what its PC limits and
+    what it sends back is the port force, not a sampled estimate that the servo never applies.
     """
     dt = p[P_DT]
     lam = p[P_LAMBDA]
-    b = p[P_WAVE_B]
+    b = p[P_WAVE_B] if arch == ARCH_WAVE else p[P_OBS_B]
     kc = p[P_K_COUPLE]
     bc = p[P_B_COUPLE]
     c = p[P_S_LOC_B]
@@ -141,10 +149,13 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, tx):
     tx[BW_WAVE] = 0.0
     tx[BW_ENERGY] = 0.0
 
+    m_s = p[P_S_MASS]
+    visc = p[P_S_VISC]
     if arch == ARCH_DIRECT:
         x_d = rx[FW_X]
         v_d = rx[FW_V]
-        f = kc * (x_d - x_s) + bc * (v_d - v_s)
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
+        f = rho * (kc * x_d + bc * v_d) + f_free
         ss[SS_X_SD] = x_d
         ss[SS_R_SD] = v_d
         ss[SS_R_SM] = v_d
@@ -156,9 +167,11 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, tx):
         c += bc
         k += kc
     elif arch == ARCH_WAVE or arch == ARCH_TDPA:
-        # PD on the integrated desired position: f = gain v_cmd + offset at the sample instant.
-        gain = kc * dt + bc
-        offset = kc * (ss[SS_X_SD] - x_s) - bc * v_s
+        # PD on the integrated desired position x_sd + dt v_cmd, rendered over the period:
+        # f0 = (kc dt + bc) v_cmd + kc x_sd, so the port force is f = gain v_cmd + offset.
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
+        gain = rho * (kc * dt + bc)
+        offset = rho * kc * ss[SS_X_SD] + f_free
         if arch == ARCH_WAVE:
             v_cmd, f, w_s = wave_slave(rx[FW_WAVE], gain, offset, b)
             tx[BW_WAVE] = w_s
@@ -188,23 +201,26 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, tx):
         c += bc
         k += kc
     else:
-        # Eq 25: f_s = K_pr (r_sd - r_s), r_s = v_s + lambda x_s.
+        # Eq 25: f_s = K_pr (r_sm - r_s), r_s = v_s + lambda x_s, rendered over the period:
+        # f0 = K_pr r_sm, c = K_pr, k = K_pr lambda, so f_s = kappa r_sm + f_free.
         kpr = p[P_K_PR]
         r_sd = rx[FW_R]
-        f_nom = kpr * (r_sd - (v_s + lam * x_s))
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + kpr, k + kpr * lam, -f_env, dt)
+        kappa = rho * kpr
+        f_nom = kappa * r_sd + f_free
         if arch == ARCH_RPASS:
             f = f_nom
             beta = 0.0
             p_obs = power_observer_slave(f, r_sd, tdot1, b)
             ss[SS_P] = p_obs
         else:
-            f, beta, p_obs = slave_admittance_pc(f_nom, r_sd, kpr, tdot1, b, p[P_F_EPS])
+            f, beta, p_obs = slave_admittance_pc(f_nom, r_sd, kappa, tdot1, b, p[P_F_EPS])
             ss[SS_BETA] = beta
             # After the PC: the observer plus what the PC dissipated, -beta f^2 (= 0 when acting).
             ss[SS_P] = p_obs - beta * f * f
         r_sm = r_sd + beta * f  # eq 31
         if f == 0.0 and f_nom != 0.0:
-            r_sm = v_s + lam * x_s  # port opened by the PC
+            r_sm = -f_free / kappa  # port opened by the PC: the command that renders zero force
         ss[SS_P_OBS] = p_obs
         ss[SS_E_OBS] += p_obs * dt
         ss[SS_E] += ss[SS_P] * dt

@@ -40,7 +40,7 @@ P_K_COUPLE = 18  # slave PD stiffness for direct/wave/tdpa [N/m]
 P_B_COUPLE = 19  # slave PD damping for direct/wave/tdpa [N s/m]
 P_K_PR = 20  # r-controller gain K_pr, eq 25 [N s/m]
 P_LAMBDA = 21  # lambda of r = v + lambda x, eq 21 [1/s]
-P_WAVE_B = 22  # wave impedance b (wave channel and eq 27-28 observers) [N s/m]
+P_WAVE_B = 22  # wave impedance b of the wave channel [N s/m]
 P_ZETA = 23  # eq 30 rate zeta [W/(N s/m)] = [m^2/s^2]
 P_BACT_CONST = 24  # eq 30 constant branch [N s/m]
 P_BACT_MAX = 25  # largest damping the master actuator can render [N s/m]
@@ -52,8 +52,9 @@ P_R_EPS = 30  # |r| or |v| below which a PC does not divide by it [m/s]
 P_X_BOUND = 31  # divergence bound on positions [m]
 P_V_BOUND = 32  # divergence bound on velocities [m/s]
 P_E0 = 33  # TDPA initial energy credited to each port's observer, E_i of eq 1 [J]
-P_N_WALLS = 34
-P_WALL0 = 35  # first wall block
+P_OBS_B = 34  # b of the power observers, eq 27-28 [N s/m]
+P_N_WALLS = 35
+P_WALL0 = 36  # first wall block
 WALL_STRIDE = 6  # position [m], side (+1/-1), stiffness [N/m], damping [N s/m], model (0 KV, 1 HC), exponent
 W_POS = 0
 W_SIDE = 1

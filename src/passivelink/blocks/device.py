@@ -41,6 +41,23 @@ def actuated_step(x, v, mass, viscosity, k_ext, c_ext, f_ext, f0, c_act, k_act, 
 
 
 @jitable
+def impedance_response(x, v, mass, viscosity, c_act, k_act, f_ext, dt):
+    """How the force an impedance command renders depends on its feed-forward part.
+
+    For F = f0 - c_act v' - k_act x' applied over one period (device_step), F is affine in f0:
+    F = rho f0 + f_free. Computed by stepping the device for f0 = 0 and f0 = 1 -- the same
+    equation, not a second copy of it. A controller uses this to know, at the sample instant,
+    the force it will actually apply (its observers and PCs then see the real port force).
+    Returns (rho, f_free [N]).
+    """
+    xa, va = device_step(x, v, mass, viscosity + c_act, k_act, f_ext, dt)
+    xb, vb = device_step(x, v, mass, viscosity + c_act, k_act, f_ext + 1.0, dt)
+    fa = -c_act * va - k_act * xa
+    fb = 1.0 - c_act * vb - k_act * xb
+    return fb - fa, fa
+
+
+@jitable
 def r_passivity_margin(mass, viscosity, local_damping, lam):
     """Device r-passivity condition: b + B >= lambda m (section II-C). Returns b + B - lambda m."""
     return viscosity + local_damping - lam * mass

@@ -6,7 +6,8 @@ Order of operations inside step n (t_n = n dt); row n of the trace records it:
   2. sensing: encoder quantization + velocity filter on each device's true state;
   3. master half, then slave half (arch/halves.py): packet payloads out, actuator commands;
      the packet sent at step n gets sequence number n and send time t_n;
-  4. environment force from the slave state at t_n; operator hand force rendered over the step;
+  4. operator hand force rendered over the step (the environment force at t_n is computed before
+     the halves: the slave's force sensor reads it);
   5. both devices advance to t_{n+1} (blocks/device.py, implicit on the linear terms);
   6. logging: states at t_n, forces applied over [t_n, t_{n+1}), channel quantities at t_n.
 A run stops when a state is non-finite or leaves the bounds (P_X_BOUND, P_V_BOUND): the rows
@@ -85,14 +86,14 @@ def run_loop(arch, p, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, del
         xm_meas, vm_meas = sense(se_m, x_m, v_m, p[P_M_ENC_RES], p[P_M_VEL_ALPHA], dt)
         xs_meas, vs_meas = sense(se_s, x_s, v_s, p[P_S_ENC_RES], p[P_S_VEL_ALPHA], dt)
         # 3. controller halves; packets go into the channel store
+        f_e = environment_force(p, x_s, v_s)  # also the slave's force-sensor reading
         f0m, cm, km = master_step(arch, p, ms, pay_m, rx_m[RX_TDOT], xm_meas, vm_meas, tx_f)
-        f0s, cs, ks = slave_step(arch, p, ss, pay_s, rx_s[RX_TDOT], xs_meas, vs_meas, tx_b)
+        f0s, cs, ks = slave_step(arch, p, ss, pay_s, rx_s[RX_TDOT], xs_meas, vs_meas, f_e, tx_b)
         slot = n % ring_n
         for j in range(PAYLOAD_WIDTH):
             ring_f[slot, j] = tx_f[j]
             ring_b[slot, j] = tx_b[j]
-        # 4. environment and operator
-        f_e = environment_force(p, x_s, v_s)
+        # 4. operator
         f_ext_m = f_script[n] + k_h * x_ref[n] + b_h * v_ref[n]
         # 5. integration
         xm1, vm1, fa_m = actuated_step(x_m, v_m, p[P_M_MASS], p[P_M_VISC], k_h, b_h, f_ext_m,

@@ -73,6 +73,7 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     p[L.P_F_EPS] = g.force_eps_N
     p[L.P_R_EPS] = g.velocity_eps_m_per_s
     p[L.P_E0] = g.tdpa_initial_energy_J
+    p[L.P_OBS_B] = g.observer_impedance_Ns_per_m
     p[L.P_X_BOUND] = sc.simulation.position_bound_m
     p[L.P_V_BOUND] = sc.simulation.velocity_bound_m_per_s
     walls = sc.environment.walls

@@ -227,7 +227,8 @@ class Gains(Strict):
     coupling_damping_Ns_per_m: NonNeg = 31.0  # slave PD B for direct/wave/tdpa (Table I, 0.031 N s/mm)
     k_pr_Ns_per_m: PosFloat = 32.0  # eq 25 K_pr (Table I, 0.032 N s/mm)
     lambda_per_s: PosFloat = 2.0  # eq 21 lambda
-    wave_impedance_Ns_per_m: PosFloat = 100.0  # b: wave channel and eq 27-28 observers
+    wave_impedance_Ns_per_m: PosFloat = 10.0  # b of the wave channel (rendered from sampled velocity)
+    observer_impedance_Ns_per_m: PosFloat = 100.0  # b of the power observers, eq 27-28
     zeta_m2_per_s2: PosFloat = 0.01  # eq 30: B_act = -P_m/zeta
     b_act_const_Ns_per_m: NonNeg = 0.0  # eq 30 constant branch
     b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render

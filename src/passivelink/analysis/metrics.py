@@ -1,0 +1,161 @@
+"""Metrics: pure functions of a trace (simulated or live alike).
+
+`metric_vector` is jitable so the batch engine computes metrics without keeping traces; `metrics`
+wraps it into the JSON-ready dict with the contract's key names (DESIGN.md).
+
+Definitions (e = x_m - x_s, all over the valid rows of the trace):
+- rms/max/final_position_error_m: RMS, max |e|, |e| at the last row. Not delay-aligned: this is
+  the synchronisation error the operator sees.
+- force_tracking_rmse_N: RMS of f_fb(t) - f_e(t - T2(t)) over the rows where the aligned
+  environment force exceeds the contact threshold (T2 = age of the force packet in use).
+- peak_free_motion_feedback_N: max |f_fb| over free motion: rows with no contact within
+  +- free_motion_guard_s. NaN if there is no free motion.
+- peak_feedback_rate_N_per_s: max |f_fb(t+dt) - f_fb(t)|/dt over the run;
+  peak_free_motion_feedback_rate_N_per_s: the same over free motion.
+- min_energy_master_J / min_energy_slave_J: min of E_m / E_s (observer energies after the PC;
+  NaN for architectures without observers).
+- passivity_violations: rows where a post-PC observed quantity is below -eps: energies E_m, E_s
+  for tdpa; power P_m, P_s for the r-passivity family (power-based PCs); channel energy E_m - E_s
+  (energy in transit) for wave; -1 for direct (nothing observed).
+- diverged, diverged_at_s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import jitable
+from ..arch import layout as L
+
+METRIC_NAMES = (
+    "rms_position_error_m",
+    "final_position_error_m",
+    "max_position_error_m",
+    "force_tracking_rmse_N",
+    "peak_free_motion_feedback_N",
+    "peak_feedback_rate_N_per_s",
+    "peak_free_motion_feedback_rate_N_per_s",
+    "min_energy_master_J",
+    "min_energy_slave_J",
+    "passivity_violations",
+    "damping_energy_J",
+    "diverged",
+    "diverged_at_s",
+)
+N_METRICS = len(METRIC_NAMES)
+M_PASSIVITY = METRIC_NAMES.index("passivity_violations")
+M_DIVERGED = METRIC_NAMES.index("diverged")
+
+
+@jitable
+def _nanmin(x):
+    m = math.inf
+    found = False
+    for v in x:
+        if v == v and v < m:
+            m = v
+            found = True
+    return m if found else math.nan
+
+
+@jitable
+def metric_vector(tr, diverged, arch, dt, contact_threshold, guard_s, energy_eps, power_eps):
+    """All metrics of trace array `tr` (rows x N_COLUMNS) as a float vector (METRIC_NAMES order)."""
+    out = np.full(N_METRICS, math.nan)
+    n = tr.shape[0]
+    if n == 0:
+        out[M_DIVERGED] = 1.0 if diverged else 0.0
+        return out
+    e = tr[:, L.C_XM] - tr[:, L.C_XS]
+    out[0] = math.sqrt(np.mean(e * e))
+    out[1] = abs(e[n - 1])
+    out[2] = np.max(np.abs(e))
+    f_fb = tr[:, L.C_FFB]
+    f_e = tr[:, L.C_FE]
+    t2 = tr[:, L.C_T2]
+    # force tracking against the delay-aligned environment force
+    s = 0.0
+    cnt = 0
+    for i in range(n):
+        if t2[i] == t2[i]:
+            j = i - int(round(t2[i] / dt))
+            if j >= 0:
+                fa = f_e[j]
+                if abs(fa) > contact_threshold:
+                    d = f_fb[i] - fa
+                    s += d * d
+                    cnt += 1
+    if cnt > 0:
+        out[3] = math.sqrt(s / cnt)
+    # free motion: no contact within +- guard
+    g = int(round(guard_s / dt))
+    contact = np.zeros(n + 1)
+    for i in range(n):
+        contact[i + 1] = contact[i] + (1.0 if abs(f_e[i]) > contact_threshold else 0.0)
+    peak = -1.0
+    peak_rate_free = -1.0
+    peak_rate = 0.0
+    for i in range(n):
+        lo = max(0, i - g)
+        hi = min(n, i + g + 1)
+        free = contact[hi] - contact[lo] == 0.0
+        if i + 1 < n:
+            rate = abs(f_fb[i + 1] - f_fb[i]) / dt
+            if rate > peak_rate:
+                peak_rate = rate
+            if free and rate > peak_rate_free:
+                peak_rate_free = rate
+        if free and abs(f_fb[i]) > peak:
+            peak = abs(f_fb[i])
+    if peak >= 0.0:
+        out[4] = peak
+    out[5] = peak_rate
+    if peak_rate_free >= 0.0:
+        out[6] = peak_rate_free
+    out[7] = _nanmin(tr[:, L.C_EM])
+    out[8] = _nanmin(tr[:, L.C_ES])
+    viol = 0
+    if arch == L.ARCH_DIRECT:
+        viol = -1
+    elif arch == L.ARCH_TDPA:
+        for i in range(n):
+            if tr[i, L.C_EM] < -energy_eps or tr[i, L.C_ES] < -energy_eps:
+                viol += 1
+    elif arch == L.ARCH_WAVE:
+        for i in range(n):
+            if tr[i, L.C_EM] - tr[i, L.C_ES] < -energy_eps:
+                viol += 1
+    else:
+        for i in range(n):
+            if tr[i, L.C_PM] < -power_eps or tr[i, L.C_PS] < -power_eps:
+                viol += 1
+    out[M_PASSIVITY] = viol
+    eb = tr[n - 1, L.C_EBACT]
+    out[10] = eb
+    out[M_DIVERGED] = 1.0 if diverged else 0.0
+    out[12] = tr[n - 1, L.C_T] + dt if diverged else math.nan
+    return out
+
+
+def metrics_from_vector(vec) -> dict:
+    d = {}
+    for name, v in zip(METRIC_NAMES, vec):
+        v = float(v)
+        if name == "diverged":
+            d[name] = bool(v)
+        elif name == "passivity_violations":
+            d[name] = int(v) if v == v else None
+        else:
+            d[name] = v if math.isfinite(v) else None
+    return d
+
+
+def metrics(trace) -> dict:
+    """Metrics dict of a Trace (see passivelink.trace)."""
+    sc = trace.scenario
+    m = sc.metrics
+    vec = metric_vector(trace.array, trace.diverged, trace.arch_code, sc.simulation.dt_s,
+                        m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
+    return metrics_from_vector(vec)

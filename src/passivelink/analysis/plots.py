@@ -1,0 +1,80 @@
+"""Figures: pure functions of traces (matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+MM = 1e3
+
+
+def _save(fig, path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def run_figure(trace, path, title=None):
+    """Position tracking, force tracking, energies/controller activity of one run."""
+    t = trace.t
+    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
+    ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
+    if np.isfinite(trace["x_ref"]).any():
+        ax[0].plot(t, trace["x_ref"] * MM, ":", color="gray", label="operator reference")
+    ax[0].set_ylabel("position [mm]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(t, trace["f_fb"], label="felt by operator $f_{fb}$")
+    ax[1].plot(t, trace["f_e"], label="environment $f_e$")
+    ax[1].plot(t, trace["f_h"], alpha=0.5, lw=0.8, label="operator $f_h$")
+    ax[1].set_ylabel("force [N]")
+    ax[1].legend(loc="upper right", fontsize=8)
+    ax[2].plot(t, trace["E_m"], label="$E_m$ (master observer)")
+    ax[2].plot(t, trace["E_s"], label="$E_s$ (slave observer)")
+    if np.isfinite(trace["E_Bact"]).any():
+        ax[2].plot(t, trace["E_Bact"], label=r"$\int B_{act} v_m^2 dt$")
+    ax[2].set_ylabel("energy [J]")
+    ax[2].legend(loc="upper left", fontsize=8)
+    for name, lab in (("alpha", r"$\alpha$ [N s/m]"), ("B_act", r"$B_{act}$ [N s/m]")):
+        if np.isfinite(trace[name]).any():
+            ax[3].plot(t, trace[name], label=lab)
+    if np.isfinite(trace["beta"]).any():
+        ax3b = ax[3].twinx()
+        ax3b.plot(t, trace["beta"], color="C3", lw=0.8, label=r"$\beta$ [m/(N s)]")
+        ax3b.set_ylabel(r"$\beta$", color="C3")
+    ax[3].set_ylabel("PC activity")
+    ax[3].set_xlabel("time [s]")
+    if ax[3].lines:
+        ax[3].legend(loc="upper left", fontsize=8)
+    fig.suptitle(title or f"{trace.scenario.name} - {trace.controller}" + (" (diverged)" if trace.diverged else ""))
+    return _save(fig, path)
+
+
+def compare_figure(traces, path, title=None):
+    """Overlay of several controllers on one scenario: position error, felt force, slave position."""
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for i, tr in enumerate(traces):
+        c = f"C{i}"
+        lab = tr.controller + (" (diverged)" if tr.diverged else "")
+        ax[0].plot(tr.t, tr["x_s"] * MM, color=c, label=lab)
+        ax[1].plot(tr.t, (tr["x_m"] - tr["x_s"]) * MM, color=c, label=lab)
+        ax[2].plot(tr.t, tr["f_fb"], color=c, label=lab)
+    if traces:
+        tr = traces[0]
+        ax[0].plot(tr.t, tr["x_m"] * MM, color="k", lw=0.8, ls="--", label=f"master ({tr.controller})")
+        ax[2].plot(tr.t, tr["f_e"], color="k", lw=0.8, ls="--", label=f"environment ({tr.controller})")
+    ax[0].set_ylabel("slave position [mm]")
+    ax[1].set_ylabel("$x_m - x_s$ [mm]")
+    ax[2].set_ylabel("felt force $f_{fb}$ [N]")
+    ax[2].set_xlabel("time [s]")
+    for a in ax:
+        a.legend(loc="upper right", fontsize=8)
+    fig.suptitle(title or (traces[0].scenario.name if traces else ""))
+    return _save(fig, path)

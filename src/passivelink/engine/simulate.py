@@ -1,0 +1,27 @@
+"""High-level entry point: Scenario -> Trace."""
+
+from __future__ import annotations
+
+from ..scenario.config import Scenario
+from ..trace.trace import Trace
+from .prepare import prepare
+
+ENGINES = ("compiled", "reference")
+
+
+def simulate(sc: Scenario, controller: str | None = None, engine: str = "compiled") -> Trace:
+    """Run one scenario with a controller (default: the scenario's) on an engine.
+
+    engine="reference" interprets the loop in Python (the oracle); "compiled" runs the same loop
+    compiled by Numba. Both give bit-identical traces (tests/test_engines.py).
+    """
+    name = controller or sc.controller
+    inp = prepare(sc, name)
+    if engine == "reference":
+        from .reference import simulate_arrays
+    elif engine == "compiled":
+        from .compiled import simulate_arrays_compiled as simulate_arrays
+    else:
+        raise ValueError(f"engine {engine!r} is unknown; allowed: {', '.join(ENGINES)}")
+    arr, diverged = simulate_arrays(inp)
+    return Trace(array=arr, scenario=sc, controller=name, diverged=diverged)

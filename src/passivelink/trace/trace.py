@@ -1,0 +1,115 @@
+"""A run's time series plus the resolved scenario that produced it.
+
+Columns (SI; NaN where an architecture lacks the quantity) are arch/layout.TRACE_COLUMNS; see
+docs/trace.md. Saved as Parquet with the scenario (TOML), controller and run facts embedded in the
+schema metadata; exported to CSV and MATLAB .mat.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..arch import layout as L
+from ..arch.registry import get_architecture
+from ..scenario.config import Scenario
+
+_META_KEY = b"passivelink"
+
+
+@dataclass
+class Trace:
+    array: np.ndarray  # rows x len(columns)
+    scenario: Scenario
+    controller: str
+    diverged: bool = False
+    source: str = "simulation"  # or "live"
+    columns: tuple[str, ...] = L.TRACE_COLUMNS
+    info: dict = field(default_factory=dict)  # extra run facts (e.g. live timing)
+
+    @property
+    def arch_code(self) -> int:
+        return get_architecture(self.controller).code
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.array[:, self.columns.index(name)]
+        except ValueError:
+            raise KeyError(f"trace has no column {name!r}") from None
+
+    @property
+    def t(self) -> np.ndarray:
+        return self["t"]
+
+    def meta(self) -> dict:
+        from ..scenario.loader import to_toml
+
+        return {"format": 1, "controller": self.controller, "diverged": self.diverged,
+                "source": self.source, "scenario_toml": to_toml(self.scenario), "info": self.info}
+
+    # --- Parquet -------------------------------------------------------------------------------
+    def to_parquet(self, path: str | Path) -> Path:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table({c: self.array[:, i] for i, c in enumerate(self.columns)})
+        table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
+        return _atomic(Path(path), lambda p: pq.write_table(table, p))
+
+    def to_csv(self, path: str | Path) -> Path:
+        header = ",".join(self.columns)
+        return _atomic(Path(path), lambda p: np.savetxt(p, self.array, delimiter=",", header=header,
+                                                        comments="", fmt="%.10g"))
+
+    def to_mat(self, path: str | Path) -> Path:
+        from scipy.io import savemat
+
+        data = {c: self.array[:, i] for i, c in enumerate(self.columns)}
+        data["controller"] = self.controller
+        data["scenario_toml"] = self.meta()["scenario_toml"]
+        return _atomic(Path(path), lambda p: savemat(p, data, do_compression=True))
+
+
+def _atomic(path: Path, write) -> Path:
+    """Write via a temporary file in the same folder, so nothing half-written is left behind."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+class TraceError(ValueError):
+    pass
+
+
+def read_trace(path: str | Path) -> Trace:
+    """Read a Parquet trace written by passivelink (simulated or live)."""
+    import pyarrow.parquet as pq
+
+    from ..scenario.loader import from_toml
+
+    try:
+        table = pq.read_table(path)
+    except (OSError, Exception) as exc:  # pyarrow raises ArrowInvalid for non-Parquet files
+        raise TraceError(f"trace {str(path)!r}: cannot read as Parquet ({type(exc).__name__})") from None
+    md = table.schema.metadata or {}
+    if _META_KEY not in md:
+        raise TraceError(f"trace {str(path)!r}: not a passivelink trace (no embedded scenario)")
+    meta = json.loads(md[_META_KEY])
+    cols = tuple(table.column_names)
+    arr = np.column_stack([table.column(c).to_numpy() for c in cols]) if cols else np.zeros((0, 0))
+    return Trace(array=arr, scenario=from_toml(meta["scenario_toml"]), controller=meta["controller"],
+                 diverged=meta["diverged"], source=meta.get("source", "simulation"), columns=cols,
+                 info=meta.get("info", {}))
