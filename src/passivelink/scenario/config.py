@@ -232,14 +232,14 @@ class Gains(Strict):
     zeta_m2_per_s2: PosFloat = 0.01  # eq 30: B_act = -P_m/zeta
     b_act_const_Ns_per_m: NonNeg = 0.0  # eq 30 constant branch
     b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render
-    alpha_max_Ns_per_m: NonNeg = 1000.0  # bound of the master impedance-PC gain
+    alpha_max_Ns_per_m: NonNeg = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
     tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
     tdot_bound: Annotated[float, Field(ge=0, lt=1)] = 0.5  # |Tdot| bound
     # E_i of eq 1: without a small initial credit an energy-based TDPA never starts (no energy has
     # entered either port, so neither PC lets any out).
     tdpa_initial_energy_J: NonNeg = 1e-3
-    force_eps_N: PosFloat = 1e-6  # PCs do not divide by |f| below this
-    velocity_eps_m_per_s: PosFloat = 1e-6  # PCs do not divide by |r| or |v| below this
+    force_eps_N: PosFloat = 1e-9  # PCs do not divide by |f| below this
+    velocity_eps_m_per_s: PosFloat = 1e-9  # PCs do not divide by |r| or |v| below this
 
 
 class Simulation(Strict):

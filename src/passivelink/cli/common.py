@@ -1,0 +1,127 @@
+"""Helpers shared by CLI commands: clean errors, tables, output folders."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import warnings
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+class CliError(Exception):
+    """Bad input: printed as one line, exit code 2."""
+
+
+def input_errors():
+    """The exception types that mean bad user input (one-line message, exit 2)."""
+    from ..arch.registry import UnknownController
+    from ..channel.models import ChannelInputError
+    from ..scenario.loader import ScenarioError
+    from ..trace.trace import TraceError
+
+    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError)
+
+
+def warn_lines(caught):
+    for w in caught:
+        err_console.print(f"warning: {w.message}", highlight=False, markup=False)
+
+
+def split_names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise CliError("--controllers: give at least one name, comma-separated")
+    return names
+
+
+def fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "-"
+        return f"{v:.4g}"
+    return str(v)
+
+
+# Columns of the metrics table, with the unit shown to the user (values are SI in JSON).
+TABLE_METRICS = (
+    ("rms_position_error_m", "rms e [mm]", 1e3),
+    ("final_position_error_m", "final e [mm]", 1e3),
+    ("max_position_error_m", "max e [mm]", 1e3),
+    ("force_tracking_rmse_N", "force rmse [N]", 1.0),
+    ("peak_free_motion_feedback_N", "peak free f_fb [N]", 1.0),
+    ("peak_feedback_rate_N_per_s", "peak df_fb/dt [N/s]", 1.0),
+    ("min_energy_master_J", "min E_m [J]", 1.0),
+    ("min_energy_slave_J", "min E_s [J]", 1.0),
+    ("passivity_violations", "violations", None),
+    ("diverged_at_s", "diverged at [s]", 1.0),
+)
+
+
+def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
+    """Metrics as rows, controllers as columns (fits a terminal for up to ~7 controllers)."""
+    table = Table(title=title or None)
+    table.add_column("metric")
+    for name in rows:
+        table.add_column(name, justify="right")
+    for key, label, scale in TABLE_METRICS:
+        cells = []
+        for m in rows.values():
+            v = m.get(key)
+            if scale is not None and isinstance(v, float):
+                v = v * scale
+            cells.append(fmt(v))
+        table.add_row(label, *cells)
+    return table
+
+
+def write_json(path: Path, data) -> Path:
+    from ..trace.trace import _atomic
+
+    text = json.dumps(data, indent=2, allow_nan=False)
+    return _atomic(path, lambda p: Path(p).write_text(text + "\n"))
+
+
+def exit_error(msg: str) -> None:
+    err_console.print(f"error: {msg}", highlight=False, markup=False, soft_wrap=True)
+    raise SystemExit(2)
+
+
+def run_cli(app: typer.Typer, argv=None) -> None:
+    """Run the Typer app; bad input becomes one line on stderr and exit code 2."""
+    import click
+
+    try:
+        app(args=argv, standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        raise SystemExit(exc.exit_code) from None
+    except click.exceptions.Abort:
+        err_console.print("aborted")
+        raise SystemExit(130) from None
+    except click.UsageError as exc:
+        hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        exit_error(f"{exc.format_message()}{hint}")
+    except input_errors() as exc:
+        exit_error(str(exc))
+    except KeyboardInterrupt:
+        err_console.print("interrupted")
+        raise SystemExit(130) from None
+    sys.exit(0)
+
+
+def catch_warnings():
+    ctx = warnings.catch_warnings(record=True)
+    return ctx

@@ -1,0 +1,209 @@
+"""passivelink command-line interface."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .common import CliError, console, metrics_table, run_cli, split_names, warn_lines, write_json
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    help="Delayed bilateral teleoperation with passivity-based control: simulate, compare, reproduce.",
+)
+
+SET_HELP = "Override a scenario field, e.g. --set channel.forward.delay.value_s=0.2 (repeatable)."
+ENGINE_HELP = "compiled (Numba, default) or reference (the same loop interpreted; the oracle)."
+
+
+def _engine(name: str) -> str:
+    from ..engine.simulate import ENGINES
+
+    if name not in ENGINES:
+        raise CliError(f"--engine {name!r} is unknown; allowed: {', '.join(ENGINES)}")
+    return name
+
+
+def _load(scenario: str, overrides: list[str] | None):
+    from ..scenario.loader import load_scenario
+
+    return load_scenario(scenario, overrides or [])
+
+
+def _simulate_checked(sc, controllers: list[str], engine: str):
+    """Validate every input before anything is written, then run."""
+    from ..engine.prepare import prepare
+    from ..engine.simulate import simulate
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for c in controllers:
+            prepare(sc, c)  # raises on unknown controller / unreadable CSV before any output
+    warn_lines(caught)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return [simulate(sc, c, engine=engine) for c in controllers]
+
+
+EXPORTS = ("csv", "mat")
+
+
+def _exports(text: str | None) -> list[str]:
+    if not text:
+        return []
+    out = [x.strip() for x in text.split(",") if x.strip()]
+    for x in out:
+        if x not in EXPORTS:
+            raise CliError(f"--export {x!r} is unknown; allowed: {', '.join(EXPORTS)}")
+    return out
+
+
+@app.command()
+def run(
+    scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
+    controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/<controller>)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+    engine: str = typer.Option("compiled", "--engine", help=ENGINE_HELP),
+    export: Optional[str] = typer.Option(None, "--export", help="Also write the trace as csv and/or mat (comma-separated)."),
+):
+    """Simulate one scenario: writes trace.parquet, metrics.json and figure.png."""
+    from ..analysis.metrics import metrics
+    from ..analysis.plots import run_figure
+
+    sc = _load(scenario, set_)
+    name = controller or sc.controller
+    engine = _engine(engine)
+    exports = _exports(export)
+    (tr,) = _simulate_checked(sc, [name], engine)
+    out = out or Path("out") / sc.name / name
+    m = metrics(tr)
+    tr.to_parquet(out / "trace.parquet")
+    write_json(out / "metrics.json", m)
+    run_figure(tr, out / "figure.png")
+    if "csv" in exports:
+        tr.to_csv(out / "trace.csv")
+    if "mat" in exports:
+        tr.to_mat(out / "trace.mat")
+    if as_json:
+        print(json.dumps(m, indent=2))
+    else:
+        console.print(metrics_table({name: m}, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
+        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.png", highlight=False)
+
+
+@app.command()
+def compare(
+    scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
+    controllers: str = typer.Option("direct,wave,tdpa,r-passivity,power-pc,proposed", "--controllers",
+                                    help="Comma-separated controller names."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    trace: Optional[List[Path]] = typer.Option(None, "--trace", help="Add a saved trace (e.g. a live run) to the comparison (repeatable)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/compare)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON keyed by controller."),
+    engine: str = typer.Option("compiled", "--engine", help=ENGINE_HELP),
+):
+    """Run several controllers on one scenario: table, overlay figure, metrics.json keyed by controller."""
+    from ..analysis.metrics import metrics
+    from ..analysis.plots import compare_figure
+    from ..trace.trace import read_trace
+
+    sc = _load(scenario, set_)
+    names = split_names(controllers)
+    engine = _engine(engine)
+    extra = [read_trace(p) for p in trace or []]
+    traces = _simulate_checked(sc, names, engine)
+    labels = list(names)
+    for p, tr in zip(trace or [], extra):
+        labels.append(f"{tr.controller} ({tr.source}: {p.stem})")
+        traces.append(tr)
+    out = out or Path("out") / sc.name / "compare"
+    rows = {lab: metrics(tr) for lab, tr in zip(labels, traces)}
+    for lab, tr in zip(labels, traces):
+        if tr.source == "simulation":
+            tr.to_parquet(out / f"{lab}.parquet")
+    write_json(out / "metrics.json", rows)
+    compare_figure(traces, out / "compare.png", title=f"{sc.name}: {', '.join(labels)}")
+    if as_json:
+        print(json.dumps(rows, indent=2))
+    else:
+        console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
+        console.print(f"wrote {out}/metrics.json, compare.png and one trace per controller", highlight=False)
+
+
+@app.command()
+def scenarios():
+    """List the built-in scenarios."""
+    from rich.table import Table
+
+    from ..scenario.loader import builtin_names, load_scenario
+
+    table = Table(title="built-in scenarios")
+    table.add_column("name")
+    table.add_column("duration [s]", justify="right")
+    table.add_column("controller")
+    table.add_column("description")
+    for name in builtin_names():
+        sc = load_scenario(name)
+        table.add_row(name, f"{sc.simulation.duration_s:g}", sc.controller, sc.description)
+    console.print(table)
+
+
+@app.command()
+def controllers():
+    """List the controllers (architectures)."""
+    from rich.table import Table
+
+    from ..arch.registry import ARCHITECTURES
+
+    table = Table(title="controllers")
+    for col in ("name", "transmits", "paper", "what it is"):
+        table.add_column(col)
+    for a in ARCHITECTURES.values():
+        table.add_row(a.name, a.transmits, a.paper, a.summary)
+    console.print(table)
+
+
+@app.command()
+def show(
+    scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+):
+    """Print the fully resolved scenario as TOML (a valid scenario file)."""
+    from ..scenario.loader import to_toml
+
+    print(to_toml(_load(scenario, set_)), end="")
+
+
+@app.command()
+def export(
+    trace: Path = typer.Argument(..., help="A trace.parquet written by passivelink."),
+    to: str = typer.Option("csv", "--to", help="csv or mat (comma-separated for both)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: next to the trace)."),
+):
+    """Export a saved trace to CSV and/or MATLAB .mat."""
+    from ..trace.trace import read_trace
+
+    kinds = _exports(to)
+    tr = read_trace(trace)
+    out = out or trace.parent
+    for k in kinds:
+        path = out / f"{trace.stem}.{k}"
+        (tr.to_csv if k == "csv" else tr.to_mat)(path)
+        console.print(f"wrote {path}", highlight=False)
+
+
+def main(argv=None):
+    run_cli(app, argv)
+
+
+if __name__ == "__main__":
+    main()
