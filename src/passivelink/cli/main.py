@@ -201,6 +201,11 @@ def export(
         console.print(f"wrote {path}", highlight=False)
 
 
+# Commands of the other layers register themselves on `app` (imports stay light: heavy modules
+# are imported inside the commands).
+from . import live_cmd, sweep_cmd  # noqa: E402,F401
+
+
 def main(argv=None):
     run_cli(app, argv)
 

@@ -14,11 +14,14 @@ from pathlib import Path
 import numba
 
 _PKG = Path(__file__).resolve().parent.parent
+# Folders whose code can end up inside a compiled function.
+_JIT_DIRS = ("blocks", "arch", "channel", "engine", "analysis")
 
 
 def source_hash() -> str:
     h = hashlib.sha256()
-    for path in sorted(_PKG.rglob("*.py")):
+    paths = [p for d in _JIT_DIRS for p in (_PKG / d).rglob("*.py")] + [_PKG / "_jit.py"]
+    for path in sorted(paths):
         h.update(path.relative_to(_PKG).as_posix().encode())
         h.update(path.read_bytes())
     h.update(numba.__version__.encode())

@@ -1,0 +1,1 @@
+"""`passivelink node`, `proxy`, `live`, `keygen` (issue 5)."""

@@ -1,0 +1,1 @@
+"""`passivelink sweep` (issue 4)."""
