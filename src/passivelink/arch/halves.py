@@ -166,38 +166,48 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         f0 = kc * x_d + bc * v_d
         c += bc
         k += kc
-    elif arch == ARCH_WAVE or arch == ARCH_TDPA:
+    elif arch == ARCH_WAVE:
         # PD on the integrated desired position x_sd + dt v_cmd, rendered over the period:
-        # f0 = (kc dt + bc) v_cmd + kc x_sd, so the port force is f = gain v_cmd + offset.
+        # f0 = (kc dt + bc) v_cmd + kc x_sd, so the port force is f = gain v_cmd + offset,
+        # solved together with the wave equation (admittance causality).
         rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
         gain = rho * (kc * dt + bc)
         offset = rho * kc * ss[SS_X_SD] + f_free
-        if arch == ARCH_WAVE:
-            v_cmd, f, w_s = wave_slave(rx[FW_WAVE], gain, offset, b)
-            tx[BW_WAVE] = w_s
-            ss[SS_WAVE] = w_s
-            ss[SS_R_SD] = v_cmd
-            ss[SS_P_OBS] = f * v_cmd
-            ss[SS_P] = f * v_cmd
-            ss[SS_E] += f * v_cmd * dt  # energy taken out of the channel
-            ss[SS_E_OBS] = ss[SS_E]
-        else:
-            v_sd = rx[FW_V]
-            e_avail = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
-            v_cmd = tdpa_slave_pc(v_sd, gain, offset, e_avail, dt)
-            f = gain * v_cmd + offset
-            ss[SS_R_SD] = v_sd
-            ss[SS_BETA] = (v_cmd - v_sd) / f if abs(f) > p[P_F_EPS] else 0.0
-            ss[SS_P_OBS] = (gain * v_sd + offset) * v_sd
-            ss[SS_P] = f * v_cmd
-            # Energy flowing out of the channel here is positive f v; into it, negative.
-            ss[SS_E_IN], ss[SS_E_OUT] = split_energy(ss[SS_E_IN], ss[SS_E_OUT], -f * v_cmd, dt)
-            tx[BW_ENERGY] = ss[SS_E_IN]
-            ss[SS_E] = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
-            ss[SS_E_OBS] = ss[SS_E]
+        v_cmd, f, w_s = wave_slave(rx[FW_WAVE], gain, offset, b)
+        tx[BW_WAVE] = w_s
+        ss[SS_WAVE] = w_s
+        ss[SS_R_SD] = v_cmd
+        ss[SS_P_OBS] = f * v_cmd
+        ss[SS_P] = f * v_cmd
+        ss[SS_E] += f * v_cmd * dt  # energy taken out of the channel
+        ss[SS_E_OBS] = ss[SS_E]
         ss[SS_X_SD] += dt * v_cmd
         ss[SS_R_SM] = v_cmd
         f0 = kc * ss[SS_X_SD] + bc * v_cmd
+        c += bc
+        k += kc
+    elif arch == ARCH_TDPA:
+        # PD on the desired state reached so far (x_sd, last commanded velocity), rendered over the
+        # period; its force f is this period's port force, and the PC then limits the velocity
+        # that the channel delivers, which is integrated into x_sd for the next period.
+        v_prev = ss[SS_R_SM]
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
+        f = rho * (kc * ss[SS_X_SD] + bc * v_prev) + f_free
+        v_sd = rx[FW_V]
+        e_avail = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
+        v_cmd = tdpa_slave_pc(f, v_sd, e_avail, dt, p[P_F_EPS])
+        ss[SS_R_SD] = v_sd
+        ss[SS_BETA] = (v_cmd - v_sd) / f if abs(f) > p[P_F_EPS] else 0.0
+        ss[SS_P_OBS] = f * v_sd
+        ss[SS_P] = f * v_cmd
+        # Energy flowing out of the channel here is positive f v; into it, negative.
+        ss[SS_E_IN], ss[SS_E_OUT] = split_energy(ss[SS_E_IN], ss[SS_E_OUT], -f * v_cmd, dt)
+        tx[BW_ENERGY] = ss[SS_E_IN]
+        ss[SS_E] = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
+        ss[SS_E_OBS] = ss[SS_E]
+        f0 = kc * ss[SS_X_SD] + bc * v_prev
+        ss[SS_X_SD] += dt * v_cmd
+        ss[SS_R_SM] = v_cmd
         c += bc
         k += kc
     else:

@@ -84,22 +84,17 @@ def tdpa_master_pc(f_m, v_m, e_available, dt, v_eps, alpha_max):
 
 
 @jitable
-def tdpa_slave_pc(v_sd, gain, offset, e_available, dt):
-    """Energy-based admittance PC at the slave: limit the desired velocity.
+def tdpa_slave_pc(f_s, v_sd, e_available, dt, f_eps):
+    """Energy-based admittance PC at the slave (Ryu/Hannaford/Artigas): limit the desired velocity.
 
-    The slave force is affine in the commanded velocity, f = gain v + offset, so the output power
-    (gain v + offset) v must stay <= e_available/dt. The admissible velocities form the interval
-    between the roots of gain v^2 + offset v - e_available/dt (it contains 0 since e_available >= 0);
-    v_sd is clipped into it. Returns the modified velocity.
+    f_s is the slave port force of this period (the PD acts on the desired state of the previous
+    period, so f_s does not depend on the velocity chosen now). If the energy leaving the channel,
+    f_s v_sd dt, exceeds what the master has put in and not yet been taken out (e_available), the
+    velocity becomes v_sd + beta f_s with beta = -(f_s v_sd dt - e_available)/(dt f_s^2): the
+    outflow then equals e_available exactly. Returns the modified velocity.
     """
-    limit = max(e_available, 0.0) / dt
-    if (gain * v_sd + offset) * v_sd <= limit:
+    out = f_s * v_sd * dt
+    avail = e_available if e_available > 0.0 else 0.0
+    if out <= avail or abs(f_s) < f_eps:
         return v_sd
-    if gain <= 1e-12:
-        if abs(offset) < 1e-300:
-            return v_sd
-        return limit / offset
-    disc = math.sqrt(offset * offset + 4.0 * gain * limit)
-    lo = (-offset - disc) / (2.0 * gain)
-    hi = (-offset + disc) / (2.0 * gain)
-    return min(max(v_sd, lo), hi)
+    return avail / (f_s * dt)

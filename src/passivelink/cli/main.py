@@ -140,6 +140,18 @@ def compare(
 
 
 @app.command()
+def reproduce(
+    out: Path = typer.Option(Path("out/reproduce"), "--out", help="Output folder (results.md, results.json, figures/)."),
+    quick: bool = typer.Option(False, "--quick", help="Shorter stability sweep (3 delays, 15 s runs)."),
+):
+    """Regenerate the paper's Fig. 5, 6, 8, 9 equivalents, the results table and the claim checks."""
+    from ..paper.report import reproduce as run_reproduction
+
+    path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick)
+    console.print(f"wrote {path} and {out}/figures/", highlight=False)
+
+
+@app.command()
 def scenarios():
     """List the built-in scenarios."""
     from rich.table import Table

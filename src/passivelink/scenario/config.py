@@ -237,7 +237,7 @@ class Gains(Strict):
     tdot_bound: Annotated[float, Field(ge=0, lt=1)] = 0.5  # |Tdot| bound
     # E_i of eq 1: without a small initial credit an energy-based TDPA never starts (no energy has
     # entered either port, so neither PC lets any out).
-    tdpa_initial_energy_J: NonNeg = 1e-3
+    tdpa_initial_energy_J: NonNeg = 0.0
     force_eps_N: PosFloat = 1e-9  # PCs do not divide by |f| below this
     velocity_eps_m_per_s: PosFloat = 1e-9  # PCs do not divide by |r| or |v| below this
 

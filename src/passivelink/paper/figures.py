@@ -1,0 +1,86 @@
+"""Figures equivalent to the paper's Fig. 5, 6, 8 and 9, plus energy and delay-rate figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.plots import MM, _save, plt
+
+
+def tracking_figure(trace, path, title):
+    """(a) position tracking, (b) force tracking -- the layout of Fig. 5, 6 and 8."""
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    t = trace.t
+    ax[0].plot(t, trace["x_m"] * MM, label="master")
+    ax[0].plot(t, trace["x_s"] * MM, label="slave")
+    ax[0].set_ylabel("position [mm]")
+    ax[0].set_title("(a) position tracking", fontsize=10)
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(t, trace["f_fb"], label="felt by the operator $f_{fb}$")
+    ax[1].plot(t, trace["f_e"], label="environment $f_e$")
+    ax[1].set_ylabel("force [N]")
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_title("(b) force tracking", fontsize=10)
+    ax[1].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def damping_figure(trace, path, title):
+    """Fig. 9: the damping added to the master by eq 30, with the observer power that drives it."""
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(trace.t, trace["B_act"], color="C2")
+    ax[0].set_ylabel("$B_{act}$ [N s/m]")
+    ax[1].plot(trace.t, trace["P_m_obs"], color="C1", lw=0.8)
+    ax[1].axhline(0, color="k", lw=0.5)
+    ax[1].set_ylabel("$P_m^o$ [W] (eq 27)")
+    ax[1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def energy_figure(trace, path, title):
+    """Master energy balance of `proposed`: observer energy, what B_act dissipated, and the slave."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    t = trace.t
+    ax.plot(t, trace["E_m_obs"], label=r"$\int P_m^o dt$ (master observer)")
+    ax.plot(t, trace["E_Bact"], label=r"$\int B_{act} v_m^2 dt$ (adaptive damping)")
+    ax.plot(t, trace["E_m"], label="master balance (sum)")
+    ax.plot(t, trace["E_s"], label=r"$\int P_s dt$ after the slave PC")
+    ax.plot(t, trace["E_m"] + trace["E_s"], "k--", lw=1, label="both ports")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("energy [J]")
+    ax.legend(fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def tdot_figure(trace, path, title, window=(2.0, 3.0)):
+    """Why Tdot must be filtered: the age of the packet in use, its raw derivative, the estimate."""
+    t = trace.t
+    m = (t >= window[0]) & (t <= window[1])
+    age = trace["T1"]
+    raw = np.gradient(age, t)
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(t[m], age[m] * 1e3, lw=0.8)
+    ax[0].set_ylabel("$T_1$ in use [ms]")
+    ax[1].plot(t[m], raw[m], lw=0.5, color="0.6", label="raw d$T_1$/dt per step")
+    ax[1].plot(t[m], trace["Tdot1"][m], color="C3", label="filtered, bounded estimate")
+    ax[1].set_ylim(-3, 3)
+    ax[1].set_ylabel(r"$\dot T_1$ [-]")
+    ax[1].set_xlabel("time [s]")
+    ax[1].legend(fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def overlay_figure(traces, path, title):
+    from ..analysis.plots import compare_figure
+
+    return compare_figure(traces, path, title=title)
+
+
+__all__ = ["tracking_figure", "damping_figure", "energy_figure", "tdot_figure", "overlay_figure", "Path"]

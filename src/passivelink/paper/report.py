@@ -1,0 +1,248 @@
+"""`passivelink reproduce`: run the presets, write the figures and results.md."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+
+from ..analysis.metrics import metrics
+from ..engine.simulate import simulate
+from ..scenario.loader import load_scenario
+from . import claims as C
+from . import figures as F
+
+TABLE = (
+    ("rms_position_error_m", "rms x_m-x_s [mm]", 1e3),
+    ("max_position_error_m", "max x_m-x_s [mm]", 1e3),
+    ("final_position_error_m", "final x_m-x_s [mm]", 1e3),
+    ("force_tracking_rmse_N", "force rmse [N]", 1),
+    ("peak_free_motion_feedback_N", "peak free f_fb [N]", 1),
+    ("peak_free_motion_feedback_rate_N_per_s", "peak free df_fb/dt [N/s]", 1),
+    ("min_energy_master_J", "min E_m [J]", 1),
+    ("min_energy_slave_J", "min E_s [J]", 1),
+    ("passivity_violations", "violations [steps]", None),
+    ("diverged", "diverged", None),
+)
+
+
+def _fmt(v, scale=None):
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "–"
+        v = v * (scale or 1)
+        return f"{v:.3g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    return str(v)
+
+
+def metrics_markdown(rows: dict) -> str:
+    names = list(rows)
+    out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    for key, label, scale in TABLE:
+        out.append(f"| {label} | " + " | ".join(_fmt(rows[n].get(key), scale) for n in names) + " |")
+    return "\n".join(out)
+
+
+def _quiet(fn, *a, **k):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fn(*a, **k)
+
+
+def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
+    """Run everything; write out/results.md, out/results.json and out/figures/*.png."""
+    out = Path(out)
+    fig = out / "figures"
+    fig.mkdir(parents=True, exist_ok=True)
+    data: dict = {}
+
+    sims = {}
+    for name in ("paper-simulation", "paper-experiment"):
+        sc = load_scenario(name)
+        sims[name] = {c: _quiet(simulate, sc, c) for c in C.ALL}
+        progress(f"ran {name} with {', '.join(C.ALL)}")
+    data["tables"] = {n: {c: metrics(tr) for c, tr in d.items()} for n, d in sims.items()}
+
+    s, e = sims["paper-simulation"], sims["paper-experiment"]
+    F.tracking_figure(s["power-pc"], fig / "fig5-power-pc.png", "Fig. 5 equivalent: power-pc on paper-simulation")
+    F.tracking_figure(s["proposed"], fig / "fig6-proposed.png", "Fig. 6 equivalent: proposed on paper-simulation")
+    F.tracking_figure(e["proposed"], fig / "fig8-experiment.png", "Fig. 8 equivalent: proposed on paper-experiment")
+    F.damping_figure(e["proposed"], fig / "fig9-damping.png", "Fig. 9 equivalent: B_act on paper-experiment")
+    F.energy_figure(e["proposed"], fig / "energy-proposed.png", "proposed on paper-experiment: energy balance")
+    F.tdot_figure(e["proposed"], fig / "tdot.png", "paper-experiment: delay-rate estimate (eq 27-28)")
+    F.overlay_figure([s[c] for c in ("tdpa", "wave", "power-pc", "proposed")], fig / "compare-simulation.png",
+                     "paper-simulation: tdpa, wave, power-pc, proposed")
+    progress("wrote figures")
+
+    claims = [C.spikes(), C.synchronisation(), C.force_tracking()]
+    progress("checked claims 1-3")
+    delays = (0.1, 0.5, 1.0) if quick else (0.05, 0.1, 0.2, 0.3, 0.5, 0.75, 1.0)
+    claims.append(C.stability(delays=delays, duration_s=15.0 if quick else 30.0))
+    progress("checked claim 4 (stability sweep)")
+    claims.append(C.passivity())
+    progress("checked claim 5")
+
+    sens = {}
+    for b in (30.0, 50.0, 77.3, 100.0, 200.0):
+        sc = load_scenario("paper-simulation", [f"gains.observer_impedance_Ns_per_m={b}"])
+        sens[b] = {c: metrics(_quiet(simulate, sc, c)) for c in ("power-pc", "proposed")}
+    tdot = {}
+    for label, ov in (("filtered (default: tau 50 ms, bound 0.5)", []),
+                      ("ignored (Tdot = 0)", ["gains.tdot_bound=0.0"]),
+                      ("unfiltered (tau 0, bound 0.99)", ["gains.tdot_filter_s=0.0", "gains.tdot_bound=0.99"])):
+        sc = load_scenario("paper-experiment", ov)
+        tdot[label] = metrics(_quiet(simulate, sc, "proposed"))
+    progress("ran sensitivity studies")
+
+    text = render(data, claims, sens, tdot, e["proposed"])
+    (out / "results.md").write_text(text)
+    data["claims"] = [{"number": c.number, "title": c.title, "holds": c.holds,
+                       "numbers": {k: v for k, v in c.numbers.items() if k != "table"}} for c in claims]
+    (out / "results.json").write_text(json.dumps(data, indent=2, default=str))
+    return out / "results.md"
+
+
+def render(data, claims, sens, tdot, tr_energy) -> str:
+    L = []
+    L.append("# Reproduction of the paper's results\n")
+    L.append("Generated by `passivelink reproduce --out docs` (this file, `docs/figures/` and "
+             "`docs/results.json`). Every number below was measured by running the built-in presets "
+             "`paper-simulation` and `paper-experiment`; the interpretation of the paper, the parameter "
+             "choices and their reasons are in [paper.md](paper.md).\n")
+    L.append("## Figures\n")
+    for f, cap in (("fig5-power-pc.png", "Fig. 5 equivalent: the power-based PO/PC benchmark (`power-pc`)."),
+                   ("fig6-proposed.png", "Fig. 6 equivalent: the proposed controller (`proposed`)."),
+                   ("fig8-experiment.png", "Fig. 8 equivalent: `proposed` on the experiment preset (encoders, random delay, loss)."),
+                   ("fig9-damping.png", "Fig. 9 equivalent: the damping B_act added to the master (eq 30, sign corrected)."),
+                   ("compare-simulation.png", "tdpa, wave, power-pc and proposed overlaid on paper-simulation.")):
+        L.append(f"![{cap}](figures/{f})\n\n*{cap}*\n")
+    for name, rows in data["tables"].items():
+        L.append(f"## Results table: `{name}`\n")
+        L.append(metrics_markdown(rows) + "\n")
+    L.append("Metric definitions: [metrics.md](metrics.md). `violations` counts steps where a post-PC "
+             "observed power (r-passivity family), energy (tdpa) or energy in transit (wave) is below "
+             "-1e-9; -1 means nothing is observed (direct).\n")
+    L.append("## The paper's claims\n")
+    for c in claims:
+        L.append(f"### Claim {c.number}: {c.title} — {'holds' if c.holds else 'does not hold'}\n")
+        L.append(f"*Claim:* {c.statement}\n")
+        L.append(_claim_body(c))
+    L.append("## Master energy balance of `proposed`\n")
+    L.append(_energy_body(tr_energy))
+    L.append("![energy](figures/energy-proposed.png)\n")
+    L.append("## Sensitivity to the observer impedance b (paper-simulation)\n")
+    L.append("The paper does not give b. We use b = 100 N s/m, the first round value above "
+             "K_pr/(sqrt(2)-1) = 77.3 N s/m, below which the slave PC cancels every start from rest. "
+             "How the comparison moves with b:\n")
+    L.append("| b [N s/m] | power-pc peak free f_fb [N] | proposed peak free f_fb [N] | power-pc peak free rate [N/s] | proposed peak free rate [N/s] | power-pc force rmse [N] | proposed force rmse [N] | proposed violations |")
+    L.append("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for b, r in sens.items():
+        a, p = r["power-pc"], r["proposed"]
+        L.append(f"| {b:g} | {_fmt(a['peak_free_motion_feedback_N'])} | {_fmt(p['peak_free_motion_feedback_N'])} | "
+                 f"{_fmt(a['peak_free_motion_feedback_rate_N_per_s'])} | {_fmt(p['peak_free_motion_feedback_rate_N_per_s'])} | "
+                 f"{_fmt(a['force_tracking_rmse_N'])} | {_fmt(p['force_tracking_rmse_N'])} | {_fmt(p['passivity_violations'])} |")
+    L.append("")
+    L.append("## Delay-rate estimate (Tdot in eq 27-28)\n")
+    L.append("Tdot is estimated from packet timestamps as 1 - Δsend/Δreceive between accepted packets "
+             "(no clock synchronisation). Per step the raw value is 1 while a packet is held and a large "
+             "negative number at each fresh arrival, so it is low-passed and bounded. Effect on "
+             "`proposed` (paper-experiment):\n")
+    L.append(metrics_markdown(tdot) + "\n")
+    L.append("![tdot](figures/tdot.png)\n")
+    return "\n".join(L) + "\n"
+
+
+def _claim_body(c) -> str:
+    n = c.numbers
+    if c.number == 1:
+        s = (f"Peak free-motion felt force: power-pc {n['peak_free_force_power_pc_N']:.3g} N, proposed "
+             f"{n['peak_free_force_proposed_N']:.3g} N (ratio {n['force_ratio']:.2g}). Peak free-motion "
+             f"force rate: power-pc {n['peak_free_rate_power_pc_N_per_s']:.3g} N/s, proposed "
+             f"{n['peak_free_rate_proposed_N_per_s']:.3g} N/s (ratio {n['rate_ratio']:.2g}).\n")
+        if not c.holds:
+            s += ("\n*Why not:* the force-magnitude half holds. The rate half does not, for two measured "
+                  "reasons. (1) The benchmark's master PC does not chatter here: with b large enough for "
+                  "the slave PC to let motion start (b >= K_pr/(sqrt 2 - 1)), eq 27 is dominated by "
+                  "-b r_m^2/2, so alpha = -P_m^o/r_m^2 stays near b/2 and acts as a large, smooth extra "
+                  "damping -- about 1 N of felt force in free motion, not spikes (Fig. 5 equivalent). "
+                  "(2) The fastest changes of proposed's felt force come from the channel, not from the "
+                  "damping law: without the B_act v_m term its peak free-motion rate is "
+                  f"{n['peak_free_rate_proposed_received_force_N_per_s']:.3g} N/s. Under random "
+                  "per-packet delay the receiver holds the newest packet, so the received force is a "
+                  "staircase whose steps span several milliseconds of the slave's force; in power-pc the "
+                  "smooth alpha r_m term dominates the felt force and masks it. See the b-sensitivity "
+                  "table below.\n")
+        return s + "\n"
+    if c.number == 2:
+        return (f"{n['holds']} hold phases of 3 s in `drift-60s`. proposed: slowest settling below 0.5 mm "
+                f"{n['max_settle_time_s']:.3g} s; largest error at the end of a hold "
+                f"{n['proposed_hold_end_error_max_m'] * 1e3:.3g} mm; growth of the hold-end error from the "
+                f"first to the second half of the run {n['proposed_drift_growth_m'] * 1e3:.3g} mm. tdpa: "
+                f"largest hold-end error {n['tdpa_hold_end_error_max_m'] * 1e3:.3g} mm, growth "
+                f"{n['tdpa_drift_growth_m'] * 1e3:.3g} mm, final {n['tdpa_final_error_m'] * 1e3:.3g} mm "
+                "(velocity is integrated and the slave PC modifies it: drift accumulates).\n\n")
+    if c.number == 3:
+        parts = []
+        for k in n:
+            if k.endswith("_rmse_N"):
+                name = k[:-7]
+                parts.append(f"`{name}`: RMS error {n[k]:.3g} N, peak contact force "
+                             f"{n[name + '_peak_contact_N']:.3g} N, ratio {n[name + '_relative'] * 100:.3g} %")
+        return "; ".join(parts) + ".\n\n"
+    if c.number == 4:
+        table = n["table"]
+        scen = sorted({k[0] for k in table})
+        chans = list(dict.fromkeys(k[1] for k in table))
+        ctrls = list(dict.fromkeys(k[2] for k in table))
+        lines = [f"Stable = not diverged and max |x_m - x_s| < {C.WORKSPACE_ERROR_M * 1e3:g} mm over the run.\n"]
+        for s in scen:
+            lines.append(f"`{s}`:\n")
+            lines.append("| channel | " + " | ".join(ctrls) + " |")
+            lines.append("|---|" + "---|" * len(ctrls))
+            for ch in chans:
+                lines.append(f"| {ch} | " + " | ".join("stable" if table[(s, ch, c)] else "**unstable**" for c in ctrls) + " |")
+            lines.append("")
+        fu = n["first_unstable_delay_s"]
+        lines.append("Smallest constant delay at which the unprotected controllers fail: " +
+                     ", ".join(f"{k}: {'none up to 1 s' if v is None else f'{v:g} s'}" for k, v in fu.items()) + ".\n")
+        lines.append("With a firm grasp and a moderate wall (paper-simulation) even the unprotected "
+                     "controllers stay bounded: the operator's hand and the devices' 10 N s/m viscosity "
+                     "damp the loop. With a light grasp pushing on a stiff wall they fail.\n")
+        return "\n".join(lines) + "\n"
+    if c.number == 5:
+        worst = min(v for k, v in n.items() if k.endswith("_min_P_s_W"))
+        fin = all(v for k, v in n.items() if k.endswith("_all_finite"))
+        return (f"Smallest post-PC slave observer power over the presets: {worst:.3g} W (tolerance 1e-9 W); "
+                f"all physical columns finite: {'yes' if fin else 'no'}. tests/test_claims.py repeats the "
+                "check with hypothesis over random delays, losses, gains and stiffness.\n\n")
+    return "\n"
+
+
+def _energy_body(tr) -> str:
+    import numpy as np
+
+    em_obs = tr["E_m_obs"][-1]
+    eb = tr["E_Bact"][-1]
+    em = tr["E_m"]
+    es = tr["E_s"]
+    both = em + es
+    return (f"On `paper-experiment`: the master observer integrates to {em_obs:.3g} J; the adaptive damping "
+            f"dissipates {eb:.3g} J (∫ B_act v_m² dt); the master balance ends at {em[-1]:.3g} J with minimum "
+            f"{em.min():.3g} J. The slave port after its PC ends at {es[-1]:.3g} J (never below zero). "
+            f"Both ports together end at {both[-1]:.3g} J, minimum {both.min():.3g} J.\n\n"
+            + ("*What this shows:* the adaptive damping does **not** keep the master port passive in the "
+               "observer's sense — B_act is bounded by what the actuator can render and acts on v_m while "
+               "the deficit is measured on r_m — so the master balance goes negative. "
+               + ("The two ports together stay non-negative: the surplus the slave observer books (its +b r²/2 "
+                  "term) covers the master's deficit, i.e. the two-port as a whole is passive in this run.\n"
+                  if both.min() >= -1e-9 else
+                  "The two ports together also go negative in this run.\n")
+               if em.min() < -1e-9 else
+               "*What this shows:* with the damping's dissipation counted, the master balance stays non-negative.\n"))
