@@ -1,0 +1,101 @@
+"""The paper's claims on the presets (docs/results.md states the same numbers, from the same code).
+
+Where a claim does not hold in our model, the test asserts what does hold and pins the failing part,
+so a change that flips it forces docs/results.md to be regenerated and re-read.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from passivelink.engine.prepare import RPassivityWarning, prepare
+from passivelink.engine.simulate import simulate
+from passivelink.paper import claims as C
+from passivelink.scenario import config as cfg
+
+
+def test_claim1_proposed_removes_the_free_motion_force_but_not_the_force_rate():
+    c = C.spikes()
+    n = c.numbers
+    assert n["force_ratio"] >= 5.0  # the magnitude part holds
+    # The rate part does not hold (docs/results.md explains why): pinned so that a change is noticed.
+    assert n["rate_ratio"] < 5.0 and not c.holds
+    # ...and the fastest changes of proposed's felt force come from the received force, not B_act:
+    assert n["peak_free_rate_proposed_received_force_N_per_s"] >= 0.9 * n["peak_free_rate_proposed_N_per_s"]
+
+
+def test_claim2_proposed_resynchronises_within_3_s_and_does_not_drift_while_tdpa_drifts():
+    c = C.synchronisation()
+    n = c.numbers
+    assert n["holds"] >= 10
+    assert n["max_settle_time_s"] <= 3.0  # below 0.5 mm within 3 s of every hold
+    assert n["proposed_drift_growth_m"] <= 1e-4  # no growth (tolerance 0.1 mm)
+    assert n["tdpa_hold_end_error_max_m"] >= 5 * n["proposed_hold_end_error_max_m"]
+    assert n["tdpa_drift_growth_m"] > 0.0
+    assert c.holds
+
+
+def test_claim3_felt_force_tracks_contact_force_within_10_percent():
+    c = C.force_tracking()
+    assert all(v <= 0.10 for k, v in c.numbers.items() if k.endswith("_relative"))
+    assert c.holds
+
+
+def test_claim4_protected_controllers_stay_bounded_unprotected_fail_on_stiff_wall():
+    c = C.stability(delays=(0.2, 1.0), duration_s=15.0)
+    table = c.numbers["table"]
+    for (scen, chan, ctrl), stable in table.items():
+        if ctrl in ("power-pc", "proposed"):
+            assert stable, (scen, chan, ctrl)
+    assert not table[("stiff-wall-200ms", "constant 0.2 s", "direct")]
+    assert not table[("stiff-wall-200ms", "constant 0.2 s", "r-passivity")]
+    assert c.holds
+
+
+def test_claim5_slave_observer_nonnegative_after_pc_on_presets():
+    assert C.passivity().holds
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    controller=st.sampled_from(["power-pc", "proposed"]),
+    low=st.floats(0.0, 0.2),
+    spread=st.floats(0.0, 0.2),
+    loss=st.floats(0.0, 0.3),
+    k_pr=st.floats(2.0, 80.0),
+    lam=st.floats(0.2, 6.0),
+    b=st.floats(5.0, 400.0),
+    wall_k=st.floats(0.0, 20000.0),
+    seed=st.integers(0, 1000),
+)
+def test_slave_observer_power_is_nonnegative_after_pc_for_any_scenario(controller, low, spread, loss, k_pr,
+                                                                       lam, b, wall_k, seed):
+    """Claim 5 as an invariant: post-PC slave power >= -1e-9 W at every step; physical columns finite."""
+    link = cfg.Link(delay=cfg.UniformDelay(low_s=low, high_s=low + spread),
+                    loss=cfg.BernoulliLoss(probability=loss))
+    sc = cfg.Scenario(
+        simulation=cfg.Simulation(duration_s=1.5, seed=seed),
+        channel=cfg.Channel(forward=link, backward=link),
+        environment=cfg.Environment(walls=[cfg.Wall(position_m=0.005, stiffness_N_per_m=wall_k)]),
+        operator=cfg.Operator(reference=cfg.Sinusoid(amplitude_m=0.01, frequency_hz=1.0)),
+        gains=cfg.Gains(k_pr_Ns_per_m=k_pr, lambda_per_s=lam, observer_impedance_Ns_per_m=b),
+    )
+    tr = simulate(sc, controller)
+    assert np.min(tr["P_s"]) >= -1e-9
+    cols = [tr.columns.index(k) for k in C.PHYSICAL]
+    assert np.all(np.isfinite(tr.array[:, cols]))
+
+
+def test_r_passivity_condition_violation_warns_with_the_values():
+    sc = cfg.Scenario(slave=cfg.Device(mass_kg=0.01, viscosity_Ns_per_m=0.01),
+                      gains=cfg.Gains(lambda_per_s=2.0))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        prepare(sc, "r-passivity")
+        prepare(sc, "tdpa")  # not an r-passivity controller: no warning
+    msgs = [str(w.message) for w in caught if issubclass(w.category, RPassivityWarning)]
+    assert len(msgs) == 1
+    assert "slave" in msgs[0] and "0.01" in msgs[0] and "0.02" in msgs[0]
