@@ -69,6 +69,7 @@ def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
         sims[name] = {c: _quiet(simulate, sc, c) for c in C.ALL}
         progress(f"ran {name} with {', '.join(C.ALL)}")
     data["tables"] = {n: {c: metrics(tr) for c, tr in d.items()} for n, d in sims.items()}
+    data["contact_onsets"] = {n: {c: contact_onsets(tr) for c, tr in d.items()} for n, d in sims.items()}
 
     s, e = sims["paper-simulation"], sims["paper-experiment"]
     F.tracking_figure(s["power-pc"], fig / "fig5-power-pc.png", "Fig. 5 equivalent: power-pc on paper-simulation")
@@ -126,6 +127,7 @@ def render(data, claims, sens, tdot, tr_energy) -> str:
     for name, rows in data["tables"].items():
         L.append(f"## Results table: `{name}`\n")
         L.append(metrics_markdown(rows) + "\n")
+    L.append(_bounces_body(sims_bounces(data)))
     L.append("Metric definitions: [metrics.md](metrics.md). `violations` counts steps where a post-PC "
              "observed power (r-passivity family), energy (tdpa) or energy in transit (wave) is below "
              "-1e-9; -1 means nothing is observed (direct).\n")
@@ -157,6 +159,33 @@ def render(data, claims, sens, tdot, tr_energy) -> str:
     L.append(metrics_markdown(tdot) + "\n")
     L.append("![tdot](figures/tdot.png)\n")
     return "\n".join(L) + "\n"
+
+
+def contact_onsets(trace) -> int:
+    """How many times the slave comes into contact (the presets intend 3)."""
+    import numpy as np
+
+    c = np.abs(trace["f_e"]) > trace.scenario.metrics.contact_threshold_N
+    return int(np.count_nonzero(c[1:] & ~c[:-1]) + (1 if c[0] else 0))
+
+
+def sims_bounces(data):
+    return data["contact_onsets"]
+
+
+def _bounces_body(onsets) -> str:
+    lines = ["Contact onsets (the operator makes 3 contacts; more means the slave bounces on the wall):\n",
+             "| preset | " + " | ".join(next(iter(onsets.values()))) + " |",
+             "|---|" + "---:|" * len(next(iter(onsets.values())))]
+    for name, row in onsets.items():
+        lines.append(f"| {name} | " + " | ".join(str(v) for v in row.values()) + " |")
+    if all(row.get("proposed", 0) <= 3 for row in onsets.values()):
+        return "\n".join(lines) + "\n\nproposed makes steady contacts.\n"
+    lines.append("\nWith the delay of the presets the unprotected and the proposed controllers keep a bounded "
+                 "contact oscillation of a few hertz: the slave leaves and re-touches the wall while the "
+                 "operator holds (visible in the Fig. 6 and 8 equivalents). The paper shows a steady contact. "
+                 "power-pc and wave damp it with their extra master damping and impedance.\n")
+    return "\n".join(lines) + "\n"
 
 
 def _claim_body(c) -> str:
