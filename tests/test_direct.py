@@ -1,0 +1,102 @@
+"""`direct`: slave PD on the delayed master position/velocity, slave force reflected, no passivity measure."""
+
+import numpy as np
+import pytest
+
+from passivelink.analysis.metrics import metrics
+from passivelink.engine.simulate import simulate
+from passivelink.scenario import config as cfg
+from passivelink.scenario.loader import load_scenario
+
+
+def test_zero_delay_slave_tracks_the_master_as_the_linear_pd_predicts(scenario_factory):
+    # "Zero" delay is one control period each way (a packet never arrives in the step it is sent,
+    # channel/schedule.py). The remaining error is the slave PD (K = 250 N/m, B = 31 N s/m)
+    # dragging a 10 g, 10 N s/m slave: e/x_m = (m s^2 + b s)/(m s^2 + (B + b) s + K) at 0.5 Hz,
+    # |.| = 0.111, i.e. 1.08 mm for the 9.7 mm master motion. Measured 1.13 mm (the extra is the
+    # 1 ms transport and the discretisation). Tolerance: 10 % of the prediction.
+    sc = scenario_factory(delay_s=0.0, duration_s=4.0)
+    tr = simulate(sc, "direct")
+    t = tr.t
+    steady = t > 2.0  # after the start transient (slowest pole ~ 0.16 s)
+    m, b, B, K = 0.01, 10.0, 31.0, 250.0
+    s = 1j * np.pi
+    gain = abs((m * s**2 + b * s) / (m * s**2 + (B + b) * s + K))
+    predicted = gain * np.max(np.abs(tr["x_m"][steady]))
+    err = np.max(np.abs(tr["x_m"] - tr["x_s"])[steady])
+    assert err == pytest.approx(predicted, rel=0.10)
+    assert err < 0.12 * 0.01  # under 12 % of the 10 mm operator amplitude
+
+
+def test_zero_delay_with_an_inviscid_slave_tracks_to_tens_of_micrometres(scenario_factory):
+    # Without slave viscosity the PD only has to accelerate 10 g: e ~ m w^2 x / K = 0.004 mm,
+    # plus one period of transport, v dt = 0.03 mm. Bound: 0.1 mm (1 % of the amplitude).
+    sc = scenario_factory(delay_s=0.0, duration_s=3.0)
+    sc = sc.model_copy(update={"slave": cfg.Device(viscosity_Ns_per_m=0.0)})
+    tr = simulate(sc, "direct")
+    e = (tr["x_m"] - tr["x_s"])[tr.t > 1.0]
+    assert np.max(np.abs(e)) < 1e-4
+
+
+@pytest.mark.parametrize("delay_s, hops", [(0.0, 1), (0.05, 50)])
+def test_direct_sends_master_state_and_reflects_the_slave_force(scenario_factory, delay_s, hops):
+    sc = scenario_factory(delay_s=delay_s, duration_s=1.0, walls=[cfg.Wall(position_m=0.004)])
+    tr = simulate(sc, "direct")
+    # The slave's desired state is the master's state `hops` periods earlier (bit for bit) ...
+    np.testing.assert_array_equal(tr["x_sd"][hops:], tr["x_m"][:-hops])
+    np.testing.assert_array_equal(tr["r_sd"][hops:], tr["v_m"][:-hops])
+    # ... and the operator feels the slave coupling force `hops` periods late. The slave half
+    # predicts the force its servo renders (impedance_response), so they agree to rounding.
+    np.testing.assert_allclose(tr["f_fb"][hops:], tr["f_s"][:-hops], rtol=0, atol=1e-12)
+    assert np.all(tr["f_fb"][:hops] == 0.0)  # nothing felt before the first packet
+
+
+@pytest.fixture(scope="module")
+def stiff_wall_direct():
+    return simulate(load_scenario("stiff-wall-200ms"), "direct")
+
+
+def test_direct_diverges_at_a_stiff_wall_with_200ms_delay(stiff_wall_direct):
+    tr = stiff_wall_direct
+    m = metrics(tr)
+    assert tr.diverged and m["diverged"]
+    # Measured: 9.957 s (the scenario is 15 s long).
+    assert 5.0 < m["diverged_at_s"] < 15.0
+
+
+def test_direct_energy_grows_without_bound_before_it_diverges(stiff_wall_direct):
+    # Peak wall force per 1 s window: 2 N in second 1, growing ~1.6x per second to > 600 N.
+    tr = stiff_wall_direct
+    t, f_e = tr.t, np.abs(tr["f_e"])
+    peaks = np.array([f_e[(t >= a) & (t < a + 1)].max() for a in range(int(t[-1]))])
+    assert peaks[-1] > 50 * peaks[1]
+    # Growth, not a one-off spike: each 3 s block peaks higher than the one before.
+    blocks = [peaks[i:i + 3].max() for i in range(0, len(peaks) - 2, 3)]
+    assert all(b > a for a, b in zip(blocks, blocks[1:]))
+
+
+def test_divergence_is_a_result_not_a_crash(stiff_wall_direct):
+    tr = stiff_wall_direct
+    sc = tr.scenario
+    dt = sc.simulation.dt_s
+    rows = tr.array.shape[0]
+    assert rows < sc.n_steps  # the run stopped early...
+    assert np.all(np.isfinite(tr["x_m"])) and np.all(np.isfinite(tr["x_s"]))  # ...with valid rows
+    m = metrics(tr)
+    # diverged_at_s is the time of the state that left the bounds: one period after the last row.
+    assert m["diverged_at_s"] == pytest.approx(tr.t[-1] + dt, abs=1e-12)
+    assert m["passivity_violations"] == -1  # direct observes nothing
+    assert m["rms_position_error_m"] is not None
+
+
+def test_divergence_is_reported_by_the_cli_with_exit_code_zero(tmp_path):
+    import json
+
+    from passivelink.cli.main import main
+
+    out = tmp_path / "d"
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "stiff-wall-200ms", "-c", "direct", "--out", str(out), "--json"])
+    assert exc.value.code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["diverged"] is True and 5.0 < m["diverged_at_s"] < 15.0
