@@ -102,16 +102,18 @@ def exit_error(msg: str) -> None:
 
 def run_cli(app: typer.Typer, argv=None) -> None:
     """Run the Typer app; bad input becomes one line on stderr and exit code 2."""
-    import click
-
+    cx = _click_exceptions()
     try:
         app(args=argv, standalone_mode=False)
-    except click.exceptions.Exit as exc:
+    except cx.Exit as exc:
         raise SystemExit(exc.exit_code) from None
-    except click.exceptions.Abort:
+    except cx.Abort:
         err_console.print("aborted")
         raise SystemExit(130) from None
-    except click.UsageError as exc:
+    except getattr(cx, "NoArgsIsHelpError", ()) as exc:
+        print(exc.ctx.get_help())
+        raise SystemExit(0) from None
+    except cx.UsageError as exc:
         hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
         exit_error(f"{exc.format_message()}{hint}")
     except input_errors() as exc:
@@ -120,6 +122,22 @@ def run_cli(app: typer.Typer, argv=None) -> None:
         err_console.print("interrupted")
         raise SystemExit(130) from None
     sys.exit(0)
+
+
+def _click_exceptions():
+    """The exception classes Typer raises: recent Typer vendors click as typer._click and defines
+    Exit/Abort itself; older Typer re-exports click's."""
+    import types
+
+    import typer
+
+    try:
+        from typer._click import exceptions as cx
+    except ImportError:
+        from click import exceptions as cx
+    ns = types.SimpleNamespace(**{k: getattr(cx, k) for k in dir(cx) if not k.startswith("_")})
+    ns.Exit, ns.Abort = typer.Exit, typer.Abort
+    return ns
 
 
 def catch_warnings():
