@@ -156,6 +156,6 @@ def metrics(trace) -> dict:
     """Metrics dict of a Trace (see passivelink.trace)."""
     sc = trace.scenario
     m = sc.metrics
-    vec = metric_vector(trace.array, trace.diverged, trace.arch_code, sc.simulation.dt_s,
+    vec = metric_vector(np.ascontiguousarray(trace.standard_array()), trace.diverged, trace.arch_code, sc.simulation.dt_s,
                         m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
     return metrics_from_vector(vec)

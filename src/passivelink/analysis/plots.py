@@ -16,7 +16,7 @@ MM = 1e3
 def _save(fig, path):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
 
@@ -24,7 +24,7 @@ def _save(fig, path):
 def run_figure(trace, path, title=None):
     """Position tracking, force tracking, energies/controller activity of one run."""
     t = trace.t
-    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True, layout="constrained")
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
     if np.isfinite(trace["x_ref"]).any():
@@ -59,7 +59,7 @@ def run_figure(trace, path, title=None):
 
 def compare_figure(traces, path, title=None):
     """Overlay of several controllers on one scenario: position error, felt force, slave position."""
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained")
     for i, tr in enumerate(traces):
         c = f"C{i}"
         lab = tr.controller + (" (diverged)" if tr.diverged else "")

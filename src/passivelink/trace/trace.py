@@ -42,6 +42,17 @@ class Trace:
         except ValueError:
             raise KeyError(f"trace has no column {name!r}") from None
 
+    def standard_array(self) -> np.ndarray:
+        """The columns of arch/layout.TRACE_COLUMNS in their standard order (NaN where missing),
+        so metrics index a live trace with extra columns exactly like a simulated one."""
+        if self.columns == L.TRACE_COLUMNS:
+            return self.array
+        out = np.full((self.array.shape[0], L.N_COLUMNS), np.nan)
+        for i, c in enumerate(L.TRACE_COLUMNS):
+            if c in self.columns:
+                out[:, i] = self.array[:, self.columns.index(c)]
+        return out
+
     @property
     def t(self) -> np.ndarray:
         return self["t"]
