@@ -1,1 +1,328 @@
-"""`passivelink node`, `proxy`, `live`, `keygen` (issue 5)."""
+"""`passivelink node`, `proxy`, `live`, `keygen` (issue 5). Heavy modules are imported inside commands."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import warnings
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .common import CliError, console, err_console, metrics_table, warn_lines
+from .main import SET_HELP, app
+
+node_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
+                       help="Run one half of an architecture in real time against a device, over UDP.")
+app.add_typer(node_app, name="node")
+
+START_HELP = ("When step 0 happens: a Unix time (both nodes given the same one start together), "
+              "'-' to read it from stdin after printing 'ready', or 'now' (default).")
+KEY_HELP = "Shared HMAC key file (make one with 'passivelink keygen'); both nodes need the same."
+
+
+def _scenario(scenario: str | None, set_: list[str] | None, duration: float | None):
+    from ..scenario.loader import load_raw, parse_set, apply_override, validate
+
+    data = load_raw(scenario) if scenario else {}
+    for item in set_ or []:
+        key, val = parse_set(item)
+        apply_override(data, key, val)
+    if duration is not None:
+        if not (duration > 0 and math.isfinite(duration)):
+            raise CliError(f"--duration {duration!r}: must be a positive number of seconds")
+        apply_override(data, "simulation.duration_s", float(duration))
+    return validate(data)
+
+
+def _addr(text: str | None, what: str):
+    from ..live.node import parse_addr
+
+    if text is None:
+        return None
+    try:
+        return parse_addr(text)
+    except ValueError as exc:
+        raise CliError(f"{what}: {exc}") from None
+
+
+def _start_at(text: str) -> float | None:
+    """Parse --start-at; '-' reads the instant from stdin (the 'ready' line has been printed)."""
+    if text == "now":
+        return None
+    if text == "-":
+        line = sys.stdin.readline().strip()
+        text = line or "now"
+        if text == "now":
+            return None
+    try:
+        return float(text)
+    except ValueError:
+        raise CliError(f"--start-at {text!r}: expected a Unix time, '-' or 'now'") from None
+
+
+def _check_controller(sc, controller: str):
+    from ..engine.prepare import prepare
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        prepare(sc, controller)  # unknown controller / unreadable CSV: clean error before any socket
+    warn_lines(caught)
+
+
+def _device_args(items: list[str] | None) -> dict:
+    from ..scenario.loader import parse_value
+
+    out = {}
+    for item in items or []:
+        k, sep, v = item.partition("=")
+        if not sep or not k.strip():
+            raise CliError(f"--device-arg {item!r}: expected key=value")
+        out[k.strip()] = parse_value(v.strip())
+    return out
+
+
+def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
+              watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
+              inject_stall, rt_priority, as_json):
+    from ..live.device import DeviceSpecError
+    from ..live.keys import KeyFileError, key_file_is_private, read_key_file
+    from ..live.node import Node, NodeConfig, format_report, parse_stall
+    from ..live.safety import Limits
+
+    sc = _scenario(scenario, set_, duration)
+    name = controller or sc.controller
+    _check_controller(sc, name)
+    if (listen is None) == (listen_fd is None):
+        raise CliError("give exactly one of --listen HOST:PORT or --listen-fd FD")
+    try:
+        key = read_key_file(key_file)
+    except KeyFileError as exc:
+        raise CliError(str(exc)) from None
+    if not key_file_is_private(key_file):
+        err_console.print(f"warning: key file {str(key_file)!r} is readable by others (chmod 600 it)", highlight=False)
+    for what, v in (("--watchdog", watchdog), ("--ramp", ramp), ("--spin", spin)):
+        if not (v >= 0 and math.isfinite(v)):
+            raise CliError(f"{what} {v!r}: must be a finite number >= 0")
+    for what, v in (("--force-limit", force_limit), ("--velocity-limit", velocity_limit)):
+        if not v > 0:
+            raise CliError(f"{what} {v!r}: must be > 0 (inf for none)")
+    try:
+        stalls = tuple(parse_stall(s) for s in inject_stall or [])
+    except ValueError as exc:
+        raise CliError(f"--inject-stall: {exc}") from None
+    cfg = NodeConfig(side=side, scenario=sc, controller=name, key=key, peer=_addr(peer, "--peer"),
+                     listen=_addr(listen, "--listen"), listen_fd=listen_fd, out=out, spin_s=spin,
+                     watchdog_s=watchdog, ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness,
+                     hold_damping_Ns_per_m=hold_damping, limits=Limits(force_limit, velocity_limit),
+                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority)
+    try:
+        node = Node(cfg)
+    except DeviceSpecError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"{side} node: cannot open its socket ({exc.strerror or exc})") from None
+    host, port = node.address()[:2]
+    print(f"ready {json.dumps({'side': side, 'listen': f'{host}:{port}', 'steps': node.n_steps})}", flush=True)
+    t_start = _start_at(start_at)
+    node.install_signal_handlers()
+    rep = node.run(t_start)
+    paths = node.save(rep)
+    if as_json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(format_report(rep))
+        print(f"wrote {paths[0]}, {paths[1]}")
+
+
+def _node_command(side: str):
+    def command(
+        scenario: str = typer.Argument(..., help="Built-in scenario name or TOML file (the same on both nodes)."),
+        controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
+        set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+        duration: Optional[float] = typer.Option(None, "--duration", help="Run time [s] (default: the scenario's duration)."),
+        listen: Optional[str] = typer.Option(None, "--listen", help="Bind the UDP socket to HOST:PORT."),
+        listen_fd: Optional[int] = typer.Option(None, "--listen-fd", help="Use an inherited, bound UDP socket (passivelink live)."),
+        peer: str = typer.Option(..., "--peer", help="HOST:PORT the packets go to (the other node or the proxy)."),
+        key_file: Path = typer.Option(..., "--key-file", help=KEY_HELP),
+        out: Path = typer.Option(Path("out/live-node"), "--out", help=f"Folder for {side}.parquet and {side}-timing.json."),
+        start_at: str = typer.Option("now", "--start-at", help=START_HELP),
+        watchdog: float = typer.Option(0.25, "--watchdog", help="Trip when no valid packet arrived for this long [s]."),
+        ramp: float = typer.Option(0.1, "--ramp", help="Watchdog force ramp to the safe command and back [s]."),
+        hold_stiffness: Optional[float] = typer.Option(None, "--hold-stiffness", help="Slave hold stiffness [N/m] (default: scenario coupling stiffness)."),
+        hold_damping: Optional[float] = typer.Option(None, "--hold-damping", help="Hold / brake damping [N s/m] (default: scenario coupling damping)."),
+        force_limit: float = typer.Option(50.0, "--force-limit", help="Actuator force limit [N] on top of the scenario's."),
+        velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Brake above this measured speed [m/s]."),
+        spin: float = typer.Option(0.0005, "--spin", help="Spin-wait this long before each deadline [s]."),
+        device: str = typer.Option("sim", "--device", help="'sim' (the simulated device) or package.module:factory."),
+        device_arg: Optional[List[str]] = typer.Option(None, "--device-arg", help="key=value passed to a plug-in device factory (repeatable)."),
+        inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
+        rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
+        as_json: bool = typer.Option(False, "--json", help="Print the timing report as JSON."),
+    ):
+        _run_node(side, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
+                  watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device,
+                  device_arg, inject_stall, rt_priority, as_json)
+
+    command.__doc__ = (f"Run the {side} half in real time (1 kHz by default) against the {side} device; "
+                       f"writes {side}.parquet and {side}-timing.json.")
+    return command
+
+
+node_app.command("master")(_node_command("master"))
+node_app.command("slave")(_node_command("slave"))
+
+
+@app.command()
+def proxy(
+    listen: Optional[str] = typer.Option(None, "--listen", help="Receive on HOST:PORT (first leg)."),
+    listen_fd: Optional[int] = typer.Option(None, "--listen-fd", help="Use an inherited, bound UDP socket for the first leg."),
+    to: str = typer.Option(..., "--to", help="Relay the first leg to HOST:PORT."),
+    back_listen: Optional[str] = typer.Option(None, "--back-listen", help="Bidirectional: receive the backward leg on HOST:PORT."),
+    back_listen_fd: Optional[int] = typer.Option(None, "--back-listen-fd", help="Inherited socket for the backward leg."),
+    back_to: Optional[str] = typer.Option(None, "--back-to", help="Bidirectional: relay the backward leg to HOST:PORT."),
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="Take channel models and seed from this scenario (default: an ideal channel)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP + " E.g. channel.forward.loss={kind=\"bernoulli\",probability=0.05}."),
+    direction: str = typer.Option("forward", "--direction", help="Channel model of the first leg: forward or backward (the backward leg is always backward)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed (default: the scenario's)."),
+    outage: Optional[str] = typer.Option(None, "--outage", help="Drop everything during AT_S:DURATION_S after the start."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this long [s] (default: until SIGINT/SIGTERM)."),
+    start_at: str = typer.Option("now", "--start-at", help="Clock origin (for --outage and the log): " + START_HELP),
+    log: Optional[Path] = typer.Option(None, "--log", help="Write the per-datagram log (Parquet) here when stopping."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+):
+    """User-space UDP impairment relay applying the simulator's channel models (seeded, logged)."""
+    from ..live.node import open_socket, parse_stall, resolve
+    from ..live.proxy import Proxy, make_leg
+
+    if direction not in ("forward", "backward"):
+        raise CliError(f"--direction {direction!r}: allowed: forward, backward")
+    if (listen is None) == (listen_fd is None):
+        raise CliError("give exactly one of --listen HOST:PORT or --listen-fd FD")
+    two_way = back_to is not None or back_listen is not None or back_listen_fd is not None
+    if two_way and (back_to is None or (back_listen is None) == (back_listen_fd is None)):
+        raise CliError("a backward leg needs --back-to and exactly one of --back-listen / --back-listen-fd")
+    if two_way and direction != "forward":
+        raise CliError("--direction backward is for a one-way proxy; a bidirectional proxy's first leg is forward")
+    try:
+        out_outage = parse_stall(outage) if outage else None
+    except ValueError as exc:
+        raise CliError(f"--outage: {exc}") from None
+    sc = _scenario(scenario, set_, None)
+    try:
+        sock = open_socket(_addr(listen, "--listen"), listen_fd)
+        legs = [make_leg(direction, direction, sock, resolve(_addr(to, "--to")), sc, seed)]
+        if two_way:
+            bsock = open_socket(_addr(back_listen, "--back-listen"), back_listen_fd)
+            legs.append(make_leg("backward", "backward", bsock, resolve(_addr(back_to, "--back-to")), sc, seed))
+    except OSError as exc:
+        raise CliError(f"proxy: cannot open a socket ({exc.strerror or exc})") from None
+    px = Proxy(legs, outage=out_outage, duration_s=duration)
+    listening = [f"{h}:{p}" for h, p in (leg.sock.getsockname()[:2] for leg in legs)]
+    print(f"ready {json.dumps({'proxy': listening})}", flush=True)
+    t_start = _start_at(start_at)
+    px.install_signal_handlers()
+    rep = px.run(t_start)
+    if log is not None:
+        px.save(log, rep)
+    if as_json:
+        print(json.dumps(rep, indent=2))
+    else:
+        for name, r in rep["legs"].items():
+            late = r["release_late_s"]
+            p99 = "-" if late["p99"] is None else f"{late['p99'] * 1e6:.0f} us"
+            print(f"proxy {name}: {r['datagrams']} datagrams, relayed {r['relayed']}, lost {r['lost']}, "
+                  f"too late {r['too_late']}, outage {r['outage']}, pending {r['pending']}; release late p99 {p99}")
+        if log is not None:
+            print(f"wrote {log}")
+
+
+@app.command()
+def keygen(
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the key here (mode 0600); default: print it."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing key file."),
+):
+    """Make a shared HMAC-SHA256 key for the live nodes (32 random bytes, hex)."""
+    from ..live.keys import KeyFileError, generate_key, write_key_file
+
+    if out is None:
+        print(generate_key().hex())
+        return
+    try:
+        write_key_file(out, overwrite=force)
+    except KeyFileError as exc:
+        raise CliError(str(exc)) from None
+    console.print(f"wrote {out} (copy it to the other machine over a trusted channel)", highlight=False)
+
+
+@app.command()
+def live(
+    scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
+    controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Run time [s] (default: the scenario's duration)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/<controller>-live)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+    use_proxy: bool = typer.Option(True, "--proxy/--no-proxy", help="Relay through the impairment proxy (scenario channel), or connect the nodes directly."),
+    netns: bool = typer.Option(False, "--netns", help="Master in one network namespace, slave and proxy in another, joined by a veth pair (Linux, root)."),
+    inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", help="SIDE:AT_S:DURATION_S, e.g. slave:1.0:0.05 (testing; repeatable)."),
+    outage: Optional[str] = typer.Option(None, "--outage", help="Cut the proxy during AT_S:DURATION_S (watchdog test)."),
+    watchdog: float = typer.Option(0.25, "--watchdog", help="Node watchdog timeout [s]."),
+    ramp: float = typer.Option(0.1, "--ramp", help="Watchdog force ramp [s]."),
+    force_limit: float = typer.Option(50.0, "--force-limit", help="Node actuator force limit [N]."),
+    velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Node velocity limit [m/s]."),
+    spin: float = typer.Option(0.0005, "--spin", help="Spin-wait before each deadline [s]."),
+    compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
+):
+    """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
+    from ..live.orchestrate import LiveError, LiveOptions, netns_unavailable, run_live
+
+    sc = _scenario(scenario, set_, duration)
+    name = controller or sc.controller
+    _check_controller(sc, name)
+    stalls: dict = {}
+    for spec in inject_stall or []:
+        side, sep, rest = spec.partition(":")
+        if side not in ("master", "slave") or not sep:
+            raise CliError(f"--inject-stall {spec!r}: expected SIDE:AT_S:DURATION_S with SIDE master or slave")
+        stalls.setdefault(side, []).append(rest)
+    if netns:
+        reason = netns_unavailable()
+        if reason:
+            raise CliError(f"--netns: {reason}")
+    if not use_proxy and (outage or sc.channel != type(sc.channel)()):
+        err_console.print("warning: --no-proxy: the scenario's channel (delay, loss, outage) is not applied", highlight=False)
+    node_args = ["--watchdog", watchdog, "--ramp", ramp, "--force-limit", force_limit,
+                 "--velocity-limit", velocity_limit, "--spin", spin]
+    opts = LiveOptions(proxy=use_proxy, netns=netns, stalls=stalls, outage=outage, node_args=node_args)
+    out = out or Path("out") / sc.name / f"{name}-live"
+    try:
+        res = run_live(sc, name, out, opts)
+    except LiveError as exc:
+        raise CliError(str(exc)) from None
+    rows = {f"{name} (live)": res.metrics}
+    if compare_sim:
+        from ..analysis.metrics import metrics
+        from ..engine.simulate import simulate
+        from .common import write_json
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sim = simulate(sc, name, engine="reference")
+        rows[f"{name} (simulation)"] = metrics(sim)
+        write_json(out / "metrics-sim.json", rows[f"{name} (simulation)"])
+    if as_json:
+        print(json.dumps(res.metrics if not compare_sim else rows, indent=2))
+        return
+    console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s live"))
+    t = res.timing
+    for side in ("master", "slave"):
+        tm = t[side]["timing"]
+        wl = tm["wake_late_s"]
+        p99 = "-" if wl["p99"] is None else f"{wl['p99'] * 1e6:.0f} us"
+        console.print(f"{side}: wake late p99 {p99}, overruns {tm['overruns']} ({tm['steps_skipped']} steps skipped), "
+                      f"longest stall {tm['longest_stall_s'] * 1e3:.1f} ms, watchdog trips {t[side]['watchdog']['trips']}",
+                      highlight=False)
+    console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.png", highlight=False)

@@ -1,0 +1,14 @@
+"""Live real-time nodes: the controller halves as two processes that talk UDP (issue 5).
+
+Modules, one concept each:
+  packets    -- versioned, authenticated binary packet format; decoding never raises
+  keys       -- shared HMAC key files (`passivelink keygen`, `--key-file`)
+  device     -- the Device interface a node drives, and the simulated master/slave devices
+  clock      -- absolute-deadline scheduler (sleep then spin) and timing statistics
+  safety     -- watchdog (hold / force ramp) and command limits
+  node       -- the real-time loop of one half (`passivelink node master|slave`)
+  proxy      -- user-space UDP impairment relay applying the simulator's channel models
+  orchestrate-- `passivelink live`: three processes on loopback (or two namespaces), trace merge
+
+See docs/live.md.
+"""

@@ -1,0 +1,402 @@
+"""`passivelink live`: master node, impairment proxy and slave node as three processes, then one trace.
+
+Processes. The three are ordinary `passivelink node|proxy` commands (what a user runs on a rig),
+started with a fresh temporary key. On loopback the orchestrator binds the UDP sockets itself
+(127.0.0.1, ephemeral ports) and hands them down as inherited file descriptors, so no port can be
+taken between choosing and binding it. With `netns=True` (Linux, root) the master runs in one
+network namespace and the slave and proxy in another, joined by a veth pair; both are removed
+afterwards.
+
+Start. Each child prints `ready ...` once set up (imports take a second or two) and then reads a
+wall-clock start instant from its stdin; the orchestrator sends the same instant to all, so step 0
+of both nodes happens at the same moment and row k of each node trace is time k dt.
+
+Merge. Row k of the live trace takes the master's columns from master row k and the slave's from
+slave row k (the same instant, up to scheduling jitter), mapped onto the simulator's columns
+(arch/layout.TRACE_COLUMNS, in order, so analysis/metrics.py reads it unchanged). T1/T2 are packet
+ages (receiver clock at the step - send time in the packet: one machine, one monotonic clock);
+delay_fwd/delay_bwd are the delays the proxy actually applied to packet k (receive to send, NaN if
+lost or never sent). Live-only columns follow: watchdog/gain/ran/late/limited/peer_hold/rx_seq of
+each node (suffix _m, _s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tomllib
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..arch import layout as L
+from ..scenario import config as cfg
+
+EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
+                 "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s")
+LIVE_COLUMNS = L.TRACE_COLUMNS + EXTRA_COLUMNS
+
+# trace column <- (node, node column); the loop's logging (engine/loop.py step 6) on node columns
+_MASTER_MAP = {"t": "t", "x_m": "x", "v_m": "v", "f_h": "f_h", "T2": "age", "Tdot2": "tdot", "P_m": "ms_p",
+               "E_m": "ms_e", "alpha": "ms_alpha", "B_act": "ms_bact", "r_m": "ms_r", "x_ref": "x_ref",
+               "P_m_obs": "ms_p_obs", "E_m_obs": "ms_e_obs", "wave_u": "ms_wave"}
+_SLAVE_MAP = {"x_s": "x", "v_s": "v", "f_e": "f_e", "f_s": "f_act", "T1": "age", "Tdot1": "tdot", "P_s": "ss_p",
+              "E_s": "ss_e", "beta": "ss_beta", "r_sd": "ss_r_sd", "r_sm": "ss_r_sm", "x_sd": "ss_x_sd",
+              "P_s_obs": "ss_p_obs", "E_s_obs": "ss_e_obs", "wave_v": "ss_wave"}
+_EXTRA_MAP = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq")
+
+NETNS_ADDR = ("10.201.0.1", "10.201.0.2")  # master / slave end of the veth pair (/30)
+
+
+class LiveError(RuntimeError):
+    """A live run could not be carried out; the message says which process and why."""
+
+
+@dataclass
+class LiveOptions:
+    proxy: bool = True  # relay through the impairment proxy (else the nodes talk directly)
+    netns: bool = False  # master in one network namespace, slave + proxy in another (root)
+    stalls: dict = field(default_factory=dict)  # side -> ["AT:DUR", ...] injected stalls
+    outage: str | None = None  # proxy outage "AT:DUR"
+    node_args: list = field(default_factory=list)  # extra `passivelink node` options for both nodes
+    ready_timeout_s: float = 90.0
+    start_delay_s: float = 0.5  # between the last 'ready' and step 0
+    python: str = sys.executable
+
+
+@dataclass
+class LiveResult:
+    trace: object
+    metrics: dict
+    timing: dict
+    out: Path
+
+
+# --- merge ---------------------------------------------------------------------------------------
+def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, controller: str, info: dict | None = None):
+    """One live Trace (LIVE_COLUMNS) from the two node traces and the proxy log."""
+    from ..arch.registry import get_architecture
+    from ..trace.trace import Trace
+
+    n = min(master.array.shape[0], slave.array.shape[0])
+    arr = np.full((n, len(LIVE_COLUMNS)), np.nan)
+    col = {c: i for i, c in enumerate(LIVE_COLUMNS)}
+
+    def take(tr, name):
+        return tr[name][:n] if name in tr.columns else np.full(n, np.nan)
+
+    for dst, src in _MASTER_MAP.items():
+        arr[:, col[dst]] = take(master, src)
+    for dst, src in _SLAVE_MAP.items():
+        arr[:, col[dst]] = take(slave, src)
+    arr[:, L.C_FFB] = -take(master, "f_act")  # f_fb = -(force applied to the master device)
+    if get_architecture(controller).code == L.ARCH_PROPOSED:
+        arr[:, L.C_EBACT] = take(master, "ms_e_bact")
+    for name in _EXTRA_MAP:
+        arr[:, col[name + "_m"]] = take(master, name)
+        arr[:, col[name + "_s"]] = take(slave, name)
+    if proxy_log is not None and proxy_log.size:
+        arr[:, L.C_DELAY_FWD] = applied_delays(proxy_log, 0, n)
+        arr[:, L.C_DELAY_BWD] = applied_delays(proxy_log, 1, n)
+    diverged = bool(master.diverged or slave.diverged)
+    return Trace(array=arr, scenario=sc, controller=controller, diverged=diverged, source="live",
+                 columns=LIVE_COLUMNS, info=info or {})
+
+
+def applied_delays(log: np.ndarray, leg: int, n: int) -> np.ndarray:
+    """Delay the proxy applied to packet k of a leg (send - receive), NaN if not relayed."""
+    from .proxy import FATE_RELAYED
+
+    out = np.full(n, np.nan)
+    rows = log[(log[:, 0] == leg) & (log[:, 2] >= 0) & (log[:, 2] < n)]
+    seq = rows[:, 2].astype(np.int64)
+    _, first = np.unique(seq, return_index=True)  # a replayed seq: keep its first datagram
+    rows, seq = rows[first], seq[first]
+    ok = rows[:, 6] == FATE_RELAYED
+    out[seq[ok]] = rows[ok, 5] - rows[ok, 3]
+    return out
+
+
+# --- processes -----------------------------------------------------------------------------------
+def ip_command() -> str | None:
+    return shutil.which("ip") or next((p for p in ("/usr/sbin/ip", "/sbin/ip", "/usr/bin/ip") if os.path.exists(p)), None)
+
+
+def netns_unavailable() -> str | None:
+    """None if two network namespaces can be made here, else the reason they cannot."""
+    if not sys.platform.startswith("linux"):
+        return "network namespaces need Linux"
+    if os.geteuid() != 0:
+        return "network namespaces need root"
+    ip = ip_command()
+    if ip is None:
+        return "the 'ip' command (iproute2) is not installed"
+    name = f"plprobe{os.getpid()}"
+    r = subprocess.run([ip, "netns", "add", name], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"'ip netns add' failed: {r.stderr.strip() or r.returncode}"
+    subprocess.run([ip, "netns", "del", name], capture_output=True)
+    return None
+
+
+@contextmanager
+def netns_pair():
+    """Two fresh namespaces joined by a veth pair; yields (master_ns, slave_ns). Always cleaned up."""
+    reason = netns_unavailable()
+    if reason:
+        raise LiveError(f"--netns: {reason}")
+    ip = ip_command()
+    tag = f"{os.getpid()}"
+    ns = (f"pl{tag}m", f"pl{tag}s")
+    veth = (f"plm{tag}", f"pls{tag}")
+
+    def run(*args):
+        r = subprocess.run([ip, *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise LiveError(f"--netns: 'ip {' '.join(args)}' failed: {r.stderr.strip()}")
+
+    made = []
+    try:
+        for n in ns:
+            run("netns", "add", n)
+            made.append(n)
+        run("link", "add", veth[0], "type", "veth", "peer", "name", veth[1])
+        for n, v, a in zip(ns, veth, NETNS_ADDR):
+            run("link", "set", v, "netns", n)
+            run("-n", n, "addr", "add", f"{a}/30", "dev", v)
+            run("-n", n, "link", "set", v, "up")
+            run("-n", n, "link", "set", "lo", "up")
+        yield ns
+    finally:
+        for n in made:  # deleting a namespace destroys its end of the veth, and so the pair
+            subprocess.run([ip, "netns", "del", n], capture_output=True)
+
+
+class _Child:
+    """A child process whose stdout is read by a thread (no pipe can fill up and block it)."""
+
+    def __init__(self, name, argv, log_path, pass_fds=()):
+        self.name = name
+        self.log_path = log_path
+        self._err = open(log_path, "w")
+        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._err,
+                                     pass_fds=tuple(pass_fds), text=True, start_new_session=True)
+        self.lines: queue.Queue = queue.Queue()
+        self.output: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.output.append(line.rstrip("\n"))
+            self.lines.put(line)
+        self.lines.put(None)
+
+    def wait_ready(self, deadline):
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                raise LiveError(f"{self.name} did not get ready in time; see {self.log_path}") from None
+            if line is None:
+                raise LiveError(f"{self.name} exited during start-up (exit {self.proc.wait()}): {self.stderr_tail()}")
+            if line.startswith("ready"):
+                return line
+
+    def start(self, start_at):
+        try:
+            self.proc.stdin.write(f"{start_at!r}\n")
+            self.proc.stdin.close()
+        except (BrokenPipeError, OSError):
+            pass
+
+    def stderr_tail(self):
+        self._err.flush()
+        try:
+            lines = [ln for ln in Path(self.log_path).read_text().splitlines() if ln.strip()]
+        except OSError:
+            return "(no log)"
+        return lines[-1] if lines else "(no output)"
+
+    def terminate(self):
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._err.close()
+
+
+def _udp(host="127.0.0.1"):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((host, 0))
+    return s
+
+
+def _addr(s) -> str:
+    h, p = s.getsockname()[:2]
+    return f"{h}:{p}"
+
+
+def write_scenario_file(sc: cfg.Scenario, path: Path) -> Path:
+    """The resolved scenario as TOML, with relative input paths made absolute (the file moves)."""
+    import tomli_w
+
+    from ..scenario.loader import to_toml
+
+    data = tomllib.loads(to_toml(sc))
+
+    def fix(d):
+        if isinstance(d, dict):
+            for k, v in d.items():
+                if k == "path" and isinstance(v, str):
+                    d[k] = str(Path(v).resolve())
+                else:
+                    fix(v)
+        elif isinstance(d, list):
+            for v in d:
+                fix(v)
+
+    fix(data)
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def run_live(sc: cfg.Scenario, controller: str, out: Path, opts: LiveOptions | None = None) -> LiveResult:
+    """Run master, (proxy,) slave live for the scenario's duration; merge; write DIR outputs."""
+    from ..analysis.metrics import metrics
+    from ..analysis.plots import run_figure
+    from ..trace.trace import read_trace
+    from .keys import write_key_file
+    from .proxy import read_proxy_log
+
+    opts = opts or LiveOptions()
+    out = Path(out)
+    nodes_dir = out / "nodes"
+    nodes_dir.mkdir(parents=True, exist_ok=True)
+    for stale in ("master.parquet", "slave.parquet", "proxy.parquet"):
+        (nodes_dir / stale).unlink(missing_ok=True)
+    scen = write_scenario_file(sc, nodes_dir / "scenario.toml")
+    # Not `-m passivelink.cli.main`: run as __main__, that module would be a second copy of the CLI
+    # without the commands registered by cli/live_cmd.py.
+    cli = [opts.python, "-c", "import sys; from passivelink.cli.main import main; main(sys.argv[1:])"]
+    with ExitStack() as stack:
+        keydir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="passivelink-key-")))
+        key = write_key_file(keydir / "live.key")
+        socks = []  # loopback mode: bound here, inherited by the children
+        children: list[_Child] = []
+
+        def cleanup():
+            for c in children:
+                c.close()
+            for s in socks:
+                s.close()
+
+        stack.callback(cleanup)
+        node_common = ["--controller", controller, "--key-file", str(key), "--start-at", "-", *map(str, opts.node_args)]
+        if opts.netns:
+            ns_m, ns_s = stack.enter_context(netns_pair())
+            ip = ip_command()
+            pre = {"master": [ip, "netns", "exec", ns_m], "slave": [ip, "netns", "exec", ns_s]}
+            a_m, a_s = NETNS_ADDR
+            m_listen, s_listen = f"{a_m}:47001", ("127.0.0.1:47002" if opts.proxy else f"{a_s}:47002")
+            p_fwd, p_bwd = f"{a_s}:47010", "127.0.0.1:47011"
+            m_args = ["--listen", m_listen, "--peer", p_fwd if opts.proxy else s_listen]
+            s_args = ["--listen", s_listen, "--peer", p_bwd if opts.proxy else m_listen]
+            p_args = ["--listen", p_fwd, "--to", s_listen, "--back-listen", p_bwd, "--back-to", m_listen]
+            fds = {"master": (), "slave": (), "proxy": ()}
+            pre["proxy"] = pre["slave"]
+        else:
+            sm, ss_, pf, pb = _udp(), _udp(), _udp(), _udp()
+            socks += [sm, ss_, pf, pb]
+            pre = {"master": [], "slave": [], "proxy": []}
+            m_args = ["--listen-fd", str(sm.fileno()), "--peer", _addr(pf if opts.proxy else ss_)]
+            s_args = ["--listen-fd", str(ss_.fileno()), "--peer", _addr(pb if opts.proxy else sm)]
+            p_args = ["--listen-fd", str(pf.fileno()), "--to", _addr(ss_),
+                      "--back-listen-fd", str(pb.fileno()), "--back-to", _addr(sm)]
+            fds = {"master": (sm.fileno(),), "slave": (ss_.fileno(),), "proxy": (pf.fileno(), pb.fileno())}
+        specs = []
+        for side, args in (("slave", s_args), ("master", m_args)):
+            stall = [a for s in opts.stalls.get(side, []) for a in ("--inject-stall", s)]
+            specs.append((side, pre[side] + cli + ["node", side, str(scen), *node_common, *args, *stall,
+                                                   "--out", str(nodes_dir)], fds[side]))
+        if opts.proxy:
+            outage = ["--outage", opts.outage] if opts.outage else []
+            specs.insert(1, ("proxy", pre["proxy"] + cli + ["proxy", "--scenario", str(scen), *p_args, *outage,
+                                                            "--start-at", "-", "--log", str(nodes_dir / "proxy.parquet")],
+                             fds["proxy"]))
+        for name, argv, pass_fds in specs:
+            children.append(_Child(name, argv, nodes_dir / f"{name}.log", pass_fds))
+        for s in socks:  # the children hold their own copies now
+            s.close()
+        socks.clear()
+        deadline = time.monotonic() + opts.ready_timeout_s
+        for c in children:
+            c.wait_ready(deadline)
+        start_at = time.time() + opts.start_delay_s
+        for c in children:
+            c.start(start_at)
+        nodes = [c for c in children if c.name != "proxy"]
+        interrupted = False
+        try:
+            limit = time.monotonic() + opts.start_delay_s + sc.simulation.duration_s + 60.0
+            for c in nodes:
+                try:
+                    c.proc.wait(timeout=max(0.1, limit - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    raise LiveError(f"{c.name} node did not finish in time; see {c.log_path}") from None
+        except KeyboardInterrupt:
+            interrupted = True  # stop everyone cleanly and keep what was recorded
+            for c in nodes:
+                c.terminate()
+            for c in nodes:
+                c.proc.wait(timeout=30)
+        for c in children:
+            if c.name == "proxy":
+                c.terminate()
+                try:
+                    c.proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    raise LiveError(f"proxy did not stop; see {c.log_path}") from None
+        for c in children:
+            if c.proc.returncode != 0:
+                raise LiveError(f"{c.name} failed (exit {c.proc.returncode}): {c.stderr_tail()}")
+        outputs = {c.name: c.output for c in children}
+    master = read_trace(nodes_dir / "master.parquet")
+    slave = read_trace(nodes_dir / "slave.parquet")
+    plog = None
+    proxy_rep = None
+    if opts.proxy:
+        plog, pmeta = read_proxy_log(nodes_dir / "proxy.parquet")
+        proxy_rep = pmeta.get("report")
+    timing = {
+        "master": master.info, "slave": slave.info, "proxy": proxy_rep,
+        "start_skew_s": abs(master.info.get("t0_monotonic", 0.0) - slave.info.get("t0_monotonic", 0.0)),
+        "mode": ("netns" if opts.netns else "loopback") + ("+proxy" if opts.proxy else ""),
+        "interrupted": interrupted,
+    }
+    tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing})
+    m = metrics(tr)
+    from ..cli.common import write_json
+
+    tr.to_parquet(out / "trace.parquet")
+    write_json(out / "metrics.json", m)
+    write_json(out / "timing.json", timing)
+    run_figure(tr, out / "figure.png", title=f"{sc.name} - {controller} (live)")
+    (nodes_dir / "output.json").write_text(json.dumps(outputs, indent=1) + "\n")
+    return LiveResult(trace=tr, metrics=m, timing=timing, out=out)

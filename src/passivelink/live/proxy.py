@@ -1,0 +1,217 @@
+"""User-space UDP impairment proxy: the simulator's channel models applied to real datagrams.
+
+Kernel netem is often unavailable (it is on these machines), so the relay does it in user space:
+each leg receives datagrams on one socket, gives each a fate from a channel model of
+scenario/config.py (`Link`: delay distribution, time-varying delay, trace replay, Bernoulli or
+Gilbert-Elliott burst loss) and sends it on at receive time + delay, dropping what the model loses
+or what is delayed beyond `channel.max_delay_s` (as the simulator's buffers do).
+
+Which delay? Packet seq k gets entry k of the per-packet delays the simulator uses for the same
+scenario and seed (channel/models.link_delays, streams 1 forward / 2 backward): a live run and a
+simulated run then see the same delays and the same losses, packet for packet. The sequence
+number is read from the header without authentication (the proxy holds no key; a forged header
+only picks another delay); datagrams without a readable header take the next index of an arrival
+counter. Delays are sampled in chunks of `chunk` packets; chunk 0 is exactly link_delays(...) for
+the scenario's duration, later chunks (runs longer than the scenario) come from independent
+streams [seed, stream, 0|1, chunk] with the same models (a Gilbert-Elliott chain restarts good).
+
+An outage window (`outage`: start, duration, on the proxy's clock from its start instant) drops
+everything, as if the cable were pulled: the watchdog test uses it.
+
+The proxy logs every datagram (leg, seq, receive time, target delay, send time, fate) and writes
+the log as Parquet when it stops (SIGINT/SIGTERM or `duration`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import select
+import signal
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..scenario import config as cfg
+from . import packets as pk
+from .clock import clock, set_timer_slack, start_time_from_unix, summary
+
+FATE_RELAYED = 0
+FATE_LOST = 1  # the loss model dropped it
+FATE_TOO_LATE = 2  # delay beyond channel.max_delay_s
+FATE_OUTAGE = 3  # inside the outage window
+FATE_PENDING = 4  # still held when the proxy stopped
+FATE_NAMES = ("relayed", "lost", "too_late", "outage", "pending")
+LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate")
+STREAMS = {"forward": 1, "backward": 2}  # as engine/prepare.py
+
+
+class DelaySchedule:
+    """Per-packet delay [s] (NaN = lost) of one direction, by packet index, sampled in chunks."""
+
+    def __init__(self, link: cfg.Link, seed: int, stream: int, dt: float, chunk: int, max_delay_s: float):
+        self.link, self.seed, self.stream, self.dt = link, seed, stream, dt
+        self.chunk = max(1, int(chunk))
+        self.max_delay_s = max_delay_s
+        self._cache: dict[int, np.ndarray] = {}
+
+    def _sample(self, c: int) -> np.ndarray:
+        from ..channel.models import link_delays, sample_delays, sample_losses
+
+        if c == 0:
+            return link_delays(self.link, self.seed, self.stream, self.chunk, self.dt)
+        rng_d = np.random.default_rng([self.seed, self.stream, 0, c])
+        rng_l = np.random.default_rng([self.seed, self.stream, 1, c])
+        send_t = (c * self.chunk + np.arange(self.chunk)) * self.dt
+        d = np.array(sample_delays(self.link.delay, rng_d, send_t), dtype=np.float64)
+        d[sample_losses(self.link.loss, rng_l, self.chunk)] = np.nan
+        return d
+
+    def delay(self, index: int) -> float:
+        c, i = divmod(index, self.chunk)
+        arr = self._cache.get(c)
+        if arr is None:
+            if len(self._cache) >= 4:  # keep a few chunks: reordering straddles chunk edges
+                self._cache.pop(next(iter(self._cache)))
+            arr = self._cache[c] = self._sample(c)
+        return float(arr[i])
+
+
+@dataclass
+class Leg:
+    """One direction: datagrams arriving on `sock` go to `to` after the schedule's delay."""
+
+    name: str
+    sock: socket.socket
+    to: tuple
+    schedule: DelaySchedule
+    arrivals: int = 0
+    log: list = field(default_factory=list)  # rows [leg, index, seq, t_recv, delay, t_sent, fate]
+
+
+class Proxy:
+    def __init__(self, legs: list[Leg], outage: tuple[float, float] | None = None, duration_s: float | None = None):
+        self.legs = legs
+        self.outage = outage
+        self.duration_s = duration_s
+        self.stop_reason = None
+        self._heap: list = []
+        self._n = 0
+
+    def install_signal_handlers(self):
+        def handler(signum, frame):
+            self.stop_reason = signal.Signals(signum).name
+
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, handler)
+
+    def _receive(self, li: int, now: float) -> None:
+        leg = self.legs[li]
+        in_outage = self.outage is not None and self.outage[0] <= now - self.t0 < self.outage[0] + self.outage[1]
+        for _ in range(4096):
+            try:
+                data = leg.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            seq = pk.peek_seq(data)
+            index = seq if seq is not None else leg.arrivals
+            leg.arrivals += 1
+            d = leg.schedule.delay(index)
+            if in_outage:
+                fate = FATE_OUTAGE
+            elif d != d:
+                fate = FATE_LOST
+            elif d > leg.schedule.max_delay_s:
+                fate = FATE_TOO_LATE
+            else:
+                fate = FATE_PENDING
+            row = [li, index, -1 if seq is None else seq, now - self.t0, d, math.nan, fate]
+            leg.log.append(row)
+            if fate == FATE_PENDING:
+                self._n += 1
+                heapq.heappush(self._heap, (now + d, self._n, li, data, row))
+
+    def _release(self, now: float) -> None:
+        heap = self._heap
+        while heap and heap[0][0] <= now:
+            _, _, li, data, row = heapq.heappop(heap)
+            leg = self.legs[li]
+            try:
+                leg.sock.sendto(data, leg.to)
+            except OSError:
+                pass  # the receiver is gone; the datagram is lost, as on a network
+            row[5] = clock() - self.t0
+            row[6] = FATE_RELAYED
+
+    def run(self, start_at_unix: float | None = None) -> dict:
+        """Relay until a signal or the duration. The clock origin is the start instant."""
+        set_timer_slack(1)
+        self.t0 = start_time_from_unix(start_at_unix)
+        socks = [leg.sock for leg in self.legs]
+        index = {s.fileno(): i for i, s in enumerate(socks)}
+        while self.stop_reason is None:
+            now = clock()
+            if self.duration_s is not None and now - self.t0 >= self.duration_s:
+                self.stop_reason = "duration"
+                break
+            timeout = 0.05 if not self._heap else min(0.05, max(0.0, self._heap[0][0] - now))
+            try:
+                ready, _, _ = select.select(socks, [], [], timeout)
+            except InterruptedError:
+                continue
+            now = clock()
+            for s in ready:
+                self._receive(index[s.fileno()], now)
+            self._release(clock())
+        return self.report()
+
+    def log_array(self) -> np.ndarray:
+        rows = [r for leg in self.legs for r in leg.log]
+        return np.array(rows, dtype=np.float64).reshape(-1, len(LOG_COLUMNS))
+
+    def report(self) -> dict:
+        arr = self.log_array()
+        legs = {}
+        for li, leg in enumerate(self.legs):
+            a = arr[arr[:, 0] == li]
+            fates = {FATE_NAMES[f]: int(np.sum(a[:, 6] == f)) for f in range(len(FATE_NAMES))}
+            sent = a[a[:, 6] == FATE_RELAYED]
+            lateness = sent[:, 5] - (sent[:, 3] + sent[:, 4])
+            legs[leg.name] = {"datagrams": int(a.shape[0]), **fates, "release_late_s": summary(lateness)}
+        return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs}
+
+    def save(self, path: str | Path, report: dict | None = None) -> Path:
+        """Parquet log (columns LOG_COLUMNS; times on the proxy clock from its start instant)."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from ..trace.trace import _atomic
+
+        arr = self.log_array()
+        table = pa.table({c: arr[:, i] for i, c in enumerate(LOG_COLUMNS)})
+        meta = {"legs": [leg.name for leg in self.legs], "fates": FATE_NAMES, "report": report or self.report()}
+        table = table.replace_schema_metadata({b"passivelink-proxy": json.dumps(meta).encode()})
+        return _atomic(Path(path), lambda p: pq.write_table(table, p))
+
+
+def read_proxy_log(path: str | Path) -> tuple[np.ndarray, dict]:
+    """(log array with LOG_COLUMNS, metadata) of a proxy log written by Proxy.save."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    meta = json.loads((table.schema.metadata or {}).get(b"passivelink-proxy", b"{}"))
+    arr = np.column_stack([table.column(c).to_numpy() for c in LOG_COLUMNS]) if table.num_rows else np.zeros((0, len(LOG_COLUMNS)))
+    return arr, meta
+
+
+def make_leg(name: str, direction: str, sock: socket.socket, to: tuple, sc: cfg.Scenario, seed: int | None = None) -> Leg:
+    """A leg applying the scenario's channel.<direction> model, seeded as the simulator is."""
+    link = sc.channel.forward if direction == "forward" else sc.channel.backward
+    sched = DelaySchedule(link, sc.simulation.seed if seed is None else seed, STREAMS[direction],
+                          sc.simulation.dt_s, sc.n_steps, sc.channel.max_delay_s)
+    return Leg(name=name, sock=sock, to=to, schedule=sched)

@@ -1,0 +1,88 @@
+"""The live node code, driven on simulated time through the simulator's channel schedule, is the
+simulator: same halves, same devices, same order of operations, same receiver -- so the merged live
+trace equals simulate() exactly. Whatever differs in a real live run is timing, nothing else."""
+
+import math
+
+import numpy as np
+import pytest
+
+from passivelink.arch import layout as L
+from passivelink.arch.registry import ARCHITECTURES
+from passivelink.channel.schedule import arrival_steps
+from passivelink.engine.prepare import prepare
+from passivelink.engine.simulate import simulate
+from passivelink.live.node import Node, NodeConfig
+from passivelink.live.orchestrate import merge_traces
+from passivelink.scenario import config as cfg
+
+KEY = bytes(range(32))
+
+
+class FakeSocket:
+    """A datagram socket whose deliveries the test schedules (per sequence number)."""
+
+    def __init__(self):
+        self.inbox = []
+        self.sent = []
+
+    def recv(self, n):
+        if not self.inbox:
+            raise BlockingIOError
+        return self.inbox.pop(0)
+
+    def sendto(self, data, addr):
+        self.sent.append(data)
+
+    def getsockname(self):
+        return ("fake", 0)
+
+
+def drive_lockstep(sc, controller):
+    """Run both nodes step by step on simulated time; packets arrive at the simulator's steps."""
+    inp = prepare(sc, controller)
+    dt = sc.simulation.dt_s
+    n = sc.n_steps
+    now = [0.0]
+    nodes = {}
+    socks = {}
+    for side in ("master", "slave"):
+        socks[side] = FakeSocket()
+        c = NodeConfig(side=side, scenario=sc, controller=controller, key=KEY, peer=("127.0.0.1", 9))
+        nodes[side] = Node(c, sock=socks[side])
+        nodes[side].clock = lambda: now[0]
+        nodes[side].begin(0.0)
+    arrive = {"master": arrival_steps(inp.delay_bwd, dt, inp.ring_n),  # backward packets reach the master
+              "slave": arrival_steps(inp.delay_fwd, dt, inp.ring_n)}
+    due = {"master": {}, "slave": {}}
+    for k in range(n):
+        now[0] = k * dt
+        for side in ("master", "slave"):
+            socks[side].inbox.extend(due[side].pop(k, []))
+        for side, other in (("master", "slave"), ("slave", "master")):
+            nodes[side]._step(k, now[0])
+            pkt = socks[side].sent.pop()
+            a = arrive[other][k]
+            if a >= 0:
+                due[other].setdefault(int(a), []).append(pkt)
+            nodes[side].rows_valid = k + 1
+    return merge_traces(nodes["master"].trace(), nodes["slave"].trace(), None, sc, controller)
+
+
+LINK = cfg.Link(delay=cfg.UniformDelay(low_s=0.02, high_s=0.08), loss=cfg.BernoulliLoss(probability=0.1))
+
+
+@pytest.mark.parametrize("controller", list(ARCHITECTURES))
+def test_node_code_in_lockstep_reproduces_the_simulator_exactly(scenario_factory, controller):
+    sc = scenario_factory(duration_s=0.6, walls=[cfg.Wall(position_m=0.004)], fwd=LINK, bwd=LINK)
+    sim = simulate(sc, controller, engine="reference")
+    live = drive_lockstep(sc, controller)
+    cols = [c for c in L.TRACE_COLUMNS if c not in ("delay_fwd", "delay_bwd")]  # the proxy fills those live
+    a = np.column_stack([sim[c] for c in cols])
+    b = np.column_stack([live[c] for c in cols])
+    assert a.shape == b.shape
+    # Tolerance: none -- the same functions on the same doubles in the same order.
+    mismatch = [c for i, c in enumerate(cols) if not np.array_equal(a[:, i], b[:, i], equal_nan=True)]
+    assert mismatch == []
+    assert np.all(live["watchdog_m"] == 0) and np.all(live["watchdog_s"] == 0)
+    assert math.isclose(live["t"][-1], sim["t"][-1])
