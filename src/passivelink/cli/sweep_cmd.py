@@ -1,1 +1,142 @@
-"""`passivelink sweep` (issue 4)."""
+"""`passivelink sweep`: every grid point x controller x seed, metrics per run (issue 4).
+
+Module-level imports stay light (typer only): numba, dask and matplotlib load inside the command,
+so `passivelink run` start-up does not pay for them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .common import CliError, console, err_console
+from .main import SET_HELP, app
+
+GRID_HELP = ("Swept scenario key: KEY=start:stop:step (stop included) or KEY=v1,v2,...; "
+             "KEY1+KEY2=... sets several keys to each value (repeatable; the last varies fastest).")
+
+
+def _controllers(values: list[str] | None, default: str) -> list[str]:
+    names = [n.strip() for v in values or [] for n in v.split(",") if n.strip()]
+    return names or [default]
+
+
+def _trace_runs(values: list[str] | None) -> tuple[int, ...]:
+    out = []
+    for v in values or []:
+        for item in v.split(","):
+            item = item.strip()
+            if not item:
+                continue
+            try:
+                out.append(int(item))
+            except ValueError:
+                raise CliError(f"--trace-run {item!r}: expected run numbers, e.g. 0,5,17") from None
+    return tuple(out)
+
+
+@app.command()
+def sweep(
+    scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
+    controller: Optional[List[str]] = typer.Option(None, "--controller", "-c",
+                                                   help="Controller(s); repeat or comma-separate (default: the scenario's)."),
+    grid: Optional[List[str]] = typer.Option(None, "--grid", help=GRID_HELP),
+    seeds: int = typer.Option(1, "--seeds", help="Runs per grid point; run s uses seed = scenario seed + s."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local threads (default: all cores)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run on a Dask cluster, e.g. tcp://HOST:PORT."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/sweep)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    trace_run: Optional[List[str]] = typer.Option(None, "--trace-run",
+                                                  help="Also keep the full trace of these run numbers (comma-separated)."),
+    chunk: Optional[int] = typer.Option(None, "--chunk", help="Runs per chunk (default: about 2 M steps)."),
+    no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures."),
+):
+    """Sweep a scenario over a grid x seeds: results.parquet/csv, summary.json, heatmaps, distributions."""
+    from ..scenario.loader import apply_override, load_raw, parse_set
+    from ..sweep.grid import parse_grids
+
+    if workers is not None and workers < 1:
+        raise CliError(f"--workers {workers}: must be >= 1")
+    if workers is not None and scheduler:
+        raise CliError("--workers applies to local runs; with --scheduler the cluster's workers decide")
+    if chunk is not None and chunk < 1:
+        raise CliError(f"--chunk {chunk}: must be >= 1")
+    if scheduler and "://" not in scheduler:
+        raise CliError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
+    raw = load_raw(scenario)
+    for item in set_ or []:
+        key, val = parse_set(item)
+        apply_override(raw, key, val)
+    axes = parse_grids(grid)
+    from ..scenario.loader import validate
+    from ..sweep.runner import plan_sweep
+
+    base = validate(raw)  # the base scenario itself must be valid too
+    plan = plan_sweep(raw, axes, _controllers(controller, base.controller), seeds,
+                      trace_runs=_trace_runs(trace_run), name=base.name)
+    for msg in plan.warnings:
+        err_console.print(f"warning: {msg}", highlight=False, markup=False)
+    out = out or Path("out") / base.name / "sweep"
+    res = _run_with_progress(plan, scheduler, workers, chunk)
+    _write(res, out, no_plots)
+
+
+def _run_with_progress(plan, scheduler, workers, chunk):
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    from ..sweep.runner import run_sweep
+
+    total = plan.n_runs
+    where = scheduler or "local"
+    columns = (TextColumn("[bold]sweep[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
+               TimeRemainingColumn())
+    with Progress(*columns, console=err_console, transient=False) as bar:
+        task = bar.add_task(f"{plan.scenario} ({where})", total=total, rate="")
+        t0 = [None]
+
+        def progress(done, steps):
+            import time
+
+            if t0[0] is None:
+                t0[0] = time.perf_counter(), done, steps
+                bar.update(task, completed=done)
+                return
+            dt = time.perf_counter() - t0[0][0]
+            rate = ""
+            if dt > 0:
+                rate = f"{(done - t0[0][1]) / dt:,.0f} runs/s, {(steps - t0[0][2]) / dt / 1e6:.1f} M steps/s"
+            bar.update(task, completed=done, rate=rate)
+
+        def interrupted():
+            err_console.print("interrupt: finishing the chunk in flight, then writing what is done "
+                              "(Ctrl-C again to abort)", highlight=False)
+
+        return run_sweep(plan, scheduler=scheduler, workers=workers, chunk_runs=chunk,
+                         progress=progress, handle_sigint=True, on_interrupt=interrupted)
+
+
+def _write(res, out: Path, no_plots: bool):
+    from ..sweep.plots import write_figures
+    from ..sweep.results import summary_table, write_results
+    from ..analysis.metrics import M_DIVERGED
+    from ..trace.trace import Trace
+
+    paths = write_results(res, out)
+    for i, arr in sorted(res.traces.items()):
+        _, ctrl, _ = res.plan.runs[i]
+        tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
+                   diverged=bool(res.metrics[i][M_DIVERGED] > 0.5))
+        paths.append(tr.to_parquet(out / "traces" / f"run-{i}.parquet"))
+    if not no_plots:
+        paths += write_figures(res, out)
+    console.print(summary_table(res))
+    rate = res.steps / res.wall_s / 1e6 if res.wall_s > 0 else float("nan")
+    console.print(f"{res.n_done}/{res.plan.n_runs} runs in {res.wall_s:.2f} s ({rate:.1f} M scenario-steps/s); "
+                  f"wrote {', '.join(str(p.relative_to(out)) for p in paths)} in {out}", highlight=False)
+    if res.interrupted:
+        console.print(f"interrupted: kept the {res.n_done} finished runs of {res.plan.n_runs}", highlight=False)
+        raise SystemExit(130)

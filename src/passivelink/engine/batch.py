@@ -1,0 +1,218 @@
+"""Compiled batch engine: many runs across cores, metrics computed in place, traces not kept.
+
+`batch_kernel` is `njit(parallel=True, cache=True)`. Each run calls the very same
+`engine.loop.run_loop` and `analysis.metrics.metric_vector` as the reference engine (both are
+register_jitable: Numba compiles the one Python source), so there is no second copy of the maths.
+
+Memory stays bounded: each worker slot (one per Numba thread) owns one trace buffer of
+n_steps x N_COLUMNS and reuses it for all of its runs; only the metric vector of a run is kept, plus
+the full trace of the few runs asked for (`keep`). Inputs are shared where runs share them: the
+parameter vector and operator arrays once per scenario ("point"), the channel arrays once per
+distinct (point, seed) of a random channel and once per point of a deterministic one.
+
+A chunk of runs is described by plain picklable data (`ChunkSpec`), prepared into arrays
+(`prepare_chunk`), and run (`run_chunk`); the local sweep runner and a Dask worker call the same
+functions, which is why their results are identical.
+"""
+
+from __future__ import annotations
+
+import threading
+import warnings
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from ..analysis.metrics import N_METRICS, metric_vector
+from ..arch import layout as L
+from ..arch.registry import get_architecture
+from ..channel.batch import channel_is_random, empty_rows, seeded_channel
+from ..scenario.config import Scenario
+from .jitcache import configure_cache
+from .loop import run_loop
+from .prepare import prepare
+
+configure_cache()
+
+# One parallel launch at a time per process: each already uses every Numba thread, and Numba's
+# workqueue threading layer (the fallback when neither OpenMP nor TBB is present) aborts on
+# concurrent launches, e.g. from several Dask worker threads.
+_LAUNCH = threading.Lock()
+
+N_MCONF = 4  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def batch_kernel(slots, arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+                 held_fwd, held_bwd, delay_fwd, delay_bwd, keep, metrics_out, rows_out, traces_out):
+    """Run every run i of a chunk; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
+
+    Run i uses architecture arch[i], scenario arrays of point pidx[i] (params, x_ref, v_ref,
+    f_script, n_steps, ring_n, mconf rows) and channel rows cidx[i]. Runs are dealt round-robin to
+    `slots` workers (one per thread; static, balanced on average even when some runs diverge early).
+    """
+    n_runs = arch.shape[0]
+    n_max = x_ref.shape[1]
+    for w in prange(slots):
+        buf = np.empty((n_max, L.N_COLUMNS))
+        for i in range(w, n_runs, slots):
+            p = pidx[i]
+            c = cidx[i]
+            # A private copy: the compiled blocks take a reference on the parameter array at every
+            # call; on an array shared by all threads those atomic counts would bounce one cache
+            # line between the cores and halve the throughput.
+            pr = params[p].copy()
+            rows, diverged = run_loop(arch[i], pr, x_ref[p], v_ref[p], f_script[p],
+                                      held_fwd[c], held_bwd[c], delay_fwd[c], delay_bwd[c],
+                                      ring_n[p], buf[:n_steps[p]])
+            tr = buf[:rows]
+            metrics_out[i, :] = metric_vector(tr, diverged, arch[i], pr[L.P_DT], mconf[p, 0],
+                                              mconf[p, 1], mconf[p, 2], mconf[p, 3])
+            rows_out[i] = rows
+            k = keep[i]
+            if k >= 0:
+                traces_out[k, :rows, :] = tr
+
+
+@dataclass(frozen=True)
+class ChunkSpec:
+    """A chunk of runs, as plain data (picklable for Dask).
+
+    points: the validated scenarios the runs use (their seed field is ignored: each run names its
+    seed). runs: (point index, controller name, seed) per run. keep: positions in `runs` whose full
+    trace is returned.
+    """
+
+    points: tuple[Scenario, ...]
+    runs: tuple[tuple[int, str, int], ...]
+    keep: tuple[int, ...] = ()
+
+
+@dataclass
+class ChunkInputs:
+    arch: np.ndarray
+    pidx: np.ndarray
+    cidx: np.ndarray
+    params: np.ndarray
+    x_ref: np.ndarray
+    v_ref: np.ndarray
+    f_script: np.ndarray
+    n_steps: np.ndarray
+    ring_n: np.ndarray
+    mconf: np.ndarray
+    held_fwd: np.ndarray
+    held_bwd: np.ndarray
+    delay_fwd: np.ndarray
+    delay_bwd: np.ndarray
+    keep: np.ndarray
+    n_keep: int
+
+    @property
+    def total_steps(self) -> int:
+        return int(self.n_steps[self.pidx].sum())
+
+
+@dataclass
+class ChunkResult:
+    metrics: np.ndarray  # runs x N_METRICS (analysis.metrics.METRIC_NAMES order)
+    rows: np.ndarray  # valid trace rows per run
+    traces: dict[int, np.ndarray] = field(default_factory=dict)  # position in runs -> trace array
+    steps: int = 0  # scenario steps simulated (valid rows summed)
+
+
+def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
+    """Arrays of a chunk. Equal, run by run, to what engine.prepare.prepare gives (tested).
+
+    One `prepare` call per point provides the parameters, operator arrays and ring size (they
+    depend on neither the controller nor the seed); the channel is rebuilt per seed only when it
+    is random (channel/batch.py).
+    """
+    used = sorted({p for p, _, _ in spec.runs})
+    local = {p: j for j, p in enumerate(used)}
+    pts = [spec.points[p] for p in used]
+    n_max = max(sc.n_steps for sc in pts)
+    n_pts = len(pts)
+    params = np.zeros((n_pts, L.N_PARAMS))
+    x_ref = np.zeros((n_pts, n_max))
+    v_ref = np.zeros((n_pts, n_max))
+    f_script = np.zeros((n_pts, n_max))
+    n_steps = np.zeros(n_pts, dtype=np.int64)
+    ring_n = np.zeros(n_pts, dtype=np.int64)
+    mconf = np.zeros((n_pts, N_MCONF))
+    random = [channel_is_random(sc) for sc in pts]
+    # channel rows: one per point (deterministic channel) or per (point, seed) (random channel)
+    keys: dict[tuple[int, int], int] = {}
+    for p, _, seed in spec.runs:
+        j = local[p]
+        keys.setdefault((j, seed if random[j] else -1), len(keys))
+    held_fwd, held_bwd, delay_fwd, delay_bwd = empty_rows(len(keys), n_max)
+    with warnings.catch_warnings():
+        # r-passivity warnings are the caller's to report (once per sweep, not once per point)
+        warnings.simplefilter("ignore")
+        for j, sc in enumerate(pts):
+            first = next(c for p, c, _ in spec.runs if local[p] == j)
+            inp = prepare(sc, first)
+            n = inp.n_steps
+            params[j] = inp.params
+            x_ref[j, :n] = inp.x_ref
+            v_ref[j, :n] = inp.v_ref
+            f_script[j, :n] = inp.f_script
+            n_steps[j] = n
+            ring_n[j] = inp.ring_n
+            m = sc.metrics
+            mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
+            if not random[j]:
+                r = keys[(j, -1)]
+                held_fwd[r, :n] = inp.held_fwd
+                held_bwd[r, :n] = inp.held_bwd
+                delay_fwd[r, :n] = inp.delay_fwd
+                delay_bwd[r, :n] = inp.delay_bwd
+    for (j, seed), r in keys.items():
+        if seed >= 0:
+            seeded_channel(pts[j], seed, int(ring_n[j]), int(n_steps[j]),
+                           held_fwd[r], held_bwd[r], delay_fwd[r], delay_bwd[r])
+    n_runs = len(spec.runs)
+    arch = np.array([get_architecture(c).code for _, c, _ in spec.runs], dtype=np.int64)
+    pidx = np.array([local[p] for p, _, _ in spec.runs], dtype=np.int64)
+    cidx = np.array([keys[(local[p], s if random[local[p]] else -1)] for p, _, s in spec.runs],
+                    dtype=np.int64)
+    keep = np.full(n_runs, -1, dtype=np.int64)
+    for slot, i in enumerate(spec.keep):
+        keep[i] = slot
+    return ChunkInputs(arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+                       held_fwd, held_bwd, delay_fwd, delay_bwd, keep, len(spec.keep))
+
+
+def run_inputs(inp: ChunkInputs) -> ChunkResult:
+    """Run prepared chunk arrays on all Numba threads."""
+    n_runs = inp.arch.shape[0]
+    metrics = np.full((n_runs, N_METRICS), np.nan)
+    rows = np.zeros(n_runs, dtype=np.int64)
+    n_max = inp.x_ref.shape[1]
+    traces = np.full((max(inp.n_keep, 0), n_max if inp.n_keep else 0, L.N_COLUMNS), np.nan)
+    if n_runs:
+        with _LAUNCH:
+            slots = max(1, min(numba.get_num_threads(), n_runs))
+            batch_kernel(slots, inp.arch, inp.pidx, inp.cidx, inp.params, inp.x_ref, inp.v_ref,
+                         inp.f_script,
+                         inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
+                         inp.delay_fwd, inp.delay_bwd, inp.keep, metrics, rows, traces)
+    kept = {int(i): traces[int(inp.keep[i]), :rows[i]].copy() for i in np.nonzero(inp.keep >= 0)[0]}
+    return ChunkResult(metrics=metrics, rows=rows, traces=kept, steps=int(rows.sum()))
+
+
+def run_chunk(spec: ChunkSpec) -> ChunkResult:
+    """Prepare and run a chunk (what a Dask worker executes)."""
+    return run_inputs(prepare_chunk(spec))
+
+
+def simulate_batch(scenarios: list[Scenario], controllers: list[str] | None = None,
+                   keep: tuple[int, ...] = ()) -> ChunkResult:
+    """Convenience: run scenario i with controller i (default: each scenario's own), seed as given."""
+    controllers = controllers or [sc.controller for sc in scenarios]
+    if len(controllers) != len(scenarios):
+        raise ValueError("simulate_batch: one controller per scenario")
+    runs = tuple((i, c, sc.simulation.seed) for i, (sc, c) in enumerate(zip(scenarios, controllers)))
+    return run_chunk(ChunkSpec(points=tuple(scenarios), runs=runs, keep=tuple(keep)))

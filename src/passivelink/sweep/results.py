@@ -1,0 +1,163 @@
+"""Sweep results: one row per finished run, per-controller summary, files in the output folder.
+
+Table columns: run (run number), controller, seed, one column per grid axis (named by its key(s)),
+steps (valid trace rows), then every metric of analysis.metrics.METRIC_NAMES (SI units, as in
+metrics.json; NaN/null where a metric does not apply). Rows are sorted by run number.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.metrics import METRIC_NAMES
+from .runner import SweepResult
+
+# Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
+SUMMARY_SHOWN = (
+    ("rms_position_error_m", "rms e [mm]", 1e3),
+    ("final_position_error_m", "drift [mm]", 1e3),
+    ("peak_free_motion_feedback_N", "free f_fb [N]", 1.0),
+    ("force_tracking_rmse_N", "f rmse [N]", 1.0),
+)
+
+
+def _axis_column(values: list):
+    """Numbers stay numbers; a mix with strings becomes strings (Parquet needs one type)."""
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return [float(v) for v in values]
+    if all(isinstance(v, bool) for v in values):
+        return values
+    return [str(v) for v in values]
+
+
+def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
+    """Columns of the results table (finished runs only, by run number)."""
+    plan = res.plan
+    idx = np.nonzero(res.done)[0]
+    cols: dict[str, list | np.ndarray] = {
+        "run": idx.astype(np.int64),
+        "controller": [plan.runs[i][1] for i in idx],
+        "seed": np.array([plan.runs[i][2] for i in idx], dtype=np.int64),
+    }
+    for a, ax in enumerate(plan.axes):
+        cols[ax.name] = _axis_column([plan.points[plan.runs[i][0]][0][a] for i in idx])
+    cols["steps"] = res.rows[idx].astype(np.int64)
+    m = res.metrics[idx]
+    for j, name in enumerate(METRIC_NAMES):
+        col = m[:, j]
+        if name == "diverged":
+            cols[name] = col > 0.5
+        else:
+            cols[name] = col
+    return cols
+
+
+def to_arrow(res: SweepResult):
+    import pyarrow as pa
+
+    cols = result_columns(res)
+    arrays = {}
+    for k, v in cols.items():
+        if k == "passivity_violations":
+            v = np.asarray(v)
+            arrays[k] = pa.array(np.nan_to_num(v, nan=-2).astype(np.int64), mask=np.isnan(v))
+        elif isinstance(v, np.ndarray) and v.dtype == np.float64:
+            arrays[k] = pa.array(v, from_pandas=True)  # NaN -> null: "does not apply"
+        else:
+            arrays[k] = pa.array(v)
+    return pa.table(arrays)
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"n": 0, "mean": None, "median": None, "p95": None, "min": None, "max": None}
+    return {"n": int(x.size), "mean": float(np.mean(x)), "median": float(np.median(x)),
+            "p95": float(np.percentile(x, 95)), "min": float(np.min(x)), "max": float(np.max(x))}
+
+
+def summary(res: SweepResult) -> dict:
+    """Per-controller aggregates over the finished runs (JSON-ready)."""
+    plan = res.plan
+    out: dict = {
+        "scenario": plan.scenario,
+        "grid": {ax.name: list(ax.values) for ax in plan.axes},
+        "seeds": plan.seeds,
+        "runs_planned": plan.n_runs,
+        "runs_finished": res.n_done,
+        "interrupted": res.interrupted,
+        "wall_s": res.wall_s,
+        "scenario_steps": res.steps,
+        "controllers": {},
+    }
+    ctrl = np.array([c for _, c, _ in plan.runs])
+    for c in plan.controllers:
+        sel = res.done & (ctrl == c)
+        m = res.metrics[sel]
+        div = m[:, METRIC_NAMES.index("diverged")] > 0.5
+        entry = {"runs": int(sel.sum()),
+                 "diverged_fraction": float(div.mean()) if div.size else None}
+        for j, name in enumerate(METRIC_NAMES):
+            if name != "diverged":
+                entry[name] = _stats(m[:, j])
+        out["controllers"][c] = entry
+    return out
+
+
+def write_results(res: SweepResult, out: Path) -> list[Path]:
+    """results.parquet, results.csv, summary.json in `out` (written atomically)."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from ..trace.trace import _atomic
+
+    out.mkdir(parents=True, exist_ok=True)
+    table = to_arrow(res)
+    paths = [
+        _atomic(out / "results.parquet", lambda p: pq.write_table(table, p)),
+        _atomic(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
+    ]
+    text = json.dumps(_json_safe(summary(res)), indent=2, allow_nan=False)
+    paths.append(_atomic(out / "summary.json", lambda p: Path(p).write_text(text + "\n")))
+    return paths
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def summary_table(res: SweepResult):
+    """Rich table: one row per controller."""
+    from rich.table import Table
+
+    from ..cli.common import fmt
+
+    s = summary(res)
+    title = (f"{s['scenario']}: {s['runs_finished']}/{s['runs_planned']} runs "
+             "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")
+    table = Table(title=title)
+    table.add_column("controller")
+    table.add_column("runs", justify="right")
+    table.add_column("diverged", justify="right")
+    for _, label, _ in SUMMARY_SHOWN:
+        table.add_column(label, justify="right")
+    table.add_column("p95 free f_fb [N]", justify="right")
+    for c, e in s["controllers"].items():
+        frac = e["diverged_fraction"]
+        cells = [str(e["runs"]), "-" if frac is None else f"{100 * frac:.1f} %"]
+        for key, _, scale in SUMMARY_SHOWN:
+            v = e[key]["median"]
+            cells.append(fmt(None if v is None else v * scale))
+        cells.append(fmt(e["peak_free_motion_feedback_N"]["p95"]))
+        table.add_row(c, *cells)
+    return table

@@ -1,0 +1,256 @@
+"""Sweep runner: every grid point x controller x seed, in chunks, locally or on a Dask cluster.
+
+Runs are numbered in a fixed order -- controller (as given), grid point (last axis fastest), seed --
+and the seed of run s of a point is the point's `simulation.seed` + s (s = 0..N-1), so
+`--seeds 1` reproduces `passivelink run` of the same point. A chunk is a consecutive slice of that
+order; local and Dask execution both call engine.batch.run_chunk on the same chunks, and rows are
+put back by run number, so the results are identical whichever way they were computed.
+
+Stopping: `stop` (a threading.Event) is checked between chunks; `handle_sigint=True` turns the
+first Ctrl-C into `stop` (the chunk in flight finishes and is kept), a second one aborts.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..analysis.metrics import N_METRICS
+from ..arch.registry import get_architecture
+from ..engine.prepare import check_r_passivity
+from ..scenario.config import Scenario
+from .grid import GridAxis, GridError, expand
+
+# Steps per chunk: big enough that Python overhead per chunk is noise, small enough that a chunk
+# takes about a second (Ctrl-C latency, progress updates) and its inputs stay tens of MB.
+CHUNK_STEPS = 2_000_000
+MAX_CHUNK_RUNS = 512
+
+
+@dataclass
+class SweepPlan:
+    scenario: str  # name of the base scenario
+    axes: list[GridAxis]
+    points: list[tuple[tuple[Any, ...], Scenario]]  # (axis values, validated scenario)
+    controllers: list[str]
+    seeds: int
+    runs: list[tuple[int, str, int]]  # (point, controller, seed) in run-number order
+    trace_runs: tuple[int, ...] = ()
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.runs)
+
+    def run_steps(self, i: int) -> int:
+        return self.points[self.runs[i][0]][1].n_steps
+
+    @property
+    def total_steps(self) -> int:
+        return sum(self.points[p][1].n_steps for p, _, _ in self.runs)
+
+    def run_scenario(self, i: int) -> Scenario:
+        """The exact scenario of run i (its point with the run's seed)."""
+        p, _, seed = self.runs[i]
+        sc = self.points[p][1]
+        return sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"seed": seed})})
+
+
+def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: int,
+               trace_runs: tuple[int, ...] = (), name: str = "") -> SweepPlan:
+    """Validate everything (grid points, controllers, seeds, trace runs) and number the runs."""
+    if seeds < 1:
+        raise GridError(f"--seeds {seeds}: must be >= 1")
+    if not controllers:
+        raise GridError("--controller: give at least one")
+    for c in controllers:
+        get_architecture(c)  # raises UnknownController with the allowed names
+    if len(set(controllers)) != len(controllers):
+        raise GridError("--controller: a controller is repeated")
+    points = expand(raw, axes)
+    runs = [(p, c, sc.simulation.seed + s) for c in controllers
+            for p, (_, sc) in enumerate(points) for s in range(seeds)]
+    for i in trace_runs:
+        if not 0 <= i < len(runs):
+            raise GridError(f"--trace-run {i}: the sweep has runs 0..{len(runs) - 1}")
+    notes = []
+    for c in controllers:
+        for msg in sorted({m for _, sc in points for m in check_r_passivity(sc, c)}):
+            notes.append(f"{c}: {msg}")
+    return SweepPlan(scenario=name or points[0][1].name, axes=list(axes), points=points,
+                     controllers=list(controllers), seeds=seeds, runs=runs,
+                     trace_runs=tuple(sorted(set(trace_runs))), warnings=notes)
+
+
+def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None) -> list[tuple[int, int]]:
+    """[start, stop) run numbers of each chunk."""
+    n = plan.n_runs
+    if chunk_runs is None:
+        longest = max(sc.n_steps for _, sc in plan.points)
+        chunk_runs = max(1, min(MAX_CHUNK_RUNS, CHUNK_STEPS // max(longest, 1)))
+    return [(a, min(a + chunk_runs, n)) for a in range(0, n, chunk_runs)]
+
+
+def chunk_spec(plan: SweepPlan, start: int, stop: int):
+    """The ChunkSpec of runs [start, stop): only the points it uses travel with it."""
+    from ..engine.batch import ChunkSpec
+
+    used = sorted({plan.runs[i][0] for i in range(start, stop)})
+    local = {p: j for j, p in enumerate(used)}
+    runs = tuple((local[p], c, s) for p, c, s in plan.runs[start:stop])
+    keep = tuple(i - start for i in plan.trace_runs if start <= i < stop)
+    return ChunkSpec(points=tuple(plan.points[p][1] for p in used), runs=runs, keep=keep)
+
+
+@dataclass
+class SweepResult:
+    plan: SweepPlan
+    metrics: np.ndarray  # n_runs x N_METRICS, NaN rows for runs that did not finish
+    rows: np.ndarray  # valid trace rows per run (0 if not finished)
+    done: np.ndarray  # bool per run
+    traces: dict[int, np.ndarray]  # run number -> trace array (for plan.trace_runs)
+    wall_s: float
+    interrupted: bool
+
+    @property
+    def n_done(self) -> int:
+        return int(self.done.sum())
+
+    @property
+    def steps(self) -> int:
+        return int(self.rows.sum())
+
+
+Progress = Callable[[int, int], None]  # (runs finished so far, scenario steps finished so far)
+
+
+class _Collector:
+    def __init__(self, plan: SweepPlan, progress: Progress | None):
+        n = plan.n_runs
+        self.metrics = np.full((n, N_METRICS), np.nan)
+        self.rows = np.zeros(n, dtype=np.int64)
+        self.done = np.zeros(n, dtype=bool)
+        self.traces: dict[int, np.ndarray] = {}
+        self.progress = progress
+
+    def add(self, start: int, stop: int, res) -> None:
+        self.metrics[start:stop] = res.metrics
+        self.rows[start:stop] = res.rows
+        self.done[start:stop] = True
+        for pos, tr in res.traces.items():
+            self.traces[start + pos] = tr
+        if self.progress:
+            self.progress(int(self.done.sum()), int(self.rows.sum()))
+
+
+def _run_local(plan, bounds, col, stop, workers):
+    import numba
+
+    from ..engine.batch import prepare_chunk, run_inputs
+
+    if workers:
+        numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
+    # Inputs of chunk k+1 are prepared (numpy, mostly GIL-free) while chunk k runs compiled.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="passivelink-prepare") as pool:
+        nxt = pool.submit(prepare_chunk, chunk_spec(plan, *bounds[0])) if bounds else None
+        for k, (a, b) in enumerate(bounds):
+            inp = nxt.result()
+            nxt = None
+            if k + 1 < len(bounds) and not stop.is_set():
+                nxt = pool.submit(prepare_chunk, chunk_spec(plan, *bounds[k + 1]))
+            col.add(a, b, run_inputs(inp))
+            if stop.is_set():
+                if nxt is not None:
+                    nxt.cancel()
+                return
+
+
+def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
+    from distributed import Client, as_completed
+
+    from ..engine.batch import run_chunk
+
+    try:
+        client = Client(address, timeout=timeout_s, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise GridError(f"--scheduler {address!r}: cannot connect ({exc})") from None
+    with client:
+        futures = {}
+        for a, b in bounds:
+            fut = client.submit(run_chunk, chunk_spec(plan, a, b), pure=False, key=f"passivelink-sweep-{a}-{b}-{id(col)}")
+            futures[fut] = (a, b)
+        remaining = set(futures)
+        try:
+            for fut in as_completed(list(futures)):
+                remaining.discard(fut)
+                a, b = futures[fut]
+                col.add(a, b, fut.result())
+                if stop.is_set():
+                    break
+        finally:
+            if remaining:
+                client.cancel(list(remaining))
+
+
+class _SigintToStop:
+    """First Ctrl-C sets `stop` (finish the chunk in flight, keep what is done); a second aborts."""
+
+    def __init__(self, stop: threading.Event, on_first: Callable[[], None] | None):
+        self.stop = stop
+        self.on_first = on_first
+        self.prev = None
+
+    def _handler(self, signum, frame):
+        if self.stop.is_set():
+            raise KeyboardInterrupt
+        self.stop.set()
+        if self.on_first:
+            self.on_first()
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.prev = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self.prev is not None:
+            signal.signal(signal.SIGINT, self.prev)
+        return False
+
+
+def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None = None,
+              chunk_runs: int | None = None, stop: threading.Event | None = None,
+              progress: Progress | None = None, handle_sigint: bool = False,
+              on_interrupt: Callable[[], None] | None = None) -> SweepResult:
+    """Run every run of the plan; return metrics by run number (partial if stopped)."""
+    stop = stop or threading.Event()
+    bounds = chunk_bounds(plan, chunk_runs)
+    col = _Collector(plan, progress)
+    t0 = time.perf_counter()
+    ctx = _SigintToStop(stop, on_interrupt) if handle_sigint else _Null()
+    with ctx, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # r-passivity notes are in plan.warnings, reported once
+        if scheduler:
+            _run_dask(plan, bounds, col, stop, scheduler)
+        else:
+            _run_local(plan, bounds, col, stop, workers)
+    wall = time.perf_counter() - t0
+    return SweepResult(plan=plan, metrics=col.metrics, rows=col.rows, done=col.done,
+                       traces=col.traces, wall_s=wall, interrupted=not bool(col.done.all()))
+
+
+class _Null:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
