@@ -1,0 +1,149 @@
+"""Pieces of the live layer that need no real time: watchdog, blending, proxy delay schedule, proxy
+relay (in-process, loopback), simulated devices, CLI input errors."""
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from passivelink.channel.models import link_delays
+from passivelink.cli.main import main as cli_main
+from passivelink.live import packets as pk
+from passivelink.live.node import open_socket, parse_addr, parse_stall, state_names
+from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, DelaySchedule, Leg, Proxy
+from passivelink.live.safety import Watchdog, blend, hold_command
+from passivelink.scenario import config as cfg
+
+
+def test_watchdog_trips_after_timeout_ramps_down_and_recovers():
+    wd = Watchdog(timeout_s=0.25, ramp_s=0.1, last_valid=0.0)
+    dt = 0.001
+    trips = []
+    gains = []
+    for k in range(1200):
+        t = k * dt
+        got = t < 0.3 or t >= 0.8  # packets stop at 0.3 s and come back at 0.8 s
+        if wd.update(t, got):
+            trips.append(t)
+        gains.append(wd.gain)
+    g = np.array(gains)
+    assert trips == [pytest.approx(0.549, abs=1.5e-3)]  # first period more than 0.25 s after the last packet (0.299 s)
+    assert g[540] == 1.0 and g[int(0.66 / dt)] == 0.0  # fully safe 0.1 s after tripping
+    assert np.all(np.diff(g[540:700]) <= 0) and np.max(np.abs(np.diff(g))) <= dt / 0.1 + 1e-12  # a ramp, no step
+    assert g[int(0.85 / dt)] < 1.0 and g[-1] == 1.0  # resumes smoothly once packets are back
+    assert wd.trips == 1 and wd.tripped_time_s == pytest.approx(0.8 - 0.549, abs=2e-3)
+
+
+def test_blend_interpolates_impedance_commands():
+    cmd, safe = (1.0, 2.0, 3.0), hold_command(0.01, 250.0, 31.0, 0.0, 0.0)
+    assert blend(1.0, cmd, safe) == cmd and blend(0.0, cmd, safe) == safe
+    assert blend(0.25, cmd, safe) == pytest.approx(tuple(0.25 * a + 0.75 * b for a, b in zip(cmd, safe)))
+    assert safe == (2.5, 31.0, 250.0)
+
+
+def test_delay_schedule_chunk0_is_the_simulators_channel_and_later_chunks_are_seeded():
+    link = cfg.Link(delay=cfg.UniformDelay(low_s=0.05, high_s=0.15), loss=cfg.BernoulliLoss(probability=0.05))
+    n, dt = 500, 0.001
+    ref = link_delays(link, 3, 1, n, dt)
+    s = DelaySchedule(link, 3, 1, dt, chunk=n, max_delay_s=2.0)
+    got = np.array([s.delay(k) for k in range(n)])
+    assert np.array_equal(got, ref, equal_nan=True)
+    later = [s.delay(k) for k in range(n, 3 * n)]
+    again = DelaySchedule(link, 3, 1, dt, chunk=n, max_delay_s=2.0)
+    assert np.array_equal(later, [again.delay(k) for k in range(n, 3 * n)], equal_nan=True)
+    assert np.nanmin(later) >= 0.05 and np.nanmax(later) <= 0.15
+    sine = cfg.Link(delay=cfg.SinusoidalDelay(mean_s=0.1, amplitude_s=0.05, frequency_hz=1.0))
+    s = DelaySchedule(sine, 0, 1, dt, chunk=100, max_delay_s=2.0)
+    k = 1234  # time-varying delays follow the packet's send time, chunk or not
+    assert s.delay(k) == pytest.approx(0.1 + 0.05 * np.sin(2 * np.pi * k * dt))
+
+
+def test_proxy_relays_with_the_models_delays_and_losses():
+    link = cfg.Link(delay=cfg.ConstantDelay(value_s=0.02), loss=cfg.BernoulliLoss(probability=0.3))
+    n = 200
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(2.0)
+    lsock = open_socket(("127.0.0.1", 0))
+    leg = Leg("forward", lsock, sink.getsockname(), DelaySchedule(link, 5, 1, 0.001, n, 2.0))
+    px = Proxy([leg], duration_s=None)
+    th = threading.Thread(target=px.run, daemon=True)
+    th.start()
+    codec = pk.Codec(b"z" * 32)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(n):
+        tx.sendto(codec.encode(pk.TYPE_FORWARD, k, 0.0, (0.0,) * 5), lsock.getsockname())
+    tx.sendto(b"garbage", lsock.getsockname())  # relayed like any datagram, indexed by arrival
+    expected = link_delays(link, 5, 1, n, 0.001)
+    keep = int(np.sum(np.isfinite(expected)))
+    got = set()
+    while len(got) < keep:
+        data, _ = sink.recvfrom(4096)
+        seq = pk.peek_seq(data)
+        if seq is not None:
+            got.add(seq)
+    px.stop_reason = "test"
+    th.join(2.0)
+    assert got == set(np.nonzero(np.isfinite(expected))[0].tolist())
+    log = px.log_array()
+    rows = log[log[:, 2] >= 0]
+    assert np.array_equal(rows[:, 2], np.arange(n))
+    assert np.array_equal(rows[:, 6] == FATE_LOST, np.isnan(expected))
+    relayed = rows[rows[:, 6] == FATE_RELAYED]
+    assert np.all(relayed[:, 5] - relayed[:, 3] >= 0.02 - 1e-9)  # never early
+    for s in (sink, lsock, tx):
+        s.close()
+
+
+def test_simulated_devices_log_the_documented_columns():
+    from passivelink.engine.prepare import prepare
+    from passivelink.live.device import make_device
+
+    sc = cfg.Scenario(environment=cfg.Environment(walls=[cfg.Wall(position_m=0.0)]))
+    inp = prepare(sc, "proposed")
+    m = make_device("sim", "master", sc, inp, 50.0, {})
+    s = make_device("sim", "slave", sc, inp, 1.0, {})
+    m.read(0)
+    m.command(0, 0.0, 0.0, 0.0)
+    assert m.log_columns == ("x", "v", "f_h", "x_ref") and len(m.log_values()) == 4
+    s.read(0)
+    s.force_sensor(0)
+    assert abs(s.command(0, 5.0, 0.0, 0.0)) == 1.0  # saturates at the node's force limit
+    assert s.coast(1) == 1.0  # a stalled period keeps the last command
+    assert state_names("master")[0] == "ms_e_in" and "ss_r_sm" in state_names("slave")
+
+
+def test_address_and_stall_parsing():
+    assert parse_addr("127.0.0.1:9000") == ("127.0.0.1", 9000)
+    assert parse_addr("[::1]:5") == ("::1", 5)
+    assert parse_stall("1.0:0.05") == (1.0, 0.05)
+    for bad in ("nohost", "h:x", "h:70000"):
+        with pytest.raises(ValueError):
+            parse_addr(bad)
+    with pytest.raises(ValueError):
+        parse_stall("1.0")
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["node", "master", "free-motion", "--peer", "127.0.0.1:9", "--key-file", "/nonexistent/k", "--listen", "127.0.0.1:0"], "cannot read"),
+    (["node", "slave", "free-motion", "--peer", "127.0.0.1:9", "--key-file", "K", "--listen", "127.0.0.1:0", "-c", "nope"], "controller 'nope'"),
+    (["node", "slave", "free-motion", "--peer", "nowhere", "--key-file", "K", "--listen", "127.0.0.1:0"], "HOST:PORT"),
+    (["node", "slave", "free-motion", "--peer", "127.0.0.1:9", "--key-file", "K"], "exactly one of --listen"),
+    (["node", "slave", "free-motion", "--peer", "127.0.0.1:9", "--key-file", "K", "--listen", "127.0.0.1:0", "--device", "nomodule:x"], "cannot load"),
+    (["proxy", "--listen", "127.0.0.1:0", "--to", "127.0.0.1:9", "--back-to", "127.0.0.1:9"], "backward leg"),
+    (["proxy", "--listen", "127.0.0.1:0", "--to", "127.0.0.1:9", "--outage", "soon"], "--outage"),
+    (["live", "free-motion", "--inject-stall", "proxy:1:1"], "SIDE"),
+    (["keygen", "--out", "K"], "exists"),
+])
+def test_live_commands_reject_bad_input_in_one_line(tmp_path, monkeypatch, capsys, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    from passivelink.live.keys import write_key_file
+
+    write_key_file(tmp_path / "K")
+    with pytest.raises(SystemExit) as exc:
+        cli_main(argv)
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2
+    assert err.startswith("error:") and needle in err and "\n" not in err
