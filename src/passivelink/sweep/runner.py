@@ -156,8 +156,16 @@ def _run_local(plan, bounds, col, stop, workers):
 
     from ..engine.batch import prepare_chunk, run_inputs
 
+    before = numba.get_num_threads()
     if workers:
         numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
+    try:
+        _local_chunks(plan, bounds, col, stop, prepare_chunk, run_inputs)
+    finally:
+        numba.set_num_threads(before)
+
+
+def _local_chunks(plan, bounds, col, stop, prepare_chunk, run_inputs):
     # Inputs of chunk k+1 are prepared (numpy, mostly GIL-free) while chunk k runs compiled.
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="passivelink-prepare") as pool:
         nxt = pool.submit(prepare_chunk, chunk_spec(plan, *bounds[0])) if bounds else None
@@ -189,7 +197,7 @@ def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
             futures[fut] = (a, b)
         remaining = set(futures)
         try:
-            for fut in as_completed(list(futures)):
+            for fut in as_completed(list(futures), loop=client.loop):
                 remaining.discard(fut)
                 a, b = futures[fut]
                 col.add(a, b, fut.result())
@@ -229,7 +237,8 @@ class _SigintToStop:
 def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None = None,
               chunk_runs: int | None = None, stop: threading.Event | None = None,
               progress: Progress | None = None, handle_sigint: bool = False,
-              on_interrupt: Callable[[], None] | None = None) -> SweepResult:
+              on_interrupt: Callable[[], None] | None = None,
+              connect_timeout_s: float = 30.0) -> SweepResult:
     """Run every run of the plan; return metrics by run number (partial if stopped)."""
     stop = stop or threading.Event()
     bounds = chunk_bounds(plan, chunk_runs)
@@ -239,7 +248,7 @@ def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None
     with ctx, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # r-passivity notes are in plan.warnings, reported once
         if scheduler:
-            _run_dask(plan, bounds, col, stop, scheduler)
+            _run_dask(plan, bounds, col, stop, scheduler, connect_timeout_s)
         else:
             _run_local(plan, bounds, col, stop, workers)
     wall = time.perf_counter() - t0

@@ -1,0 +1,157 @@
+"""The compiled batch engine runs the same loop and metrics as the single-run engines.
+
+Tolerance: traces are compared bit for bit (same compiled loop, same IEEE operations). Metrics
+too, except rms_position_error_m, which `metric_vector` computes with `np.mean`: NumPy sums
+pairwise, Numba's compiled np.mean sums in order, so the two differ in the last bits (relative
+<= 1e-13 here); see docs/benchmarks.md.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from passivelink.analysis.metrics import METRIC_NAMES, metrics, metrics_from_vector
+from passivelink.arch import layout as L
+from passivelink.arch.registry import ARCHITECTURES
+from passivelink.channel.batch import held_from_delays, seeded_channel
+from passivelink.channel.schedule import held_sequence
+from passivelink.engine.batch import ChunkSpec, prepare_chunk, run_chunk, simulate_batch
+from passivelink.engine.compiled import run_loop_jit
+from passivelink.engine.prepare import prepare
+from passivelink.engine.simulate import simulate
+from passivelink.scenario import config as cfg
+from passivelink.scenario.loader import load_scenario
+
+from test_engines import CHANNELS
+
+RMS = "rms_position_error_m"
+
+
+def with_seed(sc, seed):
+    return sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"seed": seed})})
+
+
+def assert_metrics_equal(expected: dict, got: dict):
+    for k in METRIC_NAMES:
+        a, b = expected[k], got[k]
+        if k == RMS and a is not None and b is not None:
+            assert b == pytest.approx(a, rel=1e-13, abs=0.0), k
+        else:
+            assert a == b, k
+
+
+@pytest.fixture(scope="module")
+def trace_link(tmp_path_factory):
+    path = tmp_path_factory.mktemp("delays") / "delays.csv"
+    t = np.arange(0, 1.2, 0.01)
+    path.write_text("t,delay_s\n" + "".join(f"{a:.3f},{0.05 + 0.04 * math.sin(7 * a):.6f}\n" for a in t))
+    return cfg.Link(delay=cfg.TraceDelay(path=path), loss=cfg.BernoulliLoss(probability=0.05))
+
+
+def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_channel(scenario_factory, trace_link):
+    links = dict(CHANNELS, trace=trace_link)
+    scs, ctrls = [], []
+    for name, link in links.items():
+        for c in ARCHITECTURES:
+            scs.append(scenario_factory(duration_s=0.6, walls=[cfg.Wall(position_m=0.004)], fwd=link,
+                                        bwd=link, seed=len(scs)))
+            ctrls.append(c)
+    res = simulate_batch(scs, ctrls, keep=tuple(range(len(scs))))
+    assert res.metrics.shape == (len(scs), len(METRIC_NAMES))
+    for i, (sc, c) in enumerate(zip(scs, ctrls)):
+        tr = simulate(sc, c, engine="compiled")
+        assert np.array_equal(res.traces[i], tr.array, equal_nan=True), (c, i)
+        assert res.rows[i] == tr.array.shape[0]
+        assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
+
+
+def test_batch_equals_reference_engine_on_a_random_channel(scenario_factory):
+    link = CHANNELS["uniform+bernoulli"]
+    sc = scenario_factory(duration_s=0.5, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=7)
+    res = simulate_batch([sc], ["proposed"], keep=(0,))
+    ref = simulate(sc, "proposed", engine="reference")
+    assert np.array_equal(res.traces[0], ref.array, equal_nan=True)
+    assert_metrics_equal(metrics(ref), metrics_from_vector(res.metrics[0]))
+
+
+def test_diverging_and_different_length_runs_share_a_chunk(scenario_factory):
+    # direct coupling on the 10 kN/m wall with 200 ms delay diverges; the others are shorter/longer
+    stiff = load_scenario("stiff-wall-200ms", ["simulation.duration_s=12"])
+    short = scenario_factory(duration_s=0.3)
+    fine = short.model_copy(update={"simulation": short.simulation.model_copy(update={"dt_s": 0.0005, "duration_s": 0.4})})
+    scs, ctrls = [stiff, short, fine, stiff], ["direct", "wave", "tdpa", "proposed"]
+    res = simulate_batch(scs, ctrls, keep=(0, 2))
+    for i, (sc, c) in enumerate(zip(scs, ctrls)):
+        tr = simulate(sc, c)
+        assert res.rows[i] == tr.array.shape[0]
+        assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
+    assert metrics_from_vector(res.metrics[0])["diverged"]
+    assert res.rows[0] < stiff.n_steps
+    assert np.array_equal(res.traces[2], simulate(fine, "tdpa").array, equal_nan=True)
+    assert set(res.traces) == {0, 2}  # only the traces asked for are kept
+
+
+def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory):
+    link = CHANNELS["normal+gilbert"]
+    const = scenario_factory(duration_s=0.4)
+    rand = scenario_factory(duration_s=0.5, fwd=link, bwd=CHANNELS["exponential"])
+    spec = ChunkSpec(points=(const, rand), runs=((0, "wave", 3), (1, "proposed", 0), (1, "tdpa", 5),
+                                                 (0, "direct", 9), (1, "proposed", 5)))
+    inp = prepare_chunk(spec)
+    for i, (p, c, seed) in enumerate(spec.runs):
+        ref = prepare(with_seed(spec.points[p], seed), c)
+        j, k, n = inp.pidx[i], inp.cidx[i], ref.n_steps
+        assert inp.arch[i] == ref.arch and inp.n_steps[j] == n and inp.ring_n[j] == ref.ring_n
+        assert np.array_equal(inp.params[j], ref.params)
+        for name in ("x_ref", "v_ref", "f_script"):
+            assert np.array_equal(getattr(inp, name)[j, :n], getattr(ref, name))
+        for name in ("held_fwd", "held_bwd", "delay_fwd", "delay_bwd"):
+            assert np.array_equal(getattr(inp, name)[k, :n], getattr(ref, name), equal_nan=True), name
+    # a deterministic channel is stored once per point, a random one once per seed
+    assert inp.cidx[0] == inp.cidx[3]
+    assert inp.cidx[2] == inp.cidx[4] != inp.cidx[1]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.one_of(st.floats(0.0, 0.05), st.just(math.nan), st.floats(0.05, 1e6)), min_size=1, max_size=300),
+       st.sampled_from([0.001, 0.0005, 0.002]), st.integers(3, 60))
+def test_fast_held_sequence_equals_schedule_module(delays, dt, ring_n):
+    d = np.array(delays)
+    out = np.empty(d.shape[0], dtype=np.int64)
+    held_from_delays(d, dt, ring_n, out)
+    assert np.array_equal(out, held_sequence(d, dt, ring_n))
+
+
+def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory):
+    for name, link in CHANNELS.items():
+        sc = scenario_factory(duration_s=0.3, fwd=link, bwd=link)
+        for seed in (0, 11):
+            ref = prepare(with_seed(sc, seed), "proposed")
+            n = ref.n_steps
+            hf, hb = np.empty(n, np.int64), np.empty(n, np.int64)
+            df, db = np.empty(n), np.empty(n)
+            seeded_channel(sc, seed, ref.ring_n, n, hf, hb, df, db)
+            assert np.array_equal(hf, ref.held_fwd) and np.array_equal(hb, ref.held_bwd), name
+            assert np.array_equal(df, ref.delay_fwd, equal_nan=True), name
+            assert np.array_equal(db, ref.delay_bwd, equal_nan=True), name
+
+
+def test_run_chunk_without_keep_returns_metrics_only(scenario_factory):
+    sc = scenario_factory(duration_s=0.2)
+    res = run_chunk(ChunkSpec(points=(sc,), runs=tuple((0, "proposed", s) for s in range(4))))
+    assert res.traces == {} and res.metrics.shape == (4, len(METRIC_NAMES))
+    assert res.steps == 4 * sc.n_steps
+
+
+def test_compiled_single_loop_is_the_batch_loop(scenario_factory):
+    """run_loop_jit (engine/compiled.py) and the batch kernel inline the same run_loop."""
+    sc = scenario_factory(duration_s=0.3, fwd=CHANNELS["sinusoidal"], bwd=CHANNELS["sinusoidal"])
+    inp = prepare(sc, "power-pc")
+    out = np.full((inp.n_steps, L.N_COLUMNS), np.nan)
+    rows, div = run_loop_jit(inp.arch, inp.params, inp.x_ref, inp.v_ref, inp.f_script, inp.held_fwd,
+                             inp.held_bwd, inp.delay_fwd, inp.delay_bwd, inp.ring_n, out)
+    res = simulate_batch([sc], ["power-pc"], keep=(0,))
+    assert np.array_equal(res.traces[0], out[:rows], equal_nan=True)
