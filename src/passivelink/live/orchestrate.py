@@ -315,9 +315,11 @@ def run_live(sc: cfg.Scenario, controller: str, out: Path, opts: LiveOptions | N
             pre = {"master": [ip, "netns", "exec", ns_m], "slave": [ip, "netns", "exec", ns_s]}
             a_m, a_s = NETNS_ADDR
             m_listen, s_listen = f"{a_m}:47001", ("127.0.0.1:47002" if opts.proxy else f"{a_s}:47002")
-            p_fwd, p_bwd = f"{a_s}:47010", "127.0.0.1:47011"
+            # The backward leg sends to the master over the veth: bound to 127.0.0.1 its datagrams
+            # would carry a loopback source address, which the kernel does not route off-host.
+            p_fwd, p_bwd = f"{a_s}:47010", "0.0.0.0:47011"
             m_args = ["--listen", m_listen, "--peer", p_fwd if opts.proxy else s_listen]
-            s_args = ["--listen", s_listen, "--peer", p_bwd if opts.proxy else m_listen]
+            s_args = ["--listen", s_listen, "--peer", "127.0.0.1:47011" if opts.proxy else m_listen]
             p_args = ["--listen", p_fwd, "--to", s_listen, "--back-listen", p_bwd, "--back-to", m_listen]
             fds = {"master": (), "slave": (), "proxy": ()}
             pre["proxy"] = pre["slave"]
