@@ -77,3 +77,26 @@ def test_the_seed_is_what_makes_a_random_channel_repeat(name):
     b = simulate(short(name, **{"simulation.seed": seed + 1}), "wave")
     assert not np.array_equal(a["delay_fwd"], b["delay_fwd"], equal_nan=True)
     assert not np.array_equal(a.array, b.array, equal_nan=True)
+
+
+# --- docs/scenario-format.md is generated from the models ---------------------------------------
+def _doc_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "make_scenario_doc.py"
+    spec = importlib.util.spec_from_file_location("make_scenario_doc", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_every_scenario_field_has_a_unit_and_a_description():
+    # A new field needs an SI suffix (or an entry in NAMED_UNITS) and a comment in config.py
+    # (or an entry in EXTRA): otherwise it would reach users undocumented.
+    assert _doc_script().undocumented() == []
+
+
+def test_scenario_format_doc_is_up_to_date():
+    mod = _doc_script()
+    assert mod.DOC.read_text() == mod.render(), "run: .venv/bin/python scripts/make_scenario_doc.py"
