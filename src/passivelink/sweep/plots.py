@@ -39,7 +39,8 @@ def cell_values(res: SweepResult, controller: str, metric: str, how: str,
 
     Runs at the same (x, y) -- other seeds and, with more than two axes, other values of the
     remaining axes -- are aggregated: 'fraction' = share of runs with metric > 0.5 (for
-    'diverged'), 'median' = median of the finite values. NaN where a cell has no finished run.
+    'diverged'), 'median' / 'max' = median / max of the finite values. NaN where a cell has no
+    finished run.
     """
     plan = res.plan
     xs, ys = plan.axes[ax_x].values, plan.axes[ax_y].values
@@ -56,7 +57,8 @@ def cell_values(res: SweepResult, controller: str, metric: str, how: str,
             if how == "fraction" and v.size:
                 out[r, c] = float(np.mean(v > 0.5))
             elif v.size and np.isfinite(v).any():
-                out[r, c] = float(np.median(v[np.isfinite(v)]))
+                agg = np.max if how == "max" else np.median
+                out[r, c] = float(agg(v[np.isfinite(v)]))
     return out
 
 
@@ -116,18 +118,25 @@ def distributions(res: SweepResult, path: Path) -> Path:
     return path
 
 
-def max_stable(res: SweepResult, controller: str, delay_axis: int, other_axis: int) -> np.ndarray:
-    """Per value of `other_axis`: the largest delay d such that no run at a delay <= d diverged.
+def max_stable(res: SweepResult, controller: str, delay_axis: int, other_axis: int,
+               max_error_m: float | None = None) -> np.ndarray:
+    """Per value of `other_axis`: the largest delay d such that every run at a delay <= d is stable.
 
-    NaN if the smallest delay of the grid already diverges. Runs must be finished.
+    Stable: did not diverge and, if `max_error_m` is given, kept max |x_m - x_s| <= max_error_m
+    (a bounded oscillation of 10 cm is not what anyone calls stable). NaN if the smallest delay
+    of the grid is already unstable.
     """
     div = cell_values(res, controller, "diverged", "fraction", ax_x=delay_axis, ax_y=other_axis)
+    bad = ~(div == 0.0)
+    if max_error_m is not None:
+        err = cell_values(res, controller, "max_position_error_m", "max", ax_x=delay_axis, ax_y=other_axis)
+        bad |= ~(err <= max_error_m)
     delays = np.array(res.plan.axes[delay_axis].values, dtype=float)
     order = np.argsort(delays)
     out = np.full(div.shape[0], np.nan)
     for r in range(div.shape[0]):
         for c in order:
-            if not div[r, c] == 0.0:
+            if bad[r, c]:
                 break
             out[r] = delays[c]
     return out
