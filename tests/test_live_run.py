@@ -241,3 +241,62 @@ def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
     assert 0 < tr.array.shape[0] == rep["timing"]["steps"] < 10000
     assert rep["watchdog"]["trips"] == 1  # nobody answers: the master's felt force went to zero
     assert math.isclose(tr["gain"][-1], 0.0) or tr.array.shape[0] < 400
+
+
+PLUGIN = '''
+from passivelink.live.device import ForceDevice
+
+
+class PointMass(ForceDevice):
+    """A driver as a user would write one: force in, position/velocity out (here a 10 g mass)."""
+
+    log_columns = ("x", "v", "f_cmd")
+
+    def __init__(self, mass_kg, dt, force_limit_N):
+        super().__init__(force_limit_N)
+        self.m, self.dt, self.x, self.v, self.f = mass_kg, dt, 0.0, 0.0, 0.0
+
+    def read_raw(self):
+        return self.x, self.v
+
+    def write_force(self, force_N):
+        self.f = force_N
+        self.v += self.dt * force_N / self.m
+        self.x += self.dt * self.v
+
+    def log_values(self):
+        return (*self._last_read, self.f)
+
+
+def make(side, scenario, params, force_limit_N, mass_kg=0.01):
+    return PointMass(mass_kg, scenario.simulation.dt_s, force_limit_N)
+'''
+
+
+def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
+    (tmp_path / "mydriver.py").write_text(PLUGIN)
+    key_file = write_key_file(tmp_path / "key")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    r = subprocess.run([str(BIN / "passivelink"), "node", "slave", "free-motion", "--duration", "0.5",
+                        "--listen", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key-file", str(key_file),
+                        "--device", "mydriver:make", "--device-arg", "mass_kg=0.02", "--out", str(tmp_path)],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    tr = read_trace(tmp_path / "slave.parquet")
+    assert tr.columns[14:17] == ("x", "v", "f_cmd") and tr.array.shape[0] == 500
+    # No master: the watchdog holds the slave where it is, so it stays at rest.
+    assert np.all(np.abs(tr["x"]) < 1e-9) and tr["watchdog"][-1] == 1
+
+
+def test_compare_accepts_a_live_trace(loopback_run, tmp_path, capsys):
+    from passivelink.cli.main import main as cli_main
+
+    out, rows, sc = loopback_run
+    (tmp_path / "sc.toml").write_text(to_toml(sc))
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["compare", str(tmp_path / "sc.toml"), "--controllers", "proposed", "--trace", str(out / "trace.parquet"),
+                  "--out", str(tmp_path / "cmp"), "--json"])
+    assert exc.value.code == 0
+    got = json.loads(capsys.readouterr().out)
+    live_key = next(k for k in got if "live" in k)
+    assert got[live_key]["rms_position_error_m"] == pytest.approx(rows["proposed (live)"]["rms_position_error_m"])

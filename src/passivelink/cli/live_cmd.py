@@ -191,6 +191,7 @@ def proxy(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this long [s] (default: until SIGINT/SIGTERM)."),
     start_at: str = typer.Option("now", "--start-at", help="Clock origin (for --outage and the log): " + START_HELP),
     log: Optional[Path] = typer.Option(None, "--log", help="Write the per-datagram log (Parquet) here when stopping."),
+    rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
     """User-space UDP impairment relay applying the simulator's channel models (seeded, logged)."""
@@ -224,7 +225,7 @@ def proxy(
     print(f"ready {json.dumps({'proxy': listening})}", flush=True)
     t_start = _start_at(start_at)
     px.install_signal_handlers()
-    rep = px.run(t_start)
+    rep = px.run(t_start, rt_priority)
     if log is not None:
         px.save(log, rep)
     if as_json:
@@ -274,6 +275,7 @@ def live(
     force_limit: float = typer.Option(50.0, "--force-limit", help="Node actuator force limit [N]."),
     velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Node velocity limit [m/s]."),
     spin: float = typer.Option(0.0005, "--spin", help="Spin-wait before each deadline [s]."),
+    rt_priority: int = typer.Option(0, "--rt-priority", help="SCHED_FIFO priority for the nodes and the proxy (0: normal scheduling; needs root or CAP_SYS_NICE)."),
     compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
 ):
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
@@ -295,8 +297,10 @@ def live(
     if not use_proxy and (outage or sc.channel != type(sc.channel)()):
         err_console.print("warning: --no-proxy: the scenario's channel (delay, loss, outage) is not applied", highlight=False)
     node_args = ["--watchdog", watchdog, "--ramp", ramp, "--force-limit", force_limit,
-                 "--velocity-limit", velocity_limit, "--spin", spin]
-    opts = LiveOptions(proxy=use_proxy, netns=netns, stalls=stalls, outage=outage, node_args=node_args)
+                 "--velocity-limit", velocity_limit, "--spin", spin, "--rt-priority", rt_priority]
+    opts = LiveOptions(proxy=use_proxy, netns=netns, stalls=stalls, outage=outage, node_args=node_args,
+                       # one above the nodes: it does little work, and spinning nodes must not delay it
+                       proxy_args=["--rt-priority", rt_priority + 1 if rt_priority > 0 else 0])
     out = out or Path("out") / sc.name / f"{name}-live"
     try:
         res = run_live(sc, name, out, opts)

@@ -65,9 +65,10 @@ class Device(ABC):
         """Values for `log_columns` of the last period commanded or coasted."""
         return self._last_read + (math.nan,) * (len(self.log_columns) - 2)
 
-    def state(self) -> tuple[float, float]:
-        """(x, v) checked against the divergence bounds: the truth if known, else the reading."""
-        return self._last_read
+    def state(self) -> tuple[float, float] | None:
+        """(x, v) checked against the divergence bounds: the truth if known, else the last reading
+        (None before the first reading)."""
+        return None if self._last_read[0] != self._last_read[0] else self._last_read
 
     def close(self) -> None:
         """Leave the device safe (zero force)."""

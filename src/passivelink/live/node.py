@@ -290,7 +290,10 @@ class Node:
         self._log(n, 0.0, math.nan, 0, f_act, self.t0 + n * self.dt)
 
     def _check_bounds(self) -> bool:
-        x, v = self.dev.state()
+        st = self.dev.state()
+        if st is None:
+            return False
+        x, v = st
         ok = math.isfinite(x) and math.isfinite(v) and abs(x) <= self.p[L.P_X_BOUND] and abs(v) <= self.p[L.P_V_BOUND]
         return not ok
 
@@ -308,9 +311,9 @@ class Node:
         dt, n_steps = self.dt, self.n_steps
         timing = TimingLog(n_steps, dt)
         stalls = sorted(cfg.stalls)
-        self.begin(start_time_from_unix(start_at_unix))
         gc.collect()
         gc.disable()  # a collection can take milliseconds; the loop creates no reference cycles
+        self.begin(start_time_from_unix(start_at_unix))
         n = 0
         try:
             while n < n_steps and self.stop_reason is None:

@@ -70,6 +70,7 @@ class LiveOptions:
     stalls: dict = field(default_factory=dict)  # side -> ["AT:DUR", ...] injected stalls
     outage: str | None = None  # proxy outage "AT:DUR"
     node_args: list = field(default_factory=list)  # extra `passivelink node` options for both nodes
+    proxy_args: list = field(default_factory=list)  # extra `passivelink proxy` options
     ready_timeout_s: float = 90.0
     start_delay_s: float = 0.5  # between the last 'ready' and step 0
     python: str = sys.executable
@@ -278,15 +279,40 @@ def write_scenario_file(sc: cfg.Scenario, path: Path) -> Path:
 
 
 def run_live(sc: cfg.Scenario, controller: str, out: Path, opts: LiveOptions | None = None) -> LiveResult:
-    """Run master, (proxy,) slave live for the scenario's duration; merge; write DIR outputs."""
+    """Run master, (proxy,) slave live for the scenario's duration; merge; write DIR outputs.
+
+    Ctrl-C or SIGTERM stops the nodes early; what they recorded is still merged and written.
+    """
+    opts = opts or LiveOptions()
+    out = Path(out)
+    with _sigterm_as_interrupt():
+        return _run_live(sc, controller, out, opts)
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM to the orchestrator stops the run like Ctrl-C does: nodes stop, traces are merged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _run_live(sc, controller, out, opts) -> LiveResult:
     from ..analysis.metrics import metrics
     from ..analysis.plots import run_figure
     from ..trace.trace import read_trace
     from .keys import write_key_file
     from .proxy import read_proxy_log
 
-    opts = opts or LiveOptions()
-    out = Path(out)
     nodes_dir = out / "nodes"
     nodes_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("master.parquet", "slave.parquet", "proxy.parquet"):
@@ -339,8 +365,13 @@ def run_live(sc: cfg.Scenario, controller: str, out: Path, opts: LiveOptions | N
                                                    "--out", str(nodes_dir)], fds[side]))
         if opts.proxy:
             outage = ["--outage", opts.outage] if opts.outage else []
+            # The proxy is stopped by SIGTERM once the nodes are done; its --duration only makes sure
+            # it cannot outlive an orchestrator that was killed.
+            guard = f"{sc.simulation.duration_s + opts.start_delay_s + 120.0:g}"
             specs.insert(1, ("proxy", pre["proxy"] + cli + ["proxy", "--scenario", str(scen), *p_args, *outage,
-                                                            "--start-at", "-", "--log", str(nodes_dir / "proxy.parquet")],
+                                                            "--duration", guard, "--start-at", "-",
+                                                            *map(str, opts.proxy_args),
+                                                            "--log", str(nodes_dir / "proxy.parquet")],
                              fds["proxy"]))
         for name, argv, pass_fds in specs:
             children.append(_Child(name, argv, nodes_dir / f"{name}.log", pass_fds))

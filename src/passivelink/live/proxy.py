@@ -16,7 +16,8 @@ the scenario's duration, later chunks (runs longer than the scenario) come from 
 streams [seed, stream, 0|1, chunk] with the same models (a Gilbert-Elliott chain restarts good).
 
 An outage window (`outage`: start, duration, on the proxy's clock from its start instant) drops
-everything, as if the cable were pulled: the watchdog test uses it.
+every datagram that arrives during it, as if the cable were pulled there (datagrams already in
+flight are still delivered): the watchdog test uses it.
 
 The proxy logs every datagram (leg, seq, receive time, target delay, send time, fate) and writes
 the log as Parquet when it stops (SIGINT/SIGTERM or `duration`).
@@ -37,7 +38,7 @@ import numpy as np
 
 from ..scenario import config as cfg
 from . import packets as pk
-from .clock import clock, set_timer_slack, start_time_from_unix, summary
+from .clock import clock, set_timer_slack, start_time_from_unix, summary, try_realtime
 
 FATE_RELAYED = 0
 FATE_LOST = 1  # the loss model dropped it
@@ -148,9 +149,10 @@ class Proxy:
             row[5] = clock() - self.t0
             row[6] = FATE_RELAYED
 
-    def run(self, start_at_unix: float | None = None) -> dict:
+    def run(self, start_at_unix: float | None = None, rt_priority: int = 0) -> dict:
         """Relay until a signal or the duration. The clock origin is the start instant."""
         set_timer_slack(1)
+        self.scheduling = try_realtime(rt_priority)
         self.t0 = start_time_from_unix(start_at_unix)
         socks = [leg.sock for leg in self.legs]
         index = {s.fileno(): i for i, s in enumerate(socks)}
@@ -183,7 +185,8 @@ class Proxy:
             sent = a[a[:, 6] == FATE_RELAYED]
             lateness = sent[:, 5] - (sent[:, 3] + sent[:, 4])
             legs[leg.name] = {"datagrams": int(a.shape[0]), **fates, "release_late_s": summary(lateness)}
-        return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs}
+        return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs,
+                "scheduling": getattr(self, "scheduling", "normal scheduling")}
 
     def save(self, path: str | Path, report: dict | None = None) -> Path:
         """Parquet log (columns LOG_COLUMNS; times on the proxy clock from its start instant)."""
