@@ -286,3 +286,20 @@ def test_unreadable_delay_trace_error_names_the_dotted_field(capsys, tmp_path):
                           f"channel.backward.delay={{kind=\"trace\",path=\"{tmp_path / 'x.csv'}\"}}",
                           "--out", tmp_path / "o"], capsys)
     assert_one_line_error(code, out, err, ["channel.backward.delay.path"])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "core: scenario/config.py float fields accept inf/nan (pydantic allow_inf_nan defaults to True) "
+    "and nothing checks that a run has steps: duration_s=inf crashes in Scenario.n_steps "
+    "(OverflowError traceback, exit 1), dt_s=inf (or duration_s < dt_s/2) writes an empty trace, "
+    "a NaN amplitude runs and 'diverges' at 1 ms"))
+@pytest.mark.parametrize("override, field", [
+    ("simulation.duration_s=inf", "simulation.duration_s"),
+    ("simulation.dt_s=inf", "simulation.dt_s"),
+    ("simulation.duration_s=0.0004", "simulation.duration_s"),
+    ("operator.reference.amplitude_m=nan", "operator.reference.amplitude_m"),
+], ids=["infinite duration", "infinite dt", "no step", "nan amplitude"])
+def test_non_finite_or_empty_runs_are_rejected(override, field, capsys, tmp_path):
+    code, out, err = cli(["run", "free-motion", "--set", override, "--out", tmp_path / "o"], capsys)
+    assert_one_line_error(code, out, err, [field])
+    assert not (tmp_path / "o").exists()

@@ -65,7 +65,8 @@ def test_direct_diverges_at_a_stiff_wall_with_200ms_delay(stiff_wall_direct):
 
 
 def test_direct_energy_grows_without_bound_before_it_diverges(stiff_wall_direct):
-    # Peak wall force per 1 s window: 2 N in second 1, growing ~1.6x per second to > 600 N.
+    # Peak wall force per 1 s window: 2 N in the first second, then ~1.9x per second (4 N in
+    # second 2, 416 N in second 9; > 600 N just before the bound is hit). Required: > 50x.
     tr = stiff_wall_direct
     t, f_e = tr.t, np.abs(tr["f_e"])
     peaks = np.array([f_e[(t >= a) & (t < a + 1)].max() for a in range(int(t[-1]))])
@@ -100,3 +101,16 @@ def test_divergence_is_reported_by_the_cli_with_exit_code_zero(tmp_path):
     assert exc.value.code == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["diverged"] is True and 5.0 < m["diverged_at_s"] < 15.0
+    assert (out / "figure.png").stat().st_size > 0 and (out / "trace.parquet").exists()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "core: arch/halves.slave_step predicts the port force with impedance_response, which ignores "
+    "the slave actuator limit (P_S_FMAX), so a saturated slave sends back, and the operator feels, "
+    "a force it never applies (0.57 N felt vs 0.2 N applied here); observers/PCs use it too"))
+def test_reflected_force_is_the_force_a_saturated_slave_applies(scenario_factory):
+    sc = scenario_factory(delay_s=0.0, duration_s=1.5, walls=[cfg.Wall(position_m=0.004)])
+    sc = sc.model_copy(update={"slave": cfg.Device(force_limit_N=0.2)})
+    tr = simulate(sc, "direct")
+    assert np.max(np.abs(tr["f_s"])) <= 0.2  # the slave does saturate
+    np.testing.assert_allclose(tr["f_fb"][1:], tr["f_s"][:-1], rtol=0, atol=1e-12)
