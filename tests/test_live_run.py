@@ -300,3 +300,21 @@ def test_compare_accepts_a_live_trace(loopback_run, tmp_path, capsys):
     got = json.loads(capsys.readouterr().out)
     live_key = next(k for k in got if "live" in k)
     assert got[live_key]["rms_position_error_m"] == pytest.approx(rows["proposed (live)"]["rms_position_error_m"])
+
+
+def test_live_merge_rebuilds_the_trace_from_node_files_without_a_shared_clock(loopback_run, tmp_path, capsys):
+    """Two machines have unrelated monotonic clocks: packet ages then come from sequence numbers."""
+    from passivelink.cli.main import main as cli_main
+
+    out, rows, sc = loopback_run
+    nodes = out / "nodes"
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["live-merge", "--master", str(nodes / "master.parquet"), "--slave", str(nodes / "slave.parquet"),
+                  "--proxy-log", str(nodes / "proxy.parquet"), "--out", str(tmp_path), "--json"])
+    assert exc.value.code == 0
+    merged, ref = read_trace(tmp_path / "trace.parquet"), read_trace(out / "trace.parquet")
+    for c in ("x_m", "x_s", "f_fb", "f_s", "delay_fwd"):
+        assert np.array_equal(merged[c], ref[c], equal_nan=True)
+    ok = np.isfinite(ref["T1"]) & (ref["ran_s"] == 1)
+    # Step ages and clock ages differ by the nodes' scheduling jitter: at most about a period.
+    assert np.median(np.abs(merged["T1"][ok] - ref["T1"][ok])) < 1.5e-3

@@ -330,3 +330,46 @@ def live(
                       f"longest stall {tm['longest_stall_s'] * 1e3:.1f} ms, watchdog trips {t[side]['watchdog']['trips']}",
                       highlight=False)
     console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.png", highlight=False)
+
+
+@app.command("live-merge")
+def live_merge(
+    master: Path = typer.Option(..., "--master", help="master.parquet written by 'passivelink node master'."),
+    slave: Path = typer.Option(..., "--slave", help="slave.parquet written by 'passivelink node slave'."),
+    proxy_log: Optional[Path] = typer.Option(None, "--proxy-log", help="The proxy's --log file (fills delay_fwd/delay_bwd)."),
+    ages: str = typer.Option("steps", "--ages", help="T1/T2 from 'steps' (two machines: k - newest seq) or 'clock' (one machine)."),
+    out: Path = typer.Option(..., "--out", help="Output folder (trace.parquet, metrics.json, figure.png)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+):
+    """Merge node traces of a run on two machines into one live trace, with metrics and figure."""
+    from ..analysis.metrics import metrics
+    from ..analysis.plots import run_figure
+    from ..live.orchestrate import merge_traces
+    from ..live.proxy import read_proxy_log
+    from ..trace.trace import read_trace
+    from .common import write_json
+
+    if ages not in ("steps", "clock"):
+        raise CliError(f"--ages {ages!r}: allowed: steps, clock")
+    m, s = read_trace(master), read_trace(slave)
+    if (m.source, s.source) != ("live-master", "live-slave"):
+        raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
+    if m.controller != s.controller:
+        raise CliError(f"the nodes ran different controllers ({m.controller!r}, {s.controller!r})")
+    plog = None
+    if proxy_log is not None:
+        try:
+            plog, _ = read_proxy_log(proxy_log)
+        except Exception as exc:  # pyarrow raises its own types for non-Parquet input
+            raise CliError(f"--proxy-log {str(proxy_log)!r}: cannot read ({type(exc).__name__})") from None
+    tr = merge_traces(m, s, plog, m.scenario, m.controller, info={"live": {"master": m.info, "slave": s.info}},
+                      ages=ages)
+    res = metrics(tr)
+    tr.to_parquet(out / "trace.parquet")
+    write_json(out / "metrics.json", res)
+    run_figure(tr, out / "figure.png", title=f"{m.scenario.name} - {m.controller} (live)")
+    if as_json:
+        print(json.dumps(res, indent=2))
+    else:
+        console.print(metrics_table({f"{m.controller} (live)": res}, title=m.scenario.name))
+        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.png", highlight=False)

@@ -85,8 +85,14 @@ class LiveResult:
 
 
 # --- merge ---------------------------------------------------------------------------------------
-def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, controller: str, info: dict | None = None):
-    """One live Trace (LIVE_COLUMNS) from the two node traces and the proxy log."""
+def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, controller: str, info: dict | None = None,
+                 ages: str = "clock"):
+    """One live Trace (LIVE_COLUMNS) from the two node traces and the proxy log.
+
+    ages="clock": T1/T2 = receiver time - send time in the packet (one machine: one monotonic
+    clock). ages="steps": T = (k - newest accepted seq) dt, for nodes on two machines whose
+    monotonic clocks are unrelated (valid when both started together, e.g. --start-at with NTP).
+    """
     from ..arch.registry import get_architecture
     from ..trace.trace import Trace
 
@@ -102,6 +108,12 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
     for dst, src in _SLAVE_MAP.items():
         arr[:, col[dst]] = take(slave, src)
     arr[:, L.C_FFB] = -take(master, "f_act")  # f_fb = -(force applied to the master device)
+    if ages == "steps":
+        dt = sc.simulation.dt_s
+        arr[:, L.C_T2] = (np.arange(n) - take(master, "rx_seq")) * dt
+        arr[:, L.C_T1] = (np.arange(n) - take(slave, "rx_seq")) * dt
+    elif ages != "clock":
+        raise ValueError(f"ages {ages!r}: expected clock or steps")
     if get_architecture(controller).code == L.ARCH_PROPOSED:
         arr[:, L.C_EBACT] = take(master, "ms_e_bact")
     for name in _EXTRA_MAP:
