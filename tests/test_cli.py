@@ -303,3 +303,15 @@ def test_non_finite_or_empty_runs_are_rejected(override, field, capsys, tmp_path
     code, out, err = cli(["run", "free-motion", "--set", override, "--out", tmp_path / "o"], capsys)
     assert_one_line_error(code, out, err, [field])
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "core: cli/main.compare re-writes every --trace input whose source is 'simulation' into the "
+    "output folder under its display label ('wave (simulation: trace).parquet': spaces, "
+    "parentheses and a colon, invalid on Windows); it should write only what it simulated"))
+def test_compare_writes_only_the_traces_it_simulated(tmp_path, capsys):
+    cli(["run", "free-motion", "-c", "wave", *SHORT, "--out", tmp_path / "r"], capsys)
+    out = tmp_path / "c"
+    cli(["compare", "free-motion", "--controllers", "direct", *SHORT,
+         "--trace", tmp_path / "r" / "trace.parquet", "--out", out], capsys)
+    assert sorted(p.name for p in out.glob("*.parquet")) == ["direct.parquet"]
