@@ -82,24 +82,44 @@ def timing_figure(live, timing, path):
     plt.close(fig)
 
 
+def same_packet_fractions(live) -> dict:
+    """Share of control steps at which each live receiver holds the packet the simulation holds."""
+    from passivelink.engine.prepare import prepare
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        inp = prepare(live.scenario, live.controller)
+    n = live.array.shape[0]
+    out = {}
+    for side, held, col in (("slave", inp.held_fwd, "rx_seq_s"), ("master", inp.held_bwd, "rx_seq_m")):
+        got = np.nan_to_num(live[col], nan=-1).astype(np.int64)
+        out[side] = {"same": float(np.mean(got == held[:n])), "older": float(np.mean(got < held[:n])),
+                     "newer": float(np.mean(got > held[:n]))}
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-experiment")
     ap.add_argument("--controller", default="proposed")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "live-figure")
     ap.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures")
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO for nodes (and proxy, one above)")
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sim = simulate(sc, args.controller, engine="reference")
-    res = run_live(sc, args.controller, args.out, LiveOptions())
+    rt = args.rt_priority
+    res = run_live(sc, args.controller, args.out,
+                   LiveOptions(node_args=["--rt-priority", rt], proxy_args=["--rt-priority", rt + 1 if rt > 0 else 0]))
     args.figures.mkdir(parents=True, exist_ok=True)
     live_vs_sim(res.trace, sim, args.figures / "live-vs-sim.png")
     timing_figure(res.trace, res.timing, args.figures / "live-timing.png")
     ms = metrics(sim)
     ml = res.metrics
-    print(f"## {sc.name} / {args.controller}, {sc.simulation.duration_s:g} s, load average {os.getloadavg()[0]:.2f}\n")
+    print(f"## {sc.name} / {args.controller}, {sc.simulation.duration_s:g} s, scheduling: "
+          f"{res.timing['master']['scheduling']['policy']}, load average {os.getloadavg()[0]:.2f}\n")
     print("| metric | simulation | live | live / sim |\n|---|---|---|---|")
     for k in ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "force_tracking_rmse_N",
               "peak_free_motion_feedback_N", "peak_feedback_rate_N_per_s", "min_energy_slave_J", "passivity_violations"):
@@ -122,6 +142,9 @@ def main():
         print(f"\nproxy {leg}: {r['datagrams']} datagrams, relayed {r['relayed']}, lost {r['lost']}; "
               f"release late p50 {us(rl['p50'])}, p99 {us(rl['p99'])}, max {us(rl['max'])}")
     print("\npackets:", json.dumps({s: res.timing[s]["packets"] for s in ("master", "slave")}))
+    for side, f in same_packet_fractions(res.trace).items():
+        print(f"{side} holds the simulation's packet at {100 * f['same']:.1f} % of the steps "
+              f"(older {100 * f['older']:.1f} %, newer {100 * f['newer']:.1f} %)")
 
 
 if __name__ == "__main__":
