@@ -144,8 +144,10 @@ def bench_sweeps(cfg, out):
     out["monte_carlo_steps_per_s"] = big["steps"] / big["sweep_wall_s"]
     out["monte_carlo_cpu_s"] = big["sweep_cpu_s"]
     out["monte_carlo_process_wall_s"] = big["process_wall_s"]
-    out["sweep_peak_memory_mb"] = big["peak_rss_mb"]
-    out["sweep_peak_memory_small_mb"] = small["peak_rss_mb"]
+    out["sweep_peak_memory_mb"] = big["sweep_peak_rss_mb"]  # peak RSS during the sweep (process total)
+    out["sweep_process_maxrss_mb"] = big["peak_rss_mb"]  # including imports and warm-up
+    out["sweep_rss_before_mb"] = big["rss_after_warmup_mb"]
+    out["sweep_peak_memory_small_mb"] = small["sweep_peak_rss_mb"]
     out["sweep_peak_memory_small_runs"] = small["runs"]
 
 

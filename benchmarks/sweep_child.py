@@ -1,6 +1,8 @@
 """One Monte Carlo sweep in a fresh process; prints wall time and peak memory as JSON.
 
-Run by benchmarks/run.py so that the peak resident memory (ru_maxrss) belongs to this sweep alone:
+Run by benchmarks/run.py so that the peak resident memory belongs to this sweep alone (after a
+warm-up that loads the compiled kernel, the peak mark VmHWM is reset; ru_maxrss, which includes
+imports and any compilation, is reported too):
 `python benchmarks/sweep_child.py RUNS DURATION_S OUT_DIR`. The sweep is the `proposed` controller
 on the built-in `random-delay-loss` scenario, seeds 1..RUNS, results written to OUT_DIR.
 """
@@ -14,6 +16,23 @@ import time
 from pathlib import Path
 
 
+def _vm(field: str) -> float:
+    """A /proc/self/status memory field [kB] (Linux)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return float(line.split()[1])
+    return float("nan")
+
+
+def _reset_peak() -> bool:
+    """Reset the kernel's peak-RSS mark (VmHWM) so it measures the sweep alone."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
 def main() -> None:
     runs, duration, out = int(sys.argv[1]), float(sys.argv[2]), Path(sys.argv[3])
     t_start = time.perf_counter()
@@ -23,6 +42,11 @@ def main() -> None:
     from passivelink.sweep.runner import plan_sweep, run_sweep
 
     raw = load_raw("random-delay-loss")
+    # Warm-up: load (or, if the sources changed, compile) the kernel before anything is timed.
+    warm = dict(raw, simulation=dict(raw["simulation"], duration_s=0.01))
+    run_sweep(plan_sweep(warm, [], ["proposed"], 2))
+    rss_warm = _vm("VmRSS")
+    reset = _reset_peak()
     raw["simulation"]["duration_s"] = duration
     plan = plan_sweep(raw, [], ["proposed"], runs)
     c0 = time.process_time()
@@ -33,6 +57,8 @@ def main() -> None:
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
     print(json.dumps({"runs": res.n_done, "steps": res.steps, "sweep_wall_s": res.wall_s, "sweep_cpu_s": cpu,
                       "process_wall_s": total, "peak_rss_mb": rss_kb / 1024.0,
+                      "rss_after_warmup_mb": rss_warm / 1024.0,
+                      "sweep_peak_rss_mb": _vm("VmHWM") / 1024.0 if reset else None,
                       "diverged": int(res.metrics[:, M_DIVERGED].sum())}))
 
 

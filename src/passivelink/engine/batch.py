@@ -1,8 +1,10 @@
 """Compiled batch engine: many runs across cores, metrics computed in place, traces not kept.
 
 `batch_kernel` is `njit(parallel=True, cache=True)`. Each run calls the very same
-`engine.loop.run_loop` and `analysis.metrics.metric_vector` as the reference engine (both are
-register_jitable: Numba compiles the one Python source), so there is no second copy of the maths.
+`engine.loop.run_loop` and `analysis.metrics.metric_vector` as the reference engine -- through the
+compiled dispatchers `run_loop_jit` (engine/compiled.py, shared with the single-run compiled
+engine) and `metric_vector_jit`, so there is no second copy of the maths and the loop is compiled
+(and cached) once for both engines.
 
 Memory stays bounded: each worker slot (one per Numba thread) owns one trace buffer of
 n_steps x N_COLUMNS and reuses it for all of its runs; only the metric vector of a run is kept, plus
@@ -30,11 +32,12 @@ from ..arch import layout as L
 from ..arch.registry import get_architecture
 from ..channel.batch import channel_is_random, empty_rows, seeded_channel
 from ..scenario.config import Scenario
+from .compiled import run_loop_jit
 from .jitcache import configure_cache
-from .loop import run_loop
 from .prepare import prepare
 
 configure_cache()
+metric_vector_jit = njit(cache=True, nogil=True)(metric_vector)
 
 # One parallel launch at a time per process: each already uses every Numba thread, and Numba's
 # workqueue threading layer (the fallback when neither OpenMP nor TBB is present) aborts on
@@ -64,11 +67,11 @@ def batch_kernel(slots, arch, pidx, cidx, params, x_ref, v_ref, f_script, n_step
             # call; on an array shared by all threads those atomic counts would bounce one cache
             # line between the cores and halve the throughput.
             pr = params[p].copy()
-            rows, diverged = run_loop(arch[i], pr, x_ref[p], v_ref[p], f_script[p],
+            rows, diverged = run_loop_jit(arch[i], pr, x_ref[p], v_ref[p], f_script[p],
                                       held_fwd[c], held_bwd[c], delay_fwd[c], delay_bwd[c],
                                       ring_n[p], buf[:n_steps[p]])
             tr = buf[:rows]
-            metrics_out[i, :] = metric_vector(tr, diverged, arch[i], pr[L.P_DT], mconf[p, 0],
+            metrics_out[i, :] = metric_vector_jit(tr, diverged, arch[i], pr[L.P_DT], mconf[p, 0],
                                               mconf[p, 1], mconf[p, 2], mconf[p, 3])
             rows_out[i] = rows
             k = keep[i]
