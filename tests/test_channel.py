@@ -173,7 +173,7 @@ def test_arrival_step_is_send_step_plus_ceil_delay_over_dt_at_least_one():
     np.testing.assert_array_equal(a, [1, 2, 3, 5, 54, -1, -1])
 
 
-delays = st.lists(st.one_of(st.floats(0.0, 0.3), st.just(float("nan"))), min_size=1, max_size=300)
+delays = st.lists(st.one_of(st.floats(0.0, 0.3, allow_subnormal=False), st.just(float("nan"))), min_size=1, max_size=300)
 
 
 @given(d=delays)

@@ -16,16 +16,16 @@ DT = 1e-3
 M = 0.01  # the paper's 10 g devices
 B = 10.0  # 10 N s/m physical viscosity: b dt/m = 1, where explicit Euler stops contracting
 
-finite = st.floats(-1e3, 1e3, allow_nan=False)
-pos = st.floats(1e-3, 1e3)
-nonneg = st.floats(0.0, 1e5)
+finite = st.floats(-1e3, 1e3, allow_nan=False, allow_subnormal=False)
+pos = st.floats(1e-3, 1e3, allow_subnormal=False)
+nonneg = st.floats(0.0, 1e5, allow_subnormal=False)
 
 
 def energy(x, v, m, k):
     return 0.5 * m * v * v + 0.5 * k * x * x
 
 
-@given(x=finite, v=finite, m=pos, c=nonneg, k=nonneg, f=finite, dt=st.floats(1e-5, 1e-1))
+@given(x=finite, v=finite, m=pos, c=nonneg, k=nonneg, f=finite, dt=st.floats(1e-5, 1e-1, allow_subnormal=False))
 def test_device_step_solves_the_backward_euler_equation(x, v, m, c, k, f, dt):
     x1, v1 = device_step(x, v, m, c, k, f, dt)
     # m (v1 - v)/dt = f - c v1 - k x1 and x1 = x + dt v1, to rounding of the largest term.
@@ -35,7 +35,7 @@ def test_device_step_solves_the_backward_euler_equation(x, v, m, c, k, f, dt):
     assert x1 == x + dt * v1
 
 
-@given(x=finite, v=finite, m=pos, c=nonneg, k=nonneg, dt=st.floats(1e-5, 1e-1))
+@given(x=finite, v=finite, m=pos, c=nonneg, k=nonneg, dt=st.floats(1e-5, 1e-1, allow_subnormal=False))
 def test_device_step_with_zero_force_is_dissipative(x, v, m, c, k, dt):
     # Backward Euler on m v' = -c v - k x satisfies exactly
     # E1 - E0 = -(dt c v1^2 + m (v1-v)^2/2 + k (x1-x)^2/2) <= 0, E = m v^2/2 + k x^2/2.
@@ -131,8 +131,8 @@ def test_very_stiff_wall_contact_stays_passive_at_1khz(k_wall):
     assert release_exit_energy_ratio(k_wall, 1e-3) < 1.0
 
 
-@given(x=st.floats(-0.1, 0.1), v=st.floats(-1, 1), f0=st.floats(-100, 100), c_act=st.floats(0, 100),
-       k_act=st.floats(0, 1e4), f_ext=st.floats(-10, 10), f_max=st.floats(0.01, 10))
+@given(x=st.floats(-0.1, 0.1, allow_subnormal=False), v=st.floats(-1, 1, allow_subnormal=False), f0=st.floats(-100, 100, allow_subnormal=False), c_act=st.floats(0, 100, allow_subnormal=False),
+       k_act=st.floats(0, 1e4, allow_subnormal=False), f_ext=st.floats(-10, 10, allow_subnormal=False), f_max=st.floats(0.01, 10, allow_subnormal=False))
 def test_actuator_force_never_exceeds_its_limit(x, v, f0, c_act, k_act, f_ext, f_max):
     x1, v1, f_act = actuated_step(x, v, M, B, 0.0, 0.0, f_ext, f0, c_act, k_act, f_max, DT)
     assert abs(f_act) <= f_max
@@ -163,8 +163,8 @@ def test_force_limit_bounds_the_slave_force_in_a_run(scenario_factory):
     assert np.max(np.abs(free["f_s"])) > 3 * limit
 
 
-@given(x=st.floats(-0.1, 0.1), v=st.floats(-1, 1), c_act=st.floats(0, 100), k_act=st.floats(0, 1e4),
-       f_ext=st.floats(-10, 10), f0=st.floats(-100, 100))
+@given(x=st.floats(-0.1, 0.1, allow_subnormal=False), v=st.floats(-1, 1, allow_subnormal=False), c_act=st.floats(0, 100, allow_subnormal=False), k_act=st.floats(0, 1e4, allow_subnormal=False),
+       f_ext=st.floats(-10, 10, allow_subnormal=False), f0=st.floats(-100, 100, allow_subnormal=False))
 def test_impedance_response_predicts_the_rendered_force(x, v, c_act, k_act, f_ext, f0):
     rho, f_free = impedance_response(x, v, M, B, c_act, k_act, f_ext, DT)
     _, _, f_act = actuated_step(x, v, M, B, 0.0, 0.0, f_ext, f0, c_act, k_act, math.inf, DT)

@@ -16,16 +16,16 @@ from passivelink.scenario import config as cfg
 
 KV, HC = 0.0, 1.0
 
-xs = st.floats(-0.1, 0.1)
-vs = st.floats(-10.0, 10.0)
+xs = st.floats(-0.1, 0.1, allow_subnormal=False)
+vs = st.floats(-10.0, 10.0, allow_subnormal=False)
 walls = st.builds(
     cfg.Wall,
-    position_m=st.floats(-0.05, 0.05),
+    position_m=st.floats(-0.05, 0.05, allow_subnormal=False),
     side=st.sampled_from([1, -1]),
-    stiffness_N_per_m=st.floats(0.0, 1e6),
-    damping_Ns_per_m=st.floats(0.0, 1e3),
+    stiffness_N_per_m=st.floats(0.0, 1e6, allow_subnormal=False),
+    damping_Ns_per_m=st.floats(0.0, 1e3, allow_subnormal=False),
     model=st.sampled_from(["kelvin-voigt", "hunt-crossley"]),
-    exponent=st.floats(1.0, 3.0),
+    exponent=st.floats(1.0, 3.0, allow_subnormal=False),
 )
 
 

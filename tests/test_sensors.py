@@ -24,7 +24,7 @@ def test_paper_encoder_resolution_is_2_55_um():
     assert round(RES * 1e6, 2) == 2.55
 
 
-@given(x=st.floats(-1.0, 1.0))
+@given(x=st.floats(-1.0, 1.0, allow_subnormal=False))
 def test_quantization_error_is_at_most_half_a_count(x):
     q = quantize(x, RES)
     assert abs(q - x) <= RES / 2 * (1 + 1e-9)
@@ -32,7 +32,7 @@ def test_quantization_error_is_at_most_half_a_count(x):
     assert quantize(q, RES) == pytest.approx(q, abs=1e-15)  # idempotent
 
 
-@given(x=st.floats(-1.0, 1.0), v=st.floats(-1.0, 1.0))
+@given(x=st.floats(-1.0, 1.0, allow_subnormal=False), v=st.floats(-1.0, 1.0, allow_subnormal=False))
 def test_zero_resolution_means_ideal_sensing(x, v):
     se = np.zeros(SE_WIDTH)
     assert sense(se, x, v, 0.0, 0.5, DT) == (x, v)

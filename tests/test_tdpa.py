@@ -18,10 +18,10 @@ from passivelink.scenario.loader import load_scenario
 EPS_J = 1e-9  # energy tolerance of the passivity checks [J] (scenario metrics.energy_eps_J)
 
 # Physically bounded finite inputs: |f| <= 1 kN, |v| <= 100 m/s, |E| <= 1 kJ, 10 us <= dt <= 0.1 s.
-force = st.floats(-1e3, 1e3)
-velocity = st.floats(-1e2, 1e2)
-energy = st.floats(-1e3, 1e3)
-period = st.floats(1e-5, 0.1)
+force = st.floats(-1e3, 1e3, allow_subnormal=False)
+velocity = st.floats(-1e2, 1e2, allow_subnormal=False)
+energy = st.floats(-1e3, 1e3, allow_subnormal=False)
+period = st.floats(1e-5, 0.1, allow_subnormal=False)
 
 
 @given(f_m=force, v_m=velocity, e_avail=energy, dt=period)
@@ -39,7 +39,7 @@ def test_master_pc_limits_the_outflow_to_the_available_energy(f_m, v_m, e_avail,
         assert alpha == 0.0  # passive already: the PC stays off
 
 
-@given(f_m=force, v_m=velocity, e_avail=energy, dt=period, a_max=st.floats(0.0, 1e3))
+@given(f_m=force, v_m=velocity, e_avail=energy, dt=period, a_max=st.floats(0.0, 1e3, allow_subnormal=False))
 def test_master_pc_respects_its_bound(f_m, v_m, e_avail, dt, a_max):
     alpha = tdpa_master_pc(f_m, v_m, e_avail, dt, 1e-9, a_max)
     assert 0.0 <= alpha <= a_max

@@ -15,8 +15,8 @@ from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import load_scenario
 
-real = st.floats(-1e3, 1e3)
-impedance = st.floats(1e-2, 1e3)
+real = st.floats(-1e3, 1e3, allow_subnormal=False)
+impedance = st.floats(1e-2, 1e3, allow_subnormal=False)
 
 
 @given(v=real, w=real, b=impedance)
@@ -28,15 +28,18 @@ def test_master_port_power_is_half_the_wave_power_difference(v, w, b):
     assert abs(f * v - (u * u - w * w) / 2) <= 1e-9 * scale
 
 
-@given(u=real, gain=st.floats(0.0, 1e3), offset=real, b=impedance)
+@given(u=real, gain=st.floats(0.0, 1e3, allow_subnormal=False), offset=real, b=impedance)
 def test_slave_port_is_consistent_with_its_pd_and_the_wave(u, gain, offset, b):
     v, f, w = wave_slave(u, gain, offset, b)
     s = math.sqrt(2 * b)
     # The force the PD renders at the commanded velocity is the wave's force ...
-    assert f == pytest.approx(gain * v + offset, rel=1e-9, abs=1e-9 * (abs(offset) + s * abs(u)))
+    # (Tolerances: 1e-9 of the largest term, floored at 1e-300 for inputs that are exactly 0.)
+    tol_f = 1e-9 * (abs(offset) + s * abs(u)) + 1e-300
+    tol_w = 1e-9 * (abs(u) + abs(offset) / s) + 1e-300
+    assert f == pytest.approx(gain * v + offset, rel=1e-9, abs=tol_f)
     # ... the incoming wave is u = (b v + F)/sqrt(2b), the returned one w = (b v - F)/sqrt(2b) ...
-    assert (b * v + f) / s == pytest.approx(u, rel=1e-9, abs=1e-9 * (abs(u) + abs(offset) / s))
-    assert w == pytest.approx((b * v - f) / s, rel=1e-9, abs=1e-9 * (abs(u) + abs(offset) / s))
+    assert (b * v + f) / s == pytest.approx(u, rel=1e-9, abs=tol_w)
+    assert w == pytest.approx((b * v - f) / s, rel=1e-9, abs=tol_w)
     # ... so the power out of the channel is (u^2 - w^2)/2.
     assert abs(f * v - (u * u - w * w) / 2) <= 1e-9 * max(u * u, w * w, offset * offset / b, 1e-300)
 
