@@ -199,8 +199,7 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
         with _LAUNCH:
             slots = max(1, min(numba.get_num_threads(), n_runs))
             batch_kernel(slots, inp.arch, inp.pidx, inp.cidx, inp.params, inp.x_ref, inp.v_ref,
-                         inp.f_script,
-                         inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
+                         inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
                          inp.delay_fwd, inp.delay_bwd, inp.keep, metrics, rows, traces)
     kept = {int(i): traces[int(inp.keep[i]), :rows[i]].copy() for i in np.nonzero(inp.keep >= 0)[0]}
     return ChunkResult(metrics=metrics, rows=rows, traces=kept, steps=int(rows.sum()))

@@ -95,7 +95,9 @@ def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None) -> list[tuple[i
     n = plan.n_runs
     if chunk_runs is None:
         longest = max(sc.n_steps for _, sc in plan.points)
-        chunk_runs = max(1, min(MAX_CHUNK_RUNS, CHUNK_STEPS // max(longest, 1)))
+        # at least 4 chunks when there is enough work, so preparing the next chunk overlaps
+        # running the current one even in small sweeps
+        chunk_runs = max(1, min(MAX_CHUNK_RUNS, CHUNK_STEPS // max(longest, 1), math.ceil(n / 4)))
     return [(a, min(a + chunk_runs, n)) for a in range(0, n, chunk_runs)]
 
 
