@@ -124,8 +124,9 @@ def test_wall_release_at_1khz_matches_the_continuous_model(k_wall):
 
 @pytest.mark.xfail(strict=True, reason=(
     "core: the environment force enters the device step explicitly (f_e sampled at t_n, "
-    "engine/loop.py), so above ~40 kN/m a 10 g device at 1 kHz leaves a wall with more energy "
-    "than it stored (x1.25 at 50 kN/m, x2.5 at 100 kN/m; continuous model 0.36, 0.51)"))
+    "engine/loop.py; the limit k < 4m/dt^2 = 40 kN/m is noted in docs/paper.md), so above ~40 kN/m "
+    "a 10 g device at 1 kHz leaves a wall with more energy than it stored (x1.25 at 50 kN/m, x2.5 at "
+    "100 kN/m; continuous model 0.36, 0.51): the integrator, not the model, decides"))
 @pytest.mark.parametrize("k_wall", [5e4, 1e5])
 def test_very_stiff_wall_contact_stays_passive_at_1khz(k_wall):
     assert release_exit_energy_ratio(k_wall, 1e-3) < 1.0
