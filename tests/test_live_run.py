@@ -39,7 +39,7 @@ def live_scenario(duration_s=3.0, loss=0.05, seed=4):
         name="live-test", controller="proposed",
         simulation=cfg.Simulation(duration_s=duration_s, seed=seed),
         operator=cfg.Operator(reference=cfg.Sinusoid(amplitude_m=0.012, frequency_hz=0.5)),
-        environment=cfg.Environment(walls=[cfg.Wall(position_m=0.010)]),
+        environment=cfg.Environment(walls=[cfg.Wall(position_m=0.006)]),  # in contact 20 % of the time
         channel=cfg.Channel(forward=link, backward=link),
     )
 
@@ -47,7 +47,7 @@ def live_scenario(duration_s=3.0, loss=0.05, seed=4):
 def assert_bounded_and_passive(tr):
     assert not tr.diverged
     assert np.all(np.isfinite(tr["x_m"])) and np.all(np.isfinite(tr["x_s"]))
-    assert np.max(np.abs(tr["x_s"])) < 0.03  # the reference stays within 12 mm; the wall is at 10 mm
+    assert np.max(np.abs(tr["x_s"])) < 0.03  # the reference stays within 12 mm; the wall is at 6 mm
     # Observed slave power after the PC is never negative (where the controller, not the watchdog,
     # commands the slave). Tolerance EPS_W: the PC makes P_s exactly 0 when it acts.
     normal = (tr["watchdog_s"] == 0) & (tr["gain_s"] == 1.0)
@@ -71,7 +71,7 @@ def test_live_run_through_the_proxy_stays_bounded_and_passive(loopback_run):
     tr = read_trace(out / "trace.parquet")
     assert tr.source == "live" and tr.array.shape[0] == sc.n_steps
     assert_bounded_and_passive(tr)
-    # Synchronisation error bounded: the simulation's maximum reaches 4 mm on this scenario.
+    # Synchronisation error bounded: the simulation's maximum reaches 4.4 mm on this scenario.
     assert np.max(np.abs(tr["x_m"] - tr["x_s"])) < 0.008
     for name in ("metrics.json", "timing.json", "figure.png"):
         assert (out / name).exists()
@@ -90,7 +90,7 @@ def test_live_metrics_land_close_to_the_simulation(loopback_run):
     assert sim == json.loads((out / "metrics-sim.json").read_text())
     # Relative tolerances (see the module docstring for why they are not zero).
     for key, rel in (("rms_position_error_m", 0.15), ("max_position_error_m", 0.15),
-                     ("peak_free_motion_feedback_N", 0.25)):
+                     ("peak_free_motion_feedback_N", 0.25), ("force_tracking_rmse_N", 0.3)):
         assert live[key] == pytest.approx(sim[key], rel=rel), key
     assert not live["diverged"]
     # The channel itself is the simulator's: every packet the simulation loses is lost live.
@@ -134,7 +134,7 @@ def test_watchdog_holds_on_a_cut_link_and_the_run_recovers(tmp_path):
     # Safe force: the operator feels nothing (no local loop in this scenario) ...
     assert np.max(np.abs(tr["f_fb"][hold])) < 1e-9
     # ... and the slave holds its position with damping while the master keeps moving.
-    assert np.ptp(tr["x_s"][hold]) < 0.5e-3 and np.ptp(tr["x_m"][hold]) > 2e-3
+    assert np.ptp(tr["x_s"][hold]) < 0.2e-3 and np.ptp(tr["x_m"][hold]) > 2e-3
     # Recovery: packets are back from ~2.05 s; by 2.6 s both are back to normal, synchronised again.
     after = t >= 2.6
     assert np.all(tr["watchdog_s"][after] == 0) and np.all(tr["gain_s"][after] == 1.0)

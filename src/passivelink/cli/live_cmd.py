@@ -152,7 +152,7 @@ def _node_command(side: str):
         watchdog: float = typer.Option(0.25, "--watchdog", help="Trip when no valid packet arrived for this long [s]."),
         ramp: float = typer.Option(0.1, "--ramp", help="Watchdog force ramp to the safe command and back [s]."),
         hold_stiffness: Optional[float] = typer.Option(None, "--hold-stiffness", help="Slave hold stiffness [N/m] (default: scenario coupling stiffness)."),
-        hold_damping: Optional[float] = typer.Option(None, "--hold-damping", help="Hold / brake damping [N s/m] (default: scenario coupling damping)."),
+        hold_damping: Optional[float] = typer.Option(None, "--hold-damping", help="Slave hold damping [N s/m] (default: critical for the hold spring, 2 sqrt(K m))."),
         force_limit: float = typer.Option(50.0, "--force-limit", help="Actuator force limit [N] on top of the scenario's."),
         velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Brake above this measured speed [m/s]."),
         spin: float = typer.Option(0.0005, "--spin", help="Spin-wait this long before each deadline [s]."),

@@ -131,7 +131,7 @@ class NodeConfig:
     watchdog_s: float = 0.25  # no valid packet for this long trips the watchdog [s]
     ramp_s: float = 0.1  # watchdog force ramp (down and back up) [s]
     hold_stiffness_N_per_m: float | None = None  # slave hold PD; default: scenario coupling gains
-    hold_damping_Ns_per_m: float | None = None
+    hold_damping_Ns_per_m: float | None = None  # default: critical, 2 sqrt(K_hold m)
     limits: Limits = field(default_factory=Limits)
     stalls: tuple[tuple[float, float], ...] = ()  # injected stalls (at [s], duration [s]) for tests
     device: str = "sim"
@@ -181,7 +181,11 @@ class Node:
         self.local_b, self.local_k = float(self.p[o]), float(self.p[o + 1])
         g = sc.gains
         self.hold_k = g.coupling_stiffness_N_per_m if cfg.hold_stiffness_N_per_m is None else cfg.hold_stiffness_N_per_m
-        self.hold_b = g.coupling_damping_Ns_per_m if cfg.hold_damping_Ns_per_m is None else cfg.hold_damping_Ns_per_m
+        # Default hold damping: critical for the hold spring on the device mass (2 sqrt(K m)); the
+        # coupling damping (31 N s/m on 10 g) would make the hold creep with a 0.16 s time constant.
+        mass = float(self.p[L.P_M_MASS if self.master else L.P_S_MASS])
+        self.hold_b = 2.0 * math.sqrt(self.hold_k * mass) if cfg.hold_damping_Ns_per_m is None else cfg.hold_damping_Ns_per_m
+        self.brake_b = max(self.hold_b, g.coupling_damping_Ns_per_m)  # velocity-limit brake
         self.x_hold = 0.0
         self.cmd = (0.0, self.local_b, self.local_k)
         self.columns = NODE_COLUMNS + tuple(self.dev.log_columns) + state_names(cfg.side)
@@ -257,7 +261,7 @@ class Node:
         cmd = blend(wd.gain, cmd, safe)
         limited = 0
         if abs(v) > self.cfg.limits.velocity_m_per_s:
-            cmd = brake_command(self.hold_b, self.local_b, self.local_k)
+            cmd = brake_command(self.brake_b, self.local_b, self.local_k)
             limited |= LIMIT_VELOCITY
             self.limit_counts["velocity"] += 1
         flags = pk.FLAG_HOLD if wd.tripped else 0

@@ -16,8 +16,8 @@ master whose forward link died (but whose backward link works) also feels the fo
 The channel's energy bookkeeping is meaningless while the link is cut; safety then comes from the
 hold (a passive spring-damper on a fixed point) and the ramp, not from the observers.
 
-Limits. A velocity limit replaces the command by brake damping (local loop + hold damping, no feed
-forward) while |v| exceeds it; the force limit is the actuator's saturation (the simulated device
+Limits. A velocity limit replaces the command by brake damping (local loop + the larger of the hold
+damping and the scenario's coupling damping, no feed-forward) while |v| exceeds it; the force limit is the actuator's saturation (the simulated device
 clamps the rendered force exactly as blocks/device.actuated_step does; `ForceDevice` clamps F).
 Both are counted.
 """
