@@ -11,7 +11,8 @@ import pytest
 from passivelink.channel.models import link_delays
 from passivelink.cli.main import main as cli_main
 from passivelink.live import packets as pk
-from passivelink.live.node import open_socket, parse_addr, parse_stall, state_names
+from passivelink.live.net import open_socket, parse_addr, parse_window
+from passivelink.live.node import state_names
 from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, DelaySchedule, Leg, Proxy
 from passivelink.live.safety import Watchdog, blend, hold_command
 from passivelink.scenario import config as cfg
@@ -115,15 +116,15 @@ def test_simulated_devices_log_the_documented_columns():
     assert state_names("master")[0] == "ms_e_in" and "ss_r_sm" in state_names("slave")
 
 
-def test_address_and_stall_parsing():
+def test_address_and_window_parsing():
     assert parse_addr("127.0.0.1:9000") == ("127.0.0.1", 9000)
     assert parse_addr("[::1]:5") == ("::1", 5)
-    assert parse_stall("1.0:0.05") == (1.0, 0.05)
+    assert parse_window("1.0:0.05") == (1.0, 0.05)
     for bad in ("nohost", "h:x", "h:70000"):
         with pytest.raises(ValueError):
             parse_addr(bad)
     with pytest.raises(ValueError):
-        parse_stall("1.0")
+        parse_window("1.0")
 
 
 @pytest.mark.parametrize("argv,needle", [

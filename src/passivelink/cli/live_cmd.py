@@ -38,7 +38,7 @@ def _scenario(scenario: str | None, set_: list[str] | None, duration: float | No
 
 
 def _addr(text: str | None, what: str):
-    from ..live.node import parse_addr
+    from ..live.net import parse_addr
 
     if text is None:
         return None
@@ -89,7 +89,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
               inject_stall, rt_priority, as_json):
     from ..live.device import DeviceSpecError
     from ..live.keys import KeyFileError, key_file_is_private, read_key_file
-    from ..live.node import Node, NodeConfig, format_report, parse_stall
+    from ..live.net import parse_window
+    from ..live.node import Node, NodeConfig, format_report
     from ..live.safety import Limits
 
     sc = _scenario(scenario, set_, duration)
@@ -110,7 +111,7 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
         if not v > 0:
             raise CliError(f"{what} {v!r}: must be > 0 (inf for none)")
     try:
-        stalls = tuple(parse_stall(s) for s in inject_stall or [])
+        stalls = tuple(parse_window(s) for s in inject_stall or [])
     except ValueError as exc:
         raise CliError(f"--inject-stall: {exc}") from None
     cfg = NodeConfig(side=side, scenario=sc, controller=name, key=key, peer=_addr(peer, "--peer"),
@@ -195,7 +196,7 @@ def proxy(
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
     """User-space UDP impairment relay applying the simulator's channel models (seeded, logged)."""
-    from ..live.node import open_socket, parse_stall, resolve
+    from ..live.net import open_socket, parse_window, resolve
     from ..live.proxy import Proxy, make_leg
 
     if direction not in ("forward", "backward"):
@@ -208,7 +209,7 @@ def proxy(
     if two_way and direction != "forward":
         raise CliError("--direction backward is for a one-way proxy; a bidirectional proxy's first leg is forward")
     try:
-        out_outage = parse_stall(outage) if outage else None
+        out_outage = parse_window(outage) if outage else None
     except ValueError as exc:
         raise CliError(f"--outage: {exc}") from None
     sc = _scenario(scenario, set_, None)

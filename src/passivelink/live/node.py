@@ -45,14 +45,15 @@ from pathlib import Path
 import numpy as np
 
 from ..arch import layout as L
+from ..channel.receiver import accept
 from ..scenario.config import Scenario
 from . import packets as pk
 from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_realtime, wait_until
 from .device import Device, make_device
+from .net import open_socket, resolve
 from .safety import Limits, Watchdog, blend, brake_command, hold_command
 
 SIDES = ("master", "slave")
-RECV_BUFFER_BYTES = 4 * 1024 * 1024  # a 1 s stall queues ~1000 datagrams; the default buffer holds fewer
 # Columns every node logs, before its device's columns and its half's state (MS_* / SS_*).
 NODE_COLUMNS = ("t", "ran", "late", "rx_seq", "age", "tdot", "watchdog", "gain", "peer_hold", "limited",
                 "f0", "c", "k", "f_act")
@@ -66,55 +67,6 @@ def state_names(side: str) -> tuple[str, ...]:
     width = L.MS_WIDTH if side == "master" else L.SS_WIDTH
     names = {v: k for k, v in vars(L).items() if k.startswith(prefix) and k != prefix + "WIDTH"}
     return tuple(names[i].lower() for i in range(width))
-
-
-def parse_addr(text: str) -> tuple[str, int]:
-    """'HOST:PORT' -> (host, port). Raises ValueError with a one-line reason."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"address {text!r}: expected HOST:PORT")
-    host = host.strip("[]")
-    try:
-        p = int(port)
-    except ValueError:
-        raise ValueError(f"address {text!r}: port must be an integer") from None
-    if not 0 <= p <= 65535:
-        raise ValueError(f"address {text!r}: port must be in 0..65535")
-    return host, p
-
-
-def parse_stall(text: str) -> tuple[float, float]:
-    """'AT:DURATION' [s] -> (at, duration)."""
-    at, sep, dur = text.partition(":")
-    try:
-        a, d = float(at), float(dur)
-    except ValueError:
-        raise ValueError(f"stall {text!r}: expected AT_S:DURATION_S, e.g. 1.0:0.05") from None
-    if not sep or a < 0 or d <= 0 or not (math.isfinite(a) and math.isfinite(d)):
-        raise ValueError(f"stall {text!r}: expected AT_S:DURATION_S with AT >= 0 and DURATION > 0")
-    return a, d
-
-
-def open_socket(listen: tuple[str, int] | None = None, fd: int | None = None) -> socket.socket:
-    """Non-blocking UDP socket bound to `listen`, or adopted from an inherited, bound fd."""
-    if fd is not None:
-        s = socket.socket(fileno=fd)
-    else:
-        family = socket.AF_INET6 if ":" in listen[0] else socket.AF_INET
-        s = socket.socket(family, socket.SOCK_DGRAM)
-        s.bind(listen)
-    try:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
-    except OSError:
-        pass
-    s.setblocking(False)
-    return s
-
-
-def resolve(addr: tuple[str, int]) -> tuple:
-    """Resolve once at start-up (a name lookup per packet would cost milliseconds)."""
-    info = socket.getaddrinfo(addr[0], addr[1], type=socket.SOCK_DGRAM)
-    return info[0][4]
 
 
 @dataclass
@@ -210,8 +162,6 @@ class Node:
     # --- one period ------------------------------------------------------------------------------
     def _drain(self, now: float) -> bool:
         """Step 1: read every queued datagram, accept the newest valid one. True if one was."""
-        from ..channel.receiver import accept
-
         counts = self.counts
         newest = self.rx[L.RX_SEQ]
         best = None
