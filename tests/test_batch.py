@@ -68,13 +68,16 @@ def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_c
         assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
 
 
-def test_batch_equals_reference_engine_on_a_random_channel(scenario_factory):
+def test_batch_equals_reference_engine_for_every_architecture(scenario_factory):
+    """Directly against the oracle (not only through the compiled single-run engine)."""
     link = CHANNELS["uniform+bernoulli"]
-    sc = scenario_factory(duration_s=0.5, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=7)
-    res = simulate_batch([sc], ["proposed"], keep=(0,))
-    ref = simulate(sc, "proposed", engine="reference")
-    assert np.array_equal(res.traces[0], ref.array, equal_nan=True)
-    assert_metrics_equal(metrics(ref), metrics_from_vector(res.metrics[0]))
+    sc = scenario_factory(duration_s=0.3, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=7)
+    names = list(ARCHITECTURES)
+    res = simulate_batch([sc] * len(names), names, keep=tuple(range(len(names))))
+    for i, c in enumerate(names):
+        ref = simulate(sc, c, engine="reference")
+        assert np.array_equal(res.traces[i], ref.array, equal_nan=True), c
+        assert_metrics_equal(metrics(ref), metrics_from_vector(res.metrics[i]))
 
 
 def test_diverging_and_different_length_runs_share_a_chunk(scenario_factory):

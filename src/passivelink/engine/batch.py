@@ -6,9 +6,9 @@ compiled dispatchers `run_loop_jit` (engine/compiled.py, shared with the single-
 engine) and `metric_vector_jit`, so there is no second copy of the maths and the loop is compiled
 (and cached) once for both engines.
 
-Memory stays bounded: each worker slot (one per Numba thread) owns one trace buffer of
-n_steps x N_COLUMNS and reuses it for all of its runs; only the metric vector of a run is kept, plus
-the full trace of the few runs asked for (`keep`). Inputs are shared where runs share them: the
+Memory stays bounded: a run's trace buffer (n_steps x N_COLUMNS) lives only while the run does (at
+most one per thread); only the metric vector of a run is kept, plus the full trace of the few runs
+asked for (`keep`). Inputs are shared where runs share them: the
 parameter vector and operator arrays once per scenario ("point"), the channel arrays once per
 distinct (point, seed) of a random channel and once per point of a deterministic one.
 
@@ -48,35 +48,34 @@ N_MCONF = 4  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def batch_kernel(slots, arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+def batch_kernel(arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
                  held_fwd, held_bwd, delay_fwd, delay_bwd, keep, metrics_out, rows_out, traces_out):
     """Run every run i of a chunk; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
 
     Run i uses architecture arch[i], scenario arrays of point pidx[i] (params, x_ref, v_ref,
-    f_script, n_steps, ring_n, mconf rows) and channel rows cidx[i]. Runs are dealt round-robin to
-    `slots` workers (one per thread; static, balanced on average even when some runs diverge early).
+    f_script, n_steps, ring_n, mconf rows) and channel rows cidx[i]. Runs are independent; the
+    caller schedules them dynamically one at a time (runs that diverge early or are shorter do not
+    leave a core idle). Each run allocates its own trace buffer: at most one per thread is alive.
     """
     n_runs = arch.shape[0]
-    n_max = x_ref.shape[1]
-    for w in prange(slots):
-        buf = np.empty((n_max, L.N_COLUMNS))
-        for i in range(w, n_runs, slots):
-            p = pidx[i]
-            c = cidx[i]
-            # A private copy: the compiled blocks take a reference on the parameter array at every
-            # call; on an array shared by all threads those atomic counts would bounce one cache
-            # line between the cores and halve the throughput.
-            pr = params[p].copy()
-            rows, diverged = run_loop_jit(arch[i], pr, x_ref[p], v_ref[p], f_script[p],
+    for i in prange(n_runs):
+        p = pidx[i]
+        c = cidx[i]
+        # Private copies: the compiled blocks take a reference on their array arguments at every
+        # call; on the parameter array shared by all threads those atomic counts would bounce one
+        # cache line between the cores and halve the throughput.
+        pr = params[p].copy()
+        buf = np.empty((n_steps[p], L.N_COLUMNS))
+        rows, diverged = run_loop_jit(arch[i], pr, x_ref[p], v_ref[p], f_script[p],
                                       held_fwd[c], held_bwd[c], delay_fwd[c], delay_bwd[c],
-                                      ring_n[p], buf[:n_steps[p]])
-            tr = buf[:rows]
-            metrics_out[i, :] = metric_vector_jit(tr, diverged, arch[i], pr[L.P_DT], mconf[p, 0],
+                                      ring_n[p], buf)
+        tr = buf[:rows]
+        metrics_out[i, :] = metric_vector_jit(tr, diverged, arch[i], pr[L.P_DT], mconf[p, 0],
                                               mconf[p, 1], mconf[p, 2], mconf[p, 3])
-            rows_out[i] = rows
-            k = keep[i]
-            if k >= 0:
-                traces_out[k, :rows, :] = tr
+        rows_out[i] = rows
+        k = keep[i]
+        if k >= 0:
+            traces_out[k, :rows, :] = tr
 
 
 @dataclass(frozen=True)
@@ -196,9 +195,8 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
     n_max = inp.x_ref.shape[1]
     traces = np.full((max(inp.n_keep, 0), n_max if inp.n_keep else 0, L.N_COLUMNS), np.nan)
     if n_runs:
-        with _LAUNCH:
-            slots = max(1, min(numba.get_num_threads(), n_runs))
-            batch_kernel(slots, inp.arch, inp.pidx, inp.cidx, inp.params, inp.x_ref, inp.v_ref,
+        with _LAUNCH, numba.parallel_chunksize(1):
+            batch_kernel(inp.arch, inp.pidx, inp.cidx, inp.params, inp.x_ref, inp.v_ref,
                          inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
                          inp.delay_fwd, inp.delay_bwd, inp.keep, metrics, rows, traces)
     kept = {int(i): traces[int(inp.keep[i]), :rows[i]].copy() for i in np.nonzero(inp.keep >= 0)[0]}
