@@ -159,10 +159,6 @@ def test_set_values_are_toml_and_later_overrides_win():
     assert sc.simulation.seed == 9 and sc.name == "renamed"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: scenario/loader.apply_override pads a list with empty items ({} = all defaults) when an "
-    "intermediate index is beyond its end, so walls.3.* on a 1-wall scenario silently adds walls "
-    "1 and 2; a leaf index beyond the end is an error, the intermediate one should be too"))
 def test_set_list_index_beyond_the_end_is_an_error(capsys, tmp_path):
     code, _, err = cli(["show", "wall-contact", "--set", "environment.walls.3.stiffness_N_per_m=1"], capsys)
     assert code == 2 and "environment.walls" in err and "out of range" in err
@@ -270,17 +266,11 @@ def test_usage_errors_are_one_line_exit_2(argv, must, capsys, tmp_path, monkeypa
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: scenario/loader._format_error reports extra_forbidden as 'unknown key' without the "
-    "allowed keys of that table; the contract asks for what is allowed"))
 def test_unknown_key_error_lists_the_allowed_keys(capsys, tmp_path):
     code, out, err = cli(["run", "free-motion", "--set", "master.foo=1", "--out", tmp_path / "o"], capsys)
     assert_one_line_error(code, out, err, ["'master.foo'", "mass_kg", "viscosity_Ns_per_m"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: channel/models.read_delay_trace names the file ('channel delay trace ...') but not the "
-    "field (channel.forward.delay.path vs channel.backward.delay.path)"))
 def test_unreadable_delay_trace_error_names_the_dotted_field(capsys, tmp_path):
     code, out, err = cli(["run", "free-motion", "--set",
                           f"channel.backward.delay={{kind=\"trace\",path=\"{tmp_path / 'x.csv'}\"}}",
@@ -288,11 +278,6 @@ def test_unreadable_delay_trace_error_names_the_dotted_field(capsys, tmp_path):
     assert_one_line_error(code, out, err, ["channel.backward.delay.path"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: scenario/config.py float fields accept inf/nan (pydantic allow_inf_nan defaults to True) "
-    "and nothing checks that a run has steps: duration_s=inf crashes in Scenario.n_steps "
-    "(OverflowError traceback, exit 1), dt_s=inf (or duration_s < dt_s/2) writes an empty trace, "
-    "a NaN amplitude runs and 'diverges' at 1 ms"))
 @pytest.mark.parametrize("override, field", [
     ("simulation.duration_s=inf", "simulation.duration_s"),
     ("simulation.dt_s=inf", "simulation.dt_s"),
@@ -305,10 +290,6 @@ def test_non_finite_or_empty_runs_are_rejected(override, field, capsys, tmp_path
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: cli/main.compare re-writes every --trace input whose source is 'simulation' into the "
-    "output folder under its display label ('wave (simulation: trace).parquet': spaces, "
-    "parentheses and a colon, invalid on Windows); it should write only what it simulated"))
 def test_compare_writes_only_the_traces_it_simulated(tmp_path, capsys):
     cli(["run", "free-motion", "-c", "wave", *SHORT, "--out", tmp_path / "r"], capsys)
     out = tmp_path / "c"

@@ -104,10 +104,6 @@ def test_divergence_is_reported_by_the_cli_with_exit_code_zero(tmp_path):
     assert (out / "figure.png").stat().st_size > 0 and (out / "trace.parquet").exists()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: arch/halves.slave_step predicts the port force with impedance_response, which ignores "
-    "the slave actuator limit (P_S_FMAX), so a saturated slave sends back, and the operator feels, "
-    "a force it never applies (0.57 N felt vs 0.2 N applied here); observers/PCs use it too"))
 def test_reflected_force_is_the_force_a_saturated_slave_applies(scenario_factory):
     sc = scenario_factory(delay_s=0.0, duration_s=1.5, walls=[cfg.Wall(position_m=0.004)])
     sc = sc.model_copy(update={"slave": cfg.Device(force_limit_N=0.2)})

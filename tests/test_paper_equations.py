@@ -60,7 +60,7 @@ def test_eq31_32_pc_dissipates_exactly_the_deficit_hand_computed():
 def _slave_once(arch, r_sd, x_s, v_s, dt):
     from passivelink.scenario import config as cfg
 
-    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt))
+    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=100 * dt))
     p = pack_params(sc)
     ss = np.zeros(L.SS_WIDTH)
     rx = np.zeros(L.PAYLOAD_WIDTH)

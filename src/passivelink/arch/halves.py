@@ -24,20 +24,30 @@ from ..blocks.passivity import (
     tdpa_master_pc,
     tdpa_slave_pc,
 )
-from ..blocks.wave import wave_master, wave_slave
+from ..blocks.wave import wave_master, wave_slave, wave_slave_at_force
 from .layout import (
     ARCH_DIRECT, ARCH_POWERPC, ARCH_PROPOSED, ARCH_RPASS, ARCH_TDPA, ARCH_WAVE,
     BW_ENERGY, BW_F, BW_V, BW_WAVE, BW_X, FW_ENERGY, FW_R, FW_V, FW_WAVE, FW_X,
     MS_ALPHA, MS_BACT, MS_E, MS_E_BACT, MS_E_IN, MS_E_OBS, MS_E_OUT, MS_F_RX, MS_P, MS_P_OBS,
     MS_R, MS_WAVE,
     P_ALPHA_MAX, P_B_COUPLE, P_E0, P_BACT_CONST, P_BACT_MAX, P_DT, P_F_EPS, P_K_COUPLE, P_K_PR,
-    P_LAMBDA, P_M_LOC_B, P_OBS_B, P_M_LOC_K, P_R_EPS, P_S_LOC_B, P_S_LOC_K, P_S_MASS, P_S_VISC, P_WAVE_B, P_ZETA,
+    P_LAMBDA, P_M_LOC_B, P_OBS_B, P_M_LOC_K, P_R_EPS, P_S_FMAX, P_S_LOC_B, P_S_LOC_K, P_S_MASS, P_S_VISC, P_WAVE_B, P_ZETA,
     SS_BETA, SS_E, SS_E_IN, SS_E_OBS, SS_E_OUT, SS_F, SS_P, SS_P_OBS, SS_R_SD, SS_R_SM, SS_WAVE,
     SS_X_SD,
 )
 from ..blocks.observers import power_observer_slave
 
 NAN = math.nan
+
+
+@jitable
+def saturate(f, f_max):
+    """The force an actuator limited to +-f_max applies when asked for f."""
+    if f > f_max:
+        return f_max
+    if f < -f_max:
+        return -f_max
+    return f
 
 
 @jitable
@@ -151,11 +161,12 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
 
     m_s = p[P_S_MASS]
     visc = p[P_S_VISC]
+    f_max = p[P_S_FMAX]
     if arch == ARCH_DIRECT:
         x_d = rx[FW_X]
         v_d = rx[FW_V]
         rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
-        f = rho * (kc * x_d + bc * v_d) + f_free
+        f = saturate(rho * (kc * x_d + bc * v_d) + f_free, f_max)
         ss[SS_X_SD] = x_d
         ss[SS_R_SD] = v_d
         ss[SS_R_SM] = v_d
@@ -174,6 +185,10 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         gain = rho * (kc * dt + bc)
         offset = rho * kc * ss[SS_X_SD] + f_free
         v_cmd, f, w_s = wave_slave(rx[FW_WAVE], gain, offset, b)
+        if f != saturate(f, f_max):
+            # A saturated slave: the force is fixed, the wave equation then gives the velocity.
+            f = saturate(f, f_max)
+            v_cmd, w_s = wave_slave_at_force(rx[FW_WAVE], f, b)
         tx[BW_WAVE] = w_s
         ss[SS_WAVE] = w_s
         ss[SS_R_SD] = v_cmd
@@ -192,7 +207,7 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         # that the channel delivers, which is integrated into x_sd for the next period.
         v_prev = ss[SS_R_SM]
         rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
-        f = rho * (kc * ss[SS_X_SD] + bc * v_prev) + f_free
+        f = saturate(rho * (kc * ss[SS_X_SD] + bc * v_prev) + f_free, f_max)
         v_sd = rx[FW_V]
         e_avail = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
         v_cmd = tdpa_slave_pc(f, v_sd, e_avail, dt, p[P_F_EPS])
@@ -219,12 +234,17 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         kappa = rho * kpr
         f_nom = kappa * r_sd + f_free
         if arch == ARCH_RPASS:
-            f = f_nom
+            f = saturate(f_nom, f_max)
             beta = 0.0
             p_obs = power_observer_slave(f, r_sd, tdot1, b)
             ss[SS_P] = p_obs
         else:
             f, beta, p_obs = slave_admittance_pc(f_nom, r_sd, kappa, tdot1, b, p[P_F_EPS])
+            if f != saturate(f, f_max):
+                # Saturated: the force no longer depends on r_sm; eq 32 books the deficit at it.
+                f = saturate(f, f_max)
+                p_obs = power_observer_slave(f, r_sd, tdot1, b)
+                beta = p_obs / (f * f) if p_obs < 0.0 else 0.0
             ss[SS_BETA] = beta
             # After the PC: the observer plus what the PC dissipated, -beta f^2 (= 0 when acting).
             ss[SS_P] = p_obs - beta * f * f

@@ -33,3 +33,14 @@ def wave_slave(u_rx, gain, offset, b):
     s = math.sqrt(2.0 * b)
     v_sd = (s * u_rx - offset) / (b + gain)
     return v_sd, s * u_rx - b * v_sd, s * v_sd - u_rx
+
+
+@jitable
+def wave_slave_at_force(u_rx, f_s, b):
+    """Slave port when the force is fixed (a saturated actuator): v_sd from u = (b v + F)/sqrt(2b).
+
+    Returns (v_sd, w_s).
+    """
+    s = math.sqrt(2.0 * b)
+    v_sd = (s * u_rx - f_s) / b
+    return v_sd, s * v_sd - u_rx

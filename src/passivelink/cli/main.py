@@ -127,9 +127,8 @@ def compare(
         traces.append(tr)
     out = out or Path("out") / sc.name / "compare"
     rows = {lab: metrics(tr) for lab, tr in zip(labels, traces)}
-    for lab, tr in zip(labels, traces):
-        if tr.source == "simulation":
-            tr.to_parquet(out / f"{lab}.parquet")
+    for name, tr in zip(names, traces):  # only what this command simulated
+        tr.to_parquet(out / f"{name}.parquet")
     write_json(out / "metrics.json", rows)
     compare_figure(traces, out / "compare.png", title=f"{sc.name}: {', '.join(labels)}")
     if as_json:

@@ -148,6 +148,13 @@ def check_r_passivity(sc: cfg.Scenario, arch_name: str) -> list[str]:
     return out
 
 
+def _link(link, direction, seed, stream, n, dt):
+    try:
+        return link_delays(link, seed, stream, n, dt)
+    except ChannelInputError as exc:
+        raise ChannelInputError(f"channel.{direction}.delay.path: {exc}") from None
+
+
 def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
     """All arrays of one run. Raises UnknownController / ChannelInputError on bad input."""
     name = controller or sc.controller
@@ -169,8 +176,12 @@ def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
         f_script[(t >= fs.start_s) & (t < fs.stop_s)] += fs.force_N
     ring_n = ring_size(sc.channel.max_delay_s, dt)
     seed = sc.simulation.seed
-    d_f = link_delays(sc.channel.forward, seed, 1, n, dt)
-    d_b = link_delays(sc.channel.backward, seed, 2, n, dt)
+    d_f = _link(sc.channel.forward, "forward", seed, 1, n, dt)
+    d_b = _link(sc.channel.backward, "backward", seed, 2, n, dt)
+    # A packet delayed beyond max_delay_s is dropped by the channel: record it as lost (NaN).
+    limit = sc.channel.max_delay_s
+    d_f = np.where(d_f > limit, np.nan, d_f)
+    d_b = np.where(d_b > limit, np.nan, d_b)
     return RunInputs(
         arch=arch.code, params=pack_params(sc), x_ref=x_ref, v_ref=v_ref, f_script=f_script,
         held_fwd=held_sequence(d_f, dt, ring_n), held_bwd=held_sequence(d_b, dt, ring_n),

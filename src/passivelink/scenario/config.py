@@ -10,15 +10,18 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 PosFloat = Annotated[float, Field(gt=0)]
+# Fields where "no limit" is meaningful take inf; NaN still fails their comparison constraint.
+PosOrInf = Annotated[float, Field(gt=0, allow_inf_nan=True)]
+NonNegOrInf = Annotated[float, Field(ge=0, allow_inf_nan=True)]
 NonNeg = Annotated[float, Field(ge=0)]
 Prob = Annotated[float, Field(ge=0, le=1)]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 # --- devices -----------------------------------------------------------------------------------
@@ -38,7 +41,7 @@ class Device(Strict):
     viscosity_Ns_per_m: NonNeg = 10.0  # physical b_i of eq 22
     local_damping_Ns_per_m: NonNeg = 0.0  # B_i of eq 24 (local feedback)
     local_stiffness_N_per_m: NonNeg = 0.0  # K_i of eq 24 (local feedback)
-    force_limit_N: PosFloat = math.inf  # actuator saturation
+    force_limit_N: PosOrInf = math.inf  # actuator saturation
     encoder: Encoder = Encoder()
 
 
@@ -79,7 +82,7 @@ class ForceStep(Strict):
     """Scripted operator force: `force_N` applied from `start_s` to `stop_s`."""
 
     start_s: NonNeg = 0.0
-    stop_s: float = math.inf
+    stop_s: NonNegOrInf = math.inf
     force_N: float = 0.0
 
 
@@ -232,14 +235,16 @@ class Gains(Strict):
     zeta_m2_per_s2: PosFloat = 0.01  # eq 30: B_act = -P_m/zeta
     b_act_const_Ns_per_m: NonNeg = 0.0  # eq 30 constant branch
     b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render
-    alpha_max_Ns_per_m: NonNeg = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
+    alpha_max_Ns_per_m: NonNegOrInf = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
     tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
     tdot_bound: Annotated[float, Field(ge=0, lt=1)] = 0.5  # |Tdot| bound
-    # E_i of eq 1: without a small initial credit an energy-based TDPA never starts (no energy has
-    # entered either port, so neither PC lets any out).
+    # E_i of eq 1, credited to each TDPA observer at the start (the standard TDPA starts from 0).
     tdpa_initial_energy_J: NonNeg = 0.0
     force_eps_N: PosFloat = 1e-9  # PCs do not divide by |f| below this
     velocity_eps_m_per_s: PosFloat = 1e-9  # PCs do not divide by |r| or |v| below this
+
+
+MAX_STEPS = 10_000_000
 
 
 class Simulation(Strict):
@@ -248,6 +253,17 @@ class Simulation(Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     position_bound_m: PosFloat = 1.0  # |x| beyond this = diverged
     velocity_bound_m_per_s: PosFloat = 50.0  # |v| beyond this = diverged
+
+    @field_validator("duration_s")
+    @classmethod
+    def _at_least_one_step(cls, v, info):
+        dt = info.data.get("dt_s")
+        if dt is not None and round(v / dt) < 1:
+            raise ValueError(f"must be at least one control period (dt_s = {dt:g} s)")
+        if dt is not None and round(v / dt) > MAX_STEPS:
+            raise ValueError(f"must be at most {MAX_STEPS:,} control periods (a trace of that length "
+                             f"takes {MAX_STEPS * 34 * 8 / 2**30:.1f} GiB)")
+        return v
 
 
 class Metrics(Strict):

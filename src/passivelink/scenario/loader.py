@@ -105,9 +105,13 @@ def _index(key, dotted):
 
 
 def _list_item(node, key, dotted):
+    """The list item at `key`; one past the end appends a new (default) item, further is an error."""
     idx = _index(key, dotted)
-    while len(node) <= idx:
+    if idx == len(node):
         node.append({})
+    elif idx > len(node):
+        raise ScenarioError(f"--set {dotted}: list index {idx} out of range (have {len(node)}; "
+                            f"{len(node)} appends a new item)")
     return node[idx]
 
 
@@ -121,12 +125,80 @@ def parse_set(item: str) -> tuple[str, Any]:
     return key, parse_value(val.strip())
 
 
+def _model_at(loc):
+    """The pydantic model class that owns the last key of an error location (None if unknown)."""
+    import typing
+
+    from pydantic import BaseModel
+
+    model = Scenario
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        if isinstance(part, str) and part in _UNION_TAGS:
+            continue
+        field = model.model_fields.get(part) if isinstance(model, type) else None
+        if field is None:
+            return None
+        tp = field.annotation
+        nxt = _unwrap(tp, typing, BaseModel)
+        if nxt is None:
+            return None
+        model = nxt
+    return model
+
+
+def _unwrap(tp, typing, BaseModel):
+    """A field's model type through list[...], Optional, Annotated; a union returns None here."""
+    for _ in range(5):
+        if isinstance(tp, type) and issubclass(tp, BaseModel):
+            return tp
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if not args:
+            return None
+        if typing.get_origin(tp) is typing.Annotated:
+            tp = args[0]
+        elif len(args) == 1:
+            tp = args[0]
+        else:
+            return _UnionModels(args)
+    return None
+
+
+class _UnionModels:
+    """A discriminated union at some location: the tag in the error location picks the member."""
+
+    def __init__(self, members):
+        self.members = members
+
+    @property
+    def model_fields(self):
+        fields = {}
+        for m in self.members:
+            fields.update(getattr(m, "model_fields", {}))
+        return fields
+
+
+def _allowed_keys(loc) -> str:
+    model = _model_at(loc)
+    if isinstance(model, _UnionModels):
+        tag = next((x for x in reversed(loc) if isinstance(x, str) and x in _UNION_TAGS), None)
+        for m in model.members:
+            kind = m.model_fields.get("kind")
+            if kind is not None and kind.default == tag:
+                model = m
+                break
+    if model is None or isinstance(model, _UnionModels):
+        return ""
+    return "; allowed: " + ", ".join(model.model_fields)
+
+
 def _format_error(exc: ValidationError) -> str:
     err = exc.errors()[0]
     loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in _UNION_TAGS))
     msg = err["msg"]
     if err["type"] == "extra_forbidden":
-        msg = "unknown key"
+        msg = "unknown key" + _allowed_keys(err["loc"])
     inp = err.get("input")
     got = "" if isinstance(inp, (dict, list)) or err["type"] == "extra_forbidden" else f" (got {inp!r})"
     more = f" [+{len(exc.errors()) - 1} more]" if len(exc.errors()) > 1 else ""
