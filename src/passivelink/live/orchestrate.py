@@ -400,11 +400,14 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         interrupted = False
         try:
             limit = time.monotonic() + opts.start_delay_s + sc.simulation.duration_s + 60.0
-            for c in nodes:
-                try:
-                    c.proc.wait(timeout=max(0.1, limit - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    raise LiveError(f"{c.name} node did not finish in time; see {c.log_path}") from None
+            while any(c.proc.poll() is None for c in nodes):
+                failed = [c for c in children if c.proc.poll() not in (None, 0)]
+                if failed:  # one process died: stop the others instead of waiting for their end
+                    c = failed[0]
+                    raise LiveError(f"{c.name} failed (exit {c.proc.returncode}): {c.stderr_tail()}")
+                if time.monotonic() > limit:
+                    raise LiveError(f"the nodes did not finish in time; see the logs in {nodes_dir}")
+                time.sleep(0.05)
         except KeyboardInterrupt:
             interrupted = True  # stop everyone cleanly and keep what was recorded
             for c in nodes:
