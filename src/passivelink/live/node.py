@@ -268,6 +268,8 @@ class Node:
         gc.collect()
         gc.disable()  # a collection can take milliseconds; the loop creates no reference cycles
         self.begin(start_time_from_unix(start_at_unix))
+        while self.t0 - clock() > 0.1 and self.stop_reason is None:
+            time.sleep(0.05)  # a far start instant: stay responsive to SIGINT/SIGTERM meanwhile
         n = 0
         try:
             while n < n_steps and self.stop_reason is None:
