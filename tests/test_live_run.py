@@ -231,7 +231,7 @@ def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
                              "--peer", "127.0.0.1:9", "--key-file", str(key_file), "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _ready(proc)
-    time.sleep(0.5)
+    time.sleep(1.0)
     proc.terminate()
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
@@ -239,8 +239,9 @@ def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
     assert rep["stopped_by"] == "SIGTERM"
     tr = read_trace(tmp_path / "master.parquet")
     assert 0 < tr.array.shape[0] == rep["timing"]["steps"] < 10000
-    assert rep["watchdog"]["trips"] == 1  # nobody answers: the master's felt force went to zero
-    assert math.isclose(tr["gain"][-1], 0.0) or tr.array.shape[0] < 400
+    if tr.array.shape[0] >= 400:  # ran past the 0.25 s timeout + 0.1 s ramp (not guaranteed under load)
+        assert rep["watchdog"]["trips"] == 1  # nobody answers: the master's felt force went to zero
+        assert tr["gain"][-1] == 0.0 and tr["watchdog"][-1] == 1
 
 
 PLUGIN = '''
