@@ -10,7 +10,6 @@ and the test suite may share them with other work.
 """
 
 import json
-import math
 import os
 import socket
 import subprocess

@@ -3,7 +3,6 @@ relay (in-process, loopback), simulated devices, CLI input errors."""
 
 import socket
 import threading
-import time
 
 import numpy as np
 import pytest
