@@ -120,7 +120,7 @@ class _SimDevice(Device):
         self.dt = p[L.P_DT]
         self.mass = p[o + 0]
         self.visc = p[o + 1]
-        self.f_max = min(p[o + 4], force_limit_N)
+        self.f_max = min(p[o + 4], force_limit_N)  # the node has already put its limit into p
         self.enc_res = p[o + 5]
         self.vel_alpha = p[o + 6]
         self.se = np.zeros(L.SE_WIDTH)

@@ -39,7 +39,7 @@ import signal
 import socket
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,13 +109,19 @@ class Node:
         self.arch = get_architecture(cfg.controller).code
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the CLI reports r-passivity warnings once, up front
-            self.inputs = prepare(sc, cfg.controller)
-        self.p = self.inputs.params
+            inputs = prepare(sc, cfg.controller)
+        # The node's force limit becomes the actuator limit of the parameters, so the half (which
+        # predicts the force its command renders, saturation included) and the device agree.
+        p = inputs.params.copy()
+        fmax = L.P_M_FMAX if self.master else L.P_S_FMAX
+        p[fmax] = min(p[fmax], cfg.limits.force_N)
+        self.inputs = replace(inputs, params=p)
+        self.p = p
         self.dt = float(self.p[L.P_DT])
         self.n_steps = sc.n_steps
         self.half = master_step if self.master else slave_step
         self.dev = device or make_device(cfg.device, cfg.side, sc, self.inputs, cfg.limits.force_N, cfg.device_args)
-        self.f_limit = min(cfg.limits.force_N, getattr(self.dev, "f_max", math.inf))
+        self.f_limit = float(p[fmax])
         self.codec = pk.Codec(cfg.key)
         self.sock = sock if sock is not None else open_socket(cfg.listen, cfg.listen_fd)
         self.clock = clock  # send-time clock; a test may drive the node on simulated time
