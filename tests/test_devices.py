@@ -102,10 +102,18 @@ def test_device_against_stiff_wall_is_stable_at_1khz(k_wall):
 def release_exit_energy_ratio(k_wall, dt):
     """Kinetic energy with which a 10 g, 10 N s/m device released at rest 1 mm inside a
     Kelvin-Voigt wall (2 N s/m) leaves it, over the spring energy stored at release."""
+    # The engine's contact step (engine/loop.slave_contact_step: wall integrated implicitly).
+    from passivelink.engine.loop import slave_contact_step
+    from passivelink.engine.prepare import pack_params
+
+    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=1.0),
+                      slave=cfg.Device(mass_kg=M, viscosity_Ns_per_m=B),
+                      environment=cfg.Environment(walls=[cfg.Wall(position_m=0.01, stiffness_N_per_m=k_wall,
+                                                                  damping_Ns_per_m=2.0)]))
+    p = pack_params(sc)
     x, v = 0.011, 0.0
     for _ in range(int(round(0.05 / dt))):
-        f_e = wall_force(x, v, 0.01, 1.0, k_wall, 2.0, 0.0, 1.5)
-        x, v = device_step(x, v, M, B, 0.0, -f_e, dt)
+        x, v, _, _ = slave_contact_step(p, x, v, 0.0, 0.0, 0.0, dt)
         if x < 0.01:
             break
     return (0.5 * M * v * v) / (0.5 * k_wall * 0.001**2)
@@ -114,21 +122,19 @@ def release_exit_energy_ratio(k_wall, dt):
 @pytest.mark.parametrize("k_wall", [2e3, 1e4])
 def test_wall_release_at_1khz_matches_the_continuous_model(k_wall):
     # The continuous-time reference is the same step at dt = 1 us (converged to < 1e-3 J/J).
-    # At 1 kHz the ratio agrees to 0.03 J/J for the built-in wall stiffnesses (2 and 10 kN/m);
-    # measured: 0.000 vs 0.000 at 2 kN/m, 0.051 vs 0.038 at 10 kN/m.
+    # The implicit contact step may dissipate more than the continuous model (backward Euler) but
+    # never returns more energy (tolerance 0.03 J/J); measured at 1 kHz vs 1 us: 4e-9 vs 6e-10 at
+    # 2 kN/m, 0.003 vs 0.038 at 10 kN/m.
     at_1khz = release_exit_energy_ratio(k_wall, 1e-3)
     exact = release_exit_energy_ratio(k_wall, 1e-6)
-    assert at_1khz == pytest.approx(exact, abs=0.03)
+    assert at_1khz <= exact + 0.03
     assert at_1khz < 1.0  # the wall gave back less than it stored: passive
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: the environment force enters the device step explicitly (f_e sampled at t_n, "
-    "engine/loop.py; the limit k < 4m/dt^2 = 40 kN/m is noted in docs/paper.md), so above ~40 kN/m "
-    "a 10 g device at 1 kHz leaves a wall with more energy than it stored (x1.25 at 50 kN/m, x2.5 at "
-    "100 kN/m; continuous model 0.36, 0.51): the integrator, not the model, decides"))
-@pytest.mark.parametrize("k_wall", [5e4, 1e5])
+@pytest.mark.parametrize("k_wall", [5e4, 1e5, 1e6])
 def test_very_stiff_wall_contact_stays_passive_at_1khz(k_wall):
+    # An explicit wall force would return x1.25 (50 kN/m) and x2.5 (100 kN/m) of the stored energy;
+    # integrated implicitly the wall gives back less than it stored (continuous model: 0.36, 0.51).
     assert release_exit_energy_ratio(k_wall, 1e-3) < 1.0
 
 

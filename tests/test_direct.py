@@ -46,8 +46,13 @@ def test_direct_sends_master_state_and_reflects_the_slave_force(scenario_factory
     np.testing.assert_array_equal(tr["x_sd"][hops:], tr["x_m"][:-hops])
     np.testing.assert_array_equal(tr["r_sd"][hops:], tr["v_m"][:-hops])
     # ... and the operator feels the slave coupling force `hops` periods late. The slave half
-    # predicts the force its servo renders (impedance_response), so they agree to rounding.
-    np.testing.assert_allclose(tr["f_fb"][hops:], tr["f_s"][:-hops], rtol=0, atol=1e-12)
+    # predicts the force its servo renders (impedance_response, with its contact model), so they
+    # agree to rounding -- except in a period during which the slave leaves the wall: the step is
+    # then redone without the wall (a wall only pushes), which the prediction does not foresee.
+    redone = (tr["x_s"] > 0.004) & (tr["f_e"] == 0.0)  # inside the wall, yet no wall force
+    keep = ~redone[:-hops]
+    assert keep.mean() > 0.99
+    np.testing.assert_allclose(tr["f_fb"][hops:][keep], tr["f_s"][:-hops][keep], rtol=0, atol=1e-12)
     assert np.all(tr["f_fb"][:hops] == 0.0)  # nothing felt before the first packet
 
 
@@ -109,4 +114,6 @@ def test_reflected_force_is_the_force_a_saturated_slave_applies(scenario_factory
     sc = sc.model_copy(update={"slave": cfg.Device(force_limit_N=0.2)})
     tr = simulate(sc, "direct")
     assert np.max(np.abs(tr["f_s"])) <= 0.2  # the slave does saturate
-    np.testing.assert_allclose(tr["f_fb"][1:], tr["f_s"][:-1], rtol=0, atol=1e-12)
+    # (periods in which the slave leaves the wall are redone without it, unforeseen by the prediction)
+    keep = ~((tr["x_s"] > 0.004) & (tr["f_e"] == 0.0))[:-1]
+    np.testing.assert_allclose(tr["f_fb"][1:][keep], tr["f_s"][:-1][keep], rtol=0, atol=1e-12)

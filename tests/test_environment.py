@@ -97,13 +97,15 @@ def test_slave_pressed_into_a_wall_reads_the_wall_force(scenario_factory):
     sc = scenario_factory(delay_s=0.0, duration_s=2.0, walls=[cfg.Wall(position_m=0.006)])
     tr = simulate(sc, "direct")
     f_e, x_s = tr["f_e"], tr["x_s"]
-    contact = x_s > 0.006
+    contact = x_s > 0.006  # in contact at the start of the period
     assert contact.any() and (~contact).any()
     assert np.all(f_e[~contact] == 0.0)
     assert np.all(f_e >= 0.0)  # wall on side +1: only pushes
-    # In contact, f_e is the wall law at the logged slave state (it is computed from it).
+    # In contact the wall is integrated implicitly (engine/loop.slave_contact_step): f_e of row n is
+    # the wall law at the end-of-period state, row n+1 (unless the slave left, f_e = 0 then).
     w = sc.environment.walls[0]
-    expected = np.array([force_of(w, x, v) for x, v in zip(x_s, tr["v_s"])])
-    assert np.array_equal(f_e, expected)
+    rows = np.flatnonzero(contact[:-1] & (f_e[:-1] > 0))
+    expected = np.array([force_of(w, x_s[i + 1], tr["v_s"][i + 1]) for i in rows])
+    np.testing.assert_allclose(f_e[rows], expected, rtol=1e-12, atol=1e-15)
     # The slave actually stops near the wall: penetration under 1 mm for forces around 1 N.
     assert np.max(x_s) < 0.007

@@ -134,11 +134,19 @@ def master_step(arch, p, ms, rx, tdot2, x_m, v_m, tx):
 
 @jitable
 def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
+    """slave_step_env for a slave that only measures its contact force f_env [N] (a real driver)."""
+    return slave_step_env(arch, p, ss, rx, tdot1, x_s, v_s, f_env, 0.0, 0.0, tx)
+
+
+@jitable
+def slave_step_env(arch, p, ss, rx, tdot1, x_s, v_s, env_f0, env_c, env_k, tx):
     """One period of the slave half. Returns the slave actuator command (f0, c, k).
 
     ss: slave state (in/out), rx: payload of the newest accepted forward packet, tdot1: estimated
-    forward delay rate, x_s/v_s: measured slave position/velocity, f_env: measured force the slave
-    applies to the environment [N], tx: backward payload (out).
+    forward delay rate, x_s/v_s: measured slave position/velocity, tx: backward payload (out).
+    The environment's reaction over the period is f_e = env_f0 + env_c v' + env_k x' (the slave
+    applies f_e, is pushed by -f_e): a simulated slave knows its contact impedance
+    (blocks/environment.wall_terms); a real one passes its force-sensor reading as env_f0 and 0, 0.
 
     The coupling gains act on the slave's own state and are rendered over the period
     (blocks/device.py); with the device model (blocks/device.impedance_response) the half knows the
@@ -165,7 +173,7 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
     if arch == ARCH_DIRECT:
         x_d = rx[FW_X]
         v_d = rx[FW_V]
-        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -env_f0, dt, env_c, env_k)
         f = saturate(rho * (kc * x_d + bc * v_d) + f_free, f_max)
         ss[SS_X_SD] = x_d
         ss[SS_R_SD] = v_d
@@ -181,7 +189,7 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         # PD on the integrated desired position x_sd + dt v_cmd, rendered over the period:
         # f0 = (kc dt + bc) v_cmd + kc x_sd, so the port force is f = gain v_cmd + offset,
         # solved together with the wave equation (admittance causality).
-        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -env_f0, dt, env_c, env_k)
         gain = rho * (kc * dt + bc)
         offset = rho * kc * ss[SS_X_SD] + f_free
         v_cmd, f, w_s = wave_slave(rx[FW_WAVE], gain, offset, b)
@@ -206,7 +214,7 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         # period; its force f is this period's port force, and the PC then limits the velocity
         # that the channel delivers, which is integrated into x_sd for the next period.
         v_prev = ss[SS_R_SM]
-        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -f_env, dt)
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + bc, k + kc, -env_f0, dt, env_c, env_k)
         f = saturate(rho * (kc * ss[SS_X_SD] + bc * v_prev) + f_free, f_max)
         v_sd = rx[FW_V]
         e_avail = p[P_E0] + rx[FW_ENERGY] - ss[SS_E_OUT]
@@ -230,7 +238,7 @@ def slave_step(arch, p, ss, rx, tdot1, x_s, v_s, f_env, tx):
         # f0 = K_pr r_sm, c = K_pr, k = K_pr lambda, so f_s = kappa r_sm + f_free.
         kpr = p[P_K_PR]
         r_sd = rx[FW_R]
-        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + kpr, k + kpr * lam, -f_env, dt)
+        rho, f_free = impedance_response(x_s, v_s, m_s, visc, c + kpr, k + kpr * lam, -env_f0, dt, env_c, env_k)
         kappa = rho * kpr
         f_nom = kappa * r_sd + f_free
         if arch == ARCH_RPASS:

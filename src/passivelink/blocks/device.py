@@ -41,7 +41,7 @@ def actuated_step(x, v, mass, viscosity, k_ext, c_ext, f_ext, f0, c_act, k_act, 
 
 
 @jitable
-def impedance_response(x, v, mass, viscosity, c_act, k_act, f_ext, dt):
+def impedance_response(x, v, mass, viscosity, c_act, k_act, f_ext, dt, c_ext=0.0, k_ext=0.0):
     """How the force an impedance command renders depends on its feed-forward part.
 
     For F = f0 - c_act v' - k_act x' applied over one period (device_step), F is affine in f0:
@@ -49,9 +49,10 @@ def impedance_response(x, v, mass, viscosity, c_act, k_act, f_ext, dt):
     equation, not a second copy of it. A controller uses this to know, at the sample instant,
     the force it will actually apply (its observers and PCs then see the real port force).
     Returns (rho, f_free [N]).
+    External passive terms (an environment in contact) act as f_ext - c_ext v' - k_ext x'.
     """
-    xa, va = device_step(x, v, mass, viscosity + c_act, k_act, f_ext, dt)
-    xb, vb = device_step(x, v, mass, viscosity + c_act, k_act, f_ext + 1.0, dt)
+    xa, va = device_step(x, v, mass, viscosity + c_ext + c_act, k_ext + k_act, f_ext, dt)
+    xb, vb = device_step(x, v, mass, viscosity + c_ext + c_act, k_ext + k_act, f_ext + 1.0, dt)
     fa = -c_act * va - k_act * xa
     fb = 1.0 - c_act * vb - k_act * xb
     return fb - fa, fa

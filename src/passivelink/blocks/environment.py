@@ -38,3 +38,42 @@ def environment_force(p, x, v):
         o = P_WALL0 + WALL_STRIDE * i
         f += wall_force(x, v, p[o + W_POS], p[o + W_SIDE], p[o + W_K], p[o + W_B], p[o + W_MODEL], p[o + W_EXP])
     return f
+
+
+@jitable
+def wall_terms(p, x, v):
+    """Walls in contact at the start of a period as a linear impedance, for an implicit step.
+
+    Returns (f0, c, k, side): over the period the slave applies f_e = f0 + c v' + k x' to the
+    walls (the environment pushes it with -f_e), side = +1/-1 of the wall in contact (0: none).
+    Kelvin-Voigt is linear already (f_e = k (x - pos) + c v on either side); Hunt-Crossley is
+    linearised at the penetration d0: k d^n ~ k d0^n + k n d0^(n-1) (d - d0), c d^n d' ~ c d0^n d'.
+    Integrating the wall implicitly keeps stiff contact passive at 1 kHz; an explicit wall force
+    on 10 g would inject energy above about 4 m/dt^2 = 40 kN/m.
+    """
+    f0 = 0.0
+    c = 0.0
+    k = 0.0
+    side_in = 0.0
+    for i in range(int(p[P_N_WALLS])):
+        o = P_WALL0 + WALL_STRIDE * i
+        pos = p[o + W_POS]
+        side = p[o + W_SIDE]
+        d = side * (x - pos)
+        if d <= 0.0:
+            continue
+        kw = p[o + W_K]
+        bw = p[o + W_B]
+        if p[o + W_MODEL] == 1.0:
+            n = p[o + W_EXP]
+            dn = d ** n
+            k_lin = kw * n * d ** (n - 1.0)
+            f0 += side * kw * dn - k_lin * x
+            c += bw * dn
+            k += k_lin
+        else:
+            f0 += -kw * pos
+            c += bw
+            k += kw
+        side_in = side
+    return f0, c, k, side_in

@@ -6,9 +6,10 @@ Order of operations inside step n (t_n = n dt); row n of the trace records it:
   2. sensing: encoder quantization + velocity filter on each device's true state;
   3. master half, then slave half (arch/halves.py): packet payloads out, actuator commands;
      the packet sent at step n gets sequence number n and send time t_n;
-  4. operator hand force rendered over the step (the environment force at t_n is computed before
-     the halves: the slave's force sensor reads it);
-  5. both devices advance to t_{n+1} (blocks/device.py, implicit on the linear terms);
+  4. operator hand force rendered over the step (the slave's force sensor reads the environment
+     force at t_n before the halves run);
+  5. both devices advance to t_{n+1} (blocks/device.py, implicit on the linear terms; walls in
+     contact are integrated implicitly too, slave_contact_step);
   6. logging: states at t_n, forces applied over [t_n, t_{n+1}), channel quantities at t_n.
 A run stops when a state is non-finite or leaves the bounds (P_X_BOUND, P_V_BOUND): the rows
 written so far stay valid and the caller records `diverged` with its time.
@@ -19,7 +20,7 @@ import math
 import numpy as np
 
 from .._jit import jitable
-from ..arch.halves import master_step, slave_step
+from ..arch.halves import master_step, slave_step_env
 from ..arch.layout import (
     ARCH_PROPOSED,
     C_ALPHA, C_BACT, C_BETA, C_DELAY_BWD, C_DELAY_FWD, C_EBACT, C_EM, C_EM_OBS, C_ES, C_ES_OBS,
@@ -32,7 +33,7 @@ from ..arch.layout import (
     SS_BETA, SS_E, SS_E_OBS, SS_P, SS_P_OBS, SS_R_SD, SS_R_SM, SS_WAVE, SS_WIDTH, SS_X_SD,
 )
 from ..blocks.device import actuated_step
-from ..blocks.environment import environment_force
+from ..blocks.environment import wall_terms
 from ..blocks.sensors import sense
 from ..channel.receiver import accept
 
@@ -43,6 +44,29 @@ def new_receiver():
     rx = np.zeros(RX_WIDTH)
     rx[RX_SEQ] = -1.0
     return rx
+
+
+@jitable
+def slave_contact_step(p, x, v, f0, c, k, dt):
+    """Advance the slave one period against the walls, the contact integrated implicitly.
+
+    Returns (x', v', actuator force, f_e applied over the period). If the linear wall model would
+    pull the slave (it leaves the wall during the period), the period is redone without the wall,
+    as actuated_step does for saturation: a wall only pushes.
+    """
+    m = p[P_S_MASS]
+    visc = p[P_S_VISC]
+    fmax = p[P_S_FMAX]
+    e0, ec, ek, side = wall_terms(p, x, v)
+    if side == 0.0:
+        x1, v1, fa = actuated_step(x, v, m, visc, 0.0, 0.0, 0.0, f0, c, k, fmax, dt)
+        return x1, v1, fa, 0.0
+    x1, v1, fa = actuated_step(x, v, m, visc, ek, ec, -e0, f0, c, k, fmax, dt)
+    f_e = e0 + ec * v1 + ek * x1
+    if side * f_e < 0.0:
+        x1, v1, fa = actuated_step(x, v, m, visc, 0.0, 0.0, 0.0, f0, c, k, fmax, dt)
+        f_e = 0.0
+    return x1, v1, fa, f_e
 
 
 @jitable
@@ -86,9 +110,10 @@ def run_loop(arch, p, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, del
         xm_meas, vm_meas = sense(se_m, x_m, v_m, p[P_M_ENC_RES], p[P_M_VEL_ALPHA], dt)
         xs_meas, vs_meas = sense(se_s, x_s, v_s, p[P_S_ENC_RES], p[P_S_VEL_ALPHA], dt)
         # 3. controller halves; packets go into the channel store
-        f_e = environment_force(p, x_s, v_s)  # also the slave's force-sensor reading
+        # the slave's contact model for this period (f_e = e0 + ec v' + ek x'; zeros out of contact)
+        e0, ec, ek, side = wall_terms(p, x_s, v_s)
         f0m, cm, km = master_step(arch, p, ms, pay_m, rx_m[RX_TDOT], xm_meas, vm_meas, tx_f)
-        f0s, cs, ks = slave_step(arch, p, ss, pay_s, rx_s[RX_TDOT], xs_meas, vs_meas, f_e, tx_b)
+        f0s, cs, ks = slave_step_env(arch, p, ss, pay_s, rx_s[RX_TDOT], xs_meas, vs_meas, e0, ec, ek, tx_b)
         slot = n % ring_n
         for j in range(PAYLOAD_WIDTH):
             ring_f[slot, j] = tx_f[j]
@@ -98,8 +123,7 @@ def run_loop(arch, p, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, del
         # 5. integration
         xm1, vm1, fa_m = actuated_step(x_m, v_m, p[P_M_MASS], p[P_M_VISC], k_h, b_h, f_ext_m,
                                        f0m, cm, km, p[P_M_FMAX], dt)
-        xs1, vs1, fa_s = actuated_step(x_s, v_s, p[P_S_MASS], p[P_S_VISC], 0.0, 0.0, -f_e,
-                                       f0s, cs, ks, p[P_S_FMAX], dt)
+        xs1, vs1, fa_s, f_e = slave_contact_step(p, x_s, v_s, f0s, cs, ks, dt)
         f_h = f_script[n] + k_h * (x_ref[n] - xm1) + b_h * (v_ref[n] - vm1)
         # 6. logging
         row = out[n]
