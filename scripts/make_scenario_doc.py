@@ -149,6 +149,10 @@ def validator_rules(model: type[BaseModel]) -> list[str]:
             arg = node.exc.args[0]
             if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
                 rules.append(arg.value)
+        # the shared ordering rule, config._ordered(self, "low", "high")
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "_ordered"
+                and len(node.args) == 3 and all(isinstance(a, ast.Constant) for a in node.args[1:])):
+            rules.append(f"{node.args[2].value} must be >= {node.args[1].value}")
     return rules
 
 

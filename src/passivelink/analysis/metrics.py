@@ -45,6 +45,22 @@ METRIC_NAMES = (
     "diverged_at_s",
 )
 N_METRICS = len(METRIC_NAMES)
+
+# How tables show metrics: (key, label with the unit shown, scale from SI; None = count/flag).
+METRIC_LABELS = (
+    ("rms_position_error_m", "rms x_m-x_s [mm]", 1e3),
+    ("final_position_error_m", "final x_m-x_s [mm]", 1e3),
+    ("max_position_error_m", "max x_m-x_s [mm]", 1e3),
+    ("force_tracking_rmse_N", "force rmse [N]", 1.0),
+    ("peak_free_motion_feedback_N", "peak free f_fb [N]", 1.0),
+    ("peak_feedback_rate_N_per_s", "peak df_fb/dt [N/s]", 1.0),
+    ("peak_free_motion_feedback_rate_N_per_s", "peak free df_fb/dt [N/s]", 1.0),
+    ("min_energy_master_J", "min E_m [J]", 1.0),
+    ("min_energy_slave_J", "min E_s [J]", 1.0),
+    ("passivity_violations", "violations [steps]", None),
+    ("diverged", "diverged", None),
+    ("diverged_at_s", "diverged at [s]", 1.0),
+)
 M_PASSIVITY = METRIC_NAMES.index("passivity_violations")
 M_DIVERGED = METRIC_NAMES.index("diverged")
 

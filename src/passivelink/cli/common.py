@@ -56,19 +56,11 @@ def fmt(v) -> str:
     return str(v)
 
 
-# Columns of the metrics table, with the unit shown to the user (values are SI in JSON).
-TABLE_METRICS = (
-    ("rms_position_error_m", "rms e [mm]", 1e3),
-    ("final_position_error_m", "final e [mm]", 1e3),
-    ("max_position_error_m", "max e [mm]", 1e3),
-    ("force_tracking_rmse_N", "force rmse [N]", 1.0),
-    ("peak_free_motion_feedback_N", "peak free f_fb [N]", 1.0),
-    ("peak_feedback_rate_N_per_s", "peak df_fb/dt [N/s]", 1.0),
-    ("min_energy_master_J", "min E_m [J]", 1.0),
-    ("min_energy_slave_J", "min E_s [J]", 1.0),
-    ("passivity_violations", "violations", None),
-    ("diverged_at_s", "diverged at [s]", 1.0),
-)
+def _table_metrics():
+    from ..analysis.metrics import METRIC_LABELS
+
+    skip = {"peak_free_motion_feedback_rate_N_per_s", "diverged"}
+    return [m for m in METRIC_LABELS if m[0] not in skip]
 
 
 def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
@@ -77,7 +69,7 @@ def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
     table.add_column("metric")
     for name in rows:
         table.add_column(name, justify="right")
-    for key, label, scale in TABLE_METRICS:
+    for key, label, scale in _table_metrics():
         cells = []
         for m in rows.values():
             v = m.get(key)

@@ -7,24 +7,17 @@ import math
 import warnings
 from pathlib import Path
 
-from ..analysis.metrics import metrics
+from ..analysis.metrics import METRIC_LABELS, metrics
 from ..engine.simulate import simulate
 from ..scenario.loader import load_scenario
 from . import claims as C
 from . import figures as F
 
-TABLE = (
-    ("rms_position_error_m", "rms x_m-x_s [mm]", 1e3),
-    ("max_position_error_m", "max x_m-x_s [mm]", 1e3),
-    ("final_position_error_m", "final x_m-x_s [mm]", 1e3),
-    ("force_tracking_rmse_N", "force rmse [N]", 1),
-    ("peak_free_motion_feedback_N", "peak free f_fb [N]", 1),
-    ("peak_free_motion_feedback_rate_N_per_s", "peak free df_fb/dt [N/s]", 1),
-    ("min_energy_master_J", "min E_m [J]", 1),
-    ("min_energy_slave_J", "min E_s [J]", 1),
-    ("passivity_violations", "violations [steps]", None),
-    ("diverged", "diverged", None),
-)
+# The metrics shown in the results tables (labels from analysis/metrics.METRIC_LABELS).
+_SHOWN = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "force_tracking_rmse_N",
+          "peak_free_motion_feedback_N", "peak_free_motion_feedback_rate_N_per_s", "min_energy_master_J",
+          "min_energy_slave_J", "passivity_violations", "diverged")
+TABLE = tuple(m for m in METRIC_LABELS if m[0] in _SHOWN)
 
 
 def _fmt(v, scale=None):

@@ -20,6 +20,13 @@ NonNeg = Annotated[float, Field(ge=0)]
 Prob = Annotated[float, Field(ge=0, le=1)]
 
 
+def _ordered(model, low: str, high: str):
+    """Validation shared by the bounded distributions: `high` must not be below `low`."""
+    if getattr(model, high) < getattr(model, low):
+        raise ValueError(f"{high} must be >= {low}")
+    return model
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
@@ -126,9 +133,7 @@ class SinusoidalDelay(Strict):
 
     @model_validator(mode="after")
     def _nonneg(self):
-        if self.amplitude_s > self.mean_s:
-            raise ValueError("amplitude_s must be <= mean_s (delay >= 0)")
-        return self
+        return _ordered(self, "amplitude_s", "mean_s")  # delay >= 0
 
 
 class UniformDelay(Strict):
@@ -138,9 +143,7 @@ class UniformDelay(Strict):
 
     @model_validator(mode="after")
     def _order(self):
-        if self.high_s < self.low_s:
-            raise ValueError("high_s must be >= low_s")
-        return self
+        return _ordered(self, "low_s", "high_s")
 
 
 class NormalDelay(Strict):
@@ -154,9 +157,7 @@ class NormalDelay(Strict):
 
     @model_validator(mode="after")
     def _order(self):
-        if self.high_s < self.low_s:
-            raise ValueError("high_s must be >= low_s")
-        return self
+        return _ordered(self, "low_s", "high_s")
 
 
 class ExponentialDelay(Strict):
@@ -169,9 +170,7 @@ class ExponentialDelay(Strict):
 
     @model_validator(mode="after")
     def _order(self):
-        if self.max_s < self.shift_s:
-            raise ValueError("max_s must be >= shift_s")
-        return self
+        return _ordered(self, "shift_s", "max_s")
 
 
 class TraceDelay(Strict):
