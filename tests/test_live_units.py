@@ -109,7 +109,7 @@ def test_simulated_devices_log_the_documented_columns():
     m.command(0, 0.0, 0.0, 0.0)
     assert m.log_columns == ("x", "v", "f_h", "x_ref") and len(m.log_values()) == 4
     s.read(0)
-    s.force_sensor(0)
+    assert s.contact(0) == (0.0, 0.0, 0.0) and s.force_sensor(0) == 0.0  # the wall at 0 is not yet touched
     assert abs(s.command(0, 5.0, 0.0, 0.0)) == 1.0  # saturates at the node's force limit
     assert s.coast(1) == 1.0  # a stalled period keeps the last command
     assert state_names("master")[0] == "ms_e_in" and "ss_r_sm" in state_names("slave")

@@ -2,7 +2,9 @@
 
 A node calls, once per control period k (times t_k = t0 + k dt):
     x, v = dev.read(k)            measured position [m] and velocity [m/s] at t_k
-    f    = dev.force_sensor(k)    slave only: force the slave applies to the environment [N]
+    e0, ec, ek = dev.contact(k)   slave only: the environment's reaction over the period as an
+                                  impedance, f_e = e0 + ec v' + ek x' (the force the slave applies
+                                  to it); a real slave returns its force-sensor reading, 0, 0
     F    = dev.command(k, f0, c, k_)
                                   render the impedance command F = f0 - c v - k_ x over [t_k, t_k+1);
                                   returns the force actually applied [N] (after saturation)
@@ -33,7 +35,7 @@ import numpy as np
 
 from ..arch import layout as L
 from ..blocks.device import actuated_step
-from ..blocks.environment import environment_force
+from ..blocks.environment import environment_force, wall_terms
 from ..blocks.sensors import sense
 
 
@@ -49,6 +51,14 @@ class Device(ABC):
     def force_sensor(self, k: int) -> float:
         """Force [N] the device applies to its environment (slave force sensor); 0 if none."""
         return 0.0
+
+    def contact(self, k: int) -> tuple[float, float, float]:
+        """(e0, ec, ek): the environment's reaction over period k, f_e = e0 + ec v' + ek x'.
+
+        The slave half uses it to predict the force its command renders (arch/halves.slave_step_env).
+        A device that only measures its contact force holds that reading: (force_sensor(k), 0, 0).
+        """
+        return (self.force_sensor(k), 0.0, 0.0)
 
     @abstractmethod
     def command(self, k: int, f0: float, c: float, k_: float) -> float:
@@ -138,7 +148,7 @@ class _SimDevice(Device):
         return self._last_read
 
     def coast(self, k):
-        self.force_sensor(k)
+        self.contact(k)
         return self.command(k, *self._cmd)
 
     def log_values(self):
@@ -185,7 +195,12 @@ class SimMasterDevice(_SimDevice):
 
 
 class SimSlaveDevice(_SimDevice):
-    """The simulated slave device in contact with the scenario's environment (walls)."""
+    """The simulated slave device in contact with the scenario's environment (walls).
+
+    As in the loop: the contact model of the period comes from the true state before the
+    controller runs (blocks/environment.wall_terms), and the period is integrated with the walls
+    implicit (engine/loop.slave_contact_step); the logged f_e is the force over the period.
+    """
 
     log_columns = ("x", "v", "f_e")
 
@@ -193,17 +208,22 @@ class SimSlaveDevice(_SimDevice):
         super().__init__(p, "slave", force_limit_N)
         self.f_e = 0.0
 
+    def contact(self, k):
+        e0, ec, ek, _ = wall_terms(self.p, self.x, self.v)
+        return e0, ec, ek
+
     def force_sensor(self, k):
-        # Computed from the true state before the controller runs, as in the loop (step 3).
-        self.f_e = environment_force(self.p, self.x, self.v)
-        return self.f_e
+        return environment_force(self.p, self.x, self.v)  # what a force sensor would read now
 
     def command(self, k, f0, c, k_):
+        from ..engine.loop import slave_contact_step
+
         self._cmd = (f0, c, k_)
         self._periods_since_read += 1
-        x1, v1, fa = actuated_step(self.x, self.v, self.mass, self.visc, 0.0, 0.0, -self.f_e,
-                                   f0, c, k_, self.f_max, self.dt)
-        self._row = (self.x, self.v, self.f_e)
+        # slave_contact_step saturates at p[P_S_FMAX], where the node has put its force limit.
+        x1, v1, fa, f_e = slave_contact_step(self.p, self.x, self.v, f0, c, k_, self.dt)
+        self.f_e = f_e
+        self._row = (self.x, self.v, f_e)
         self.x, self.v = x1, v1
         return fa
 
@@ -217,9 +237,12 @@ def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, de
     if spec == "sim":
         if device_args:
             raise DeviceSpecError(f"--device-arg is for plug-in devices; the simulated device takes none (got {sorted(device_args)})")
+        p = inputs.params.copy()  # the force limit is the actuator's (P_*_FMAX), as in the loop
+        fmax = L.P_M_FMAX if side == "master" else L.P_S_FMAX
+        p[fmax] = min(p[fmax], force_limit_N)
         if side == "master":
-            return SimMasterDevice(inputs.params, inputs.x_ref, inputs.v_ref, inputs.f_script, force_limit_N)
-        return SimSlaveDevice(inputs.params, force_limit_N)
+            return SimMasterDevice(p, inputs.x_ref, inputs.v_ref, inputs.f_script, force_limit_N)
+        return SimSlaveDevice(p, force_limit_N)
     mod_name, _, attr = spec.partition(":")
     if not mod_name or not attr:
         raise DeviceSpecError(f"--device {spec!r}: expected 'sim' or 'package.module:factory'")

@@ -6,7 +6,8 @@ engine/loop.py, so a live run is comparable to `simulate()` row by row:
      counted by reason, packets.py) and offer the newest valid one to channel/receiver.accept
      (send time = sender's monotonic clock from the packet, receive time = this node's clock);
   2. sensing: dev.read (the simulated devices apply the encoder model, blocks/sensors.py);
-     the slave also reads its force sensor (the environment force at t_k);
+     the slave also gets its contact model for the period (dev.contact: the walls' impedance for
+     the simulated slave, the force-sensor reading for a real one);
   3. the controller half (arch/halves.py, the simulator's code) computes the payload and the
      impedance command; the safety layer (safety.py) blends it with a safe command when the
      watchdog has tripped and brakes above the velocity limit; the packet with sequence number k
@@ -96,7 +97,7 @@ class Node:
     """One half, its device, its socket and its log. `run()` executes the real-time loop."""
 
     def __init__(self, cfg: NodeConfig, device: Device | None = None, sock: socket.socket | None = None):
-        from ..arch.halves import master_step, slave_step
+        from ..arch.halves import master_step, slave_step_env
         from ..arch.registry import get_architecture
         from ..engine.loop import new_receiver
         from ..engine.prepare import prepare
@@ -119,7 +120,7 @@ class Node:
         self.p = p
         self.dt = float(self.p[L.P_DT])
         self.n_steps = sc.n_steps
-        self.half = master_step if self.master else slave_step
+        self.half = master_step if self.master else slave_step_env
         self.dev = device or make_device(cfg.device, cfg.side, sc, self.inputs, cfg.limits.force_N, cfg.device_args)
         self.f_limit = float(p[fmax])
         self.codec = pk.Codec(cfg.key)
@@ -207,8 +208,8 @@ class Node:
             cmd = self.half(self.arch, self.p, self.st, self.pay, rx[L.RX_TDOT], x, v, self.tx)
             safe = (0.0, self.local_b, self.local_k)
         else:
-            f_env = dev.force_sensor(n)
-            cmd = self.half(self.arch, self.p, self.st, self.pay, rx[L.RX_TDOT], x, v, f_env, self.tx)
+            e0, ec, ek = dev.contact(n)
+            cmd = self.half(self.arch, self.p, self.st, self.pay, rx[L.RX_TDOT], x, v, e0, ec, ek, self.tx)
             if just_tripped:
                 self.x_hold = x
             safe = hold_command(self.x_hold, self.hold_k, self.hold_b, self.local_b, self.local_k)
