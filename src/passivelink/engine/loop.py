@@ -34,6 +34,7 @@ from ..arch.layout import (
 )
 from ..blocks.device import actuated_step
 from ..blocks.environment import wall_terms
+from ..blocks.operator import hand_step
 from ..blocks.sensors import sense
 from ..channel.receiver import accept
 
@@ -119,12 +120,10 @@ def run_loop(arch, p, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, del
             ring_f[slot, j] = tx_f[j]
             ring_b[slot, j] = tx_b[j]
         # 4. operator
-        f_ext_m = f_script[n] + k_h * x_ref[n] + b_h * v_ref[n]
         # 5. integration
-        xm1, vm1, fa_m = actuated_step(x_m, v_m, p[P_M_MASS], p[P_M_VISC], k_h, b_h, f_ext_m,
-                                       f0m, cm, km, p[P_M_FMAX], dt)
+        xm1, vm1, fa_m, f_h = hand_step(x_m, v_m, p[P_M_MASS], p[P_M_VISC], k_h, b_h, f_script[n],
+                                        x_ref[n], v_ref[n], f0m, cm, km, p[P_M_FMAX], dt)
         xs1, vs1, fa_s, f_e = slave_contact_step(p, x_s, v_s, f0s, cs, ks, dt)
-        f_h = f_script[n] + k_h * (x_ref[n] - xm1) + b_h * (v_ref[n] - vm1)
         # 6. logging
         row = out[n]
         row[C_T] = t

@@ -34,7 +34,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..arch import layout as L
-from ..blocks.device import actuated_step
+from ..blocks.operator import hand_step
 from ..blocks.environment import environment_force, wall_terms
 from ..blocks.sensors import sense
 
@@ -185,10 +185,8 @@ class SimMasterDevice(_SimDevice):
         self._cmd = (f0, c, k_)
         self._periods_since_read += 1
         fs, xr, vr = self._inputs(k)
-        f_ext = fs + self.k_h * xr + self.b_h * vr
-        x1, v1, fa = actuated_step(self.x, self.v, self.mass, self.visc, self.k_h, self.b_h, f_ext,
-                                   f0, c, k_, self.f_max, self.dt)
-        f_h = fs + self.k_h * (xr - x1) + self.b_h * (vr - v1)
+        x1, v1, fa, f_h = hand_step(self.x, self.v, self.mass, self.visc, self.k_h, self.b_h, fs, xr, vr,
+                                    f0, c, k_, self.f_max, self.dt)
         self._row = (self.x, self.v, f_h, xr if self.hand else math.nan)
         self.x, self.v = x1, v1
         return fa
