@@ -2,7 +2,9 @@
 
 A `control.nlsys` (NonlinearIOSystem) with dt = the control period whose update function performs
 one step of engine/loop.py by calling passivelink's own block functions in the same order
-(delivery, sensing, master half, slave half, operator, integration). Devices, controller,
+(delivery, sensing, master half, slave half, operator, integration). If the loop's order of
+operations changes, this file must follow: `check_against_reference` (and the benchmark's
+`python_control_matches_reference`) says whether it still does. Devices, controller,
 receiver and sensor states are the system state; the packets in flight live in a ring buffer in
 the closure, because python-control has no delay-line block and ~4,000 extra states per step would
 only make it slower. `check_against_reference` confirms the positions equal the reference trace,
@@ -14,11 +16,12 @@ from __future__ import annotations
 import numpy as np
 
 from passivelink.arch import layout as L
-from passivelink.arch.halves import master_step, slave_step
+from passivelink.arch.halves import master_step, slave_step_env
 from passivelink.blocks.device import actuated_step
-from passivelink.blocks.environment import environment_force
+from passivelink.blocks.environment import wall_terms
 from passivelink.blocks.sensors import sense
 from passivelink.channel.receiver import accept
+from passivelink.engine.loop import slave_contact_step
 from passivelink.engine.prepare import RunInputs
 
 # state layout: 4 device states, then the flat states of the halves, receivers, sensors, payloads
@@ -65,16 +68,15 @@ def build_system(inp: RunInputs):
         x_m, v_m, x_s, v_s = x[0], x[1], x[2], x[3]
         xm_q, vm_q = sense(se_m, x_m, v_m, p[L.P_M_ENC_RES], p[L.P_M_VEL_ALPHA], dt)
         xs_q, vs_q = sense(se_s, x_s, v_s, p[L.P_S_ENC_RES], p[L.P_S_VEL_ALPHA], dt)
-        f_e = environment_force(p, x_s, v_s)
+        e0, ec, ek, _ = wall_terms(p, x_s, v_s)
         f0m, cm, km = master_step(arch, p, ms, pay_m, rx_m[L.RX_TDOT], xm_q, vm_q, tx_f)
-        f0s, cs, ks = slave_step(arch, p, ss, pay_s, rx_s[L.RX_TDOT], xs_q, vs_q, f_e, tx_b)
+        f0s, cs, ks = slave_step_env(arch, p, ss, pay_s, rx_s[L.RX_TDOT], xs_q, vs_q, e0, ec, ek, tx_b)
         ring_f[n % inp.ring_n] = tx_f
         ring_b[n % inp.ring_n] = tx_b
         f_ext = u[2] + k_h * u[0] + b_h * u[1]
         x[0], x[1], _ = actuated_step(x_m, v_m, p[L.P_M_MASS], p[L.P_M_VISC], k_h, b_h, f_ext,
                                       f0m, cm, km, p[L.P_M_FMAX], dt)
-        x[2], x[3], _ = actuated_step(x_s, v_s, p[L.P_S_MASS], p[L.P_S_VISC], 0.0, 0.0, -f_e,
-                                      f0s, cs, ks, p[L.P_S_FMAX], dt)
+        x[2], x[3], _, _ = slave_contact_step(p, x_s, v_s, f0s, cs, ks, dt)
         return x
 
     def output(t, x, u, params):

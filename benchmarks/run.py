@@ -16,8 +16,8 @@ In fresh processes:
   sweep_peak_memory_mb         peak RSS of that process; also of a 1,000-run sweep (flatness)
   startup_cold_s / _warm_s     wall time of `passivelink run free-motion --set
                                simulation.duration_s=1` (trace, metrics and figure written).
-                               Cold: empty Numba cache and no bytecode cache at all (fresh
-                               NUMBA_CACHE_DIR and PYTHONPYCACHEPREFIX); warm: the same again.
+                               Cold: empty Numba cache (fresh NUMBA_CACHE_DIR), so the loop is
+                               compiled; warm: the same command again (see bench_startup).
 Numba compile time is excluded from every throughput and reported as compile_*_s.
 --quick shrinks the sizes (say so in the output) for a fast check. Not a test: nothing asserts.
 """
@@ -152,9 +152,16 @@ def bench_sweeps(cfg, out):
 
 
 def bench_startup(out):
+    """Wall time of a short `passivelink run` in a fresh process (trace, metrics, figure written).
+
+    Cold: an empty Numba cache directory (NUMBA_CACHE_DIR), so the loop is compiled. Python's
+    bytecode caches are left as they are (PYTHONPYCACHEPREFIX would be the way to empty them, but
+    it also defeats Numba's own cache of its internal functions and makes every run ~3.5 s slower,
+    so it measures the wrong thing). Warm: the same command again.
+    """
     exe = Path(sys.executable).parent / "passivelink"
     with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"), PYTHONPYCACHEPREFIX=str(Path(d) / "pyc"))
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
         cmd = [str(exe), "run", "free-motion", "--set", "simulation.duration_s=1", "--out", str(Path(d) / "o")]
         times = []
         for _ in range(3):
