@@ -18,7 +18,7 @@ from passivelink.arch import layout as L
 from passivelink.arch.registry import ARCHITECTURES
 from passivelink.channel.batch import held_from_delays, seeded_channel
 from passivelink.channel.schedule import held_sequence
-from passivelink.engine.batch import ChunkSpec, prepare_chunk, run_chunk, simulate_batch
+from passivelink.engine.batch import ChunkSpec, ensure_schedules, prepare_chunk, run_chunk, simulate_batch
 from passivelink.engine.compiled import run_loop_jit
 from passivelink.engine.prepare import prepare
 from passivelink.engine.simulate import simulate
@@ -101,21 +101,27 @@ def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory):
     link = CHANNELS["normal+gilbert"]
     const = scenario_factory(duration_s=0.4)
     rand = scenario_factory(duration_s=0.5, fwd=link, bwd=CHANNELS["exponential"])
-    spec = ChunkSpec(points=(const, rand), runs=((0, "wave", 3), (1, "proposed", 0), (1, "tdpa", 5),
-                                                 (0, "direct", 9), (1, "proposed", 5)))
+    stiffer = scenario_factory(duration_s=0.4, walls=[cfg.Wall(stiffness_N_per_m=5e4)], k_pr_Ns_per_m=50.0)
+    spec = ChunkSpec(points=(const, rand, stiffer),
+                     runs=((0, "wave", 3), (1, "proposed", 0), (1, "tdpa", 5), (0, "direct", 9),
+                           (1, "proposed", 5), (2, "power-pc", 4)))
     inp = prepare_chunk(spec)
+    ensure_schedules(inp)
     for i, (p, c, seed) in enumerate(spec.runs):
         ref = prepare(with_seed(spec.points[p], seed), c)
         j, k, n = inp.pidx[i], inp.cidx[i], ref.n_steps
+        o = inp.oidx[j]
         assert inp.arch[i] == ref.arch and inp.n_steps[j] == n and inp.ring_n[j] == ref.ring_n
         assert np.array_equal(inp.params[j], ref.params)
         for name in ("x_ref", "v_ref", "f_script"):
-            assert np.array_equal(getattr(inp, name)[j, :n], getattr(ref, name))
+            assert np.array_equal(getattr(inp, name)[o, :n], getattr(ref, name))
         for name in ("held_fwd", "held_bwd", "delay_fwd", "delay_bwd"):
             assert np.array_equal(getattr(inp, name)[k, :n], getattr(ref, name), equal_nan=True), name
     # a deterministic channel is stored once per point, a random one once per seed
     assert inp.cidx[0] == inp.cidx[3]
     assert inp.cidx[2] == inp.cidx[4] != inp.cidx[1]
+    # points that differ only outside the operator share the operator arrays
+    assert inp.oidx[inp.pidx[0]] == inp.oidx[inp.pidx[5]] != inp.oidx[inp.pidx[1]]
 
 
 @settings(max_examples=60, deadline=None)

@@ -3,7 +3,7 @@
 `prepare` computes what each receiver holds with channel/schedule.held_sequence, whose
 `np.maximum.at` costs ~0.6 ms per direction for a 20 s run -- more than the delays themselves.
 For sweeps of thousands of runs `held_from_delays` computes the identical array in one compiled
-pass. The per-packet delays still come from channel/models.link_delays (the one definition of the
+pass, and `fill_schedules` does it for a whole chunk on all cores. The per-packet delays still come from channel/models.link_delays (the one definition of the
 channel models and their seeding); tests/test_batch.py checks the arrays equal `prepare`'s.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..engine.jitcache import configure_cache
 from ..scenario import config as cfg
@@ -67,20 +67,32 @@ def channel_is_random(sc: cfg.Scenario) -> bool:
     return link_is_random(sc.channel.forward) or link_is_random(sc.channel.backward)
 
 
-def seeded_channel(sc: cfg.Scenario, seed: int, ring_n: int, n: int,
-                   held_fwd, held_bwd, delay_fwd, delay_bwd) -> None:
-    """Write the channel arrays of scenario `sc` run with `seed` into the given rows (length >= n).
+def seeded_delays(sc: cfg.Scenario, seed: int, n: int, delay_fwd, delay_bwd) -> None:
+    """Write the per-packet delays of scenario `sc` run with `seed` into the given rows (length >= n).
 
-    Exactly what prepare(sc with simulation.seed = seed) returns as held_fwd/held_bwd/delay_fwd/
-    delay_bwd, for the first n entries.
+    Exactly what prepare(sc with simulation.seed = seed) returns as delay_fwd/delay_bwd.
     """
     dt = sc.simulation.dt_s
-    d_f = link_delays(sc.channel.forward, seed, STREAM_FWD, n, dt)
-    d_b = link_delays(sc.channel.backward, seed, STREAM_BWD, n, dt)
-    delay_fwd[:n] = d_f
-    delay_bwd[:n] = d_b
-    held_from_delays(d_f, dt, ring_n, held_fwd[:n])
-    held_from_delays(d_b, dt, ring_n, held_bwd[:n])
+    delay_fwd[:n] = link_delays(sc.channel.forward, seed, STREAM_FWD, n, dt)
+    delay_bwd[:n] = link_delays(sc.channel.backward, seed, STREAM_BWD, n, dt)
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def fill_schedules(delay_fwd, delay_bwd, dt, ring_n, n_steps, held_fwd, held_bwd):
+    """held_*[r, :n_steps[r]] from delay_*[r] for every channel row r, rows in parallel."""
+    for r in prange(delay_fwd.shape[0]):
+        n = n_steps[r]
+        held_from_delays(delay_fwd[r, :n], dt[r], ring_n[r], held_fwd[r, :n])
+        held_from_delays(delay_bwd[r, :n], dt[r], ring_n[r], held_bwd[r, :n])
+
+
+def seeded_channel(sc: cfg.Scenario, seed: int, ring_n: int, n: int,
+                   held_fwd, held_bwd, delay_fwd, delay_bwd) -> None:
+    """All four channel arrays of one run (held sequences included), as prepare gives them."""
+    seeded_delays(sc, seed, n, delay_fwd, delay_bwd)
+    dt = sc.simulation.dt_s
+    held_from_delays(delay_fwd[:n], dt, ring_n, held_fwd[:n])
+    held_from_delays(delay_bwd[:n], dt, ring_n, held_bwd[:n])
 
 
 def empty_rows(count: int, n: int):

@@ -30,11 +30,12 @@ from numba import njit, prange
 from ..analysis.metrics import N_METRICS, metric_vector
 from ..arch import layout as L
 from ..arch.registry import get_architecture
-from ..channel.batch import channel_is_random, empty_rows, seeded_channel
+from ..channel.batch import channel_is_random, empty_rows, fill_schedules, seeded_delays
+from ..channel.schedule import ring_size
 from ..scenario.config import Scenario
 from .compiled import run_loop_jit
 from .jitcache import configure_cache
-from .prepare import prepare
+from .prepare import pack_params, prepare
 
 configure_cache()
 metric_vector_jit = njit(cache=True, nogil=True)(metric_vector)
@@ -48,12 +49,12 @@ N_MCONF = 4  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps
 
 
 @njit(parallel=True, cache=True, nogil=True)
-def batch_kernel(arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+def batch_kernel(arch, pidx, cidx, oidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
                  held_fwd, held_bwd, delay_fwd, delay_bwd, keep, metrics_out, rows_out, traces_out):
     """Run every run i of a chunk; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
 
-    Run i uses architecture arch[i], scenario arrays of point pidx[i] (params, x_ref, v_ref,
-    f_script, n_steps, ring_n, mconf rows) and channel rows cidx[i]. Runs are independent; the
+    Run i uses architecture arch[i], the rows of point p = pidx[i] (params, n_steps, ring_n,
+    mconf), operator row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i]. Runs are independent; the
     caller schedules them dynamically one at a time (runs that diverge early or are shorter do not
     leave a core idle). Each run allocates its own trace buffer: at most one per thread is alive.
     """
@@ -66,7 +67,8 @@ def batch_kernel(arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring
         # cache line between the cores and halve the throughput.
         pr = params[p].copy()
         buf = np.empty((n_steps[p], L.N_COLUMNS))
-        rows, diverged = run_loop_jit(arch[i], pr, x_ref[p], v_ref[p], f_script[p],
+        o = oidx[p]
+        rows, diverged = run_loop_jit(arch[i], pr, x_ref[o], v_ref[o], f_script[o],
                                       held_fwd[c], held_bwd[c], delay_fwd[c], delay_bwd[c],
                                       ring_n[p], buf)
         tr = buf[:rows]
@@ -94,9 +96,11 @@ class ChunkSpec:
 
 @dataclass
 class ChunkInputs:
-    arch: np.ndarray
-    pidx: np.ndarray
-    cidx: np.ndarray
+    arch: np.ndarray  # per run
+    pidx: np.ndarray  # per run: point row (params, n_steps, ring_n, mconf)
+    cidx: np.ndarray  # per run: channel row
+    oidx: np.ndarray  # per point: operator row (x_ref, v_ref, f_script)
+    crow: np.ndarray  # per channel row: its point
     params: np.ndarray
     x_ref: np.ndarray
     v_ref: np.ndarray
@@ -110,6 +114,7 @@ class ChunkInputs:
     delay_bwd: np.ndarray
     keep: np.ndarray
     n_keep: int
+    scheduled: bool = False  # held_fwd/held_bwd filled (ensure_schedules)
 
     @property
     def total_steps(self) -> int:
@@ -124,12 +129,19 @@ class ChunkResult:
     steps: int = 0  # scenario steps simulated (valid rows summed)
 
 
+def _operator_key(sc: Scenario) -> tuple:
+    """Points with equal keys have equal operator arrays (x_ref, v_ref, f_script)."""
+    return (sc.operator.model_dump_json(), sc.simulation.dt_s, sc.n_steps)
+
+
 def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     """Arrays of a chunk. Equal, run by run, to what engine.prepare.prepare gives (tested).
 
-    One `prepare` call per point provides the parameters, operator arrays and ring size (they
-    depend on neither the controller nor the seed); the channel is rebuilt per seed only when it
-    is random (channel/batch.py).
+    Work is shared where the inputs are: `prepare` runs once per distinct operator (reference
+    trajectory, scripted forces and length), the parameter vector is prepare's `pack_params` per
+    point (it depends on neither the controller nor the seed), and the per-packet delays come from
+    channel/models.link_delays once per point of a deterministic channel and once per (point,
+    seed) of a random one. The held sequences are left for `ensure_schedules` (all cores).
     """
     used = sorted({p for p, _, _ in spec.runs})
     local = {p: j for j, p in enumerate(used)}
@@ -137,12 +149,33 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     n_max = max(sc.n_steps for sc in pts)
     n_pts = len(pts)
     params = np.zeros((n_pts, L.N_PARAMS))
-    x_ref = np.zeros((n_pts, n_max))
-    v_ref = np.zeros((n_pts, n_max))
-    f_script = np.zeros((n_pts, n_max))
-    n_steps = np.zeros(n_pts, dtype=np.int64)
-    ring_n = np.zeros(n_pts, dtype=np.int64)
+    n_steps = np.array([sc.n_steps for sc in pts], dtype=np.int64)
+    ring_n = np.array([ring_size(sc.channel.max_delay_s, sc.simulation.dt_s) for sc in pts], dtype=np.int64)
     mconf = np.zeros((n_pts, N_MCONF))
+    oidx = np.zeros(n_pts, dtype=np.int64)
+    ops: dict[tuple, int] = {}
+    op_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    with warnings.catch_warnings():
+        # r-passivity warnings are the caller's to report (once per sweep, not once per point)
+        warnings.simplefilter("ignore")
+        for j, sc in enumerate(pts):
+            key = _operator_key(sc)
+            if key not in ops:
+                first = next(c for p, c, _ in spec.runs if local[p] == j)
+                inp = prepare(sc, first)
+                ops[key] = len(op_rows)
+                op_rows.append((inp.x_ref, inp.v_ref, inp.f_script))
+            oidx[j] = ops[key]
+            params[j] = pack_params(sc)
+            m = sc.metrics
+            mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
+    x_ref = np.zeros((len(op_rows), n_max))
+    v_ref = np.zeros((len(op_rows), n_max))
+    f_script = np.zeros((len(op_rows), n_max))
+    for o, (xr, vr, fs) in enumerate(op_rows):
+        x_ref[o, :xr.shape[0]] = xr
+        v_ref[o, :vr.shape[0]] = vr
+        f_script[o, :fs.shape[0]] = fs
     random = [channel_is_random(sc) for sc in pts]
     # channel rows: one per point (deterministic channel) or per (point, seed) (random channel)
     keys: dict[tuple[int, int], int] = {}
@@ -150,31 +183,11 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
         j = local[p]
         keys.setdefault((j, seed if random[j] else -1), len(keys))
     held_fwd, held_bwd, delay_fwd, delay_bwd = empty_rows(len(keys), n_max)
-    with warnings.catch_warnings():
-        # r-passivity warnings are the caller's to report (once per sweep, not once per point)
-        warnings.simplefilter("ignore")
-        for j, sc in enumerate(pts):
-            first = next(c for p, c, _ in spec.runs if local[p] == j)
-            inp = prepare(sc, first)
-            n = inp.n_steps
-            params[j] = inp.params
-            x_ref[j, :n] = inp.x_ref
-            v_ref[j, :n] = inp.v_ref
-            f_script[j, :n] = inp.f_script
-            n_steps[j] = n
-            ring_n[j] = inp.ring_n
-            m = sc.metrics
-            mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
-            if not random[j]:
-                r = keys[(j, -1)]
-                held_fwd[r, :n] = inp.held_fwd
-                held_bwd[r, :n] = inp.held_bwd
-                delay_fwd[r, :n] = inp.delay_fwd
-                delay_bwd[r, :n] = inp.delay_bwd
+    crow = np.zeros(len(keys), dtype=np.int64)  # point of each channel row
     for (j, seed), r in keys.items():
-        if seed >= 0:
-            seeded_channel(pts[j], seed, int(ring_n[j]), int(n_steps[j]),
-                           held_fwd[r], held_bwd[r], delay_fwd[r], delay_bwd[r])
+        crow[r] = j
+        seeded_delays(pts[j], seed if seed >= 0 else pts[j].simulation.seed, int(n_steps[j]),
+                      delay_fwd[r], delay_bwd[r])
     n_runs = len(spec.runs)
     arch = np.array([get_architecture(c).code for _, c, _ in spec.runs], dtype=np.int64)
     pidx = np.array([local[p] for p, _, _ in spec.runs], dtype=np.int64)
@@ -183,8 +196,18 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     keep = np.full(n_runs, -1, dtype=np.int64)
     for slot, i in enumerate(spec.keep):
         keep[i] = slot
-    return ChunkInputs(arch, pidx, cidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
-                       held_fwd, held_bwd, delay_fwd, delay_bwd, keep, len(spec.keep))
+    return ChunkInputs(arch, pidx, cidx, oidx, crow, params, x_ref, v_ref, f_script, n_steps, ring_n,
+                       mconf, held_fwd, held_bwd, delay_fwd, delay_bwd, keep, len(spec.keep))
+
+
+def ensure_schedules(inp: ChunkInputs) -> None:
+    """Fill the held sequences of every channel row from its delays (once; all cores)."""
+    if inp.scheduled:
+        return
+    with _LAUNCH:
+        fill_schedules(inp.delay_fwd, inp.delay_bwd, inp.params[inp.crow, L.P_DT].copy(),
+                       inp.ring_n[inp.crow].copy(), inp.n_steps[inp.crow].copy(), inp.held_fwd, inp.held_bwd)
+    inp.scheduled = True
 
 
 def run_inputs(inp: ChunkInputs) -> ChunkResult:
@@ -195,8 +218,9 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
     n_max = inp.x_ref.shape[1]
     traces = np.full((max(inp.n_keep, 0), n_max if inp.n_keep else 0, L.N_COLUMNS), np.nan)
     if n_runs:
+        ensure_schedules(inp)
         with _LAUNCH, numba.parallel_chunksize(1):
-            batch_kernel(inp.arch, inp.pidx, inp.cidx, inp.params, inp.x_ref, inp.v_ref,
+            batch_kernel(inp.arch, inp.pidx, inp.cidx, inp.oidx, inp.params, inp.x_ref, inp.v_ref,
                          inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
                          inp.delay_fwd, inp.delay_bwd, inp.keep, metrics, rows, traces)
     kept = {int(i): traces[int(inp.keep[i]), :rows[i]].copy() for i in np.nonzero(inp.keep >= 0)[0]}
