@@ -148,6 +148,16 @@ def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory)
             assert np.array_equal(db, ref.delay_bwd, equal_nan=True), name
 
 
+def test_packets_beyond_max_delay_are_lost_in_the_batch_as_in_prepare(scenario_factory):
+    link = cfg.Link(delay=cfg.ExponentialDelay(shift_s=0.02, scale_s=0.05, max_s=0.6))
+    sc = scenario_factory(duration_s=0.4, fwd=link, bwd=link)
+    sc = sc.model_copy(update={"channel": sc.channel.model_copy(update={"max_delay_s": 0.08})})
+    ref = prepare(sc, "tdpa")
+    assert np.isnan(ref.delay_fwd).any()  # some packets are dropped
+    res = simulate_batch([sc], ["tdpa"], keep=(0,))
+    assert np.array_equal(res.traces[0], simulate(sc, "tdpa").array, equal_nan=True)
+
+
 def test_run_chunk_without_keep_returns_metrics_only(scenario_factory):
     sc = scenario_factory(duration_s=0.2)
     res = run_chunk(ChunkSpec(points=(sc,), runs=tuple((0, "proposed", s) for s in range(4))))

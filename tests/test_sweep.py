@@ -86,6 +86,20 @@ def test_cli_rejects_bad_grid_values_before_running(tmp_path, capsys, grid, need
     assert not out.exists()  # nothing written
 
 
+def test_unreadable_delay_trace_of_a_grid_point_is_an_error_before_running(tmp_path, capsys):
+    good = tmp_path / "d.csv"
+    good.write_text("delay_s\n0.05\n0.07\n")
+    out = tmp_path / "sw"
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", "wall-contact", *SHORT, "--set", "channel.forward.delay={kind=\"trace\", path=\"x\"}",
+              "--grid", f"channel.forward.delay.path=\"{good}\",\"{tmp_path / 'missing.csv'}\"",
+              "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "missing.csv" in err and "cannot read" in err
+    assert not out.exists()
+
+
 def test_cli_rejects_unknown_controller_and_bad_seeds(tmp_path, capsys):
     for args, needle in ((["-c", "nope"], "allowed"), (["--seeds", "0"], "--seeds"),
                          (["--trace-run", "99"], "--trace-run 99")):

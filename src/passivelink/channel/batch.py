@@ -73,8 +73,12 @@ def seeded_delays(sc: cfg.Scenario, seed: int, n: int, delay_fwd, delay_bwd) -> 
     Exactly what prepare(sc with simulation.seed = seed) returns as delay_fwd/delay_bwd.
     """
     dt = sc.simulation.dt_s
-    delay_fwd[:n] = link_delays(sc.channel.forward, seed, STREAM_FWD, n, dt)
-    delay_bwd[:n] = link_delays(sc.channel.backward, seed, STREAM_BWD, n, dt)
+    limit = sc.channel.max_delay_s
+    for link, stream, out in ((sc.channel.forward, STREAM_FWD, delay_fwd), (sc.channel.backward, STREAM_BWD, delay_bwd)):
+        d = link_delays(link, seed, stream, n, dt)
+        # as prepare does: a packet delayed beyond max_delay_s is dropped by the channel (NaN = lost)
+        d[d > limit] = np.nan
+        out[:n] = d
 
 
 @njit(parallel=True, cache=True, nogil=True)

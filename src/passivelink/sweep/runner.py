@@ -26,6 +26,7 @@ import numpy as np
 from ..analysis.metrics import N_METRICS
 from ..arch.registry import get_architecture
 from ..engine.prepare import check_r_passivity
+from ..scenario import config as cfg
 from ..scenario.config import Scenario
 from .grid import GridAxis, GridError, expand
 
@@ -76,6 +77,7 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
     if len(set(controllers)) != len(controllers):
         raise GridError("--controller: a controller is repeated")
     points = expand(raw, axes)
+    _check_file_inputs(points, controllers[0])
     runs = [(p, c, sc.simulation.seed + s) for c in controllers
             for p, (_, sc) in enumerate(points) for s in range(seeds)]
     for i in trace_runs:
@@ -88,6 +90,20 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
     return SweepPlan(scenario=name or points[0][1].name, axes=list(axes), points=points,
                      controllers=list(controllers), seeds=seeds, runs=runs,
                      trace_runs=tuple(sorted(set(trace_runs))), warnings=notes)
+
+
+def _check_file_inputs(points, controller: str) -> None:
+    """Points that read files (delay traces, CSV references) are prepared once now, so an
+    unreadable or malformed file is a clean error before anything runs, not in the middle."""
+    from ..engine.prepare import prepare
+
+    for _, sc in points:
+        links = (sc.channel.forward, sc.channel.backward)
+        if any(isinstance(link.delay, cfg.TraceDelay) for link in links) or \
+                isinstance(sc.operator.reference, cfg.CsvReference):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                prepare(sc, controller)
 
 
 def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None) -> list[tuple[int, int]]:
