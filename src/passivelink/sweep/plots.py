@@ -29,6 +29,12 @@ def _plt():
     return plt
 
 
+def axis_label(name: str) -> str:
+    """A grid axis name for a plot: `a.b.c+d.e.f` becomes `a.b.c (+1 key)`."""
+    keys = name.split("+")
+    return keys[0] if len(keys) == 1 else f"{keys[0]} (+{len(keys) - 1} key{'s' if len(keys) > 2 else ''})"
+
+
 def _ctrl_array(res: SweepResult) -> np.ndarray:
     return np.array([c for _, c, _ in res.plan.runs])
 
@@ -82,8 +88,8 @@ def heatmap(res: SweepResult, metric: str, how: str, path: Path) -> Path:
                      rotation=90, fontsize=7)
         a.set_yticks(range(len(ax_y.values)), [f"{v:g}" if isinstance(v, float) else str(v) for v in ax_y.values],
                      fontsize=7)
-        a.set_xlabel(ax_x.name, fontsize=7)
-    axs[0][0].set_ylabel(ax_y.name, fontsize=7)
+        a.set_xlabel(axis_label(ax_x.name), fontsize=7)
+    axs[0][0].set_ylabel(axis_label(ax_y.name), fontsize=7)
     label = f"{metric} ({'fraction of runs' if how == 'fraction' else 'median over runs'})"
     fig.colorbar(im, ax=axs[0].tolist(), label=label, shrink=0.9)
     extra = f"; aggregated over {', '.join(a.name for a in plan.axes[2:])}" if len(plan.axes) > 2 else ""
