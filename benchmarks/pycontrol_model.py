@@ -17,8 +17,8 @@ import numpy as np
 
 from passivelink.arch import layout as L
 from passivelink.arch.halves import master_step, slave_step_env
-from passivelink.blocks.device import actuated_step
 from passivelink.blocks.environment import wall_terms
+from passivelink.blocks.operator import hand_step
 from passivelink.blocks.sensors import sense
 from passivelink.channel.receiver import accept
 from passivelink.engine.loop import slave_contact_step
@@ -73,9 +73,8 @@ def build_system(inp: RunInputs):
         f0s, cs, ks = slave_step_env(arch, p, ss, pay_s, rx_s[L.RX_TDOT], xs_q, vs_q, e0, ec, ek, tx_b)
         ring_f[n % inp.ring_n] = tx_f
         ring_b[n % inp.ring_n] = tx_b
-        f_ext = u[2] + k_h * u[0] + b_h * u[1]
-        x[0], x[1], _ = actuated_step(x_m, v_m, p[L.P_M_MASS], p[L.P_M_VISC], k_h, b_h, f_ext,
-                                      f0m, cm, km, p[L.P_M_FMAX], dt)
+        x[0], x[1], _, _ = hand_step(x_m, v_m, p[L.P_M_MASS], p[L.P_M_VISC], k_h, b_h, u[2], u[0], u[1],
+                                     f0m, cm, km, p[L.P_M_FMAX], dt)
         x[2], x[3], _, _ = slave_contact_step(p, x_s, v_s, f0s, cs, ks, dt)
         return x
 
