@@ -174,3 +174,21 @@ def test_compiled_single_loop_is_the_batch_loop(scenario_factory):
                              inp.held_bwd, inp.delay_fwd, inp.delay_bwd, inp.ring_n, out)
     res = simulate_batch([sc], ["power-pc"], keep=(0,))
     assert np.array_equal(res.traces[0], out[:rows], equal_nan=True)
+
+
+def test_python_control_benchmark_model_is_the_same_model(scenario_factory):
+    """benchmarks/pycontrol_model.py must mirror the loop, or its steps/s compares unlike things."""
+    pytest.importorskip("control")
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import pycontrol_model
+
+    from passivelink.engine.reference import simulate_arrays
+
+    link = CHANNELS["uniform+bernoulli"]
+    sc = scenario_factory(duration_s=0.15, walls=[cfg.Wall(position_m=0.0005)], fwd=link, bwd=link)
+    inp = prepare(sc, "proposed")
+    ref, _ = simulate_arrays(inp)
+    assert pycontrol_model.check_against_reference(inp, ref)
