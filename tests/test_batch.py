@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from passivelink.analysis.metrics import METRIC_NAMES, metrics, metrics_from_vector
 from passivelink.arch import layout as L
 from passivelink.arch.registry import ARCHITECTURES
-from passivelink.channel.batch import held_from_delays, seeded_channel
+from passivelink.channel.batch import seeded_channel
 from passivelink.channel.schedule import held_sequence
 from passivelink.engine.batch import ChunkSpec, ensure_schedules, prepare_chunk, run_chunk, simulate_batch
 from passivelink.engine.compiled import run_loop_jit
@@ -127,11 +127,19 @@ def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory):
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.one_of(st.floats(0.0, 0.05), st.just(math.nan), st.floats(0.05, 1e6)), min_size=1, max_size=300),
        st.sampled_from([0.001, 0.0005, 0.002]), st.integers(3, 60))
-def test_fast_held_sequence_equals_schedule_module(delays, dt, ring_n):
+def test_compiled_held_sequence_equals_a_vectorised_oracle(delays, dt, ring_n):
+    # Independent construction: arrival = k + max(1, ceil(d/dt)), dropped when lost or when the hop
+    # count reaches ring_n - 1; held = running max of the newest arrival per step.
     d = np.array(delays)
-    out = np.empty(d.shape[0], dtype=np.int64)
-    held_from_delays(d, dt, ring_n, out)
-    assert np.array_equal(out, held_sequence(d, dt, ring_n))
+    n = d.shape[0]
+    k = np.arange(n)
+    hops = np.maximum(1.0, np.ceil(np.where(np.isfinite(d), d, 0.0) / dt - 1e-9))
+    ok = np.isfinite(d) & (hops < ring_n - 1)
+    a = k + np.where(ok, hops, 0).astype(np.int64)
+    ok &= a < n
+    newest = np.full(n, -1, dtype=np.int64)
+    np.maximum.at(newest, a[ok], k[ok])
+    assert np.array_equal(held_sequence(d, dt, ring_n), np.maximum.accumulate(newest))
 
 
 def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory):

@@ -1,61 +1,23 @@
 """Channel schedules for many runs: the same arrays as engine/prepare.py, built faster.
 
-`prepare` computes what each receiver holds with channel/schedule.held_sequence, whose
-`np.maximum.at` costs ~0.6 ms per direction for a 20 s run -- more than the delays themselves.
-For sweeps of thousands of runs `held_from_delays` computes the identical array in one compiled
-pass, and `fill_schedules` does it for a whole chunk on all cores. The per-packet delays still come from channel/models.link_delays (the one definition of the
-channel models and their seeding); tests/test_batch.py checks the arrays equal `prepare`'s.
+The per-packet delays come from engine/prepare.direction_delays and the held sequences from
+channel/schedule.fill_held -- the same functions prepare uses; `fill_schedules` runs the latter
+for a whole chunk on all cores. tests/test_batch.py checks the arrays equal `prepare`'s.
 """
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit, prange
 
 from ..engine.jitcache import configure_cache
 from ..scenario import config as cfg
-from .models import link_delays
+from .schedule import fill_held
 
 configure_cache()
 
-# Streams of the two directions, as engine/prepare.py seeds them (np.random.default_rng([seed, stream, k])).
-STREAM_FWD = 1
-STREAM_BWD = 2
-
 _RANDOM_DELAYS = (cfg.UniformDelay, cfg.NormalDelay, cfg.ExponentialDelay)
-
-
-@njit(cache=True, nogil=True)
-def held_from_delays(delays_s, dt, ring_n, out):
-    """Fill out[n] = newest sequence number arrived by step n (-1 before the first arrival).
-
-    Same rule as channel/schedule.arrival_steps + held_sequence: packet k with delay d arrives at
-    step k + max(1, ceil(d/dt - 1e-9)); lost (NaN) packets and packets whose hop count reaches
-    ring_n - 1 are dropped. The hop count is compared as a float before any integer conversion,
-    so absurd delays are dropped rather than overflowing (schedule.py drops them too, later).
-    """
-    n = delays_s.shape[0]
-    for i in range(n):
-        out[i] = -1
-    for k in range(n):
-        d = delays_s[k]
-        if not math.isfinite(d):
-            continue
-        hops = math.ceil(d / dt - 1e-9)
-        if hops < 1.0:
-            hops = 1.0
-        if hops >= ring_n - 1:
-            continue
-        a = k + int(hops)
-        if a < n and k > out[a]:
-            out[a] = k
-    newest = -1
-    for i in range(n):
-        if out[i] > newest:
-            newest = out[i]
-        out[i] = newest
 
 
 def link_is_random(link: cfg.Link) -> bool:
@@ -72,13 +34,10 @@ def seeded_delays(sc: cfg.Scenario, seed: int, n: int, delay_fwd, delay_bwd) -> 
 
     Exactly what prepare(sc with simulation.seed = seed) returns as delay_fwd/delay_bwd.
     """
-    dt = sc.simulation.dt_s
-    limit = sc.channel.max_delay_s
-    for link, stream, out in ((sc.channel.forward, STREAM_FWD, delay_fwd), (sc.channel.backward, STREAM_BWD, delay_bwd)):
-        d = link_delays(link, seed, stream, n, dt)
-        # as prepare does: a packet delayed beyond max_delay_s is dropped by the channel (NaN = lost)
-        d[d > limit] = np.nan
-        out[:n] = d
+    from ..engine.prepare import direction_delays
+
+    delay_fwd[:n] = direction_delays(sc, "forward", seed, n)
+    delay_bwd[:n] = direction_delays(sc, "backward", seed, n)
 
 
 @njit(parallel=True, cache=True, nogil=True)
@@ -86,8 +45,8 @@ def fill_schedules(delay_fwd, delay_bwd, dt, ring_n, n_steps, held_fwd, held_bwd
     """held_*[r, :n_steps[r]] from delay_*[r] for every channel row r, rows in parallel."""
     for r in prange(delay_fwd.shape[0]):
         n = n_steps[r]
-        held_from_delays(delay_fwd[r, :n], dt[r], ring_n[r], held_fwd[r, :n])
-        held_from_delays(delay_bwd[r, :n], dt[r], ring_n[r], held_bwd[r, :n])
+        fill_held(delay_fwd[r, :n], dt[r], ring_n[r], held_fwd[r, :n])
+        fill_held(delay_bwd[r, :n], dt[r], ring_n[r], held_bwd[r, :n])
 
 
 def seeded_channel(sc: cfg.Scenario, seed: int, ring_n: int, n: int,
@@ -95,8 +54,8 @@ def seeded_channel(sc: cfg.Scenario, seed: int, ring_n: int, n: int,
     """All four channel arrays of one run (held sequences included), as prepare gives them."""
     seeded_delays(sc, seed, n, delay_fwd, delay_bwd)
     dt = sc.simulation.dt_s
-    held_from_delays(delay_fwd[:n], dt, ring_n, held_fwd[:n])
-    held_from_delays(delay_bwd[:n], dt, ring_n, held_bwd[:n])
+    fill_held(delay_fwd[:n], dt, ring_n, held_fwd[:n])
+    fill_held(delay_bwd[:n], dt, ring_n, held_bwd[:n])
 
 
 def empty_rows(count: int, n: int):

@@ -4,7 +4,8 @@ Packet k (sent at step k) with delay d arrives at step a_k = k + max(1, ceil(d/d
 control instant at or after its arrival, and never in the step it was sent (one period of
 transport minimum, the same in both directions). The receiver keeps the newest packet by sequence
 that has arrived, so at step n it holds max{k : a_k <= n}; a late, older packet is ignored --
-as channel/receiver.accept does live.
+as channel/receiver.accept does live. `arrival_step` is the one definition of that rule;
+`fill_held` applies it to a run (compiled for prepare and for the batch engine alike).
 """
 
 from __future__ import annotations
@@ -12,6 +13,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
+
+from .._jit import jitable
+from ..engine.jitcache import configure_cache
 
 
 def ring_size(max_delay_s: float, dt: float) -> int:
@@ -19,23 +24,51 @@ def ring_size(max_delay_s: float, dt: float) -> int:
     return int(math.ceil(max_delay_s / dt)) + 2
 
 
-def arrival_steps(delays_s: np.ndarray, dt: float, ring_n: int) -> np.ndarray:
-    """Arrival step of each packet; -1 if lost or delayed beyond the ring (dropped)."""
+@jitable
+def arrival_step(k, d, dt, ring_n):
+    """Arrival step of packet k with delay d [s]; -1 if lost (NaN) or delayed beyond the ring.
+
+    The hop count is compared as a float before the integer conversion, so absurd delays are
+    dropped instead of overflowing.
+    """
+    if not math.isfinite(d):
+        return -1
+    hops = math.ceil(d / dt - 1e-9)
+    if hops < 1.0:
+        hops = 1.0
+    if hops >= ring_n - 1:
+        return -1
+    return k + int(hops)
+
+
+@jitable
+def fill_held(delays_s, dt, ring_n, out):
+    """out[n] = newest sequence number arrived by step n (-1 before the first arrival)."""
     n = delays_s.shape[0]
-    k = np.arange(n)
-    ok = np.isfinite(delays_s)
-    hops = np.ones(n, dtype=np.int64)
-    hops[ok] = np.maximum(1, np.ceil(delays_s[ok] / dt - 1e-9)).astype(np.int64)
-    ok &= hops < ring_n - 1
-    a = np.where(ok, k + hops, -1)
-    return a
+    for i in range(n):
+        out[i] = -1
+    for k in range(n):
+        a = arrival_step(k, delays_s[k], dt, ring_n)
+        if 0 <= a < n and k > out[a]:
+            out[a] = k
+    newest = -1
+    for i in range(n):
+        if out[i] > newest:
+            newest = out[i]
+        out[i] = newest
+
+
+configure_cache()
+fill_held_jit = njit(cache=True, nogil=True)(fill_held)
+
+
+def arrival_steps(delays_s: np.ndarray, dt: float, ring_n: int) -> np.ndarray:
+    """Arrival step of each packet (-1: lost or dropped)."""
+    return np.array([arrival_step(k, float(d), dt, ring_n) for k, d in enumerate(delays_s)], dtype=np.int64)
 
 
 def held_sequence(delays_s: np.ndarray, dt: float, ring_n: int) -> np.ndarray:
     """held[n] = newest sequence number arrived by step n (-1 before the first arrival)."""
-    n = delays_s.shape[0]
-    a = arrival_steps(delays_s, dt, ring_n)
-    ok = (a >= 0) & (a < n)
-    newest = np.full(n, -1, dtype=np.int64)
-    np.maximum.at(newest, a[ok], np.nonzero(ok)[0])
-    return np.maximum.accumulate(newest)
+    out = np.empty(delays_s.shape[0], dtype=np.int64)
+    fill_held_jit(np.ascontiguousarray(delays_s, dtype=np.float64), dt, ring_n, out)
+    return out

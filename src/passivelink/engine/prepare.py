@@ -148,11 +148,22 @@ def check_r_passivity(sc: cfg.Scenario, arch_name: str) -> list[str]:
     return out
 
 
-def _link(link, direction, seed, stream, n, dt):
+STREAMS = {"forward": 1, "backward": 2}  # RNG stream of each direction
+
+
+def direction_delays(sc: cfg.Scenario, direction: str, seed: int, n: int) -> np.ndarray:
+    """Per-packet delays [s] of one direction of scenario `sc` run with `seed` (NaN = lost).
+
+    A packet delayed beyond channel.max_delay_s is dropped by the channel, so it is recorded as
+    lost. The one place that turns a link model into a run's packets (prepare, batch, sweeps).
+    """
+    link = getattr(sc.channel, direction)
     try:
-        return link_delays(link, seed, stream, n, dt)
+        d = link_delays(link, seed, STREAMS[direction], n, sc.simulation.dt_s)
     except ChannelInputError as exc:
         raise ChannelInputError(f"channel.{direction}.delay.path: {exc}") from None
+    d[d > sc.channel.max_delay_s] = np.nan
+    return d
 
 
 def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
@@ -176,12 +187,8 @@ def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
         f_script[(t >= fs.start_s) & (t < fs.stop_s)] += fs.force_N
     ring_n = ring_size(sc.channel.max_delay_s, dt)
     seed = sc.simulation.seed
-    d_f = _link(sc.channel.forward, "forward", seed, 1, n, dt)
-    d_b = _link(sc.channel.backward, "backward", seed, 2, n, dt)
-    # A packet delayed beyond max_delay_s is dropped by the channel: record it as lost (NaN).
-    limit = sc.channel.max_delay_s
-    d_f = np.where(d_f > limit, np.nan, d_f)
-    d_b = np.where(d_b > limit, np.nan, d_b)
+    d_f = direction_delays(sc, "forward", seed, n)
+    d_b = direction_delays(sc, "backward", seed, n)
     return RunInputs(
         arch=arch.code, params=pack_params(sc), x_ref=x_ref, v_ref=v_ref, f_script=f_script,
         held_fwd=held_sequence(d_f, dt, ring_n), held_bwd=held_sequence(d_b, dt, ring_n),
