@@ -1,9 +1,7 @@
 """The compiled batch engine runs the same loop and metrics as the single-run engines.
 
-Tolerance: traces are compared bit for bit (same compiled loop, same IEEE operations). Metrics
-too, except rms_position_error_m, which `metric_vector` computes with `np.mean`: NumPy sums
-pairwise, Numba's compiled np.mean sums in order, so the two differ in the last bits (relative
-<= 1e-13 here); see docs/benchmarks.md.
+Tolerance: none. Traces and metrics are compared bit for bit (same loop, same IEEE operations;
+metric_vector sums in one explicit in-order loop, interpreted or compiled).
 """
 
 import math
@@ -27,7 +25,6 @@ from passivelink.scenario.loader import load_scenario
 
 from test_engines import CHANNELS
 
-RMS = "rms_position_error_m"
 
 
 def with_seed(sc, seed):
@@ -36,11 +33,7 @@ def with_seed(sc, seed):
 
 def assert_metrics_equal(expected: dict, got: dict):
     for k in METRIC_NAMES:
-        a, b = expected[k], got[k]
-        if k == RMS and a is not None and b is not None:
-            assert b == pytest.approx(a, rel=1e-13, abs=0.0), k
-        else:
-            assert a == b, k
+        assert expected[k] == got[k], k
 
 
 @pytest.fixture(scope="module")

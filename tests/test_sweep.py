@@ -129,7 +129,7 @@ def test_cli_sweep_writes_one_row_per_run_equal_to_single_runs(tmp_path):
     # seeds: scenario seed (1) + 0..2; the last axis varies fastest, then the seeds
     assert [r["seed"] for r in t[:6]] == [1, 2, 3, 1, 2, 3]
     assert [r["gains.k_pr_Ns_per_m"] for r in t[:6]] == [20.0] * 3 + [40.0] * 3
-    # a row equals metrics(simulate(...)) of the same scenario (rms: see tests/test_batch.py)
+    # a row equals metrics(simulate(...)) of the same scenario, bit for bit
     raw = load_raw("random-delay-loss")
     raw["simulation"]["duration_s"] = 0.4
     plan = plan_sweep(raw, parse_grids(["channel.forward.loss.probability=0,0.2", "gains.k_pr_Ns_per_m=20,40"]),
@@ -138,10 +138,7 @@ def test_cli_sweep_writes_one_row_per_run_equal_to_single_runs(tmp_path):
         expected = metrics(simulate(plan.run_scenario(i), plan.runs[i][1]))
         row = t[i]
         for k in METRIC_NAMES:
-            if k == "rms_position_error_m":
-                assert row[k] == pytest.approx(expected[k], rel=1e-13)
-            else:
-                assert row[k] == expected[k], k
+            assert row[k] == expected[k], k
     csv_lines = (out / "results.csv").read_text().splitlines()
     assert len(csv_lines) == 25 and "controller" in csv_lines[0]
 

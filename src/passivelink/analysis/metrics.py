@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .._jit import jitable
+from .._jit import jitable, jitable_alloc
 from ..arch import layout as L
 
 METRIC_NAMES = (
@@ -65,7 +65,7 @@ M_PASSIVITY = METRIC_NAMES.index("passivity_violations")
 M_DIVERGED = METRIC_NAMES.index("diverged")
 
 
-@jitable
+@jitable_alloc
 def _nanmin(x):
     m = math.inf
     found = False
@@ -76,7 +76,7 @@ def _nanmin(x):
     return m if found else math.nan
 
 
-@jitable
+@jitable_alloc
 def metric_vector(tr, diverged, arch, dt, contact_threshold, guard_s, energy_eps, power_eps):
     """All metrics of trace array `tr` (rows x N_COLUMNS) as a float vector (METRIC_NAMES order)."""
     out = np.full(N_METRICS, math.nan)
@@ -84,10 +84,17 @@ def metric_vector(tr, diverged, arch, dt, contact_threshold, guard_s, energy_eps
     if n == 0:
         out[M_DIVERGED] = 1.0 if diverged else 0.0
         return out
-    e = tr[:, L.C_XM] - tr[:, L.C_XS]
-    out[0] = math.sqrt(np.mean(e * e))
-    out[1] = abs(e[n - 1])
-    out[2] = np.max(np.abs(e))
+    # one in-order pass (np.mean sums pairwise, compiled code in order: the same loop for both)
+    s2 = 0.0
+    emax = 0.0
+    for i in range(n):
+        e = tr[i, L.C_XM] - tr[i, L.C_XS]
+        s2 += e * e
+        if abs(e) > emax:
+            emax = abs(e)
+    out[0] = math.sqrt(s2 / n)
+    out[1] = abs(tr[n - 1, L.C_XM] - tr[n - 1, L.C_XS])
+    out[2] = emax
     f_fb = tr[:, L.C_FFB]
     f_e = tr[:, L.C_FE]
     t2 = tr[:, L.C_T2]

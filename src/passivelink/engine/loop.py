@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from .._jit import jitable
+from .._jit import jitable, jitable_alloc
 from ..arch.halves import master_step, slave_step_env
 from ..arch.layout import (
     ARCH_PROPOSED,
@@ -39,7 +39,7 @@ from ..blocks.sensors import sense
 from ..channel.receiver import accept
 
 
-@jitable
+@jitable_alloc
 def new_receiver():
     """Receiver state with nothing accepted yet."""
     rx = np.zeros(RX_WIDTH)
@@ -70,7 +70,7 @@ def slave_contact_step(p, x, v, f0, c, k, dt):
     return x1, v1, fa, f_e
 
 
-@jitable
+@jitable_alloc
 def run_loop(arch, p, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out):
     """Simulate len(out) steps; fill `out` (n_steps x N_COLUMNS). Returns (rows_valid, diverged)."""
     n_steps = out.shape[0]
