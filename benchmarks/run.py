@@ -170,6 +170,12 @@ def bench_startup(out):
             times.append(time.perf_counter() - t0)
         out["startup_cold_s"] = times[0]
         out["startup_warm_s"] = min(times[1:])
+        nofig = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run(cmd + ["--no-figure"], env=env, check=True, capture_output=True)
+            nofig.append(time.perf_counter() - t0)
+        out["startup_warm_no_figure_s"] = min(nofig)
         t0 = time.perf_counter()
         subprocess.run([str(exe), "--help"], env=env, check=True, capture_output=True)
         out["cli_help_s"] = time.perf_counter() - t0

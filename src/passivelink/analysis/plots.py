@@ -16,6 +16,8 @@ MM = 1e3
 def _save(fig, path):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    # Fixed margins: constrained or tight layout would cost more than drawing the data (~0.6 s).
+    fig.subplots_adjust(left=0.1, right=0.9, bottom=0.07, top=0.92, hspace=0.3)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
@@ -24,7 +26,7 @@ def _save(fig, path):
 def run_figure(trace, path, title=None):
     """Position tracking, force tracking, energies/controller activity of one run."""
     t = trace.t
-    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True, layout="constrained")
+    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
     if np.isfinite(trace["x_ref"]).any():
@@ -59,7 +61,7 @@ def run_figure(trace, path, title=None):
 
 def compare_figure(traces, path, title=None):
     """Overlay of several controllers on one scenario: position error, felt force, slave position."""
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True, layout="constrained")
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     for i, tr in enumerate(traces):
         c = f"C{i}"
         lab = tr.controller + (" (diverged)" if tr.diverged else "")

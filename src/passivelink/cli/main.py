@@ -74,10 +74,10 @@ def run(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
     engine: str = typer.Option("compiled", "--engine", help=ENGINE_HELP),
     export: Optional[str] = typer.Option(None, "--export", help="Also write the trace as csv and/or mat (comma-separated)."),
+    figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
 ):
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png."""
     from ..analysis.metrics import metrics
-    from ..analysis.plots import run_figure
 
     sc = _load(scenario, set_)
     name = controller or sc.controller
@@ -88,7 +88,10 @@ def run(
     m = metrics(tr)
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", m)
-    run_figure(tr, out / "figure.png")
+    if figure:
+        from ..analysis.plots import run_figure
+
+        run_figure(tr, out / "figure.png")
     if "csv" in exports:
         tr.to_csv(out / "trace.csv")
     if "mat" in exports:
@@ -97,7 +100,7 @@ def run(
         print(json.dumps(m, indent=2))
     else:
         console.print(metrics_table({name: m}, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
-        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.png", highlight=False)
+        console.print(f"wrote {out}/trace.parquet, metrics.json" + (", figure.png" if figure else ""), highlight=False)
 
 
 @app.command()

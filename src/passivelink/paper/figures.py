@@ -11,7 +11,7 @@ from ..analysis.plots import MM, _save, plt
 
 def tracking_figure(trace, path, title):
     """(a) position tracking, (b) force tracking -- the layout of Fig. 5, 6 and 8."""
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     t = trace.t
     ax[0].plot(t, trace["x_m"] * MM, label="master")
     ax[0].plot(t, trace["x_s"] * MM, label="slave")
@@ -30,7 +30,7 @@ def tracking_figure(trace, path, title):
 
 def damping_figure(trace, path, title):
     """Fig. 9: the damping added to the master by eq 30, with the observer power that drives it."""
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True, layout="constrained")
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     ax[0].plot(trace.t, trace["B_act"], color="C2")
     ax[0].set_ylabel("$B_{act}$ [N s/m]")
     ax[1].plot(trace.t, trace["P_m_obs"], color="C1", lw=0.8)
@@ -43,7 +43,7 @@ def damping_figure(trace, path, title):
 
 def energy_figure(trace, path, title):
     """Master energy balance of `proposed`: observer energy, what B_act dissipated, and the slave."""
-    fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
+    fig, ax = plt.subplots(figsize=(8, 4))
     t = trace.t
     ax.plot(t, trace["E_m_obs"], label=r"$\int P_m^o dt$ (master observer)")
     ax.plot(t, trace["E_Bact"], label=r"$\int B_{act} v_m^2 dt$ (adaptive damping)")
@@ -64,7 +64,7 @@ def tdot_figure(trace, path, title, window=(2.0, 3.0)):
     m = (t >= window[0]) & (t <= window[1])
     age = trace["T1"]
     raw = np.gradient(age, t)
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True, layout="constrained")
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     ax[0].plot(t[m], age[m] * 1e3, lw=0.8)
     ax[0].set_ylabel("$T_1$ in use [ms]")
     ax[1].plot(t[m], raw[m], lw=0.5, color="0.6", label="raw d$T_1$/dt per step")
