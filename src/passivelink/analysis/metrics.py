@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .._jit import jitable, jitable_alloc
+from .._jit import jitable_alloc
 from ..arch import layout as L
 
 METRIC_NAMES = (
@@ -160,6 +160,22 @@ def metric_vector(tr, diverged, arch, dt, contact_threshold, guard_s, energy_eps
     out[M_DIVERGED] = 1.0 if diverged else 0.0
     out[12] = tr[n - 1, L.C_T] + dt if diverged else math.nan
     return out
+
+
+def format_metric(v, scale=None, digits=4, dash="-") -> str:
+    """A metric value for a table: None/NaN/inf as a dash, booleans as yes/no, floats scaled."""
+    if v is None:
+        return dash
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return dash
+        v = v * (scale or 1.0)
+        return f"{v:.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.{digits - 1}e}"
+    return str(v)
 
 
 def metrics_from_vector(vec) -> dict:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 import warnings
 from pathlib import Path
@@ -43,17 +42,9 @@ def split_names(text: str) -> list[str]:
 
 
 def fmt(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            return "-"
-        return f"{v:.4g}"
-    return str(v)
+    from ..analysis.metrics import format_metric
+
+    return format_metric(v)
 
 
 def _table_metrics():

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from pathlib import Path
 
-from ..analysis.metrics import METRIC_LABELS, metrics
+from ..analysis.metrics import METRIC_LABELS, format_metric, metrics
 from ..engine.simulate import simulate
 from ..scenario.loader import load_scenario
 from . import claims as C
@@ -21,18 +20,7 @@ TABLE = tuple(m for m in METRIC_LABELS if m[0] in _SHOWN)
 
 
 def _fmt(v, scale=None):
-    if v is None:
-        return "–"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            return "–"
-        v = v * (scale or 1)
-        return f"{v:.3g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
-    return str(v)
+    return format_metric(v, scale, digits=3, dash="–")
 
 
 def metrics_markdown(rows: dict) -> str:
