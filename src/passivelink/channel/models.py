@@ -117,11 +117,20 @@ def gilbert_elliott_states(rng, n, p_gb, p_bg):
     return states[:n]
 
 
-def link_delays(link: cfg.Link, seed: int, stream: int, n: int, dt: float) -> np.ndarray:
-    """Per-packet delay [s] of one direction, NaN where the packet is lost."""
-    rng_delay = np.random.default_rng([seed, stream, 0])
-    rng_loss = np.random.default_rng([seed, stream, 1])
-    send_t = np.arange(n) * dt
+STREAMS = {"forward": 1, "backward": 2}  # RNG stream of each direction
+
+
+def link_delays(link: cfg.Link, seed: int, stream: int, n: int, dt: float, chunk: int = 0) -> np.ndarray:
+    """Per-packet delay [s] of one direction, NaN where the packet is lost.
+
+    chunk 0 is packets 0..n-1 of a run (what the simulator uses). A run that goes on longer (the
+    live proxy) takes chunk c = packets c*n .. (c+1)*n - 1 from independent streams
+    [seed, stream, 0|1, c] with the same models (a Gilbert-Elliott chain restarts in the good state).
+    """
+    key = [seed, stream]
+    rng_delay = np.random.default_rng(key + [0] + ([chunk] if chunk else []))
+    rng_loss = np.random.default_rng(key + [1] + ([chunk] if chunk else []))
+    send_t = (chunk * n + np.arange(n)) * dt
     d = sample_delays(link.delay, rng_delay, send_t)
     lost = sample_losses(link.loss, rng_loss, n)
     d = d.astype(np.float64, copy=True)

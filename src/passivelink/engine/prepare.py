@@ -12,7 +12,7 @@ from ..arch import layout as L
 from ..arch.registry import get_architecture
 from ..blocks.device import r_passivity_margin
 from ..blocks.sensors import encoder_resolution, lowpass_alpha
-from ..channel.models import ChannelInputError, link_delays
+from ..channel.models import STREAMS, ChannelInputError, link_delays
 from ..channel.schedule import held_sequence, ring_size
 from ..scenario import config as cfg
 
@@ -145,9 +145,6 @@ def check_r_passivity(sc: cfg.Scenario, arch_name: str) -> list[str]:
                 f"lambda m = {lam * dev.mass_kg:g} N s/m; the device is not r-passive"
             )
     return out
-
-
-STREAMS = {"forward": 1, "backward": 2}  # RNG stream of each direction
 
 
 def direction_delays(sc: cfg.Scenario, direction: str, seed: int, n: int) -> np.ndarray:

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..channel.models import STREAMS  # numpy only: the proxy starts without Numba
 from ..scenario import config as cfg
 from . import packets as pk
 from .clock import clock, set_timer_slack, start_time_from_unix, summary, try_realtime
@@ -47,7 +48,6 @@ FATE_OUTAGE = 3  # inside the outage window
 FATE_PENDING = 4  # still held when the proxy stopped
 FATE_NAMES = ("relayed", "lost", "too_late", "outage", "pending")
 LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate")
-STREAMS = {"forward": 1, "backward": 2}  # as engine/prepare.py
 
 
 class DelaySchedule:
@@ -60,16 +60,9 @@ class DelaySchedule:
         self._cache: dict[int, np.ndarray] = {}
 
     def _sample(self, c: int) -> np.ndarray:
-        from ..channel.models import link_delays, sample_delays, sample_losses
+        from ..channel.models import link_delays
 
-        if c == 0:
-            return link_delays(self.link, self.seed, self.stream, self.chunk, self.dt)
-        rng_d = np.random.default_rng([self.seed, self.stream, 0, c])
-        rng_l = np.random.default_rng([self.seed, self.stream, 1, c])
-        send_t = (c * self.chunk + np.arange(self.chunk)) * self.dt
-        d = np.array(sample_delays(self.link.delay, rng_d, send_t), dtype=np.float64)
-        d[sample_losses(self.link.loss, rng_l, self.chunk)] = np.nan
-        return d
+        return link_delays(self.link, self.seed, self.stream, self.chunk, self.dt, chunk=c)
 
     def delay(self, index: int) -> float:
         c, i = divmod(index, self.chunk)
