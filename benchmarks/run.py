@@ -18,6 +18,11 @@ In fresh processes:
                                simulation.duration_s=1` (trace, metrics and figure written).
                                Cold: empty Numba cache (fresh NUMBA_CACHE_DIR), so the loop is
                                compiled; warm: the same command again (see bench_startup).
+  live_node_halves_compiled_us_per_period
+                               both halves of a live period (master + slave, engine/period.py,
+                               compiled) called from Python as the live node calls them
+  live_node_period_python_us   one node's whole period (socket drain, device, safety, packet,
+                               log) without waiting, on a socket that delivers nothing
 Numba compile time is excluded from every throughput and reported as compile_*_s.
 --quick shrinks the sizes (say so in the output) for a fast check. Not a test: nothing asserts.
 """
@@ -123,10 +128,59 @@ def bench_engines(cfg, out):
     ref_pc, _ = simulate_arrays(inp_pc)
     t, y = best_of(lambda: pycontrol_model.simulate(inp_pc), 1)
     out["python_control_steps_per_s"] = inp_pc.n_steps / t
-    from passivelink.arch import layout as L
+    from passivelink.core import layout as L
 
     out["python_control_matches_reference"] = bool(np.array_equal(y[0], ref_pc[:, L.C_XM])
                                                    and np.array_equal(y[1], ref_pc[:, L.C_XS]))
+
+
+class _Socket:
+    """A datagram socket that delivers nothing and drops what is sent (compute only)."""
+
+    def recv(self, n):
+        raise BlockingIOError
+
+    def sendto(self, data, addr):
+        pass
+
+
+def bench_live_node(cfg, out):
+    """Live node compute per period: both halves (engine/period.py, compiled) called as a node
+    calls them, and a whole node period (socket drain, device, safety, packet, log) in Python."""
+    from passivelink.engine.period import IO_SEQ, IO_T
+    from passivelink.live.node import Node, NodeConfig
+
+    sc = workload(2.0)
+    nodes = {}
+    for side in ("master", "slave"):
+        c = NodeConfig(side=side, scenario=sc, controller="proposed", key=bytes(32), peer=("127.0.0.1", 9))
+        nodes[side] = Node(c, sock=_Socket())
+        nodes[side].begin(0.0)
+    m, s = nodes["master"], nodes["slave"]
+    n = sc.n_steps
+    row_m, row_s = m.rows[0], s.rows[0]
+    m.half(m.ws, row_m)  # compile (or load from the cache) before timing
+    s.half(s.ws, row_s)
+
+    def halves():
+        for k in range(n):
+            m.io[IO_T] = s.io[IO_T] = k * 0.001
+            m.io[IO_SEQ] = s.io[IO_SEQ] = k - 1
+            m.half(m.ws, row_m)
+            s.half(s.ws, row_s)
+
+    t_halves, _ = best_of(halves, cfg["reps"])
+    out["live_node_halves_compiled_us_per_period"] = t_halves / n * 1e6
+
+    def periods():
+        for node in (m, s):
+            node.rows[:] = np.nan
+        for k in range(n):
+            m._step(k, k * 0.001)
+            s._step(k, k * 0.001)
+
+    t_periods, _ = best_of(periods, cfg["reps"])
+    out["live_node_period_python_us"] = t_periods / n / 2 * 1e6  # one node's whole period
 
 
 def sweep_child(runs, duration_s):
@@ -199,6 +253,7 @@ def main(argv=None) -> int:
         out["note"] = (f"--quick: batch over {cfg['batch_runs']} runs, Monte Carlo of {cfg['mc_runs']} runs "
                        "(not 10,000), shorter reference and python-control runs")
     bench_engines(cfg, out)
+    bench_live_node(cfg, out)
     bench_sweeps(cfg, out)
     bench_startup(out)
     out["load_average_after"] = os.getloadavg()[0]

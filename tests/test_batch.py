@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from passivelink.analysis.metrics import METRIC_NAMES, metrics, metrics_from_vector
-from passivelink.arch import layout as L
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.core import layout as L
+from passivelink.controllers import CONTROLLERS
 from passivelink.channel.batch import seeded_channel
 from passivelink.channel.schedule import held_sequence
 from passivelink.engine.batch import ChunkSpec, ensure_schedules, prepare_chunk, run_chunk, simulate_batch
@@ -48,7 +48,7 @@ def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_c
     links = dict(CHANNELS, trace=trace_link)
     scs, ctrls = [], []
     for name, link in links.items():
-        for c in ARCHITECTURES:
+        for c in CONTROLLERS:
             scs.append(scenario_factory(duration_s=0.6, walls=[cfg.Wall(position_m=0.004)], fwd=link,
                                         bwd=link, seed=len(scs)))
             ctrls.append(c)
@@ -65,7 +65,7 @@ def test_batch_equals_reference_engine_for_every_architecture(scenario_factory):
     """Directly against the oracle (not only through the compiled single-run engine)."""
     link = CHANNELS["uniform+bernoulli"]
     sc = scenario_factory(duration_s=0.3, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=7)
-    names = list(ARCHITECTURES)
+    names = list(CONTROLLERS)
     res = simulate_batch([sc] * len(names), names, keep=tuple(range(len(names))))
     for i, c in enumerate(names):
         ref = simulate(sc, c, engine="reference")
@@ -104,8 +104,9 @@ def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory):
         ref = prepare(with_seed(spec.points[p], seed), c)
         j, k, n = inp.pidx[i], inp.cidx[i], ref.n_steps
         o = inp.oidx[j]
-        assert inp.arch[i] == ref.arch and inp.n_steps[j] == n and inp.ring_n[j] == ref.ring_n
+        assert inp.controllers[i] == ref.controller.name and inp.n_steps[j] == n and inp.ring_n[j] == ref.ring_n
         assert np.array_equal(inp.params[j], ref.params)
+        assert np.array_equal(inp.pcs[c][j], ref.controller_params)
         for name in ("x_ref", "v_ref", "f_script"):
             assert np.array_equal(getattr(inp, name)[o, :n], getattr(ref, name))
         for name in ("held_fwd", "held_bwd", "delay_fwd", "delay_bwd"):
@@ -171,7 +172,7 @@ def test_compiled_single_loop_is_the_batch_loop(scenario_factory):
     sc = scenario_factory(duration_s=0.3, fwd=CHANNELS["sinusoidal"], bwd=CHANNELS["sinusoidal"])
     inp = prepare(sc, "power-pc")
     out = np.full((inp.n_steps, L.N_COLUMNS), np.nan)
-    rows, div = run_loop_jit(inp.arch, inp.params, inp.x_ref, inp.v_ref, inp.f_script, inp.held_fwd,
+    rows, div = run_loop_jit("power-pc")(inp.params, inp.controller_params, inp.x_ref, inp.v_ref, inp.f_script, inp.held_fwd,
                              inp.held_bwd, inp.delay_fwd, inp.delay_bwd, inp.ring_n, out)
     res = simulate_batch([sc], ["power-pc"], keep=(0,))
     assert np.array_equal(res.traces[0], out[:rows], equal_nan=True)

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from passivelink.arch.layout import RX_SEQ, RX_TDOT
+from passivelink.core.layout import RX_SEQ, RX_TDOT
 from passivelink.channel.models import (
     ChannelInputError, gilbert_elliott_states, link_delays, read_delay_trace, sample_delays, sample_losses,
 )

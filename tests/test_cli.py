@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.controllers import CONTROLLERS
 from passivelink.cli import common
 from passivelink.cli.main import main
 from passivelink.engine.simulate import simulate
@@ -110,7 +110,7 @@ def test_scenarios_lists_every_builtin(capsys, wide_console):
 def test_controllers_lists_every_architecture(capsys, wide_console):
     code, out, _ = cli(["controllers"], capsys)
     assert code == 0
-    for name in ARCHITECTURES:
+    for name in CONTROLLERS:
         assert name in out
 
 

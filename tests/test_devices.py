@@ -103,7 +103,7 @@ def release_exit_energy_ratio(k_wall, dt):
     """Kinetic energy with which a 10 g, 10 N s/m device released at rest 1 mm inside a
     Kelvin-Voigt wall (2 N s/m) leaves it, over the spring energy stored at release."""
     # The engine's contact step (engine/loop.slave_contact_step: wall integrated implicitly).
-    from passivelink.engine.loop import slave_contact_step
+    from passivelink.plants.builtin import slave_contact_step
     from passivelink.engine.prepare import pack_params
 
     sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=1.0),

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.controllers import CONTROLLERS
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 
@@ -18,7 +18,7 @@ CHANNELS = {
 }
 
 
-@pytest.mark.parametrize("controller", list(ARCHITECTURES))
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
 @pytest.mark.parametrize("channel", list(CHANNELS))
 def test_compiled_engine_is_bit_identical_to_reference(scenario_factory, controller, channel):
     link = CHANNELS[channel]

@@ -1,66 +1,51 @@
-"""arch/layout.py: every block of flat-array indices is contiguous, unique and sized by its width.
-
-The engines and live nodes index float64 arrays by these constants; a duplicated or skipped index
-silently aliases two quantities, so the layout is checked mechanically from the module itself.
-"""
+"""The declared layouts (core/schema.py, core/layout.py) and every registered controller's
+declarations: offsets follow from the fields, are contiguous and unique, and every name the
+engines rely on resolves."""
 
 import re
 
+import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from passivelink.arch import layout as L
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.controllers import CONTROLLERS, PASSIVITY_CHECKS
+from passivelink.core import layout as L
+from passivelink.core.schema import Block, Field, Layout
 
-CONSTS = {k: v for k, v in vars(L).items() if k.isupper() and isinstance(v, int)}
-
-
-def block(prefix, exclude=()):
-    """{name: index} of the constants NAME = prefix + ..., minus sizes/offsets named in exclude."""
-    return {k: v for k, v in CONSTS.items() if k.startswith(prefix) and k not in exclude}
-
-
-def assert_contiguous(idx: dict, width: int, what: str):
-    values = sorted(idx.values())
-    dupes = {v: [k for k, x in idx.items() if x == v] for v in values if values.count(v) > 1}
-    assert not dupes, f"{what}: indices used twice: {dupes}"
-    assert values == list(range(width)), f"{what}: indices {values} are not 0..{width - 1}"
+_names = st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True), min_size=1, max_size=8, unique=True)
+_shapes = st.one_of(st.just(()), st.tuples(st.integers(1, 4)))
 
 
-@pytest.mark.parametrize(
-    "prefix, width_name, exclude",
-    [
-        ("FW_", "PAYLOAD_WIDTH", ()),
-        ("BW_", "PAYLOAD_WIDTH", ()),
-        ("RX_", "RX_WIDTH", ("RX_WIDTH",)),
-        ("MS_", "MS_WIDTH", ("MS_WIDTH",)),
-        ("SS_", "SS_WIDTH", ("SS_WIDTH",)),
-        ("SE_", "SE_WIDTH", ("SE_WIDTH",)),
-        ("W_", "WALL_STRIDE", ()),
-        ("C_", "N_COLUMNS", ()),
-    ],
-)
-def test_index_block_is_contiguous_and_unique(prefix, width_name, exclude):
-    assert_contiguous(block(prefix, exclude), CONSTS[width_name], prefix + "*")
+@given(_names, st.data())
+def test_block_offsets_are_contiguous_unique_and_cover_the_width(names, data):
+    shapes = [data.draw(_shapes) for _ in names]
+    b = Block("b", *(Field(n, "-", "doc", shape=s) for n, s in zip(names, shapes)))
+    slots = [i for n in names for i in range(b.slice(n).start, b.slice(n).stop)]
+    assert slots == list(range(b.width))  # in declaration order, no gap, no overlap
+    assert len(b.flat_names()) == b.width == len(set(b.flat_names()))
+    arr = np.arange(float(b.width))
+    view = b.view(arr)
+    for n, s in zip(names, shapes):
+        np.testing.assert_array_equal(np.atleast_1d(view[n]), arr[b.slice(n)])
 
 
-def test_parameter_indices_are_contiguous_up_to_the_wall_blocks():
-    # P_N_WALLS is a count slot and P_WALL0 the offset of the first wall block: both are indices.
-    scalar = block("P_")
-    assert_contiguous(scalar, L.P_WALL0 + 1, "P_*")
-    assert L.P_WALL0 == max(scalar.values())
-    assert L.N_PARAMS == L.P_WALL0 + L.WALL_STRIDE * L.MAX_WALLS
+def test_a_field_declared_twice_is_refused():
+    with pytest.raises(ValueError, match="twice"):
+        Block("b", Field("x", "m", "a"), Field("x", "m", "b"))
 
 
-def test_architecture_codes_are_unique_and_match_the_registry():
-    codes = block("ARCH_")
-    assert len(set(codes.values())) == len(codes)
-    assert sorted(codes.values()) == list(range(len(codes)))
-    assert {a.code for a in ARCHITECTURES.values()} == set(codes.values())
-    # Each registry name maps to the constant of the same name (r-passivity -> ARCH_RPASS, ...).
-    names = {"direct": "DIRECT", "wave": "WAVE", "tdpa": "TDPA", "r-passivity": "RPASS",
-             "power-pc": "POWERPC", "proposed": "PROPOSED"}
-    for name, arch in ARCHITECTURES.items():
-        assert CONSTS["ARCH_" + names[name]] == arch.code, name
+def test_layout_places_blocks_one_after_another():
+    a = Block("a", Field("x", "m", "x"), Field("v", "m/s", "v"))
+    lay = Layout(("m", a), ("s", a))
+    assert (lay.at("m", "x"), lay.at("m", "v"), lay.at("s", "x"), lay.at("s", "v")) == (0, 1, 2, 3)
+    assert lay.width == 4
+
+
+def test_parameter_layout_master_and_slave_share_one_device_block():
+    assert L.PARAMS.block("master") is L.PARAMS.block("slave") is L.DEVICE
+    assert L.P_SLAVE - L.P_MASTER == L.DEVICE.width
+    assert L.P_WALL0 + L.MAX_WALLS * L.WALL_STRIDE == L.N_PARAMS
 
 
 def _norm(s):
@@ -68,7 +53,7 @@ def _norm(s):
 
 
 def test_trace_column_constants_point_at_the_column_of_that_name():
-    cols = block("C_")
+    cols = {k: v for k, v in vars(L).items() if k.startswith("C_")}
     assert len(L.TRACE_COLUMNS) == len(set(L.TRACE_COLUMNS)) == L.N_COLUMNS == len(cols)
     # C_XM <-> "x_m", C_PM_OBS <-> "P_m_obs", C_EBACT <-> "E_Bact": same letters, case and
     # underscores aside.
@@ -80,3 +65,34 @@ def test_contract_columns_come_first_in_design_order():
     contract = ("t, x_m, v_m, x_s, v_s, f_h, f_e, f_fb, f_s, T1, T2, Tdot1, Tdot2, P_m, P_s, E_m, "
                 "E_s, alpha, beta, B_act").split(", ")
     assert list(L.TRACE_COLUMNS[: len(contract)]) == contract
+
+
+def test_every_trace_column_has_a_unit_a_doc_and_is_written_by_someone():
+    for f in L.TRACE.fields:
+        assert f.unit and f.doc, f.name
+    written = set(L.PLANT_COLUMNS) | set(L.CHANNEL_COLUMNS) | set(L.SIGNAL_COLUMNS)
+    assert written == set(L.TRACE_COLUMNS)
+    for c in L.SIGNAL_COLUMNS:
+        assert L.column_owner(c) in ("master", "slave"), c
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_controller_declarations_are_complete(name):
+    ctrl = CONTROLLERS[name]
+    assert ctrl.passivity in PASSIVITY_CHECKS
+    for block in (ctrl.params, ctrl.master_state, ctrl.slave_state, ctrl.forward, ctrl.backward):
+        assert block.width >= 1
+        for f in block.fields:
+            assert f.unit is not None and f.doc, (name, block.name, f.name)
+    for f in ctrl.params.fields:
+        assert f.source.startswith("gains."), f.source
+    for col, slot in {**ctrl.master_signals, **ctrl.slave_signals}.items():
+        assert col in ctrl.columns
+    assert set(ctrl.master_signals).isdisjoint(ctrl.slave_signals)
+    assert ctrl.columns[:L.N_COLUMNS] == L.TRACE_COLUMNS
+
+
+def test_registry_order_is_the_declared_rank():
+    ranks = [c.rank for c in CONTROLLERS.values()]
+    assert ranks == sorted(ranks) and len(set(ranks)) == len(ranks)
+    assert list(CONTROLLERS)[:6] == ["direct", "wave", "tdpa", "r-passivity", "power-pc", "proposed"]

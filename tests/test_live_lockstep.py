@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from passivelink.arch import layout as L
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.core import layout as L
+from passivelink.controllers import CONTROLLERS
 from passivelink.channel.schedule import arrival_steps
 from passivelink.engine.prepare import prepare
 from passivelink.engine.simulate import simulate
@@ -72,7 +72,7 @@ def drive_lockstep(sc, controller):
 LINK = cfg.Link(delay=cfg.UniformDelay(low_s=0.02, high_s=0.08), loss=cfg.BernoulliLoss(probability=0.1))
 
 
-@pytest.mark.parametrize("controller", list(ARCHITECTURES))
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_node_code_in_lockstep_reproduces_the_simulator_exactly(scenario_factory, controller):
     sc = scenario_factory(duration_s=0.6, walls=[cfg.Wall(position_m=0.004)], fwd=LINK, bwd=LINK)
     sim = simulate(sc, controller, engine="reference")
@@ -86,3 +86,27 @@ def test_node_code_in_lockstep_reproduces_the_simulator_exactly(scenario_factory
     assert mismatch == []
     assert np.all(live["watchdog_m"] == 0) and np.all(live["watchdog_s"] == 0)
     assert math.isclose(live["t"][-1], sim["t"][-1])
+
+
+def test_compiled_periods_of_different_controllers_never_share_code(tmp_path):
+    """Regression: the period functions are generated per controller; with one shared name Numba
+    linked a cached `direct` slave half into `tdpa`'s node (core/jit.specialise). In a fresh
+    process: compile direct's loop first, then tdpa's node halves must still be tdpa's."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "import numpy as np, conftest, test_live_lockstep as T\n"
+        "from passivelink.engine.simulate import simulate\n"
+        "from passivelink.scenario import config as cfg\n"
+        "simulate(conftest.make_scenario(duration_s=0.05), 'direct')\n"
+        "sc = conftest.make_scenario(duration_s=0.3, walls=[cfg.Wall(position_m=0.004)], fwd=T.LINK, bwd=T.LINK)\n"
+        "a = simulate(sc, 'tdpa', engine='reference'); b = T.drive_lockstep(sc, 'tdpa')\n"
+        "print(all(np.array_equal(a[c], b[c], equal_nan=True) for c in ('x_s', 'E_s', 'beta', 'x_sd', 'f_fb')))\n"
+    ) % str(here)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "True"

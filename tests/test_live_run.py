@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from passivelink.controllers import get_controller
 from passivelink.engine.simulate import simulate
 from passivelink.live import packets as pk
 from passivelink.live.keys import read_key_file, write_key_file
@@ -182,10 +183,11 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
         rng = np.random.default_rng(0)
         sent = {"forged": 0, "replayed": 0, "truncated": 0, "random": 0, "version": 0, "oversized": 0}
         captured = []
+        payload = (0.0,) * get_controller(sc.controller).forward.width  # what the slave's controller expects
         t_end = time.monotonic() + 1.5  # the node runs 2 s: it reads everything sent
         k = 0
         while time.monotonic() < t_end and proc.poll() is None:
-            good = codec.encode(pk.TYPE_FORWARD, k, time.monotonic(), (0.0, 0.0, 0.0, 0.0, 0.0))
+            good = codec.encode(pk.TYPE_FORWARD, k, time.monotonic(), payload)
             tx.sendto(good, dest)
             captured.append(good)
             if k % 10 == 5 and k > 50:
@@ -221,7 +223,7 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
     saved = json.loads((tmp_path / "slave-timing.json").read_text())
     assert saved["packets"] == pkts
     tr = read_trace(tmp_path / "slave.parquet")
-    assert tr.array.shape[0] == sc.n_steps and np.all(np.isfinite(tr["x"]))
+    assert tr.array.shape[0] == sc.n_steps and np.all(np.isfinite(tr["x_s"]))
 
 
 def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
@@ -283,9 +285,11 @@ def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
                        capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 0, r.stderr
     tr = read_trace(tmp_path / "slave.parquet")
-    assert tr.columns[14:17] == ("x", "v", "f_cmd") and tr.array.shape[0] == 500
+    # the device's x, v are the trace's x_s, v_s; its own column f_cmd is kept under its name
+    assert "f_cmd" in tr.columns and tr.array.shape[0] == 500
+    np.testing.assert_array_equal(tr["f_cmd"], tr["f_act"])
     # No master: the watchdog holds the slave where it is, so it stays at rest.
-    assert np.all(np.abs(tr["x"]) < 1e-9) and tr["watchdog"][-1] == 1
+    assert np.all(np.abs(tr["x_s"]) < 1e-9) and tr["watchdog"][-1] == 1
 
 
 def test_compare_accepts_a_live_trace(loopback_run, tmp_path, capsys):

@@ -11,7 +11,8 @@ from passivelink.channel.models import link_delays
 from passivelink.cli.main import main as cli_main
 from passivelink.live import packets as pk
 from passivelink.live.net import open_socket, parse_addr, parse_window
-from passivelink.live.node import state_names
+from passivelink.controllers import get_controller
+from passivelink.live.node import node_columns
 from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, DelaySchedule, Leg, Proxy
 from passivelink.live.safety import Watchdog, blend, hold_command
 from passivelink.scenario import config as cfg
@@ -112,7 +113,8 @@ def test_simulated_devices_log_the_documented_columns():
     assert s.contact(0) == (0.0, 0.0, 0.0) and s.force_sensor(0) == 0.0  # the wall at 0 is not yet touched
     assert abs(s.command(0, 5.0, 0.0, 0.0)) == 1.0  # saturates at the node's force limit
     assert s.coast(1) == 1.0  # a stalled period keeps the last command
-    assert state_names("master")[0] == "ms_e_in" and "ss_r_sm" in state_names("slave")
+    cols, where = node_columns(get_controller("tdpa"), "master", m.log_columns)
+    assert cols[where["x"]] == "x_m" and cols[where["f_h"]] == "f_h" and "st.e_in" in cols
 
 
 def test_address_and_window_parsing():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from passivelink.analysis.metrics import METRIC_NAMES, metrics
-from passivelink.arch.layout import N_COLUMNS, TRACE_COLUMNS
+from passivelink.core.layout import N_COLUMNS, TRACE_COLUMNS
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 from passivelink.trace import Trace

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from passivelink.arch import layout as L
-from passivelink.arch.halves import slave_step
+from passivelink.core import layout as L
+from passivelink.controllers import get_controller, pack_controller_params
 from passivelink.blocks.device import device_step
 from passivelink.blocks.observers import dissipated_power, power_observer_master, power_observer_slave
 from passivelink.blocks.passivity import adaptive_damping, slave_admittance_pc
@@ -57,28 +57,31 @@ def test_eq31_32_pc_dissipates_exactly_the_deficit_hand_computed():
     assert p == pytest.approx(beta * f * f, rel=1e-12)  # eq 32: beta = P/f^2, post-PC power 0
 
 
-def _slave_once(arch, r_sd, x_s, v_s, dt):
+def _slave_once(name, r_sd, x_s, v_s, dt):
     from passivelink.scenario import config as cfg
 
+    ctrl = get_controller(name)
     sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=100 * dt))
     p = pack_params(sc)
-    ss = np.zeros(L.SS_WIDTH)
-    rx = np.zeros(L.PAYLOAD_WIDTH)
-    rx[L.FW_R] = r_sd
-    tx = np.zeros(L.PAYLOAD_WIDTH)
-    f0, c, k = slave_step(arch, p, ss, rx, 0.0, x_s, v_s, 0.0, tx)
-    x1, v1 = device_step(x_s, v_s, p[L.P_S_MASS], p[L.P_S_VISC] + c, k, f0, dt)
-    return tx[L.BW_F], f0 - c * v1 - k * x1, p
+    dev = p[L.P_SLAVE:L.P_SLAVE + L.DEVICE.width]
+    pc = pack_controller_params(ctrl, sc)
+    st = np.zeros(ctrl.slave_state.width)
+    rx = np.zeros(ctrl.forward.width)
+    rx[ctrl.forward.offset("r")] = r_sd
+    tx = np.zeros(ctrl.backward.width)
+    f0, c, k = ctrl.slave_step(dt, pc, dev, st, rx, 0.0, x_s, v_s, 0.0, 0.0, 0.0, tx)
+    x1, v1 = device_step(x_s, v_s, dev[L.D_MASS], dev[L.D_VISC] + c, k, f0, dt)
+    return tx[ctrl.backward.offset("f")], f0 - c * v1 - k * x1, p
 
 
 def test_eq25_slave_r_controller_sends_the_force_it_renders():
-    f_sent, f_applied, p = _slave_once(L.ARCH_RPASS, 0.01, 0.001, 0.002, 1e-3)
+    f_sent, f_applied, p = _slave_once("r-passivity", 0.01, 0.001, 0.002, 1e-3)
     assert f_sent == pytest.approx(f_applied, rel=1e-12)
 
 
 def test_eq25_slave_r_controller_tends_to_the_sampled_law_as_dt_shrinks():
     # eq 25 at the sample: K_pr (r_sd - v_s - lambda x_s) = 32 (0.01 - 0.002 - 0.002) = 0.192 N
-    f_sent, _, _ = _slave_once(L.ARCH_RPASS, 0.01, 0.001, 0.002, 1e-8)
+    f_sent, _, _ = _slave_once("r-passivity", 0.01, 0.001, 0.002, 1e-8)
     assert f_sent == pytest.approx(0.192, rel=1e-4)
 
 

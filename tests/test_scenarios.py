@@ -8,7 +8,7 @@ per scenario); the other runs are cut to at most RUN_S of simulated time.
 import numpy as np
 import pytest
 
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.controllers import CONTROLLERS
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import builtin_names, from_toml, load_scenario, to_toml
@@ -33,7 +33,7 @@ def test_builtin_scenario_loads_and_describes_itself(name):
     sc = load_scenario(name)
     assert sc.name == name
     assert sc.description.strip()
-    assert sc.controller in ARCHITECTURES
+    assert sc.controller in CONTROLLERS
     assert sc.n_steps >= 1
 
 

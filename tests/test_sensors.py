@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from passivelink.arch.layout import SE_WIDTH
+from passivelink.core.layout import SE_WIDTH
 from passivelink.blocks.sensors import encoder_resolution, lowpass_alpha, quantize, sense
 from passivelink.engine.prepare import pack_params, prepare
 from passivelink.engine.simulate import simulate
-from passivelink.arch import layout as L
+from passivelink.core import layout as L
 from passivelink.scenario import config as cfg
 
 RES = encoder_resolution(32000, 0.013)
@@ -78,9 +78,9 @@ def test_encoder_settings_reach_the_parameter_vector():
     dev = cfg.Device(encoder=cfg.Encoder(enabled=True, velocity_cutoff_hz=50.0))
     sc = cfg.Scenario(master=dev)
     p = pack_params(sc)
-    assert p[L.P_M_ENC_RES] == pytest.approx(RES, rel=1e-15)
-    assert p[L.P_M_VEL_ALPHA] == pytest.approx(lowpass_alpha(50.0, sc.simulation.dt_s), rel=1e-15)
-    assert p[L.P_S_ENC_RES] == 0.0  # slave encoder disabled: ideal sensing
+    assert p[L.P_MASTER + L.D_ENC_RES] == pytest.approx(RES, rel=1e-15)
+    assert p[L.P_MASTER + L.D_VEL_ALPHA] == pytest.approx(lowpass_alpha(50.0, sc.simulation.dt_s), rel=1e-15)
+    assert p[L.P_SLAVE + L.D_ENC_RES] == 0.0  # slave encoder disabled: ideal sensing
 
 
 def test_direct_slave_receives_the_quantized_master_position(scenario_factory):
@@ -109,4 +109,4 @@ def test_encoder_with_filtered_velocity_keeps_every_controller_bounded(scenario_
         tr = simulate(sc, c)
         assert not tr.diverged, c
         assert np.all(np.isfinite(tr["x_s"])), c
-    assert prepare(sc, "wave").params[L.P_S_ENC_RES] == pytest.approx(RES)
+    assert prepare(sc, "wave").params[L.P_SLAVE + L.D_ENC_RES] == pytest.approx(RES)

@@ -9,8 +9,8 @@ import pyarrow.parquet as pq
 import pytest
 from scipy.io import loadmat
 
-from passivelink.arch.layout import TRACE_COLUMNS
-from passivelink.arch.registry import ARCHITECTURES
+from passivelink.core.layout import TRACE_COLUMNS
+from passivelink.controllers import CONTROLLERS
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import from_toml
@@ -117,7 +117,7 @@ NAN_COLUMNS = {
 NAN_BEFORE_FIRST_PACKET = {"T1", "T2"}
 
 
-@pytest.mark.parametrize("controller", list(ARCHITECTURES))
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_columns_an_architecture_lacks_are_nan_and_the_rest_finite(scenario_factory, controller):
     sc = scenario_factory(delay_s=0.02, duration_s=0.3, walls=[cfg.Wall(position_m=0.002)])
     tr = simulate(sc, controller)

@@ -1,7 +1,7 @@
 """Metrics: pure functions of a trace (simulated or live alike).
 
 `metric_vector` is jitable so the batch engine computes metrics without keeping traces; `metrics`
-wraps it into the JSON-ready dict with the contract's key names (DESIGN.md).
+wraps it into the JSON-ready dict (keys documented in docs/metrics.md).
 
 Definitions (e = x_m - x_s, all over the valid rows of the trace):
 - rms/max/final_position_error_m: RMS, max |e|, |e| at the last row. Not delay-aligned: this is
@@ -14,9 +14,10 @@ Definitions (e = x_m - x_s, all over the valid rows of the trace):
   peak_free_motion_feedback_rate_N_per_s: the same over free motion.
 - min_energy_master_J / min_energy_slave_J: min of E_m / E_s (observer energies after the PC;
   NaN for architectures without observers).
-- passivity_violations: rows where a post-PC observed quantity is below -eps: energies E_m, E_s
-  for tdpa; power P_m, P_s for the r-passivity family (power-based PCs); channel energy E_m - E_s
-  (energy in transit) for wave; -1 for direct (nothing observed).
+- passivity_violations: rows where the quantity the controller declares as its passivity check
+  (controllers/base.PASSIVITY_CHECKS) is below -eps: "energy", the observed energies E_m, E_s
+  (tdpa); "power", the post-PC powers P_m, P_s (the r-passivity family: power-based PCs);
+  "channel-energy", the energy in transit E_m - E_s (wave); -1 for "none" (direct: nothing observed).
 - diverged, diverged_at_s.
 """
 
@@ -26,8 +27,9 @@ import math
 
 import numpy as np
 
-from .._jit import jitable_alloc
-from ..arch import layout as L
+from ..controllers.base import PASSIVITY_CODES
+from ..core.jit import jitable_alloc
+from ..core import layout as L
 
 METRIC_NAMES = (
     "rms_position_error_m",
@@ -61,6 +63,9 @@ METRIC_LABELS = (
     ("diverged", "diverged", None),
     ("diverged_at_s", "diverged at [s]", 1.0),
 )
+CHECK_NONE = PASSIVITY_CODES["none"]
+CHECK_ENERGY = PASSIVITY_CODES["energy"]
+CHECK_CHANNEL_ENERGY = PASSIVITY_CODES["channel-energy"]
 M_PASSIVITY = METRIC_NAMES.index("passivity_violations")
 M_DIVERGED = METRIC_NAMES.index("diverged")
 
@@ -77,8 +82,9 @@ def _nanmin(x):
 
 
 @jitable_alloc
-def metric_vector(tr, diverged, arch, dt, contact_threshold, guard_s, energy_eps, power_eps):
-    """All metrics of trace array `tr` (rows x N_COLUMNS) as a float vector (METRIC_NAMES order)."""
+def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_eps, power_eps):
+    """All metrics of trace array `tr` (rows x columns, core/layout.TRACE first) as a float vector
+    (METRIC_NAMES order). check: the controller's passivity check (controllers/base.PASSIVITY_CODES)."""
     out = np.full(N_METRICS, math.nan)
     n = tr.shape[0]
     if n == 0:
@@ -140,13 +146,13 @@ def metric_vector(tr, diverged, arch, dt, contact_threshold, guard_s, energy_eps
     out[7] = _nanmin(tr[:, L.C_EM])
     out[8] = _nanmin(tr[:, L.C_ES])
     viol = 0
-    if arch == L.ARCH_DIRECT:
+    if check == CHECK_NONE:
         viol = -1
-    elif arch == L.ARCH_TDPA:
+    elif check == CHECK_ENERGY:
         for i in range(n):
             if tr[i, L.C_EM] < -energy_eps or tr[i, L.C_ES] < -energy_eps:
                 viol += 1
-    elif arch == L.ARCH_WAVE:
+    elif check == CHECK_CHANNEL_ENERGY:
         for i in range(n):
             if tr[i, L.C_EM] - tr[i, L.C_ES] < -energy_eps:
                 viol += 1
@@ -195,6 +201,6 @@ def metrics(trace) -> dict:
     """Metrics dict of a Trace (see passivelink.trace)."""
     sc = trace.scenario
     m = sc.metrics
-    vec = metric_vector(np.ascontiguousarray(trace.standard_array()), trace.diverged, trace.arch_code, sc.simulation.dt_s,
+    vec = metric_vector(np.ascontiguousarray(trace.standard_array()), trace.diverged, trace.controller_info.passivity_code, sc.simulation.dt_s,
                         m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
     return metrics_from_vector(vec)

@@ -8,7 +8,8 @@ terms are unconditionally stable and dissipative; the device still sees every fo
 zero-order hold over the period.
 """
 
-from .._jit import jitable
+from ..core.jit import jitable
+from ..core.layout import D_MASS, D_PORT_MODEL, D_VISC
 
 
 @jitable
@@ -56,6 +57,32 @@ def impedance_response(x, v, mass, viscosity, c_act, k_act, f_ext, dt, c_ext=0.0
     fa = -c_act * va - k_act * xa
     fb = 1.0 - c_act * vb - k_act * xb
     return fb - fa, fa
+
+
+@jitable
+def port_response(dev, x, v, c_act, k_act, env_f0, env_c, env_k, dt):
+    """(rho, f_free [N]): the force an impedance command (f0, c_act, k_act) renders, F = rho f0 + f_free.
+
+    dev: the device's parameter block (core/layout.DEVICE); (x, v): the measured state; the
+    environment's reaction over the period is f_e = env_f0 + env_c v' + env_k x' (what the plant
+    tells the controller about its contact). With a nominal port model (dev port_model = 1) the
+    prediction steps the nominal device (impedance_response); without one the half assumes the
+    actuator evaluates the command at the sample instant, F = f0 - c_act v - k_act x, as a
+    force-only driver does (plants/base.ForceDevice).
+    """
+    if dev[D_PORT_MODEL] > 0.0:
+        return impedance_response(x, v, dev[D_MASS], dev[D_VISC], c_act, k_act, -env_f0, dt, env_c, env_k)
+    return 1.0, -c_act * v - k_act * x
+
+
+@jitable
+def saturate(f, f_max):
+    """The force an actuator limited to +-f_max applies when asked for f."""
+    if f > f_max:
+        return f_max
+    if f < -f_max:
+        return -f_max
+    return f
 
 
 @jitable

@@ -5,8 +5,8 @@ the slave with -f_e. A wall only pushes: its force is clipped at zero when the d
 pull (Kelvin-Voigt) and vanishes out of contact.
 """
 
-from .._jit import jitable
-from ..arch.layout import P_N_WALLS, P_WALL0, W_B, W_EXP, W_K, W_MODEL, W_POS, W_SIDE, WALL_STRIDE
+from ..core.jit import jitable
+from ..core.layout import P_N_WALLS, P_WALL0, W_B, W_EXP, W_K, W_MODEL, W_POS, W_SIDE, WALL_STRIDE
 
 
 @jitable

@@ -6,7 +6,7 @@ f_s r_sd. The paper's eq 27 writes the master velocity; an r-passive channel car
 used. With these signs eq 27 + eq 28 equals eq 16 exactly (tests/test_observers.py).
 """
 
-from .._jit import jitable
+from ..core.jit import jitable
 
 
 @jitable

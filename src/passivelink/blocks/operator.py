@@ -5,7 +5,7 @@ towards (x_ref, v_ref), plus any scripted force. The hand is physical, so its ga
 device's end-of-period state like the other linear terms (blocks/device.py).
 """
 
-from .._jit import jitable
+from ..core.jit import jitable
 from .device import actuated_step
 
 

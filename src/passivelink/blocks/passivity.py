@@ -2,7 +2,7 @@
 
 import math
 
-from .._jit import jitable
+from ..core.jit import jitable
 from .observers import power_observer_slave
 
 

@@ -7,8 +7,8 @@ low-pass on the backward difference, as a real controller has to.
 
 import math
 
-from .._jit import jitable
-from ..arch.layout import SE_INIT, SE_Q_PREV, SE_V_F
+from ..core.jit import jitable
+from ..core.layout import SE_INIT, SE_Q_PREV, SE_V_F
 
 
 def encoder_resolution(counts_per_rev, pulley_radius_m):

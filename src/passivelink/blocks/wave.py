@@ -8,7 +8,7 @@ the integral of (u^2 + w^2)/2 over the last T seconds (eq 15 in wave form).
 
 import math
 
-from .._jit import jitable
+from ..core.jit import jitable
 
 
 @jitable

@@ -1,6 +1,6 @@
 """Channel schedules for many runs: the same arrays as engine/prepare.py, built faster.
 
-The per-packet delays come from engine/prepare.direction_delays and the held sequences from
+The per-packet delays come from channel/models.direction_delays and the held sequences from
 channel/schedule.fill_held -- the same functions prepare uses; `fill_schedules` runs the latter
 for a whole chunk on all cores. tests/test_batch.py checks the arrays equal `prepare`'s.
 """
@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..engine.jitcache import configure_cache
+from ..core.jitcache import configure_cache
 from ..scenario import config as cfg
+from .models import direction_delays
 from .schedule import fill_held
 
 configure_cache()
@@ -34,8 +35,6 @@ def seeded_delays(sc: cfg.Scenario, seed: int, n: int, delay_fwd, delay_bwd) -> 
 
     Exactly what prepare(sc with simulation.seed = seed) returns as delay_fwd/delay_bwd.
     """
-    from ..engine.prepare import direction_delays
-
     delay_fwd[:n] = direction_delays(sc, "forward", seed, n)
     delay_bwd[:n] = direction_delays(sc, "backward", seed, n)
 

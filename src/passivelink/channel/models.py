@@ -136,3 +136,18 @@ def link_delays(link: cfg.Link, seed: int, stream: int, n: int, dt: float, chunk
     d = d.astype(np.float64, copy=True)
     d[lost] = np.nan
     return d
+
+
+def direction_delays(sc: cfg.Scenario, direction: str, seed: int, n: int) -> np.ndarray:
+    """Per-packet delays [s] of one direction of scenario `sc` run with `seed` (NaN = lost).
+
+    A packet delayed beyond channel.max_delay_s is dropped by the channel, so it is recorded as
+    lost. The one place that turns a link model into a run's packets (prepare, batch, sweeps).
+    """
+    link = getattr(sc.channel, direction)
+    try:
+        d = link_delays(link, seed, STREAMS[direction], n, sc.simulation.dt_s)
+    except ChannelInputError as exc:
+        raise ChannelInputError(f"channel.{direction}.delay.path: {exc}") from None
+    d[d > sc.channel.max_delay_s] = np.nan
+    return d

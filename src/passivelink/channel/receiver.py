@@ -5,8 +5,8 @@ A receiver accepts a packet only if its sequence number is newer than the newest
 arrives. The same function serves the simulated channel and the live UDP nodes.
 """
 
-from .._jit import jitable
-from ..arch.layout import RX_N_ACCEPTED, RX_RECV_T, RX_SEND_T, RX_SEQ, RX_TDOT
+from ..core.jit import jitable
+from ..core.layout import RX_N_ACCEPTED, RX_RECV_T, RX_SEND_T, RX_SEQ, RX_TDOT
 
 
 @jitable

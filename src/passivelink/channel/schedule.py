@@ -15,8 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .._jit import jitable
-from ..engine.jitcache import configure_cache
+from ..core.jit import jitable
+from ..core.jitcache import configure_cache
 
 
 def ring_size(max_delay_s: float, dt: float) -> int:

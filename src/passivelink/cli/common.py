@@ -11,6 +11,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from ..core.io import write_json  # noqa: F401  (re-exported for the commands)
+
 console = Console()
 err_console = Console(stderr=True)
 
@@ -21,7 +23,7 @@ class CliError(Exception):
 
 def input_errors():
     """The exception types that mean bad user input (one-line message, exit 2)."""
-    from ..arch.registry import UnknownController
+    from ..controllers import UnknownController
     from ..channel.models import ChannelInputError
     from ..scenario.loader import ScenarioError
     from ..trace.trace import TraceError
@@ -71,11 +73,6 @@ def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
     return table
 
 
-def write_json(path: Path, data) -> Path:
-    from ..trace.trace import _atomic
-
-    text = json.dumps(data, indent=2, allow_nan=False)
-    return _atomic(path, lambda p: Path(p).write_text(text + "\n"))
 
 
 def exit_error(msg: str) -> None:

@@ -103,11 +103,18 @@ def run(
         console.print(f"wrote {out}/trace.parquet, metrics.json" + (", figure.png" if figure else ""), highlight=False)
 
 
+def controller_list() -> list[str]:
+    """Every registered controller (imported here: the registry loads Numba)."""
+    from ..controllers import controller_names
+
+    return controller_names()
+
+
 @app.command()
 def compare(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
-    controllers: str = typer.Option("direct,wave,tdpa,r-passivity,power-pc,proposed", "--controllers",
-                                    help="Comma-separated controller names."),
+    controllers: str = typer.Option("", "--controllers",
+                                    help="Comma-separated controller names (default: every registered one)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
     trace: Optional[List[Path]] = typer.Option(None, "--trace", help="Add a saved trace (e.g. a live run) to the comparison (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/compare)."),
@@ -120,7 +127,7 @@ def compare(
     from ..trace.trace import read_trace
 
     sc = _load(scenario, set_)
-    names = split_names(controllers)
+    names = split_names(controllers) if controllers else controller_list()
     engine = _engine(engine)
     extra = [read_trace(p) for p in trace or []]
     traces = _simulate_checked(sc, names, engine)
@@ -173,15 +180,15 @@ def scenarios():
 
 @app.command()
 def controllers():
-    """List the controllers (architectures)."""
+    """List the registered controllers."""
     from rich.table import Table
 
-    from ..arch.registry import ARCHITECTURES
+    from ..controllers import CONTROLLERS
 
     table = Table(title="controllers")
     for col in ("name", "transmits", "paper", "what it is"):
         table.add_column(col)
-    for a in ARCHITECTURES.values():
+    for a in CONTROLLERS.values():
         table.add_row(a.name, a.transmits, a.paper, a.summary)
     console.print(table)
 

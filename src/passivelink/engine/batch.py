@@ -1,12 +1,13 @@
 """Compiled batch engine: many runs across cores, metrics computed in place, traces not kept.
 
-`batch_kernel` is `njit(parallel=True, cache=True)`. Each run calls the very same
-`engine.loop.run_loop` and `analysis.metrics.metric_vector` as the reference engine -- through the
-compiled dispatchers `run_loop_jit` (engine/compiled.py, shared with the single-run compiled
-engine) and `metric_vector_jit`, so there is no second copy of the maths and the loop is compiled
-(and cached) once for both engines.
+`batch_kernel(controller)` is `njit(parallel=True, cache=True)`, one per controller (the runs of a
+chunk are grouped by controller, one launch each). Each run calls the very same loop
+(engine/loop.py, the controller's period of engine/period.py) and `analysis.metrics.metric_vector`
+as the reference engine -- through the compiled dispatchers `run_loop_jit(controller)`
+(engine/compiled.py, shared with the single-run compiled engine) and `metric_vector_jit`, so there
+is no second copy of the maths and the loop is compiled (and cached) once for both engines.
 
-Memory stays bounded: a run's trace buffer (n_steps x N_COLUMNS) lives only while the run does (at
+Memory stays bounded: a run's trace buffer (n_steps x columns) lives only while the run does (at
 most one per thread); only the metric vector of a run is kept, plus the full trace of the few runs
 asked for (`keep`). Inputs are shared where runs share them: the
 parameter vector and operator arrays once per scenario ("point"), the channel arrays once per
@@ -28,13 +29,14 @@ import numpy as np
 from numba import njit, prange
 
 from ..analysis.metrics import N_METRICS, metric_vector
-from ..arch import layout as L
-from ..arch.registry import get_architecture
 from ..channel.batch import channel_is_random, empty_rows, fill_schedules, seeded_delays
 from ..channel.schedule import ring_size
+from ..controllers import get_controller, pack_controller_params
+from ..core import layout as L
+from ..core.jit import specialise
+from ..core.jitcache import configure_cache
 from ..scenario.config import Scenario
 from .compiled import run_loop_jit
-from .jitcache import configure_cache
 from .prepare import pack_params, prepare
 
 configure_cache()
@@ -48,36 +50,52 @@ _LAUNCH = threading.Lock()
 N_MCONF = 4  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def batch_kernel(arch, pidx, cidx, oidx, params, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
-                 held_fwd, held_bwd, delay_fwd, delay_bwd, keep, metrics_out, rows_out, traces_out):
-    """Run every run i of a chunk; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
+_KERNELS: dict[str, object] = {}
 
-    Run i uses architecture arch[i], the rows of point p = pidx[i] (params, n_steps, ring_n,
-    mconf), operator row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i]. Runs are independent; the
-    caller schedules them dynamically one at a time (runs that diverge early or are shorter do not
-    leave a core idle). Each run allocates its own trace buffer: at most one per thread is alive.
-    """
-    n_runs = arch.shape[0]
-    for i in prange(n_runs):
-        p = pidx[i]
-        c = cidx[i]
-        # Private copies: the compiled blocks take a reference on their array arguments at every
-        # call; on the parameter array shared by all threads those atomic counts would bounce one
-        # cache line between the cores and halve the throughput.
-        pr = params[p].copy()
-        buf = np.empty((n_steps[p], L.N_COLUMNS))
-        o = oidx[p]
-        rows, diverged = run_loop_jit(arch[i], pr, x_ref[o], v_ref[o], f_script[o],
-                                      held_fwd[c], held_bwd[c], delay_fwd[c], delay_bwd[c],
-                                      ring_n[p], buf)
-        tr = buf[:rows]
-        metrics_out[i, :] = metric_vector_jit(tr, diverged, arch[i], pr[L.P_DT], mconf[p, 0],
-                                              mconf[p, 1], mconf[p, 2], mconf[p, 3])
-        rows_out[i] = rows
-        k = keep[i]
-        if k >= 0:
-            traces_out[k, :rows, :] = tr
+
+def batch_kernel(controller: str):
+    """The parallel kernel of one controller (built and compiled once per process, cached on disk)."""
+    if controller in _KERNELS:
+        return _KERNELS[controller]
+    ctrl = get_controller(controller)
+    loop = run_loop_jit(controller)
+    check = ctrl.passivity_code
+    width = len(ctrl.columns)
+
+    @njit(parallel=True, cache=True, nogil=True)
+    @specialise(controller)
+    def kernel(pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+               held_fwd, held_bwd, delay_fwd, delay_bwd, keep, metrics_out, rows_out, traces_out):
+        """Run every run i; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
+
+        Run i uses the rows of point p = pidx[i] (params, pcs, n_steps, ring_n, mconf), operator
+        row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i]. Runs are independent; the
+        caller schedules them dynamically one at a time (runs that diverge early or are shorter do
+        not leave a core idle). Each run allocates its own trace buffer: at most one per thread.
+        """
+        n_runs = pidx.shape[0]
+        for i in prange(n_runs):
+            p = pidx[i]
+            c = cidx[i]
+            # Private copies: the compiled blocks take a reference on their array arguments at every
+            # call; on the parameter array shared by all threads those atomic counts would bounce
+            # one cache line between the cores and halve the throughput.
+            pr = params[p].copy()
+            pc = pcs[p].copy()
+            buf = np.empty((n_steps[p], width))
+            o = oidx[p]
+            rows, diverged = loop(pr, pc, x_ref[o], v_ref[o], f_script[o], held_fwd[c], held_bwd[c],
+                                  delay_fwd[c], delay_bwd[c], ring_n[p], buf)
+            tr = buf[:rows]
+            metrics_out[i, :] = metric_vector_jit(tr, diverged, check, pr[L.P_DT], mconf[p, 0],
+                                                  mconf[p, 1], mconf[p, 2], mconf[p, 3])
+            rows_out[i] = rows
+            k = keep[i]
+            if k >= 0:
+                traces_out[k, :rows, :] = tr
+
+    _KERNELS[controller] = kernel
+    return kernel
 
 
 @dataclass(frozen=True)
@@ -96,12 +114,13 @@ class ChunkSpec:
 
 @dataclass
 class ChunkInputs:
-    arch: np.ndarray  # per run
+    controllers: tuple[str, ...]  # per run
     pidx: np.ndarray  # per run: point row (params, n_steps, ring_n, mconf)
     cidx: np.ndarray  # per run: channel row
     oidx: np.ndarray  # per point: operator row (x_ref, v_ref, f_script)
     crow: np.ndarray  # per channel row: its point
     params: np.ndarray
+    pcs: dict[str, np.ndarray]  # controller -> its parameter rows, one per point
     x_ref: np.ndarray
     v_ref: np.ndarray
     f_script: np.ndarray
@@ -189,14 +208,18 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
         seeded_delays(pts[j], seed if seed >= 0 else pts[j].simulation.seed, int(n_steps[j]),
                       delay_fwd[r], delay_bwd[r])
     n_runs = len(spec.runs)
-    arch = np.array([get_architecture(c).code for _, c, _ in spec.runs], dtype=np.int64)
+    names = tuple(c for _, c, _ in spec.runs)
+    pcs = {}
+    for c in dict.fromkeys(names):
+        ctrl = get_controller(c)
+        pcs[c] = np.array([pack_controller_params(ctrl, sc) for sc in pts]).reshape(n_pts, ctrl.params.width)
     pidx = np.array([local[p] for p, _, _ in spec.runs], dtype=np.int64)
     cidx = np.array([keys[(local[p], s if random[local[p]] else -1)] for p, _, s in spec.runs],
                     dtype=np.int64)
     keep = np.full(n_runs, -1, dtype=np.int64)
     for slot, i in enumerate(spec.keep):
         keep[i] = slot
-    return ChunkInputs(arch, pidx, cidx, oidx, crow, params, x_ref, v_ref, f_script, n_steps, ring_n,
+    return ChunkInputs(names, pidx, cidx, oidx, crow, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n,
                        mconf, held_fwd, held_bwd, delay_fwd, delay_bwd, keep, len(spec.keep))
 
 
@@ -211,19 +234,34 @@ def ensure_schedules(inp: ChunkInputs) -> None:
 
 
 def run_inputs(inp: ChunkInputs) -> ChunkResult:
-    """Run prepared chunk arrays on all Numba threads."""
-    n_runs = inp.arch.shape[0]
+    """Run prepared chunk arrays on all Numba threads, one launch per controller."""
+    n_runs = len(inp.controllers)
     metrics = np.full((n_runs, N_METRICS), np.nan)
     rows = np.zeros(n_runs, dtype=np.int64)
     n_max = inp.x_ref.shape[1]
-    traces = np.full((max(inp.n_keep, 0), n_max if inp.n_keep else 0, L.N_COLUMNS), np.nan)
+    kept: dict[int, np.ndarray] = {}
     if n_runs:
         ensure_schedules(inp)
+    names = np.array(inp.controllers)
+    for c in dict.fromkeys(inp.controllers):
+        sel = np.nonzero(names == c)[0]
+        width = len(get_controller(c).columns)
+        keep = inp.keep[sel]
+        slots = np.full(sel.shape[0], -1, dtype=np.int64)
+        kept_here = np.nonzero(keep >= 0)[0]
+        slots[kept_here] = np.arange(kept_here.shape[0])
+        traces = np.full((kept_here.shape[0], n_max if kept_here.shape[0] else 0, width), np.nan)
+        m = np.full((sel.shape[0], N_METRICS), np.nan)
+        r = np.zeros(sel.shape[0], dtype=np.int64)
+        kernel = batch_kernel(c)
         with _LAUNCH, numba.parallel_chunksize(1):
-            batch_kernel(inp.arch, inp.pidx, inp.cidx, inp.oidx, inp.params, inp.x_ref, inp.v_ref,
-                         inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
-                         inp.delay_fwd, inp.delay_bwd, inp.keep, metrics, rows, traces)
-    kept = {int(i): traces[int(inp.keep[i]), :rows[i]].copy() for i in np.nonzero(inp.keep >= 0)[0]}
+            kernel(inp.pidx[sel], inp.cidx[sel], inp.oidx, inp.params, inp.pcs[c], inp.x_ref, inp.v_ref,
+                   inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
+                   inp.delay_fwd, inp.delay_bwd, slots, m, r, traces)
+        metrics[sel] = m
+        rows[sel] = r
+        for j in kept_here:
+            kept[int(sel[j])] = traces[slots[j], :r[j]].copy()
     return ChunkResult(metrics=metrics, rows=rows, traces=kept, steps=int(rows.sum()))
 
 

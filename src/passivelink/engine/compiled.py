@@ -1,18 +1,40 @@
-"""Compiled engine: the same loop (engine/loop.py) compiled by Numba."""
+"""Compiled engine: the loop of each controller (engine/loop.py) compiled by Numba, cached on disk."""
 
 from __future__ import annotations
 
 from numba import njit
 
-from .jitcache import configure_cache
-from .loop import run_loop
+from ..controllers import get_controller
+from ..core.jitcache import configure_cache
+from .loop import make_run_loop
+from .period import make_period
 from .prepare import RunInputs
 from .reference import simulate_arrays
 
 configure_cache()
-run_loop_jit = njit(cache=True, nogil=True)(run_loop)
+_JIT: dict[str, object] = {}
+
+
+def run_loop_jit(controller: str):
+    """The compiled run_loop of a controller (compiled once per process, cached on disk)."""
+    if controller not in _JIT:
+        _JIT[controller] = njit(cache=True, nogil=True)(make_run_loop(get_controller(controller)))
+    return _JIT[controller]
+
+
+_HALVES: dict[tuple[str, str], object] = {}
+
+
+def half_jit(controller: str, side: str):
+    """The compiled packed half (ws, row) of a controller's period: the live node's call."""
+    key = (controller, side)
+    if key not in _HALVES:
+        period = make_period(get_controller(controller))
+        fn = period.master_packed if side == "master" else period.slave_packed
+        _HALVES[key] = njit(cache=True, nogil=True)(fn)
+    return _HALVES[key]
 
 
 def simulate_arrays_compiled(inp: RunInputs):
     """Same contract as reference.simulate_arrays, compiled."""
-    return simulate_arrays(inp, loop=run_loop_jit)
+    return simulate_arrays(inp, loop=run_loop_jit(inp.controller.name))

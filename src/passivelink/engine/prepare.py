@@ -8,11 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arch import layout as L
-from ..arch.registry import get_architecture
 from ..blocks.device import r_passivity_margin
 from ..blocks.sensors import encoder_resolution, lowpass_alpha
-from ..channel.models import STREAMS, ChannelInputError, link_delays
+from ..channel.models import ChannelInputError, direction_delays
+from ..controllers import Controller, get_controller, pack_controller_params
+from ..core import layout as L
 from ..channel.schedule import held_sequence, ring_size
 from ..scenario import config as cfg
 
@@ -23,8 +23,11 @@ class RPassivityWarning(UserWarning):
 
 @dataclass(frozen=True)
 class RunInputs:
-    arch: int
-    params: np.ndarray
+    """Everything one run needs, as arrays: what the loop of engine/loop.py consumes."""
+
+    controller: Controller
+    params: np.ndarray  # core/layout.PARAMS
+    controller_params: np.ndarray  # the controller's own parameter block
     x_ref: np.ndarray
     v_ref: np.ndarray
     f_script: np.ndarray
@@ -40,51 +43,41 @@ class RunInputs:
 
 
 def pack_params(sc: cfg.Scenario) -> np.ndarray:
-    """Scenario -> parameter vector (arch/layout.py P_*)."""
+    """Scenario -> the run's parameter vector (core/layout.PARAMS)."""
     p = np.zeros(L.N_PARAMS)
     dt = sc.simulation.dt_s
     p[L.P_DT] = dt
-    for dev, o in ((sc.master, L.P_M_MASS), (sc.slave, L.P_S_MASS)):
-        p[o + 0] = dev.mass_kg
-        p[o + 1] = dev.viscosity_Ns_per_m
-        p[o + 2] = dev.local_damping_Ns_per_m
-        p[o + 3] = dev.local_stiffness_N_per_m
-        p[o + 4] = dev.force_limit_N
+    p[L.P_X_BOUND] = sc.simulation.position_bound_m
+    p[L.P_V_BOUND] = sc.simulation.velocity_bound_m_per_s
+    p[L.P_TDOT_TAU] = sc.gains.tdot_filter_s
+    p[L.P_TDOT_MAX] = sc.gains.tdot_bound
+    p[L.P_SUBSTEPS] = sc.simulation.physics_substeps
+    for dev, o in ((sc.master, L.P_MASTER), (sc.slave, L.P_SLAVE)):
         enc = dev.encoder
-        p[o + 5] = encoder_resolution(enc.counts_per_rev, enc.pulley_radius_m) if enc.enabled else 0.0
-        p[o + 6] = lowpass_alpha(enc.velocity_cutoff_hz, dt)
+        block = L.DEVICE.view(p[o:o + L.DEVICE.width])
+        block["mass"] = dev.mass_kg
+        block["viscosity"] = dev.viscosity_Ns_per_m
+        block["local_damping"] = dev.local_damping_Ns_per_m
+        block["local_stiffness"] = dev.local_stiffness_N_per_m
+        block["force_limit"] = dev.force_limit_N
+        block["encoder_resolution"] = encoder_resolution(enc.counts_per_rev, enc.pulley_radius_m) if enc.enabled else 0.0
+        block["velocity_alpha"] = lowpass_alpha(enc.velocity_cutoff_hz, dt)
+        block["port_model"] = 1.0  # the built-in plants are exactly the scenario's devices
     op = sc.operator
     p[L.P_OP_HAND] = 1.0 if op.kind == "hand" else 0.0
     p[L.P_OP_K] = op.stiffness_N_per_m
     p[L.P_OP_B] = op.damping_Ns_per_m
-    g = sc.gains
-    p[L.P_K_COUPLE] = g.coupling_stiffness_N_per_m
-    p[L.P_B_COUPLE] = g.coupling_damping_Ns_per_m
-    p[L.P_K_PR] = g.k_pr_Ns_per_m
-    p[L.P_LAMBDA] = g.lambda_per_s
-    p[L.P_WAVE_B] = g.wave_impedance_Ns_per_m
-    p[L.P_ZETA] = g.zeta_m2_per_s2
-    p[L.P_BACT_CONST] = g.b_act_const_Ns_per_m
-    p[L.P_BACT_MAX] = g.b_act_max_Ns_per_m
-    p[L.P_ALPHA_MAX] = g.alpha_max_Ns_per_m
-    p[L.P_TDOT_TAU] = g.tdot_filter_s
-    p[L.P_TDOT_MAX] = g.tdot_bound
-    p[L.P_F_EPS] = g.force_eps_N
-    p[L.P_R_EPS] = g.velocity_eps_m_per_s
-    p[L.P_E0] = g.tdpa_initial_energy_J
-    p[L.P_OBS_B] = g.observer_impedance_Ns_per_m
-    p[L.P_X_BOUND] = sc.simulation.position_bound_m
-    p[L.P_V_BOUND] = sc.simulation.velocity_bound_m_per_s
     walls = sc.environment.walls
     p[L.P_N_WALLS] = len(walls)
     for i, w in enumerate(walls):
         o = L.P_WALL0 + L.WALL_STRIDE * i
-        p[o + L.W_POS] = w.position_m
-        p[o + L.W_SIDE] = w.side
-        p[o + L.W_K] = w.stiffness_N_per_m
-        p[o + L.W_B] = w.damping_Ns_per_m
-        p[o + L.W_MODEL] = 1.0 if w.model == "hunt-crossley" else 0.0
-        p[o + L.W_EXP] = w.exponent
+        block = L.WALL.view(p[o:o + L.WALL.width])
+        block["position"] = w.position_m
+        block["side"] = w.side
+        block["stiffness"] = w.stiffness_N_per_m
+        block["damping"] = w.damping_Ns_per_m
+        block["model"] = 1.0 if w.model == "hunt-crossley" else 0.0
+        block["exponent"] = w.exponent
     return p
 
 
@@ -131,9 +124,10 @@ def read_reference_csv(path):
     return t, x
 
 
-def check_r_passivity(sc: cfg.Scenario, arch_name: str) -> list[str]:
-    """Warnings for devices that violate b + B >= lambda m under an r-passivity controller."""
-    if arch_name not in ("r-passivity", "power-pc", "proposed"):
+def check_r_passivity(sc: cfg.Scenario, controller: str) -> list[str]:
+    """Warnings for devices that violate b + B >= lambda m under a controller that needs r-passive
+    devices (its declaration says so)."""
+    if not get_controller(controller).r_passive_devices:
         return []
     lam = sc.gains.lambda_per_s
     out = []
@@ -147,27 +141,8 @@ def check_r_passivity(sc: cfg.Scenario, arch_name: str) -> list[str]:
     return out
 
 
-def direction_delays(sc: cfg.Scenario, direction: str, seed: int, n: int) -> np.ndarray:
-    """Per-packet delays [s] of one direction of scenario `sc` run with `seed` (NaN = lost).
-
-    A packet delayed beyond channel.max_delay_s is dropped by the channel, so it is recorded as
-    lost. The one place that turns a link model into a run's packets (prepare, batch, sweeps).
-    """
-    link = getattr(sc.channel, direction)
-    try:
-        d = link_delays(link, seed, STREAMS[direction], n, sc.simulation.dt_s)
-    except ChannelInputError as exc:
-        raise ChannelInputError(f"channel.{direction}.delay.path: {exc}") from None
-    d[d > sc.channel.max_delay_s] = np.nan
-    return d
-
-
-def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
-    """All arrays of one run. Raises UnknownController / ChannelInputError on bad input."""
-    name = controller or sc.controller
-    arch = get_architecture(name)
-    for msg in check_r_passivity(sc, name):
-        warnings.warn(msg, RPassivityWarning, stacklevel=2)
+def operator_inputs(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x_ref [m], v_ref [m/s], f_script [N]) of the operator at every control instant."""
     dt = sc.simulation.dt_s
     n = sc.n_steps
     t = np.arange(n) * dt
@@ -181,12 +156,24 @@ def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
     f_script = np.zeros(n)
     for fs in op.forces:
         f_script[(t >= fs.start_s) & (t < fs.stop_s)] += fs.force_N
+    return x_ref, v_ref, f_script
+
+
+def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
+    """All arrays of one run. Raises UnknownController / ChannelInputError on bad input."""
+    name = controller or sc.controller
+    ctrl = get_controller(name)
+    for msg in check_r_passivity(sc, name):
+        warnings.warn(msg, RPassivityWarning, stacklevel=2)
+    dt = sc.simulation.dt_s
+    n = sc.n_steps
+    x_ref, v_ref, f_script = operator_inputs(sc)
     ring_n = ring_size(sc.channel.max_delay_s, dt)
     seed = sc.simulation.seed
     d_f = direction_delays(sc, "forward", seed, n)
     d_b = direction_delays(sc, "backward", seed, n)
     return RunInputs(
-        arch=arch.code, params=pack_params(sc), x_ref=x_ref, v_ref=v_ref, f_script=f_script,
+        controller=ctrl, params=pack_params(sc), controller_params=pack_controller_params(ctrl, sc), x_ref=x_ref, v_ref=v_ref, f_script=f_script,
         held_fwd=held_sequence(d_f, dt, ring_n), held_bwd=held_sequence(d_b, dt, ring_n),
         delay_fwd=d_f, delay_bwd=d_b, ring_n=ring_n,
     )

@@ -24,4 +24,4 @@ def simulate(sc: Scenario, controller: str | None = None, engine: str = "compile
     else:
         raise ValueError(f"engine {engine!r} is unknown; allowed: {', '.join(ENGINES)}")
     arr, diverged = simulate_arrays(inp)
-    return Trace(array=arr, scenario=sc, controller=name, diverged=diverged)
+    return Trace(array=arr, scenario=sc, controller=name, diverged=diverged, columns=inp.controller.columns)

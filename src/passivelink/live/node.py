@@ -1,21 +1,17 @@
 """The real-time loop of one controller half: `passivelink node master|slave`.
 
-Each period k (deadline t_k = t0 + k dt, absolute; see clock.py) follows the order of
-engine/loop.py, so a live run is comparable to `simulate()` row by row:
-  1. delivery: drain the non-blocking UDP socket; decode and authenticate every datagram (drops
-     counted by reason, packets.py) and offer the newest valid one to channel/receiver.accept
-     (send time = sender's monotonic clock from the packet, receive time = this node's clock);
-  2. sensing: dev.read (the simulated devices apply the encoder model, blocks/sensors.py);
-     the slave also gets its contact model for the period (dev.contact: the walls' impedance for
-     the simulated slave, the force-sensor reading for a real one);
-  3. the controller half (arch/halves.py, the simulator's code) computes the payload and the
-     impedance command; the safety layer (safety.py) blends it with a safe command when the
-     watchdog has tripped and brakes above the velocity limit; the packet with sequence number k
-     and the current send time goes out;
-  4-5. dev.command renders the command over the period (the simulated device steps its model by
-     exactly dt, including the operator hand or the environment);
-  6. logging: row k holds the device state at t_k, the force applied over the period and the
-     half's state, as the simulator logs them.
+Each period k (deadline t_k = t0 + k dt, absolute; see clock.py) is the simulator's period of
+this side (engine/period.py master_half / slave_half, called compiled), with real I/O around it:
+  - the socket: drain the non-blocking UDP socket; decode and authenticate every datagram (drops
+    counted by reason, packets.py); the newest valid one is the packet offered to the half
+    (send time = sender's monotonic clock from the packet, receive time = this node's clock);
+  - the plant before the half: dev.read (the simulated devices apply the encoder model), and for
+    the slave dev.contact (what the plant tells its controller about the contact);
+  - the half (delivery, the controller, its logged signals under the trace's column names);
+  - after it: the safety layer (safety.py) blends the command with a safe one when the watchdog
+    has tripped and brakes above the velocity limit; the packet with sequence number k and the
+    current send time goes out; dev.command renders the command over the period;
+  - the row: the device's columns (x_m/v_m/f_h/... under the trace's names), the node's own.
 
 Overrun policy. These machines stall for tens of milliseconds now and then. When a wake-up comes
 more than one period after its deadline, the node does not run the missed controller steps back
@@ -34,7 +30,6 @@ timing report saved, and the process exits 0.
 from __future__ import annotations
 
 import gc
-import json
 import math
 import signal
 import socket
@@ -45,8 +40,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..arch import layout as L
-from ..channel.receiver import accept
+from ..controllers import get_controller, pack_controller_params
+from ..core import layout as L
+from ..core.io import write_json
+from ..engine.compiled import half_jit
+from ..engine.loop import new_receiver
+from ..engine.period import IO_C, IO_E0, IO_EC, IO_EK, IO_F0, IO_K, IO_SEND_T, IO_SEQ, IO_T, IO_V, IO_X, make_period
+from ..engine.prepare import RunInputs, operator_inputs, pack_params
 from ..scenario.config import Scenario
 from . import packets as pk
 from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_realtime, wait_until
@@ -55,19 +55,34 @@ from .net import open_socket, resolve
 from .safety import Limits, Watchdog, blend, brake_command, hold_command
 
 SIDES = ("master", "slave")
-# Columns every node logs, before its device's columns and its half's state (MS_* / SS_*).
-NODE_COLUMNS = ("t", "ran", "late", "rx_seq", "age", "tdot", "watchdog", "gain", "peer_hold", "limited",
-                "f0", "c", "k", "f_act")
+# Columns every node logs after the trace's own columns: its bookkeeping and the command it sent.
+NODE_COLUMNS = ("ran", "late", "rx_seq", "watchdog", "gain", "peer_hold", "limited", "f0", "c", "k", "f_act")
 LIMIT_FORCE = 1  # bits of the "limited" column
 LIMIT_VELOCITY = 2
 
 
-def state_names(side: str) -> tuple[str, ...]:
-    """Names of the half's state entries in layout order (MS_* for master, SS_* for slave)."""
-    prefix = "MS_" if side == "master" else "SS_"
-    width = L.MS_WIDTH if side == "master" else L.SS_WIDTH
-    names = {v: k for k, v in vars(L).items() if k.startswith(prefix) and k != prefix + "WIDTH"}
-    return tuple(names[i].lower() for i in range(width))
+def node_columns(ctrl, side: str, device_columns: tuple[str, ...]) -> tuple[tuple[str, ...], dict[str, int]]:
+    """A node trace's columns, and where the device's log columns go.
+
+    The trace's own columns come first (this side's filled, the other's NaN), so a merge is a
+    concatenation by column owner; then NODE_COLUMNS; then device columns the trace has no name
+    for; then the half's state ("st.<field>"). The device's "x", "v" are x_m, v_m (x_s, v_s).
+    """
+    suffix = "_m" if side == "master" else "_s"
+    cols = list(ctrl.columns)
+    where = {}
+    extra = []
+    for name in device_columns:
+        mapped = name + suffix if name in ("x", "v") else name
+        if mapped in L.TRACE and L.TRACE.field(mapped).owner == side:
+            where[name] = cols.index(mapped)
+        else:
+            extra.append(name)
+    state = ctrl.master_state if side == "master" else ctrl.slave_state
+    cols += list(NODE_COLUMNS) + extra + [f"st.{n}" for n in state.flat_names()]
+    for name in extra:
+        where[name] = cols.index(name)
+    return tuple(cols), where
 
 
 @dataclass
@@ -97,57 +112,76 @@ class Node:
     """One half, its device, its socket and its log. `run()` executes the real-time loop."""
 
     def __init__(self, cfg: NodeConfig, device: Device | None = None, sock: socket.socket | None = None):
-        from ..arch.halves import master_step, slave_step_env
-        from ..arch.registry import get_architecture
-        from ..engine.loop import new_receiver
-        from ..engine.prepare import prepare
-
         if cfg.side not in SIDES:
             raise ValueError(f"side {cfg.side!r}: expected master or slave")
         self.cfg = cfg
         self.master = cfg.side == "master"
         sc = cfg.scenario
-        self.arch = get_architecture(cfg.controller).code
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the CLI reports r-passivity warnings once, up front
-            inputs = prepare(sc, cfg.controller)
+        self.ctrl = ctrl = get_controller(cfg.controller)
         # The node's force limit becomes the actuator limit of the parameters, so the half (which
         # predicts the force its command renders, saturation included) and the device agree.
-        p = inputs.params.copy()
-        fmax = L.P_M_FMAX if self.master else L.P_S_FMAX
-        p[fmax] = min(p[fmax], cfg.limits.force_N)
-        self.inputs = replace(inputs, params=p)
-        self.p = p
-        self.dt = float(self.p[L.P_DT])
-        self.n_steps = sc.n_steps
-        self.half = master_step if self.master else slave_step_env
+        p = pack_params(sc)
+        d = L.P_MASTER if self.master else L.P_SLAVE
+        p[d + L.D_FMAX] = min(p[d + L.D_FMAX], cfg.limits.force_N)
+        x_ref, v_ref, f_script = operator_inputs(sc)
+        pc = pack_controller_params(ctrl, sc)
+        self.inputs = RunInputs(controller=ctrl, params=p, controller_params=pc, x_ref=x_ref, v_ref=v_ref,
+                                f_script=f_script, held_fwd=None, held_bwd=None, delay_fwd=None,
+                                delay_bwd=None, ring_n=0)
         self.dev = device or make_device(cfg.device, cfg.side, sc, self.inputs, cfg.limits.force_N, cfg.device_args)
-        self.f_limit = float(p[fmax])
+        # One flat workspace holds everything the compiled half reads and writes (engine/period.py
+        # workspace_layout); the node's arrays below are views into it.
+        period = make_period(ctrl)
+        lay = period.workspace(cfg.side)
+        self.ws = ws = np.zeros(lay.width)
+        view = {key: ws[lay.start(key):lay.start(key) + block.width] for key, block in lay.parts}
+        view["params"][:] = p
+        view["pc"][:] = pc
+        self.p, self.pc, self.st, self.rx = view["params"], view["pc"], view["state"], view["rx"]
+        self.pay, self.offered, self.tx = view["pay"], view["offered"], view["tx"]
+        self.rx[:] = new_receiver()
+        self.io = view["io"]
+        # What the plant declares about itself: may the half predict with the nominal port model?
+        self.p[d + L.D_PORT_MODEL] = 1.0 if getattr(self.dev, "port_model", True) else 0.0
+        self.dev_block = self.p[d:d + L.DEVICE.width]
+        self.dt = float(p[L.P_DT])
+        self.n_steps = sc.n_steps
+        self.half = half_jit(ctrl.name, cfg.side)
+        self.f_limit = float(p[d + L.D_FMAX])
         self.codec = pk.Codec(cfg.key)
         self.sock = sock if sock is not None else open_socket(cfg.listen, cfg.listen_fd)
         self.clock = clock  # send-time clock; a test may drive the node on simulated time
         self.peer = resolve(cfg.peer)
         self.tx_type = pk.TYPE_FORWARD if self.master else pk.TYPE_BACKWARD
         self.rx_type = pk.TYPE_BACKWARD if self.master else pk.TYPE_FORWARD
-        self.rx = new_receiver()
-        self.pay = np.zeros(L.PAYLOAD_WIDTH)
-        self.tx = np.zeros(L.PAYLOAD_WIDTH)
-        self.st = np.zeros(L.MS_WIDTH if self.master else L.SS_WIDTH)
+        self.rx_width = self.offered.shape[0]
+        state = ctrl.master_state if self.master else ctrl.slave_state
+        # the force the slave sends back fades with the watchdog hold (if its payload has one)
+        self.tx_force = ctrl.backward.offset("f") if (not self.master and "f" in ctrl.backward) else -1
         self.counts = pk.new_counters()
         self.counts.update(send_errors=0, socket_errors=0)
         self.peer_flags = 0
-        o = L.P_M_LOC_B if self.master else L.P_S_LOC_B
-        self.local_b, self.local_k = float(self.p[o]), float(self.p[o + 1])
+        self.local_b, self.local_k = float(p[d + L.D_LOC_B]), float(p[d + L.D_LOC_K])
         g = sc.gains
         self.hold_k = g.coupling_stiffness_N_per_m if cfg.hold_stiffness_N_per_m is None else cfg.hold_stiffness_N_per_m
         # Default hold damping: critical for the hold spring on the device mass (2 sqrt(K m)); the
         # coupling damping (31 N s/m on 10 g) would make the hold creep with a 0.16 s time constant.
-        mass = float(self.p[L.P_M_MASS if self.master else L.P_S_MASS])
+        mass = float(p[d + L.D_MASS])
         self.hold_b = 2.0 * math.sqrt(self.hold_k * mass) if cfg.hold_damping_Ns_per_m is None else cfg.hold_damping_Ns_per_m
         self.brake_b = max(self.hold_b, g.coupling_damping_Ns_per_m)  # velocity-limit brake
         self.x_hold = 0.0
         self.cmd = (0.0, self.local_b, self.local_k)
-        self.columns = NODE_COLUMNS + tuple(self.dev.log_columns) + state_names(cfg.side)
+        self.columns, self.dev_cols = node_columns(ctrl, cfg.side, tuple(self.dev.log_columns))
+        col = {c: i for i, c in enumerate(self.columns)}
+        self.c_node = col["ran"]
+        self.c_state = col["st." + state.flat_names()[0]] if state.width else len(self.columns)
+        self.c_force = col["f_fb" if self.master else "f_s"]
+        self.force_sign = -1.0 if self.master else 1.0  # f_fb = -(force applied to the master device)
+        # the columns a skipped period holds from the period before: what the half last computed
+        own = ctrl.master_signals if self.master else ctrl.slave_signals
+        channel = ("T2", "Tdot2") if self.master else ("T1", "Tdot1")
+        self.held_cols = np.array([i for i, c in enumerate(ctrl.columns) if c in own or c in channel],
+                                  dtype=np.int64)
         self.rows = np.full((self.n_steps, len(self.columns)), np.nan)
         self.limit_counts = {"force": 0, "velocity": 0}
         self.stop_reason = None
@@ -167,8 +201,8 @@ class Node:
         return self.sock.getsockname()
 
     # --- one period ------------------------------------------------------------------------------
-    def _drain(self, now: float) -> bool:
-        """Step 1: read every queued datagram, accept the newest valid one. True if one was."""
+    def _drain(self, now: float) -> int:
+        """Read every queued datagram; the newest valid one goes into self.offered. Its seq, or -1."""
         counts = self.counts
         newest = self.rx[L.RX_SEQ]
         best = None
@@ -180,7 +214,7 @@ class Node:
             except OSError:
                 counts["socket_errors"] += 1
                 break
-            pkt = self.codec.decode(data, self.rx_type, L.PAYLOAD_WIDTH)
+            pkt = self.codec.decode(data, self.rx_type, self.rx_width)
             if pkt.__class__ is str:
                 counts[pkt] += 1
             elif pkt.seq <= newest or (best is not None and pkt.seq <= best.seq):
@@ -190,31 +224,37 @@ class Node:
                     counts["superseded"] += 1
                 best = pkt
         if best is None:
-            return False
-        accept(self.rx, best.seq, best.send_t, now, self.p[L.P_TDOT_TAU], self.p[L.P_TDOT_MAX])
-        self.pay[:] = best.payload
+            return -1
+        self.offered[:] = best.payload
+        self.best_send_t = best.send_t
         self.peer_flags = best.flags
         counts["accepted"] += 1
-        return True
+        return best.seq
 
     def _step(self, n: int, now: float) -> None:
-        got = self._drain(now)
+        seq = self._drain(now)
         wd = self.watchdog
-        just_tripped = wd.update(now, got)
+        just_tripped = wd.update(now, seq >= 0)
         dev = self.dev
         x, v = dev.read(n)
-        rx = self.rx
+        io = self.io
+        io[IO_T] = now
+        io[IO_SEQ] = seq
+        io[IO_SEND_T] = self.best_send_t if seq >= 0 else 0.0
+        io[IO_X] = x
+        io[IO_V] = v
+        if not self.master:
+            io[IO_E0], io[IO_EC], io[IO_EK] = dev.contact(n)
+        self.half(self.ws, self.rows[n])
+        cmd = (float(io[IO_F0]), float(io[IO_C]), float(io[IO_K]))
         if self.master:
-            cmd = self.half(self.arch, self.p, self.st, self.pay, rx[L.RX_TDOT], x, v, self.tx)
             safe = (0.0, self.local_b, self.local_k)
         else:
-            e0, ec, ek = dev.contact(n)
-            cmd = self.half(self.arch, self.p, self.st, self.pay, rx[L.RX_TDOT], x, v, e0, ec, ek, self.tx)
             if just_tripped:
                 self.x_hold = x
             safe = hold_command(self.x_hold, self.hold_k, self.hold_b, self.local_b, self.local_k)
-            if wd.gain < 1.0:
-                self.tx[L.BW_F] *= wd.gain  # the master feels the slave's force fade with the hold
+            if wd.gain < 1.0 and self.tx_force >= 0:
+                self.tx[self.tx_force] *= wd.gain  # the master feels the slave's force fade with the hold
         cmd = blend(wd.gain, cmd, safe)
         limited = 0
         if abs(v) > self.cfg.limits.velocity_m_per_s:
@@ -231,24 +271,31 @@ class Node:
         if abs(f_act) >= self.f_limit * (1.0 - 1e-12):
             limited |= LIMIT_FORCE
             self.limit_counts["force"] += 1
-        self._log(n, 1.0, now - (self.t0 + n * self.dt), limited, f_act, now)
+        self._log(n, 1.0, now - (self.t0 + n * self.dt), limited, f_act)
 
-    def _log(self, n, ran, late, limited, f_act, now):
+    def _log(self, n, ran, late, limited, f_act):
+        """The row's plant and node columns (the half wrote its own signals)."""
         rx = self.rx
-        have = rx[L.RX_N_ACCEPTED] > 0.0
+        row = self.rows[n]
+        row[L.C_T] = n * self.dt
+        for name, value in zip(self.dev.log_columns, self.dev.log_values()):
+            row[self.dev_cols[name]] = value
+        row[self.c_force] = self.force_sign * f_act
         wd = self.watchdog
-        row = [n * self.dt, ran, late, rx[L.RX_SEQ] if have else math.nan,
-               now - rx[L.RX_SEND_T] if have else math.nan, rx[L.RX_TDOT],
-               1.0 if wd.tripped else 0.0, wd.gain, 1.0 if self.peer_flags & pk.FLAG_HOLD else 0.0, limited,
-               self.cmd[0], self.cmd[1], self.cmd[2], f_act]
-        row.extend(self.dev.log_values())
-        row.extend(self.st)
-        self.rows[n] = row
+        c = self.c_node
+        row[c:c + len(NODE_COLUMNS)] = (
+            ran, late, rx[L.RX_SEQ] if rx[L.RX_N_ACCEPTED] > 0.0 else math.nan,
+            1.0 if wd.tripped else 0.0, wd.gain, 1.0 if self.peer_flags & pk.FLAG_HOLD else 0.0, limited,
+            self.cmd[0], self.cmd[1], self.cmd[2], f_act)
+        row[self.c_state:self.c_state + self.st.shape[0]] = self.st
 
     def _coast(self, n: int) -> None:
-        """A skipped period (overrun policy): the device keeps rendering the last command."""
+        """A skipped period (overrun policy): the device keeps rendering the last command; the
+        half's signals hold what it last computed."""
         f_act = self.dev.coast(n)
-        self._log(n, 0.0, math.nan, 0, f_act, self.t0 + n * self.dt)
+        if n > 0:
+            self.rows[n, self.held_cols] = self.rows[n - 1, self.held_cols]
+        self._log(n, 0.0, math.nan, 0, f_act)
 
     def _check_bounds(self) -> bool:
         st = self.dev.state()
@@ -337,7 +384,7 @@ class Node:
         }
 
     def trace(self):
-        from ..trace.trace import Trace
+        from ..trace.trace import Trace  # pyarrow-backed; only needed when the run is over
 
         return Trace(array=self.rows[:self.rows_valid], scenario=self.cfg.scenario, controller=self.cfg.controller,
                      diverged=self.diverged, source=f"live-{self.cfg.side}", columns=self.columns)
@@ -348,11 +395,7 @@ class Node:
         tr = self.trace()
         tr.info = report
         p = tr.to_parquet(out / f"{self.cfg.side}.parquet")
-        j = out / f"{self.cfg.side}-timing.json"
-        from ..trace.trace import _atomic
-
-        text = json.dumps(report, indent=2, allow_nan=False, default=_json_default)
-        _atomic(j, lambda f: Path(f).write_text(text + "\n"))
+        j = write_json(out / f"{self.cfg.side}-timing.json", report, default=_json_default)
         return p, j
 
 

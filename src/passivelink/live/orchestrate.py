@@ -12,8 +12,8 @@ wall-clock start instant from its stdin; the orchestrator sends the same instant
 of both nodes happens at the same moment and row k of each node trace is time k dt.
 
 Merge. Row k of the live trace takes the master's columns from master row k and the slave's from
-slave row k (the same instant, up to scheduling jitter), mapped onto the simulator's columns
-(arch/layout.TRACE_COLUMNS, in order, so analysis/metrics.py reads it unchanged). T1/T2 are packet
+slave row k (the same instant, up to scheduling jitter); the nodes log under the simulator's own
+column names (engine/period.py), so analysis/metrics.py reads the result unchanged. T1/T2 are packet
 ages (receiver clock at the step - send time in the packet: one machine, one monotonic clock);
 delay_fwd/delay_bwd are the delays the proxy actually applied to packet k (receive to send, NaN if
 lost or never sent). Live-only columns follow: watchdog/gain/ran/late/limited/peer_hold/rx_seq of
@@ -40,21 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..arch import layout as L
+from ..core import layout as L
 from ..scenario import config as cfg
 
 EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
                  "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s")
-LIVE_COLUMNS = L.TRACE_COLUMNS + EXTRA_COLUMNS
-
-# trace column <- (node, node column); the loop's logging (engine/loop.py step 6) on node columns
-_MASTER_MAP = {"t": "t", "x_m": "x", "v_m": "v", "f_h": "f_h", "T2": "age", "Tdot2": "tdot", "P_m": "ms_p",
-               "E_m": "ms_e", "alpha": "ms_alpha", "B_act": "ms_bact", "r_m": "ms_r", "x_ref": "x_ref",
-               "P_m_obs": "ms_p_obs", "E_m_obs": "ms_e_obs", "wave_u": "ms_wave"}
-_SLAVE_MAP = {"x_s": "x", "v_s": "v", "f_e": "f_e", "f_s": "f_act", "T1": "age", "Tdot1": "tdot", "P_s": "ss_p",
-              "E_s": "ss_e", "beta": "ss_beta", "r_sd": "ss_r_sd", "r_sm": "ss_r_sm", "x_sd": "ss_x_sd",
-              "P_s_obs": "ss_p_obs", "E_s_obs": "ss_e_obs", "wave_v": "ss_wave"}
-_EXTRA_MAP = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq")
+_EXTRA_NODE = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq")
 
 NETNS_ADDR = ("10.201.0.1", "10.201.0.2")  # master / slave end of the veth pair (/30)
 
@@ -87,36 +78,36 @@ class LiveResult:
 # --- merge ---------------------------------------------------------------------------------------
 def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, controller: str, info: dict | None = None,
                  ages: str = "clock"):
-    """One live Trace (LIVE_COLUMNS) from the two node traces and the proxy log.
+    """One live Trace from the two node traces and the proxy log.
 
-    ages="clock": T1/T2 = receiver time - send time in the packet (one machine: one monotonic
-    clock). ages="steps": T = (k - newest accepted seq) dt, for nodes on two machines whose
-    monotonic clocks are unrelated (valid when both started together, e.g. --start-at with NTP).
+    Node traces carry the trace's own columns (engine/period.py writes them under those names), so
+    the merge takes each column from the side that owns it (core/layout.TRACE owner; the time from
+    the master), the applied delays from the proxy log, and appends the nodes' bookkeeping
+    (EXTRA_COLUMNS). ages="clock": T1/T2 = receiver time - send time in the packet (one machine:
+    one monotonic clock). ages="steps": T = (k - newest accepted seq) dt, for nodes on two machines
+    whose monotonic clocks are unrelated (valid when both started together, e.g. --start-at with NTP).
     """
-    from ..arch.registry import get_architecture
+    from ..controllers import get_controller
     from ..trace.trace import Trace
 
+    columns = get_controller(controller).columns + EXTRA_COLUMNS
     n = min(master.array.shape[0], slave.array.shape[0])
-    arr = np.full((n, len(LIVE_COLUMNS)), np.nan)
-    col = {c: i for i, c in enumerate(LIVE_COLUMNS)}
+    arr = np.full((n, len(columns)), np.nan)
 
     def take(tr, name):
         return tr[name][:n] if name in tr.columns else np.full(n, np.nan)
 
-    for dst, src in _MASTER_MAP.items():
-        arr[:, col[dst]] = take(master, src)
-    for dst, src in _SLAVE_MAP.items():
-        arr[:, col[dst]] = take(slave, src)
-    arr[:, L.C_FFB] = -take(master, "f_act")  # f_fb = -(force applied to the master device)
+    for i, name in enumerate(columns[:len(columns) - len(EXTRA_COLUMNS)]):
+        owner = L.column_owner(name) if name in L.TRACE else ("master" if name in master.columns else "slave")
+        arr[:, i] = take(slave if owner == "slave" else master, name)
+    col = {c: i for i, c in enumerate(columns)}
     if ages == "steps":
         dt = sc.simulation.dt_s
         arr[:, L.C_T2] = (np.arange(n) - take(master, "rx_seq")) * dt
         arr[:, L.C_T1] = (np.arange(n) - take(slave, "rx_seq")) * dt
     elif ages != "clock":
         raise ValueError(f"ages {ages!r}: expected clock or steps")
-    if get_architecture(controller).code == L.ARCH_PROPOSED:
-        arr[:, L.C_EBACT] = take(master, "ms_e_bact")
-    for name in _EXTRA_MAP:
+    for name in _EXTRA_NODE:
         arr[:, col[name + "_m"]] = take(master, name)
         arr[:, col[name + "_s"]] = take(slave, name)
     if proxy_log is not None and proxy_log.size:
@@ -124,7 +115,7 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
         arr[:, L.C_DELAY_BWD] = applied_delays(proxy_log, 1, n)
     diverged = bool(master.diverged or slave.diverged)
     return Trace(array=arr, scenario=sc, controller=controller, diverged=diverged, source="live",
-                 columns=LIVE_COLUMNS, info=info or {})
+                 columns=columns, info=info or {})
 
 
 def applied_delays(log: np.ndarray, leg: int, n: int) -> np.ndarray:
@@ -440,7 +431,7 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
     }
     tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing})
     m = metrics(tr)
-    from ..cli.common import write_json
+    from ..core.io import write_json
 
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", m)

@@ -186,7 +186,7 @@ class Proxy:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        from ..trace.trace import _atomic
+        from ..core.io import atomic_write as _atomic
 
         arr = self.log_array()
         table = pa.table({c: arr[:, i] for i, c in enumerate(LOG_COLUMNS)})

@@ -12,10 +12,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.metrics import metrics
+from ..controllers import controller_names
 from ..engine.simulate import simulate
 from ..scenario.loader import load_scenario
 
-ALL = ("direct", "wave", "tdpa", "r-passivity", "power-pc", "proposed")
+ALL = tuple(controller_names())  # every registered controller
 # A run counts as unstable when it diverges or its master-slave error leaves the workspace.
 WORKSPACE_ERROR_M = 0.05
 

@@ -252,6 +252,8 @@ class Simulation(Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     position_bound_m: PosFloat = 1.0  # |x| beyond this = diverged
     velocity_bound_m_per_s: PosFloat = 50.0  # |v| beyond this = diverged
+    # physics integration steps per control period (the command is held over the period)
+    physics_substeps: Annotated[int, Field(ge=1, le=1000)] = 1
 
     @field_validator("duration_s")
     @classmethod

@@ -113,7 +113,7 @@ def write_results(res: SweepResult, out: Path) -> list[Path]:
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ..trace.trace import _atomic
+    from ..core.io import atomic_write as _atomic
 
     out.mkdir(parents=True, exist_ok=True)
     table = to_arrow(res)

@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..analysis.metrics import N_METRICS
-from ..arch.registry import get_architecture
+from ..controllers import get_controller
 from ..engine.prepare import check_r_passivity
 from ..scenario import config as cfg
 from ..scenario.config import Scenario
@@ -73,7 +73,7 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
     if not controllers:
         raise GridError("--controller: give at least one")
     for c in controllers:
-        get_architecture(c)  # raises UnknownController with the allowed names
+        get_controller(c)  # raises UnknownController with the allowed names
     if len(set(controllers)) != len(controllers):
         raise GridError("--controller: a controller is repeated")
     points = expand(raw, axes)

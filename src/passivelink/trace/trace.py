@@ -1,22 +1,21 @@
 """A run's time series plus the resolved scenario that produced it.
 
-Columns (SI; NaN where an architecture lacks the quantity) are arch/layout.TRACE_COLUMNS; see
-docs/trace.md. Saved as Parquet with the scenario (TOML), controller and run facts embedded in the
+Columns (SI; NaN where a controller lacks the quantity) are core/layout.TRACE_COLUMNS, then any
+the controller declares itself; see docs/trace.md. Saved as Parquet with the scenario (TOML), controller and run facts embedded in the
 schema metadata; exported to CSV and MATLAB .mat.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..arch import layout as L
-from ..arch.registry import get_architecture
+from ..controllers import Controller, get_controller
+from ..core import layout as L
+from ..core.io import atomic_write
 from ..scenario.config import Scenario
 
 _META_KEY = b"passivelink"
@@ -33,8 +32,9 @@ class Trace:
     info: dict = field(default_factory=dict)  # extra run facts (e.g. live timing)
 
     @property
-    def arch_code(self) -> int:
-        return get_architecture(self.controller).code
+    def controller_info(self) -> Controller:
+        """The registered controller that produced this trace."""
+        return get_controller(self.controller)
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -43,7 +43,7 @@ class Trace:
             raise KeyError(f"trace has no column {name!r}") from None
 
     def standard_array(self) -> np.ndarray:
-        """The columns of arch/layout.TRACE_COLUMNS in their standard order (NaN where missing),
+        """The columns of core/layout.TRACE_COLUMNS in their standard order (NaN where missing),
         so metrics index a live trace with extra columns exactly like a simulated one."""
         if self.columns == L.TRACE_COLUMNS:
             return self.array
@@ -70,11 +70,11 @@ class Trace:
 
         table = pa.table({c: self.array[:, i] for i, c in enumerate(self.columns)})
         table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
-        return _atomic(Path(path), lambda p: pq.write_table(table, p))
+        return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 
     def to_csv(self, path: str | Path) -> Path:
         header = ",".join(self.columns)
-        return _atomic(Path(path), lambda p: np.savetxt(p, self.array, delimiter=",", header=header,
+        return atomic_write(Path(path), lambda p: np.savetxt(p, self.array, delimiter=",", header=header,
                                                         comments="", fmt="%.10g"))
 
     def to_mat(self, path: str | Path) -> Path:
@@ -83,22 +83,7 @@ class Trace:
         data = {c: self.array[:, i] for i, c in enumerate(self.columns)}
         data["controller"] = self.controller
         data["scenario_toml"] = self.meta()["scenario_toml"]
-        return _atomic(Path(path), lambda p: savemat(p, data, do_compression=True))
-
-
-def _atomic(path: Path, write) -> Path:
-    """Write via a temporary file in the same folder, so nothing half-written is left behind."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+        return atomic_write(Path(path), lambda p: savemat(p, data, do_compression=True))
 
 
 class TraceError(ValueError):

@@ -15,12 +15,12 @@ import numba
 
 _PKG = Path(__file__).resolve().parent.parent
 # Folders whose code can end up inside a compiled function.
-_JIT_DIRS = ("blocks", "arch", "channel", "engine", "analysis")
+_JIT_DIRS = ("core", "blocks", "controllers", "plants", "channel", "engine", "analysis")
 
 
 def source_hash() -> str:
     h = hashlib.sha256()
-    paths = [p for d in _JIT_DIRS for p in (_PKG / d).rglob("*.py")] + [_PKG / "_jit.py"]
+    paths = [p for d in _JIT_DIRS for p in (_PKG / d).rglob("*.py")]
     for path in sorted(paths):
         h.update(path.relative_to(_PKG).as_posix().encode())
         h.update(path.read_bytes())

@@ -1,0 +1,108 @@
+"""What a controller module declares (docs/writing-a-controller.md walks through one).
+
+A controller is one module in passivelink/controllers that defines `CONTROLLER = Controller(...)`:
+
+- `params`: a Block of the gains it uses, each Field with `source`, the scenario field it comes from
+  (e.g. "gains.k_pr_Ns_per_m"); packed into the controller's own parameter vector `pc`;
+- `master_state`, `slave_state`: Blocks of each half's state (all zero at t = 0);
+- `forward`, `backward`: Blocks of the packet payloads (master -> slave, slave -> master);
+- `master_signals`, `slave_signals`: trace column -> state field it logs from (columns of
+  core/layout.TRACE, or new ones declared in `extra_signals`); every TRACE column a controller
+  does not log is NaN in its traces;
+- `passivity`: what `passivity_violations` counts for it (PASSIVITY_CHECKS);
+- `r_passive_devices`: True if it needs devices with b + B >= lambda m (section II-C);
+- `master_step(dt, pc, dev, st, rx, tdot, x, v, tx) -> (f0, c, k)` and
+  `slave_step(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx) -> (f0, c, k)`:
+  jitable functions (core/jit.jitable). dt: control period [s]; pc: the controller parameters;
+  dev: this side's DEVICE parameter block; st: this half's state (in/out); rx: payload of the
+  newest accepted packet; tdot: the receiver's delay-rate estimate; x, v: measured position [m]
+  and velocity [m/s] at the sample instant; env_*: what the plant tells the slave about its
+  contact (f_e = env_f0 + env_c v' + env_k x' over the period; a force-sensor reading and 0, 0 for
+  a plant without a contact model); tx: the payload to send (out). The return value is the
+  actuator command in impedance form: the actuator renders F = f0 - c v - k x over the period.
+
+The engines (engine/period.py) build the control period of a controller from these declarations:
+its layout offsets are constants of the compiled code, so a controller costs nothing at run time
+for being a module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from ..core.layout import TRACE, TRACE_COLUMNS
+from ..core.schema import Block, Field
+
+# What passivity_violations means (analysis/metrics.py): rows where ...
+PASSIVITY_CHECKS = {
+    "none": "nothing is observed: passivity_violations is -1",
+    "energy": "an observed port energy E_m or E_s is below -metrics.energy_eps_J",
+    "channel-energy": "the energy in the channel, E_m - E_s, is below -metrics.energy_eps_J",
+    "power": "a post-PC port power P_m or P_s is below -metrics.power_eps_W",
+}
+PASSIVITY_CODES = {name: i for i, name in enumerate(PASSIVITY_CHECKS)}
+
+
+@dataclass(frozen=True)
+class Controller:
+    name: str
+    summary: str
+    paper: str
+    transmits: str
+    rank: int  # listing order (CLI, reports)
+    params: Block
+    master_state: Block
+    slave_state: Block
+    forward: Block
+    backward: Block
+    master_signals: dict[str, str]
+    slave_signals: dict[str, str]
+    passivity: str
+    master_step: Callable
+    slave_step: Callable
+    r_passive_devices: bool = False
+    extra_signals: tuple[Field, ...] = field(default=())
+
+    def __post_init__(self):
+        if self.passivity not in PASSIVITY_CHECKS:
+            raise ValueError(f"controller {self.name!r}: passivity {self.passivity!r} is not one of "
+                             f"{', '.join(PASSIVITY_CHECKS)}")
+        extra = {f.name for f in self.extra_signals}
+        for col in extra:
+            if col in TRACE:
+                raise ValueError(f"controller {self.name!r}: extra signal {col!r} is a standard trace column")
+        for side, signals, state in (("master", self.master_signals, self.master_state),
+                                     ("slave", self.slave_signals, self.slave_state)):
+            for col, slot in signals.items():
+                if col not in TRACE and col not in extra:
+                    raise ValueError(f"controller {self.name!r}: {side} signal {col!r} is neither a trace "
+                                     "column nor declared in extra_signals")
+                if col in TRACE and TRACE.field(col).owner not in ("", side):
+                    raise ValueError(f"controller {self.name!r}: {col!r} belongs to the "
+                                     f"{TRACE.field(col).owner} side, not the {side}")
+                state.offset(slot)  # raises with the fields it has
+        for f in self.params.fields:
+            if not f.source:
+                raise ValueError(f"controller {self.name!r}: parameter {f.name!r} has no scenario source")
+
+    @property
+    def passivity_code(self) -> int:
+        return PASSIVITY_CODES[self.passivity]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Trace columns of a run with this controller: the standard ones, then its own."""
+        return TRACE_COLUMNS + tuple(n for f in self.extra_signals for n in f.flat_names())
+
+    @property
+    def signals(self) -> dict[str, str]:
+        """Every column this controller logs -> 'master' or 'slave'."""
+        return {**{c: "master" for c in self.master_signals}, **{c: "slave" for c in self.slave_signals}}
+
+
+def state_signal_map(signals: dict[str, str], state: Block, columns: tuple[str, ...]):
+    """(column indices, state offsets) of a half's logged signals, as tuples for compiled code."""
+    cols = tuple(columns.index(c) for c in signals)
+    slots = tuple(state.offset(s) for s in signals.values())
+    return cols, slots

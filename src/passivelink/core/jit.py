@@ -1,0 +1,40 @@
+"""The decorators every block uses.
+
+``jitable`` leaves a function plain Python (the reference engine and the live nodes call it as is)
+and lets Numba compile it inline when a jitted function calls it (the batch engine). So each
+equation exists once.
+
+Blocks are compiled without Numba's reference counting (``_nrt=False``): they only read and
+write arrays they are given, and the atomic reference-count updates on every array argument were
+more than half of the compiled step time (docs/benchmarks.md). Functions that
+allocate arrays (the loop, the metrics) use ``jitable_alloc``.
+"""
+
+import re
+
+from numba.extending import register_jitable
+
+jitable = register_jitable(_nrt=False)
+jitable_alloc = register_jitable
+
+
+def specialise(tag: str):
+    """Decorator: give a function generated per controller a name of its own, e.g. slave_half__tdpa.
+
+    Functions built by a factory (engine/period.py, engine/loop.py, engine/batch.py) share one
+    qualified name ("make_period.<locals>.slave_half"). Numba links compiled functions by a symbol
+    made from that name, under the rule that one name has one definition; functions loaded from
+    its on-disk cache and ones compiled in this process can then collide, and a controller would
+    silently run another controller's half. Apply before the jit decorator.
+    """
+    ident = re.sub(r"\W", "_", tag)
+
+    def rename(fn):
+        fn.__name__ = f"{fn.__name__}__{ident}"
+        fn.__qualname__ = fn.__name__
+        return fn
+
+    return rename
+
+
+__all__ = ["jitable", "jitable_alloc", "specialise"]

@@ -1,0 +1,162 @@
+"""The declared blocks every run shares: parameters, receiver and sensor state, the trace columns.
+
+Controllers declare their own state, parameters and payloads (passivelink/controllers); what is
+here is what every controller and plant sees. Each block is a list of fields (core/schema.py) and
+the integer offsets below are derived from it -- Numba compiles indexing with these module-level
+constants to plain addresses. docs/design.md ("Layouts") explains the scheme; docs/trace.md is
+generated from TRACE.
+"""
+
+from __future__ import annotations
+
+from .schema import Block, Field, Layout
+
+# --- parameters of a run (SI) ------------------------------------------------------------------
+SIMULATION = Block(
+    "simulation",
+    Field("dt", "s", "control period"),
+    Field("x_bound", "m", "divergence bound on |x| of either device"),
+    Field("v_bound", "m/s", "divergence bound on |v| of either device"),
+    Field("tdot_tau", "s", "time constant of the delay-rate filter (channel/receiver.py)"),
+    Field("tdot_max", "-", "bound on |Tdot|"),
+    Field("physics_substeps", "", "physics integration steps per control period"),
+)
+
+DEVICE = Block(
+    "device",
+    Field("mass", "kg", "device mass m (eq 22)"),
+    Field("viscosity", "N s/m", "physical viscosity b (eq 22)"),
+    Field("local_damping", "N s/m", "eq 24 local damping B"),
+    Field("local_stiffness", "N/m", "eq 24 local stiffness K"),
+    Field("force_limit", "N", "actuator force limit (inf = none)"),
+    Field("encoder_resolution", "m", "encoder resolution (0 = ideal sensing)"),
+    Field("velocity_alpha", "-", "velocity low-pass coefficient per period (1 = raw difference)"),
+    Field("port_model", "", "1: mass and viscosity are a nominal port model the half may use to "
+          "predict the force it renders; 0: none (the half assumes F = f0 - c v - k x at the sample)"),
+)
+
+OPERATOR = Block(
+    "operator",
+    Field("hand", "", "1 = PD hand tracking a reference, 0 = scripted force only"),
+    Field("stiffness", "N/m", "hand stiffness K_h"),
+    Field("damping", "N s/m", "hand damping B_h"),
+)
+
+WALL = Block(
+    "wall",
+    Field("position", "m", "wall surface"),
+    Field("side", "", "+1: the wall occupies x > position; -1: x < position"),
+    Field("stiffness", "N/m", "wall stiffness"),
+    Field("damping", "N s/m", "wall damping"),
+    Field("model", "", "0 Kelvin-Voigt, 1 Hunt-Crossley"),
+    Field("exponent", "-", "Hunt-Crossley exponent n"),
+)
+MAX_WALLS = 4
+ENVIRONMENT = Block(
+    "environment",
+    Field("n_walls", "", "walls in use"),
+    Field("walls", "", "MAX_WALLS wall blocks (core/layout.WALL)", shape=(MAX_WALLS * WALL.width,)),
+)
+
+PARAMS = Layout(
+    ("simulation", SIMULATION),
+    ("master", DEVICE),
+    ("slave", DEVICE),
+    ("operator", OPERATOR),
+    ("environment", ENVIRONMENT),
+)
+N_PARAMS = PARAMS.width
+
+P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_SUBSTEPS = (
+    PARAMS.at("simulation", f) for f in SIMULATION.names)
+P_MASTER = PARAMS.start("master")  # first slot of the master's DEVICE block
+P_SLAVE = PARAMS.start("slave")
+P_OP_HAND, P_OP_K, P_OP_B = (PARAMS.at("operator", f) for f in OPERATOR.names)
+P_N_WALLS = PARAMS.at("environment", "n_walls")
+P_WALL0 = PARAMS.at("environment", "walls")
+WALL_STRIDE = WALL.width
+
+# offsets inside a DEVICE block (the same block for master and slave)
+D_MASS, D_VISC, D_LOC_B, D_LOC_K, D_FMAX, D_ENC_RES, D_VEL_ALPHA, D_PORT_MODEL = DEVICE.offsets(*DEVICE.names)
+# offsets inside a WALL block
+W_POS, W_SIDE, W_K, W_B, W_MODEL, W_EXP = WALL.offsets(*WALL.names)
+
+# --- receiver state (one per half; channel/receiver.py) -------------------------------------------
+RECEIVER = Block(
+    "receiver",
+    Field("seq", "", "newest accepted sequence number (-1 = none yet)"),
+    Field("send_t", "s", "send time of that packet (sender's clock)"),
+    Field("recv_t", "s", "local time it was accepted"),
+    Field("tdot", "-", "filtered delay-rate estimate"),
+    Field("n_accepted", "", "packets accepted so far"),
+)
+RX_SEQ, RX_SEND_T, RX_RECV_T, RX_TDOT, RX_N_ACCEPTED = RECEIVER.offsets(*RECEIVER.names)
+RX_WIDTH = RECEIVER.width
+
+# --- sensor state (one per device; blocks/sensors.py) ---------------------------------------------
+SENSOR = Block(
+    "sensor",
+    Field("q_prev", "m", "previous quantized position"),
+    Field("v_filtered", "m/s", "filtered velocity"),
+    Field("init", "", "0 until the first reading"),
+)
+SE_Q_PREV, SE_V_F, SE_INIT = SENSOR.offsets(*SENSOR.names)
+SE_WIDTH = SENSOR.width
+
+# --- trace columns ------------------------------------------------------------------------------
+# Every trace has these columns, in this order; a controller logs the ones it computes (its declared
+# signals) and the others are NaN in every row. Controllers may add columns of their own after
+# these (controllers/base.py). owner: which side's node writes the column in a live run.
+M, S = "master", "slave"
+TRACE = Block(
+    "trace",
+    Field("t", "s", "n dt"),
+    Field("x_m", "m", "master position at t_n (true state)", owner=M),
+    Field("v_m", "m/s", "master velocity at t_n (true state)", owner=M),
+    Field("x_s", "m", "slave position at t_n (true state)", owner=S),
+    Field("v_s", "m/s", "slave velocity at t_n (true state)", owner=S),
+    Field("f_h", "N", "operator force on the master over the period", owner=M),
+    Field("f_e", "N", "force the slave applies to the environment over the period", owner=S),
+    Field("f_fb", "N", "force felt by the operator: -(force applied to the master device)", owner=M),
+    Field("f_s", "N", "force applied to the slave by its actuator", owner=S),
+    Field("T1", "s", "age at t_n of the forward packet in use", owner=S),
+    Field("T2", "s", "age at t_n of the backward packet in use", owner=M),
+    Field("Tdot1", "-", "forward delay-rate estimate", owner=S),
+    Field("Tdot2", "-", "backward delay-rate estimate", owner=M),
+    Field("P_m", "W", "master port power after the PC", owner=M),
+    Field("P_s", "W", "slave port power after the PC", owner=S),
+    Field("E_m", "J", "master port energy after the PC", owner=M),
+    Field("E_s", "J", "slave port energy after the PC", owner=S),
+    Field("alpha", "N s/m", "master impedance-PC gain", owner=M),
+    Field("beta", "m/(N s)", "slave PC gain", owner=S),
+    Field("B_act", "N s/m", "adaptive master damping, eq 30", owner=M),
+    Field("r_m", "m/s", "v_m + lambda x_m from the measured state", owner=M),
+    Field("r_sd", "m/s", "what the slave takes from the channel", owner=S),
+    Field("r_sm", "m/s", "the same after the slave PC", owner=S),
+    Field("x_sd", "m", "desired slave position", owner=S),
+    Field("x_ref", "m", "operator reference", owner=M),
+    Field("P_m_obs", "W", "raw master observer power before the PC", owner=M),
+    Field("P_s_obs", "W", "raw slave observer power before the PC", owner=S),
+    Field("E_m_obs", "J", "integral of the raw master observer power", owner=M),
+    Field("E_s_obs", "J", "integral of the raw slave observer power", owner=S),
+    Field("E_Bact", "J", "energy dissipated by the adaptive damping, integral B_act v_m^2 dt", owner=M),
+    Field("wave_u", "sqrt(W)", "forward wave sent at step n", owner=M),
+    Field("wave_v", "sqrt(W)", "backward wave sent at step n", owner=S),
+    Field("delay_fwd", "s", "realised delay of the forward packet sent at step n (NaN = lost)"),
+    Field("delay_bwd", "s", "realised delay of the backward packet sent at step n (NaN = lost)"),
+)
+TRACE_COLUMNS = TRACE.flat_names()
+N_COLUMNS = len(TRACE_COLUMNS)
+(C_T, C_XM, C_VM, C_XS, C_VS, C_FH, C_FE, C_FFB, C_FS, C_T1, C_T2, C_TDOT1, C_TDOT2, C_PM, C_PS, C_EM,
+ C_ES, C_ALPHA, C_BETA, C_BACT, C_RM, C_RSD, C_RSM, C_XSD, C_XREF, C_PM_OBS, C_PS_OBS, C_EM_OBS, C_ES_OBS,
+ C_EBACT, C_WAVE_U, C_WAVE_V, C_DELAY_FWD, C_DELAY_BWD) = TRACE.offsets(*TRACE.names)
+
+# Columns written by the plants and the channel (the rest are controller signals).
+PLANT_COLUMNS = ("x_m", "v_m", "x_s", "v_s", "f_h", "f_e", "f_fb", "f_s", "x_ref")
+CHANNEL_COLUMNS = ("t", "T1", "T2", "Tdot1", "Tdot2", "delay_fwd", "delay_bwd")
+SIGNAL_COLUMNS = tuple(c for c in TRACE_COLUMNS if c not in PLANT_COLUMNS + CHANNEL_COLUMNS)
+
+
+def column_owner(name: str) -> str:
+    """'master', 'slave' or '' (written by neither node alone: time, proxy delays)."""
+    return TRACE.field(name).owner
