@@ -13,11 +13,15 @@ import numpy as np  # noqa: E402
 MM = 1e3
 
 
-def _save(fig, path):
+def _save(fig, path, layout="fixed"):
+    """Save and close. layout="fixed": fixed margins (for `run`, where constrained or tight layout
+    would cost more than drawing the data, ~0.6 s); "constrained": no label clipped (reports)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # Fixed margins: constrained or tight layout would cost more than drawing the data (~0.6 s).
-    fig.subplots_adjust(left=0.1, right=0.9, bottom=0.07, top=0.92, hspace=0.3)
+    if layout == "constrained":
+        fig.set_layout_engine("constrained")
+    else:
+        fig.subplots_adjust(left=0.1, right=0.9, bottom=0.07, top=0.92, hspace=0.3)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -25,7 +25,7 @@ def tracking_figure(trace, path, title):
     ax[1].set_title("(b) force tracking", fontsize=10)
     ax[1].legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return _save(fig, path, layout="constrained")
 
 
 def damping_figure(trace, path, title):
@@ -38,7 +38,7 @@ def damping_figure(trace, path, title):
     ax[1].set_ylabel("$P_m^o$ [W] (eq 27)")
     ax[1].set_xlabel("time [s]")
     fig.suptitle(title)
-    return _save(fig, path)
+    return _save(fig, path, layout="constrained")
 
 
 def energy_figure(trace, path, title):
@@ -55,7 +55,7 @@ def energy_figure(trace, path, title):
     ax.set_ylabel("energy [J]")
     ax.legend(fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return _save(fig, path, layout="constrained")
 
 
 def tdot_figure(trace, path, title, window=(2.0, 3.0)):
@@ -74,7 +74,7 @@ def tdot_figure(trace, path, title, window=(2.0, 3.0)):
     ax[1].set_xlabel("time [s]")
     ax[1].legend(fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return _save(fig, path, layout="constrained")
 
 
 def overlay_figure(traces, path, title):
