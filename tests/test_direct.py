@@ -45,14 +45,20 @@ def test_direct_sends_master_state_and_reflects_the_slave_force(scenario_factory
     # The slave's desired state is the master's state `hops` periods earlier (bit for bit) ...
     np.testing.assert_array_equal(tr["x_sd"][hops:], tr["x_m"][:-hops])
     np.testing.assert_array_equal(tr["r_sd"][hops:], tr["v_m"][:-hops])
-    # ... and the operator feels the slave coupling force `hops` periods late. The slave half
-    # predicts the force its servo renders (impedance_response, with its contact model), so they
-    # agree to rounding -- except in a period during which the slave leaves the wall: the step is
-    # then redone without the wall (a wall only pushes), which the prediction does not foresee.
-    redone = (tr["x_s"] > 0.004) & (tr["f_e"] == 0.0)  # inside the wall, yet no wall force
-    keep = ~redone[:-hops]
-    assert keep.mean() > 0.99
-    np.testing.assert_allclose(tr["f_fb"][hops:][keep], tr["f_s"][:-hops][keep], rtol=0, atol=1e-12)
+    # ... and the operator feels the force the slave half predicted it renders, `hops` periods
+    # late. The half knows only its nominal device and the force sensor's reading at the sample
+    # instant (plants/builtin.slave_contact), so in free motion the prediction is exact (to
+    # rounding), and in contact it misses by a fraction of how much the wall force changed over
+    # the period: |F_pred - F_applied| = (c dt + k dt^2) / (m + dt (b + c) + dt^2 k) |df_e| < |df_e|
+    # for the implicit step (blocks/device.py).
+    d = tr["f_fb"][hops:] - tr["f_s"][:-hops]
+    f_e = tr["f_e"]
+    change = np.abs(np.diff(f_e, prepend=0.0))[:-hops]
+    free = ((f_e == 0.0) & (np.roll(f_e, 1) == 0.0))[:-hops]
+    assert free.mean() > 0.3 and (~free).mean() > 0.3  # both regimes are exercised
+    np.testing.assert_allclose(d[free], 0.0, rtol=0, atol=1e-12)
+    assert np.all(np.abs(d) <= change + 1e-12)
+    assert np.max(np.abs(d)) > 1e-3  # the mismatch in contact is real (23 mN at 0 delay, 67 mN at 50 ms)
     assert np.all(tr["f_fb"][:hops] == 0.0)  # nothing felt before the first packet
 
 
@@ -114,6 +120,10 @@ def test_reflected_force_is_the_force_a_saturated_slave_applies(scenario_factory
     sc = sc.model_copy(update={"slave": cfg.Device(force_limit_N=0.2)})
     tr = simulate(sc, "direct")
     assert np.max(np.abs(tr["f_s"])) <= 0.2  # the slave does saturate
-    # (periods in which the slave leaves the wall are redone without it, unforeseen by the prediction)
-    keep = ~((tr["x_s"] > 0.004) & (tr["f_e"] == 0.0))[:-1]
-    np.testing.assert_allclose(tr["f_fb"][1:][keep], tr["f_s"][:-1][keep], rtol=0, atol=1e-12)
+    # A saturated actuator applies exactly its limit, which is what the half sends back; otherwise
+    # the prediction has the contact error bounded in the test above.
+    saturated = (np.abs(tr["f_s"]) == 0.2)[:-1]
+    assert saturated.sum() > 50
+    np.testing.assert_array_equal(tr["f_fb"][1:][saturated], tr["f_s"][:-1][saturated])
+    change = np.abs(np.diff(tr["f_e"], prepend=0.0))[:-1]
+    assert np.all(np.abs(tr["f_fb"][1:] - tr["f_s"][:-1]) <= change + 1e-12)

@@ -108,7 +108,7 @@ class ForceDevice(Plant):
     `force_limit_N`; the force stays applied over the period (zero-order hold by the amplifier).
     """
 
-    port_model = True
+    port_model = False  # F = f0 - c v - k x at the sample instant: the half's prediction is exact
 
     def __init__(self, force_limit_N: float = math.inf):
         self.force_limit_N = force_limit_N

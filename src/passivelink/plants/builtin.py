@@ -38,9 +38,10 @@ def device_read(p, d, se, x, v, span):
 @jitable
 def slave_contact(p, x, v):
     """What the built-in slave plant tells its controller about the contact over the next period:
-    (e0, ec, ek) with f_e = e0 + ec v' + ek x' (the walls in contact, linearised at (x, v))."""
-    e0, ec, ek, side = wall_terms(p, x, v)
-    return e0, ec, ek
+    (e0, ec, ek) with f_e = e0 + ec v' + ek x'. Only what a rig can measure: its force sensor's
+    reading at the sample instant (the wall force at the state (x, v)), held, and 0, 0 -- not the
+    walls' impedance, which no physics engine or real robot hands its controller."""
+    return environment_force(p, x, v), 0.0, 0.0
 
 
 @jitable
