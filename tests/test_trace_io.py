@@ -9,7 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 from scipy.io import loadmat
 
-from passivelink.core.layout import TRACE_COLUMNS
+from passivelink.core.layout import SIGNAL_COLUMNS, TRACE_COLUMNS
 from passivelink.controllers import CONTROLLERS
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
@@ -112,6 +112,9 @@ NAN_COLUMNS = {
     "r-passivity": {"alpha", "beta", "B_act", "x_sd", "E_Bact", "wave_u", "wave_v"},
     "power-pc": {"B_act", "x_sd", "E_Bact", "wave_u", "wave_v"},
     "proposed": {"alpha", "x_sd", "wave_u", "wave_v"},
+    # a local configuration: the master logs only its wall's power, the slave nothing
+    "virtual-wall": {"P_s", "E_m", "E_s", "alpha", "beta", "B_act", "r_m", "r_sd", "r_sm", "x_sd", "P_m_obs",
+                     "P_s_obs", "E_m_obs", "E_s_obs", "E_Bact", "wave_u", "wave_v"},
 }
 # NaN only until the first packet has arrived (age of the packet in use).
 NAN_BEFORE_FIRST_PACKET = {"T1", "T2"}
@@ -121,7 +124,11 @@ NAN_BEFORE_FIRST_PACKET = {"T1", "T2"}
 def test_columns_an_architecture_lacks_are_nan_and_the_rest_finite(scenario_factory, controller):
     sc = scenario_factory(delay_s=0.02, duration_s=0.3, walls=[cfg.Wall(position_m=0.002)])
     tr = simulate(sc, controller)
-    lacks = NAN_COLUMNS[controller]
+    # hand-kept for the known controllers (it guards their declarations); derived for new ones
+    ctrl = CONTROLLERS[controller]
+    derived = {c for c in SIGNAL_COLUMNS if c not in ctrl.signals}
+    lacks = NAN_COLUMNS.get(controller, derived)
+    assert lacks == derived
     for c in TRACE_COLUMNS:
         col = tr[c]
         if c in lacks:

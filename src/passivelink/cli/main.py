@@ -104,17 +104,17 @@ def run(
 
 
 def controller_list() -> list[str]:
-    """Every registered controller (imported here: the registry loads Numba)."""
+    """Every registered teleoperation controller (imported here: the registry loads Numba)."""
     from ..controllers import controller_names
 
-    return controller_names()
+    return controller_names(teleoperation_only=True)
 
 
 @app.command()
 def compare(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
     controllers: str = typer.Option("", "--controllers",
-                                    help="Comma-separated controller names (default: every registered one)."),
+                                    help="Comma-separated controller names (default: every teleoperation controller)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
     trace: Optional[List[Path]] = typer.Option(None, "--trace", help="Add a saved trace (e.g. a live run) to the comparison (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/compare)."),

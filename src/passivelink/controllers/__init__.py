@@ -47,8 +47,9 @@ def get_controller(name: str) -> Controller:
         raise UnknownController(f"controller {name!r} is unknown; allowed: {allowed}") from None
 
 
-def controller_names() -> list[str]:
-    return list(CONTROLLERS)
+def controller_names(teleoperation_only: bool = False) -> list[str]:
+    """Registered controller names in rank order; teleoperation_only leaves out local configurations."""
+    return [n for n, c in CONTROLLERS.items() if not (teleoperation_only and c.local)]
 
 
 def pack_controller_params(ctrl: Controller, sc) -> np.ndarray:

@@ -11,6 +11,9 @@ A controller is one module in passivelink/controllers that defines `CONTROLLER =
   does not log is NaN in its traces;
 - `passivity`: what `passivity_violations` counts for it (PASSIVITY_CHECKS);
 - `r_passive_devices`: True if it needs devices with b + B >= lambda m (section II-C);
+- `local`: True for a local configuration that is not teleoperation (the master renders a virtual
+  environment itself; the slave idles): listed, runnable, but left out of the teleoperation
+  comparisons (`compare`'s default, the paper's claims);
 - `master_step(dt, pc, dev, st, rx, tdot, x, v, tx) -> (f0, c, k)` and
   `slave_step(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx) -> (f0, c, k)`:
   jitable functions (core/jit.jitable). dt: control period [s]; pc: the controller parameters;
@@ -62,6 +65,7 @@ class Controller:
     master_step: Callable
     slave_step: Callable
     r_passive_devices: bool = False
+    local: bool = False
     extra_signals: tuple[Field, ...] = field(default=())
 
     def __post_init__(self):

@@ -20,6 +20,8 @@ SIMULATION = Block(
     Field("tdot_tau", "s", "time constant of the delay-rate filter (channel/receiver.py)"),
     Field("tdot_max", "-", "bound on |Tdot|"),
     Field("physics_substeps", "", "physics integration steps per control period"),
+    Field("sampled", "", "1: actuators hold the command evaluated at the sample instant (zero-order "
+          "hold); 0: ideal servo (the command acts on the end-of-period state)"),
 )
 
 DEVICE = Block(
@@ -67,7 +69,7 @@ PARAMS = Layout(
 )
 N_PARAMS = PARAMS.width
 
-P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_SUBSTEPS = (
+P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_SUBSTEPS, P_SAMPLED = (
     PARAMS.at("simulation", f) for f in SIMULATION.names)
 P_MASTER = PARAMS.start("master")  # first slot of the master's DEVICE block
 P_SLAVE = PARAMS.start("slave")

@@ -36,12 +36,20 @@ from ..core.jit import jitable, specialise
 from ..core.layout import (
     DEVICE, N_PARAMS, RECEIVER, C_DELAY_BWD, C_DELAY_FWD, C_FE, C_FFB, C_FH, C_FS, C_T, C_T1, C_T2, C_TDOT1, C_TDOT2, C_VM, C_VS,
     C_XM, C_XREF, C_XS, P_DT, P_MASTER, P_OP_HAND, P_SLAVE, P_TDOT_MAX, P_TDOT_TAU, P_V_BOUND, P_X_BOUND,
-    RX_N_ACCEPTED, RX_SEND_T, RX_TDOT, SIGNAL_COLUMNS, TRACE,
+    P_SAMPLED, RX_N_ACCEPTED, RX_SEND_T, RX_TDOT, SIGNAL_COLUMNS, TRACE,
 )
 from ..core.schema import Block, Field, Layout
 from ..plants.builtin import device_read, master_advance, slave_advance, slave_contact
 
 NAN = math.nan
+
+
+@jitable
+def sample_command(f0, c, k, x, v):
+    """The command a sampled (digital) actuator holds over the period: F = f0 - c v - k x at the
+    sample instant from the measured (x, v), as the impedance command (F, 0, 0) -- zero-order hold.
+    (control.rendering = "sampled"; with "ideal-servo" the plant renders (f0, c, k) implicitly.)"""
+    return f0 - c * v - k * x, 0.0, 0.0
 
 
 class Period:
@@ -127,6 +135,8 @@ def make_period(ctrl: Controller) -> Period:
             for j in range(n_bw):
                 pay[j] = offered[j]
         f0, c, k = master_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, tx)
+        if p[P_SAMPLED] > 0.0:
+            f0, c, k = sample_command(f0, c, k, x, v)
         row[C_T2] = t - rx[RX_SEND_T] if rx[RX_N_ACCEPTED] > 0.0 else NAN
         row[C_TDOT2] = rx[RX_TDOT]
         for j in range(m_cols.shape[0]):
@@ -143,6 +153,8 @@ def make_period(ctrl: Controller) -> Period:
             for j in range(n_fw):
                 pay[j] = offered[j]
         f0, c, k = slave_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, e0, ec, ek, tx)
+        if p[P_SAMPLED] > 0.0:
+            f0, c, k = sample_command(f0, c, k, x, v)
         row[C_T1] = t - rx[RX_SEND_T] if rx[RX_N_ACCEPTED] > 0.0 else NAN
         row[C_TDOT1] = rx[RX_TDOT]
         for j in range(s_cols.shape[0]):

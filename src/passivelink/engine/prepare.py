@@ -52,6 +52,8 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     p[L.P_TDOT_TAU] = sc.gains.tdot_filter_s
     p[L.P_TDOT_MAX] = sc.gains.tdot_bound
     p[L.P_SUBSTEPS] = sc.simulation.physics_substeps
+    sampled = sc.control.rendering == "sampled"
+    p[L.P_SAMPLED] = 1.0 if sampled else 0.0
     for dev, o in ((sc.master, L.P_MASTER), (sc.slave, L.P_SLAVE)):
         enc = dev.encoder
         block = L.DEVICE.view(p[o:o + L.DEVICE.width])
@@ -62,7 +64,10 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
         block["force_limit"] = dev.force_limit_N
         block["encoder_resolution"] = encoder_resolution(enc.counts_per_rev, enc.pulley_radius_m) if enc.enabled else 0.0
         block["velocity_alpha"] = lowpass_alpha(enc.velocity_cutoff_hz, dt)
-        block["port_model"] = 1.0  # the built-in plants are exactly the scenario's devices
+        # The built-in plants are exactly the scenario's devices: under ideal-servo rendering the
+        # half predicts with that model; a sampled actuator evaluates the command at the sample
+        # instant, which is then the half's exact prediction (blocks/device.port_response).
+        block["port_model"] = 0.0 if sampled else 1.0
     op = sc.operator
     p[L.P_OP_HAND] = 1.0 if op.kind == "hand" else 0.0
     p[L.P_OP_K] = op.stiffness_N_per_m

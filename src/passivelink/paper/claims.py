@@ -16,7 +16,7 @@ from ..controllers import controller_names
 from ..engine.simulate import simulate
 from ..scenario.loader import load_scenario
 
-ALL = tuple(controller_names())  # every registered controller
+ALL = tuple(controller_names(teleoperation_only=True))  # every registered teleoperation controller
 # A run counts as unstable when it diverges or its master-slave error leaves the workspace.
 WORKSPACE_ERROR_M = 0.05
 

@@ -241,6 +241,12 @@ class Gains(Strict):
     tdpa_initial_energy_J: NonNeg = 0.0
     force_eps_N: PosFloat = 1e-9  # PCs do not divide by |f| below this
     velocity_eps_m_per_s: PosFloat = 1e-9  # PCs do not divide by |r| or |v| below this
+    # The local virtual wall (controller virtual-wall): the master renders it itself, no channel.
+    virtual_wall_stiffness_N_per_m: NonNeg = 1000.0  # virtual wall stiffness K
+    virtual_wall_damping_Ns_per_m: float = 0.0  # virtual wall damping B (negative: active)
+    virtual_wall_position_m: float = 0.0  # surface; the wall occupies x > position
+    # false: the spring-damper acts on both sides (a bilateral virtual coupling to the position)
+    virtual_wall_unilateral: bool = True
 
 
 MAX_STEPS = 10_000_000
@@ -267,6 +273,16 @@ class Simulation(Strict):
         return v
 
 
+class Control(Strict):
+    """How the actuators render the controllers' commands."""
+
+    # "ideal-servo": the command F = f0 - c v - k x is rendered on the device's end-of-period state
+    # (an idealisation: a continuous servo inside the period). "sampled": F is evaluated at the
+    # sampling instant from the measured state and held over the period (zero-order hold), as a
+    # digital controller does.
+    rendering: Literal["ideal-servo", "sampled"] = "ideal-servo"
+
+
 class Metrics(Strict):
     contact_threshold_N: PosFloat = 1e-3  # |f_e| above this counts as contact
     free_motion_guard_s: NonNeg = 0.3  # free motion = no contact within +- this
@@ -287,6 +303,7 @@ class Scenario(Strict):
     environment: Environment = Environment()
     channel: Channel = Channel()
     gains: Gains = Gains()
+    control: Control = Control()  # how the actuators render the commands (sampled or ideal servo)
     metrics: Metrics = Metrics()
 
     @property

@@ -1,0 +1,141 @@
+"""The local virtual wall under sampled control against its exact discrete-time closed loop.
+
+Oracle (derived here from the integrator's equations, not from the engine's code): the built-in
+master plant advances a mass m with viscosity b by n backward-Euler sub-steps h = T/n under a force
+held over the period. One sub-step maps (x, v, F) to
+    v' = (m v + h F) / (m + h b),   x' = x + h v',
+a linear map S; a period is S^n. With the sampled wall F_k = -K x_k - B v_k (ideal sensing,
+bilateral wall at 0), the closed loop is x_{k+1} = A x_k with A = M[:2, :2] + M[:2, 2] [-K, -B],
+M = S^n. The loop is stable iff the spectral radius of A is < 1. For a velocity gain on the exact
+ZOH plant (n -> inf) that is B < b (1 + a) / (1 - a), a = exp(-b T / m): about 21.6 N s/m for the
+10 g, 10 N s/m device at 1 kHz.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from passivelink.engine.simulate import simulate
+from passivelink.scenario import config as cfg
+
+PULSE_S = 0.005  # a 5 ms push, then the response is free
+
+
+def closed_loop(m, b, T, n, K, B):
+    h = T / n
+    d = m + h * b
+    S = np.array([[1.0, h * m / d, h * h / d],
+                  [0.0, m / d, h / d],
+                  [0.0, 0.0, 1.0]])
+    M = np.linalg.matrix_power(S, n)
+    return M[:2, :2] + np.outer(M[:2, 2], [-K, -B])
+
+
+def spectral_radius(m, b, T, n, K, B):
+    """Of the closed loop; with K = 0 the position is a pure integrator (eigenvalue 1 whatever B),
+    so stability is that of the velocity loop alone, |A[1, 1]|."""
+    A = closed_loop(m, b, T, n, K, B)
+    if K == 0.0:
+        return abs(float(A[1, 1]))
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def boundary(m, b, T, n, *, K=None, B=None):
+    """The gain (K with B fixed, or B with K fixed) at which the spectral radius reaches 1."""
+    lo, hi = 0.0, 1.0
+    rho = (lambda g: spectral_radius(m, b, T, n, g, B)) if K is None else (lambda g: spectral_radius(m, b, T, n, K, g))
+    while rho(hi) < 1.0:
+        hi *= 2.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rho(mid) < 1.0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def wall_scenario(m, b, T, n, K, B, rendering="sampled", duration_s=None):
+    steps = 3000
+    return cfg.Scenario(
+        controller="virtual-wall",
+        simulation=cfg.Simulation(dt_s=T, duration_s=duration_s or steps * T, physics_substeps=n,
+                                  position_bound_m=1e3, velocity_bound_m_per_s=1e6),
+        master=cfg.Device(mass_kg=m, viscosity_Ns_per_m=b),
+        operator=cfg.Operator(kind="force", forces=[cfg.ForceStep(start_s=0.0, stop_s=PULSE_S, force_N=1.0)]),
+        gains=cfg.Gains(virtual_wall_stiffness_N_per_m=K, virtual_wall_damping_Ns_per_m=B,
+                        virtual_wall_unilateral=False),
+        control=cfg.Control(rendering=rendering),
+    )
+
+
+CASES = [  # (m [kg], b [N s/m], T [s], physics sub-steps)
+    (0.01, 10.0, 1e-3, 1),
+    (0.01, 10.0, 1e-3, 10),
+    (0.1, 1.0, 1e-3, 4),
+    (0.05, 2.0, 5e-4, 2),
+    (0.01, 0.5, 2e-3, 1),
+]
+
+
+@pytest.mark.parametrize("m,b,T,n", CASES)
+def test_free_response_is_the_exact_discrete_map(m, b, T, n):
+    K = 0.7 * boundary(m, b, T, n, B=0.0)
+    B = 0.2 * b
+    tr = simulate(wall_scenario(m, b, T, n, K, B), "virtual-wall")
+    A = closed_loop(m, b, T, n, K, B)
+    first = int(round(PULSE_S / T)) + 1  # rows whose period has no scripted force
+    X = np.column_stack([tr["x_m"], tr["v_m"]])[first:]
+    pred = X[:-1] @ A.T
+    scale = np.max(np.abs(X), axis=0)
+    # Tolerance: the engine sums the same terms in another order; 1e-12 of the signal's peak.
+    assert np.max(np.abs(pred - X[1:]) / scale) < 1e-12
+    assert np.max(np.abs(X[:, 0])) > 1e-6  # the response is not trivially zero
+
+
+@pytest.mark.parametrize("m,b,T,n", CASES)
+def test_sampled_wall_is_stable_exactly_where_the_eigenvalues_say(m, b, T, n):
+    K_star = boundary(m, b, T, n, B=0.0)
+    for factor, stable in ((0.9, True), (1.1, False)):
+        K = factor * K_star
+        rho = spectral_radius(m, b, T, n, K, 0.0)
+        assert (rho < 1.0) == stable
+        tr = simulate(wall_scenario(m, b, T, n, K, 0.0), "virtual-wall")
+        x = np.abs(tr["x_m"])
+        if tr.diverged:
+            assert not stable
+            continue
+        # The envelope over the run grows or decays as rho^steps (within a factor 3 for where in
+        # its oscillation each window's maximum falls).
+        k0 = int(round(PULSE_S / T)) + 1
+        w = 200
+        early, late = np.max(x[k0:k0 + w]), np.max(x[-w:])
+        steps = (len(x) - w) - k0
+        expected = rho ** steps
+        if expected < 1e-200:  # decayed to the underflow of float64
+            assert late < 1e-100 * early
+        else:
+            assert expected / 3 < late / early < 3 * expected, (late / early, expected)
+
+
+@pytest.mark.parametrize("m,b,T,n", CASES[:3])
+def test_ideal_servo_rendering_shows_no_boundary(m, b, T, n):
+    """The same walls, rendered on the end-of-period state, are stable far past the sampled
+    boundary: the idealisation hides exactly the instability passivity control exists to fight."""
+    K_star = boundary(m, b, T, n, B=0.0)
+    for factor in (1.1, 10.0):
+        tr = simulate(wall_scenario(m, b, T, n, factor * K_star, 0.0, rendering="ideal-servo"), "virtual-wall")
+        x = np.abs(tr["x_m"])
+        assert not tr.diverged and np.max(x[-200:]) < np.max(x[:200])
+
+
+def test_zoh_velocity_gain_bound_of_the_table_I_device():
+    m, b, T = 0.01, 10.0, 1e-3
+    a = math.exp(-b * T / m)
+    exact_zoh = b * (1 + a) / (1 - a)
+    assert exact_zoh == pytest.approx(21.64, abs=0.01)
+    # The engine's plant with fine physics sub-steps converges to the exact ZOH plant.
+    # Backward Euler over-damps by O(h): the error falls as 1/n (measured: +0.21 % at n = 200).
+    errors = [abs(boundary(m, b, T, n, K=0.0) / exact_zoh - 1.0) for n in (20, 200, 2000)]
+    assert errors[0] > errors[1] > errors[2] and errors[1] < 3e-3 and errors[2] < 3e-4
+    # With one backward-Euler step per period the rendered bound is b + 2m/T = 30 N s/m, not 21.6:
+    # the integrator, not the device, would decide -- why physics_substeps exists.
+    assert boundary(m, b, T, 1, K=0.0) == pytest.approx(b + 2 * m / T, rel=1e-9)
