@@ -9,7 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 from scipy.io import loadmat
 
-from passivelink.core.layout import TRACE_COLUMNS
+from passivelink.core.layout import SIGNAL_COLUMNS, TRACE_COLUMNS
 from passivelink.controllers import CONTROLLERS
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
@@ -104,7 +104,9 @@ def test_unknown_column_is_a_key_error_naming_it(traces):
         traces[0]["x_q"]
 
 
-# Columns an architecture does not have are NaN in every row (docs/trace.md).
+# Columns an architecture does not have are NaN in every row (docs/trace.md): the standard signal
+# columns its declaration does not log. Pinned here for the built-in controllers, so that a change
+# of their declared signals is noticed; a controller added later is checked against its declaration.
 NAN_COLUMNS = {
     "direct": {"E_m", "E_s", "alpha", "beta", "B_act", "E_m_obs", "E_s_obs", "E_Bact", "wave_u", "wave_v"},
     "wave": {"alpha", "beta", "B_act", "E_Bact"},
@@ -121,7 +123,9 @@ NAN_BEFORE_FIRST_PACKET = {"T1", "T2"}
 def test_columns_an_architecture_lacks_are_nan_and_the_rest_finite(scenario_factory, controller):
     sc = scenario_factory(delay_s=0.02, duration_s=0.3, walls=[cfg.Wall(position_m=0.002)])
     tr = simulate(sc, controller)
-    lacks = NAN_COLUMNS[controller]
+    lacks = {c for c in SIGNAL_COLUMNS if c not in CONTROLLERS[controller].signals}
+    if controller in NAN_COLUMNS:
+        assert lacks == NAN_COLUMNS[controller]
     for c in TRACE_COLUMNS:
         col = tr[c]
         if c in lacks:
