@@ -104,7 +104,9 @@ def test_unknown_column_is_a_key_error_naming_it(traces):
         traces[0]["x_q"]
 
 
-# Columns an architecture does not have are NaN in every row (docs/trace.md).
+# Columns an architecture does not have are NaN in every row (docs/trace.md): the standard signal
+# columns its declaration does not log. Pinned here for the built-in controllers, so that a change
+# of their declared signals is noticed; a controller added later is checked against its declaration.
 NAN_COLUMNS = {
     "direct": {"E_m", "E_s", "alpha", "beta", "B_act", "E_m_obs", "E_s_obs", "E_Bact", "wave_u", "wave_v"},
     "wave": {"alpha", "beta", "B_act", "E_Bact"},
