@@ -48,11 +48,6 @@ def master_step(dt, pc, dev, st, rx, tdot, x, v, tx):
     return -f_m, dev[D_LOC_B] + alpha, dev[D_LOC_K]
 
 
-@jitable
-def slave_step(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx):
-    """Slave half: the eq 25 r-controller with the eq 31-32 admittance PC (as power-pc)."""
-    return rp.slave_r_controller(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx, True)
-
 
 CONTROLLER = Controller(
     name="velocity-pc",
@@ -70,6 +65,6 @@ CONTROLLER = Controller(
     slave_signals={**rp.SLAVE_SIGNALS, "beta": "beta"},
     passivity="power",
     master_step=master_step,
-    slave_step=slave_step,
+    slave_step=rp.slave_step_with_pc,
     r_passive_devices=True,
 )

@@ -45,6 +45,18 @@ NAN = math.nan
 
 
 @jitable
+def log_half(t, rx, st, row, c_age, c_tdot, cols, slots, unlogged):
+    """Step 6 of one side: the age and delay rate of the packet in use, the half's declared signals
+    (row[cols[j]] = st[slots[j]]) and NaN in the standard signal columns it does not log."""
+    row[c_age] = t - rx[RX_SEND_T] if rx[RX_N_ACCEPTED] > 0.0 else NAN
+    row[c_tdot] = rx[RX_TDOT]
+    for j in range(cols.shape[0]):
+        row[cols[j]] = st[slots[j]]
+    for j in range(unlogged.shape[0]):
+        row[unlogged[j]] = NAN
+
+
+@jitable
 def sample_command(f0, c, k, x, v):
     """The command a sampled (digital) actuator holds over the period: F = f0 - c v - k x at the
     sample instant from the measured (x, v), as the impedance command (F, 0, 0) -- zero-order hold.
@@ -137,12 +149,7 @@ def make_period(ctrl: Controller) -> Period:
         f0, c, k = master_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
-        row[C_T2] = t - rx[RX_SEND_T] if rx[RX_N_ACCEPTED] > 0.0 else NAN
-        row[C_TDOT2] = rx[RX_TDOT]
-        for j in range(m_cols.shape[0]):
-            row[m_cols[j]] = st[m_slots[j]]
-        for j in range(m_nan.shape[0]):
-            row[m_nan[j]] = NAN
+        log_half(t, rx, st, row, C_T2, C_TDOT2, m_cols, m_slots, m_nan)
         return f0, c, k
 
     @jitable
@@ -155,12 +162,7 @@ def make_period(ctrl: Controller) -> Period:
         f0, c, k = slave_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, e0, ec, ek, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
-        row[C_T1] = t - rx[RX_SEND_T] if rx[RX_N_ACCEPTED] > 0.0 else NAN
-        row[C_TDOT1] = rx[RX_TDOT]
-        for j in range(s_cols.shape[0]):
-            row[s_cols[j]] = st[s_slots[j]]
-        for j in range(s_nan.shape[0]):
-            row[s_nan[j]] = NAN
+        log_half(t, rx, st, row, C_T1, C_TDOT1, s_cols, s_slots, s_nan)
         return f0, c, k
 
     @jitable
