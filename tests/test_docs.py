@@ -36,3 +36,7 @@ def test_trace_doc_nan_columns_are_the_ones_runs_leave_nan():
     for name in CONTROLLERS:
         assert mod.nan_columns(name) == NAN_COLUMNS[name], name
 
+
+def test_architectures_doc_payloads_are_up_to_date():
+    mod = _script("make_payload_doc")
+    assert mod.DOC.read_text() == mod.render(), "run: .venv/bin/python scripts/make_payload_doc.py"
