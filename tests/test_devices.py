@@ -81,8 +81,9 @@ def test_device_step_converges_to_the_exact_mass_damper_response():
 def stiff_wall_map_radius(k_wall, c_wall, c_impl, k_impl):
     """Spectral radius of one loop period of a device in contact with a wall.
 
-    The loop (engine/loop.py) passes the environment force as f_ext computed at t_n (explicit),
-    while viscosity and controller gains are implicit.
+    The environment force enters as f_ext computed at t_n (explicit), while viscosity and
+    controller gains are implicit. (The built-in slave plant integrates a wall in contact
+    implicitly instead, plants/builtin.slave_contact_step.)
     """
     cols = []
     for x, v in ((1.0, 0.0), (0.0, 1.0)):
@@ -102,7 +103,7 @@ def test_device_against_stiff_wall_is_stable_at_1khz(k_wall):
 def release_exit_energy_ratio(k_wall, dt):
     """Kinetic energy with which a 10 g, 10 N s/m device released at rest 1 mm inside a
     Kelvin-Voigt wall (2 N s/m) leaves it, over the spring energy stored at release."""
-    # The engine's contact step (engine/loop.slave_contact_step: wall integrated implicitly).
+    # The slave plant's contact step (plants/builtin.slave_contact_step: wall integrated implicitly).
     from passivelink.plants.builtin import slave_contact_step
     from passivelink.engine.prepare import pack_params
 

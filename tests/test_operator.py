@@ -1,7 +1,7 @@
 """Operator model: scripted force, or a hand (PD spring-damper) tracking a reference.
 
 The hand force over step n is f_h = f_script + K_h (x_ref - x_m') + B_h (v_ref - v_m'), rendered
-implicitly (primed: end of the period, engine/loop.py step 5); the trace logs it in row n.
+implicitly (primed: end of the period, step 5 of engine/period.py); the trace logs it in row n.
 """
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Wave variables (blocks/wave.py, arch/halves.py ARCH_WAVE): algebra, eq 15 energy in transit, passivity."""
+"""Wave variables (blocks/wave.py, controllers/wave.py): algebra, eq 15 energy in transit, passivity."""
 
 import math
 

@@ -1,9 +1,9 @@
 """Power and energy observers.
 
-Sign conventions (DESIGN.md): power into the channel at the master port is f_m r_m (f_m is the slave
+Sign conventions (docs/trace.md): power into the channel at the master port is f_m r_m (f_m is the slave
 force received after T2; the master device feels -f_m); power out of the channel at the slave port is
 f_s r_sd. The paper's eq 27 writes the master velocity; an r-passive channel carries r, so r_m is
-used. With these signs eq 27 + eq 28 equals eq 16 exactly (tests/test_observers.py).
+used. With these signs eq 27 + eq 28 equals eq 16 exactly (tests/test_paper_equations.py).
 """
 
 from ..core.jit import jitable

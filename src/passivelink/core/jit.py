@@ -1,8 +1,8 @@
 """The decorators every block uses.
 
-``jitable`` leaves a function plain Python (the reference engine and the live nodes call it as is)
-and lets Numba compile it inline when a jitted function calls it (the batch engine). So each
-equation exists once.
+``jitable`` leaves a function plain Python (the reference engine and the live node's simulated
+plants call it as is) and lets Numba compile it inline when a jitted function calls it (the
+compiled and batch engines, the live node's compiled half). So each equation exists once.
 
 Blocks are compiled without Numba's reference counting (``_nrt=False``): they only read and
 write arrays they are given, and the atomic reference-count updates on every array argument were

@@ -1,3 +1,3 @@
-"""Traces: the interface between running and judging (DESIGN.md)."""
+"""Traces: the interface between running and judging (docs/trace.md)."""
 
 from .trace import Trace, read_trace  # noqa: F401
