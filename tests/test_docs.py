@@ -32,8 +32,8 @@ def test_trace_doc_nan_columns_are_the_ones_runs_leave_nan():
     from test_trace_io import NAN_COLUMNS
 
     mod = _script("make_trace_doc")
-    assert set(NAN_COLUMNS) == set(CONTROLLERS)
-    for name in CONTROLLERS:
+    assert set(NAN_COLUMNS) <= set(CONTROLLERS)
+    for name in NAN_COLUMNS:  # the pinned built-ins; later controllers are checked by test_trace_io
         assert mod.nan_columns(name) == NAN_COLUMNS[name], name
 
 
