@@ -20,8 +20,8 @@ A controller is one module in passivelink/controllers that defines `CONTROLLER =
   dev: this side's DEVICE parameter block; st: this half's state (in/out); rx: payload of the
   newest accepted packet; tdot: the receiver's delay-rate estimate; x, v: measured position [m]
   and velocity [m/s] at the sample instant; env_*: what the plant tells the slave about its
-  contact (f_e = env_f0 + env_c v' + env_k x' over the period; a force-sensor reading and 0, 0 for
-  a plant without a contact model); tx: the payload to send (out). The return value is the
+  contact (f_e = env_f0 + env_c v' + env_k x' over the period; every plant gives its force-sensor
+  reading at the sample instant and 0, 0); tx: the payload to send (out). The return value is the
   actuator command in impedance form: the actuator renders F = f0 - c v - k x over the period.
 
 The engines (engine/period.py) build the control period of a controller from these declarations:

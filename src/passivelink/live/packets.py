@@ -9,7 +9,7 @@
     6      2     payload length L in bytes (multiple of 8, <= 8 * MAX_PAYLOAD_FLOATS)
     8      8     sequence number (u64; the sender's step index)
     16     8     send time (f64, sender's monotonic clock [s])
-    24     L     payload: L/8 float64 (layout FW_* / BW_* of arch/layout.py)
+    24     L     payload: L/8 float64 (the controller's forward / backward block, controllers/)
     24+L   32    HMAC-SHA256 over bytes [0, 24+L) with the shared key
 
 A receiver checks, in this order, and drops with the first reason that applies:

@@ -1,13 +1,15 @@
 """The plant contract: what a controller half drives, simulated or real.
 
-A runner (the live node; the reference engine for plants that cannot be compiled) calls, once per
-control period k (times t_k = t0 + k dt), in this order -- engine/period.py documents why:
+A runner (the live node; a physics-engine or hardware plant's runner) calls, once per control
+period k (times t_k = t0 + k dt), in this order -- engine/period.py documents why. (The simulated
+engines inline the built-in plants' jitable functions instead, plants/builtin.py.)
 
     x, v = plant.read(k)            measured position [m] and velocity [m/s] at t_k
     e0, ec, ek = plant.contact(k)   slave only: what the plant can tell the controller about its
                                     environment over the period, f_e = e0 + ec v' + ek x' (the
-                                    force the slave applies to it). A plant without a contact model
-                                    returns its force-sensor reading, 0, 0 (the default).
+                                    force the slave applies to it): its force-sensor reading at
+                                    the sample instant, 0, 0 (the default; the built-in slave does
+                                    the same -- no plant hands its controller the wall's impedance).
     ... the controller half runs (engine/period.py) ...
     F = plant.command(k, f0, c, k_) render the impedance command F = f0 - c v - k_ x over
                                     [t_k, t_k+1), advancing its physics by its own sub-steps;
