@@ -132,3 +132,57 @@ def test_metrics_of_a_run_match_a_numpy_recomputation(scenario_factory):
     assert m["final_position_error_m"] == pytest.approx(abs(e[-1]), rel=1e-12)
     assert m["peak_feedback_rate_N_per_s"] == pytest.approx(np.max(np.abs(np.diff(tr["f_fb"]))) / DT, rel=1e-12)
     assert m["min_energy_master_J"] == pytest.approx(np.min(tr["E_m"]), rel=1e-12)
+
+
+# --- the felt-force and port-energy metrics (definitions in analysis/metrics.py) -----------------
+def test_chatter_counts_steps_one_way_and_back_in_free_motion_only():
+    n = 1000
+    f = np.zeros(n)
+    f[100:110:2] = 0.05  # rows 100, 102, ..., 108 at 50 mN, the others 0
+    f_e = np.zeros(n)
+    f_e[800:] = 1.0  # contact from row 800: free motion ends 0.3 s (300 rows) before it
+    f[850:860:2] = 0.05  # chatter in contact does not count
+    m = metrics(synthetic(f_fb=f, f_e=f_e))
+    # steps d_99 .. d_108 (d_i = f[i+1] - f[i]) alternate +, -, +, ...: 10 steps, 9 reversals
+    assert m["free_motion_chatter_steps"] == 9
+    m2 = metrics(synthetic(f_fb=f * 0.1, f_e=f_e))  # 5 mN steps: below the 10 mN threshold
+    assert m2["free_motion_chatter_steps"] == 0
+    # total variation: 10 steps of 0.05 N in free motion over the free rows' duration
+    free_rows = 500 - 1  # rows 0..499 free (contact at 800 - 300 guard), pairs inside: 499
+    assert m["free_motion_feedback_total_variation_N_per_s"] == pytest.approx(10 * 0.05 / (free_rows * DT))
+
+
+def test_high_pass_rms_of_a_sinusoid_matches_the_one_pole_gain():
+    n = 20000
+    t = np.arange(n) * DT
+    for fc in (10.0, 200.0):
+        for f_sig in (2.0, 100.0):
+            sc = cfg.Scenario(metrics=cfg.Metrics(hf_cutoff_hz=fc))
+            tr = synthetic(n=n, f_fb=np.sin(2 * np.pi * f_sig * t))
+            tr.scenario = sc
+            got = metrics(tr)["free_motion_feedback_hf_rms_N"]
+            # one-pole high-pass y_i = a (y_{i-1} + x_i - x_{i-1}): |H| at the signal frequency
+            a = 1.0 / (1.0 + 2 * np.pi * fc * DT)
+            z = np.exp(1j * 2 * np.pi * f_sig * DT)
+            gain = abs(a * (1 - 1 / z) / (1 - a / z))
+            assert got == pytest.approx(gain / np.sqrt(2), rel=0.02), (fc, f_sig)
+
+
+def test_operator_and_actuator_energies_are_force_times_displacement():
+    n = 100
+    x = np.concatenate([np.linspace(0, 0.01, 50), np.linspace(0.01, 0.0, 50)])  # out and back
+    f_h = np.where(np.arange(n) < 50, 1.0, 2.0)  # pushes out with 1 N, then 2 N while it returns
+    m = metrics(synthetic(n=n, x_m=x, f_h=f_h, f_fb=-f_h, f_s=np.zeros(n), x_s=np.zeros(n)))
+    # out: +1 N x 10 mm = +0.01 J (over 49 steps, the 50th step is the turn at 0 displacement);
+    # back: 2 N x -10 mm = -0.02 J: the operator ends at -0.01 J, the minimum
+    assert m["operator_energy_min_J"] == pytest.approx(-0.01, rel=1e-9)
+    # the actuator force is -f_fb = f_h: the same work
+    assert m["actuator_net_energy_J"] == pytest.approx(-0.01, rel=1e-9)
+
+
+def test_contact_onsets_count_the_rising_edges():
+    f_e = np.zeros(1000)
+    for a in (100, 300, 301, 600):
+        f_e[a:a + 50] = 0.5  # 300 and 301 overlap: one contact
+    f_e[0] = 0.5  # the first row in contact counts
+    assert metrics(synthetic(f_e=f_e))["contact_onsets"] == 4

@@ -19,6 +19,20 @@ Definitions (e = x_m - x_s, all over the valid rows of the trace):
   (tdpa); "power", the post-PC powers P_m, P_s (the r-passivity family: power-based PCs);
   "channel-energy", the energy in transit E_m - E_s (wave); -1 for "none" (direct: nothing observed).
 - diverged, diverged_at_s.
+With d_i = f_fb[i+1] - f_fb[i] the felt-force step of row i, and "free" the free-motion rows:
+- free_motion_chatter_steps: rows i where rows i, i+1, i+2 are free, |d_i| > metrics.chatter_threshold_N,
+  |d_{i+1}| > that threshold and d_{i+1} has the opposite sign (a step one way and back the next).
+- free_motion_feedback_total_variation_N_per_s: sum of |d_i| over free rows (i, i+1 free) divided
+  by their duration (count dt): the mean |df_fb/dt| over free motion. NaN without free motion.
+- free_motion_feedback_hf_rms_N: RMS over the free rows of the one-pole high-pass of f_fb,
+  y_0 = 0, y_i = a (y_{i-1} + f_fb[i] - f_fb[i-1]), a = 1/(1 + 2 pi metrics.hf_cutoff_hz dt).
+- operator_energy_min_J: min over n of E_op(n) = sum_{i<n} f_h[i] (x_m[i+1] - x_m[i]), the energy
+  the operator has put into the master port (E_op(0) = 0, so <= 0): a negative value is energy
+  returned to the operator -- a passivity violation at the operator's port.
+- actuator_net_energy_J: sum_i -f_fb[i] (x_m[i+1] - x_m[i]) + f_s[i] (x_s[i+1] - x_s[i]), the net
+  work both actuators did on their devices over the run.
+- contact_onsets: rows where |f_e| exceeds metrics.contact_threshold_N and did not in the row before
+  (the first row counts if it is in contact).
 """
 
 from __future__ import annotations
@@ -45,6 +59,12 @@ METRIC_NAMES = (
     "damping_energy_J",
     "diverged",
     "diverged_at_s",
+    "free_motion_chatter_steps",
+    "free_motion_feedback_total_variation_N_per_s",
+    "free_motion_feedback_hf_rms_N",
+    "operator_energy_min_J",
+    "actuator_net_energy_J",
+    "contact_onsets",
 )
 N_METRICS = len(METRIC_NAMES)
 
@@ -60,6 +80,12 @@ METRIC_LABELS = (
     ("min_energy_master_J", "min E_m [J]", 1.0),
     ("min_energy_slave_J", "min E_s [J]", 1.0),
     ("passivity_violations", "violations [steps]", None),
+    ("free_motion_chatter_steps", "free chatter [steps]", None),
+    ("free_motion_feedback_total_variation_N_per_s", "free mean df_fb rate [N/s]", 1.0),
+    ("free_motion_feedback_hf_rms_N", "free hf rms f_fb [N]", 1.0),
+    ("operator_energy_min_J", "min operator energy [J]", 1.0),
+    ("actuator_net_energy_J", "actuator net energy [J]", 1.0),
+    ("contact_onsets", "contact onsets", None),
     ("diverged", "diverged", None),
     ("diverged_at_s", "diverged at [s]", 1.0),
 )
@@ -68,6 +94,8 @@ CHECK_ENERGY = PASSIVITY_CODES["energy"]
 CHECK_CHANNEL_ENERGY = PASSIVITY_CODES["channel-energy"]
 M_PASSIVITY = METRIC_NAMES.index("passivity_violations")
 M_DIVERGED = METRIC_NAMES.index("diverged")
+M_CHATTER = METRIC_NAMES.index("free_motion_chatter_steps")
+COUNT_METRICS = ("passivity_violations", "free_motion_chatter_steps", "contact_onsets")
 
 
 @jitable_alloc
@@ -82,7 +110,8 @@ def _nanmin(x):
 
 
 @jitable_alloc
-def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_eps, power_eps):
+def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_eps, power_eps,
+                  chatter_threshold, hf_cutoff_hz):
     """All metrics of trace array `tr` (rows x columns, core/layout.TRACE first) as a float vector
     (METRIC_NAMES order). check: the controller's passivity check (controllers/base.PASSIVITY_CODES)."""
     out = np.full(N_METRICS, math.nan)
@@ -126,10 +155,13 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     peak = -1.0
     peak_rate_free = -1.0
     peak_rate = 0.0
+    freem = np.zeros(n + 1)  # 1 where free; freem[n] = 0 (no row after the last)
     for i in range(n):
         lo = max(0, i - g)
         hi = min(n, i + g + 1)
         free = contact[hi] - contact[lo] == 0.0
+        if free:
+            freem[i] = 1.0
         if i + 1 < n:
             rate = abs(f_fb[i + 1] - f_fb[i]) / dt
             if rate > peak_rate:
@@ -165,6 +197,49 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     out[10] = eb
     out[M_DIVERGED] = 1.0 if diverged else 0.0
     out[12] = tr[n - 1, L.C_T] + dt if diverged else math.nan
+    # felt force over free motion: chatter, total variation, high-frequency content
+    chatter = 0
+    tv = 0.0
+    n_tv = 0
+    a = 1.0 / (1.0 + 2.0 * math.pi * hf_cutoff_hz * dt)
+    y = 0.0
+    s_hf = 0.0
+    n_hf = 0
+    for i in range(n):
+        if i > 0:
+            y = a * (y + f_fb[i] - f_fb[i - 1])
+        if freem[i] == 0.0:
+            continue
+        s_hf += y * y
+        n_hf += 1
+        if freem[i + 1] > 0.0:  # the step d_i = f_fb[i+1] - f_fb[i] lies in free motion
+            d = f_fb[i + 1] - f_fb[i]
+            tv += abs(d)
+            n_tv += 1
+            if i + 2 < n and freem[i + 2] > 0.0:
+                d1 = f_fb[i + 2] - f_fb[i + 1]
+                if abs(d) > chatter_threshold and abs(d1) > chatter_threshold and d * d1 < 0.0:
+                    chatter += 1
+    out[M_CHATTER] = chatter
+    out[M_CHATTER + 1] = tv / (n_tv * dt) if n_tv > 0 else math.nan
+    out[M_CHATTER + 2] = math.sqrt(s_hf / n_hf) if n_hf > 0 else math.nan
+    # energies at the ports
+    e_op = 0.0
+    e_min = 0.0
+    e_act = 0.0
+    for i in range(n - 1):
+        dxm = tr[i + 1, L.C_XM] - tr[i, L.C_XM]
+        e_op += tr[i, L.C_FH] * dxm
+        if e_op < e_min:
+            e_min = e_op
+        e_act += -tr[i, L.C_FFB] * dxm + tr[i, L.C_FS] * (tr[i + 1, L.C_XS] - tr[i, L.C_XS])
+    out[M_CHATTER + 3] = e_min if e_op == e_op else math.nan
+    out[M_CHATTER + 4] = e_act
+    onsets = 0
+    for i in range(n):
+        if abs(f_e[i]) > contact_threshold and (i == 0 or not abs(f_e[i - 1]) > contact_threshold):
+            onsets += 1
+    out[M_CHATTER + 5] = onsets
     return out
 
 
@@ -190,7 +265,7 @@ def metrics_from_vector(vec) -> dict:
         v = float(v)
         if name == "diverged":
             d[name] = bool(v)
-        elif name == "passivity_violations":
+        elif name in COUNT_METRICS:
             d[name] = int(v) if v == v else None
         else:
             d[name] = v if math.isfinite(v) else None
@@ -202,5 +277,6 @@ def metrics(trace) -> dict:
     sc = trace.scenario
     m = sc.metrics
     vec = metric_vector(np.ascontiguousarray(trace.standard_array()), trace.diverged, trace.controller_info.passivity_code, sc.simulation.dt_s,
-                        m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
+                        m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
+                        m.chatter_threshold_N, m.hf_cutoff_hz)
     return metrics_from_vector(vec)

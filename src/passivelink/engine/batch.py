@@ -47,7 +47,7 @@ metric_vector_jit = njit(cache=True, nogil=True)(metric_vector)
 # concurrent launches, e.g. from several Dask worker threads.
 _LAUNCH = threading.Lock()
 
-N_MCONF = 4  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W
+N_MCONF = 6  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W, chatter_threshold_N, hf_cutoff_hz
 
 
 _KERNELS: dict[str, object] = {}
@@ -88,7 +88,8 @@ def batch_kernel(controller: str):
                                   delay_fwd[c], delay_bwd[c], ring_n[p], buf)
             tr = buf[:rows]
             metrics_out[i, :] = metric_vector_jit(tr, diverged, check, pr[L.P_DT], mconf[p, 0],
-                                                  mconf[p, 1], mconf[p, 2], mconf[p, 3])
+                                                  mconf[p, 1], mconf[p, 2], mconf[p, 3], mconf[p, 4],
+                                                  mconf[p, 5])
             rows_out[i] = rows
             k = keep[i]
             if k >= 0:
@@ -187,7 +188,8 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
             oidx[j] = ops[key]
             params[j] = pack_params(sc)
             m = sc.metrics
-            mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
+            mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
+                        m.chatter_threshold_N, m.hf_cutoff_hz)
     x_ref = np.zeros((len(op_rows), n_max))
     v_ref = np.zeros((len(op_rows), n_max))
     f_script = np.zeros((len(op_rows), n_max))

@@ -288,6 +288,10 @@ class Metrics(Strict):
     free_motion_guard_s: NonNeg = 0.3  # free motion = no contact within +- this
     energy_eps_J: PosFloat = 1e-9  # tolerance of the energy passivity checks
     power_eps_W: PosFloat = 1e-9  # tolerance of the power passivity checks
+    # a felt-force step larger than this, reversed by the next step, counts as chatter
+    chatter_threshold_N: PosFloat = 0.01
+    # cutoff of the one-pole high-pass of free_motion_feedback_hf_rms_N
+    hf_cutoff_hz: PosFloat = 50.0
 
 
 class Scenario(Strict):
