@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.metrics import METRIC_NAMES
+from ..analysis.metrics import METRIC_NAMES, format_metric
 from .runner import SweepResult
 
 # Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
@@ -140,8 +140,6 @@ def summary_table(res: SweepResult):
     """Rich table: one row per controller."""
     from rich.table import Table
 
-    from ..cli.common import fmt
-
     s = summary(res)
     title = (f"{s['scenario']}: {s['runs_finished']}/{s['runs_planned']} runs "
              "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")
@@ -157,7 +155,7 @@ def summary_table(res: SweepResult):
         cells = [str(e["runs"]), "-" if frac is None else f"{100 * frac:.1f} %"]
         for key, _, scale in SUMMARY_SHOWN:
             v = e[key]["median"]
-            cells.append(fmt(None if v is None else v * scale))
-        cells.append(fmt(e["peak_free_motion_feedback_N"]["p95"]))
+            cells.append(format_metric(None if v is None else v * scale))
+        cells.append(format_metric(e["peak_free_motion_feedback_N"]["p95"]))
         table.add_row(c, *cells)
     return table
