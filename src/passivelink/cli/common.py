@@ -16,6 +16,8 @@ from ..core.io import write_json  # noqa: F401  (re-exported for the commands)
 console = Console()
 err_console = Console(stderr=True)
 
+SET_HELP = "Override a scenario field, e.g. --set channel.forward.delay.value_s=0.2 (repeatable)."
+
 
 class CliError(Exception):
     """Bad input: printed as one line, exit code 2."""

@@ -11,12 +11,10 @@ from typing import List, Optional
 
 import typer
 
-from .common import CliError, console, err_console, metrics_table, warn_lines
-from .main import SET_HELP, app
+from .common import SET_HELP, CliError, console, err_console, metrics_table, warn_lines
 
 node_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                        help="Run one half of an architecture in real time against a device, over UDP.")
-app.add_typer(node_app, name="node")
 
 START_HELP = ("When step 0 happens: a Unix time (both nodes given the same one start together), "
               "'-' to read it from stdin after printing 'ready', or 'now' (default).")
@@ -176,7 +174,15 @@ node_app.command("master")(_node_command("master"))
 node_app.command("slave")(_node_command("slave"))
 
 
-@app.command()
+def register(app: typer.Typer) -> None:
+    """Add `node master|slave`, `proxy`, `keygen`, `live` and `live-merge` to the CLI (cli/main.py)."""
+    app.add_typer(node_app, name="node")
+    app.command()(proxy)
+    app.command()(keygen)
+    app.command()(live)
+    app.command("live-merge")(live_merge)
+
+
 def proxy(
     listen: Optional[str] = typer.Option(None, "--listen", help="Receive on HOST:PORT (first leg)."),
     listen_fd: Optional[int] = typer.Option(None, "--listen-fd", help="Use an inherited, bound UDP socket for the first leg."),
@@ -241,7 +247,6 @@ def proxy(
             print(f"wrote {log}")
 
 
-@app.command()
 def keygen(
     out: Optional[Path] = typer.Option(None, "--out", help="Write the key here (mode 0600); default: print it."),
     force: bool = typer.Option(False, "--force", help="Replace an existing key file."),
@@ -259,7 +264,6 @@ def keygen(
     console.print(f"wrote {out} (copy it to the other machine over a trusted channel)", highlight=False)
 
 
-@app.command()
 def live(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
     controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
@@ -333,7 +337,6 @@ def live(
     console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.png", highlight=False)
 
 
-@app.command("live-merge")
 def live_merge(
     master: Path = typer.Option(..., "--master", help="master.parquet written by 'passivelink node master'."),
     slave: Path = typer.Option(..., "--slave", help="slave.parquet written by 'passivelink node slave'."),

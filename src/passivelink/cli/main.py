@@ -9,7 +9,8 @@ from typing import List, Optional
 
 import typer
 
-from .common import CliError, console, metrics_table, run_cli, split_names, warn_lines, write_json
+from . import live_cmd, sweep_cmd
+from .common import SET_HELP, CliError, console, metrics_table, run_cli, split_names, warn_lines, write_json
 
 app = typer.Typer(
     add_completion=False,
@@ -19,7 +20,6 @@ app = typer.Typer(
     help="Delayed bilateral teleoperation with passivity-based control: simulate, compare, reproduce.",
 )
 
-SET_HELP = "Override a scenario field, e.g. --set channel.forward.delay.value_s=0.2 (repeatable)."
 ENGINE_HELP = "compiled (Numba, default) or reference (the same loop interpreted; the oracle)."
 
 
@@ -222,9 +222,10 @@ def export(
         console.print(f"wrote {path}", highlight=False)
 
 
-# Commands of the other layers register themselves on `app` (imports stay light: heavy modules
-# are imported inside the commands).
-from . import live_cmd, sweep_cmd  # noqa: E402,F401
+# The live and sweep commands are defined in their own modules (which do not import this one) and
+# added after the commands above, so `passivelink --help` lists them in that order.
+live_cmd.register(app)
+sweep_cmd.register(app)
 
 
 def main(argv=None):

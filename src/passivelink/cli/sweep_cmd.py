@@ -11,8 +11,7 @@ from typing import List, Optional
 
 import typer
 
-from .common import CliError, console, err_console
-from .main import SET_HELP, app
+from .common import SET_HELP, CliError, console, err_console
 
 GRID_HELP = ("Swept scenario key: KEY=start:stop:step (stop included) or KEY=v1,v2,...; "
              "KEY1+KEY2=... sets several keys to each value (repeatable; the last varies fastest).")
@@ -37,7 +36,11 @@ def _trace_runs(values: list[str] | None) -> tuple[int, ...]:
     return tuple(out)
 
 
-@app.command()
+def register(app: typer.Typer) -> None:
+    """Add `sweep` to the CLI (cli/main.py calls this)."""
+    app.command()(sweep)
+
+
 def sweep(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
     controller: Optional[List[str]] = typer.Option(None, "--controller", "-c",
