@@ -321,9 +321,7 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
     for stale in ("master.parquet", "slave.parquet", "proxy.parquet"):
         (nodes_dir / stale).unlink(missing_ok=True)
     scen = write_scenario_file(sc, nodes_dir / "scenario.toml")
-    # Not `-m passivelink.cli.main`: run as __main__, that module would be a second copy of the CLI
-    # without the commands registered by cli/live_cmd.py.
-    cli = [opts.python, "-c", "import sys; from passivelink.cli.main import main; main(sys.argv[1:])"]
+    cli = [opts.python, "-m", "passivelink"]  # the `passivelink` command of this interpreter (__main__.py)
     with ExitStack() as stack:
         keydir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="passivelink-key-")))
         key = write_key_file(keydir / "live.key")
