@@ -1,6 +1,7 @@
 """Pieces of the live layer that need no real time: watchdog, blending, proxy delay schedule, proxy
 relay (in-process, loopback), simulated devices, CLI input errors."""
 
+import signal
 import socket
 import threading
 
@@ -15,6 +16,7 @@ from passivelink.controllers import get_controller
 from passivelink.live.node import node_columns
 from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, DelaySchedule, Leg, Proxy
 from passivelink.live.safety import Watchdog, blend, hold_command
+from passivelink.live.signals import stop_on_signals
 from passivelink.scenario import config as cfg
 
 
@@ -115,6 +117,23 @@ def test_simulated_devices_log_the_documented_columns():
     assert s.coast(1) == 1.0  # a stalled period keeps the last command
     cols, where = node_columns(get_controller("tdpa"), "master", m.log_columns)
     assert cols[where["x"]] == "x_m" and cols[where["f_h"]] == "f_h" and "st.e_in" in cols
+
+
+def test_sigint_and_sigterm_only_record_the_stop_reason():
+    class Loop:
+        stop_reason = None
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for loop in (Loop(), Loop()):  # the node and the proxy share one handler
+            stop_on_signals(loop)
+            signal.raise_signal(signal.SIGTERM)
+            assert loop.stop_reason == "SIGTERM"
+        signal.raise_signal(signal.SIGINT)  # no KeyboardInterrupt: recorded on the last loop
+        assert loop.stop_reason == "SIGINT"
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
 
 
 def test_address_and_window_parsing():

@@ -6,6 +6,7 @@ Modules, one concept each:
   device     -- the Device interface a node drives, and the simulated master/slave devices
   clock      -- absolute-deadline scheduler (sleep then spin) and timing statistics
   safety     -- watchdog (hold / force ramp) and command limits
+  signals    -- SIGINT/SIGTERM stop the node and proxy loops between periods
   node       -- the real-time loop of one half (`passivelink node master|slave`)
   proxy      -- user-space UDP impairment relay applying the simulator's channel models
   orchestrate-- `passivelink live`: three processes on loopback (or two namespaces), trace merge

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import gc
 import math
-import signal
 import socket
 import time
 import warnings
@@ -53,6 +52,7 @@ from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_
 from .device import Device, make_device
 from .net import open_socket, resolve
 from .safety import Limits, Watchdog, blend, brake_command, hold_command
+from .signals import stop_on_signals
 
 SIDES = ("master", "slave")
 # Columns every node logs after the trace's own columns: its bookkeeping and the command it sent.
@@ -191,11 +191,7 @@ class Node:
 
     # --- signals -----------------------------------------------------------------------------
     def install_signal_handlers(self):
-        def handler(signum, frame):
-            self.stop_reason = signal.Signals(signum).name
-
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, handler)
+        stop_on_signals(self)
 
     def address(self) -> tuple:
         return self.sock.getsockname()

@@ -29,7 +29,6 @@ import heapq
 import json
 import math
 import select
-import signal
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +39,7 @@ from ..channel.models import STREAMS  # numpy only: the proxy starts without Num
 from ..scenario import config as cfg
 from . import packets as pk
 from .clock import clock, set_timer_slack, start_time_from_unix, summary, try_realtime
+from .signals import stop_on_signals
 
 FATE_RELAYED = 0
 FATE_LOST = 1  # the loss model dropped it
@@ -96,11 +96,7 @@ class Proxy:
         self._n = 0
 
     def install_signal_handlers(self):
-        def handler(signum, frame):
-            self.stop_reason = signal.Signals(signum).name
-
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, handler)
+        stop_on_signals(self)
 
     def _receive(self, li: int, now: float) -> None:
         leg = self.legs[li]
