@@ -22,12 +22,9 @@ KEY_HELP = "Shared HMAC key file (make one with 'passivelink keygen'); both node
 
 
 def _scenario(scenario: str | None, set_: list[str] | None, duration: float | None):
-    from ..scenario.loader import load_raw, parse_set, apply_override, validate
+    from ..scenario.loader import apply_override, load_raw, validate
 
-    data = load_raw(scenario) if scenario else {}
-    for item in set_ or []:
-        key, val = parse_set(item)
-        apply_override(data, key, val)
+    data = load_raw(scenario or None, set_)
     if duration is not None:
         if not (duration > 0 and math.isfinite(duration)):
             raise CliError(f"--duration {duration!r}: must be a positive number of seconds")

@@ -57,7 +57,7 @@ def sweep(
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures."),
 ):
     """Sweep a scenario over a grid x seeds: results.parquet/csv, summary.json, heatmaps, distributions."""
-    from ..scenario.loader import apply_override, load_raw, parse_set
+    from ..scenario.loader import load_raw
     from ..sweep.grid import parse_grids
 
     if workers is not None and workers < 1:
@@ -68,10 +68,7 @@ def sweep(
         raise CliError(f"--chunk {chunk}: must be >= 1")
     if scheduler and "://" not in scheduler:
         raise CliError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
-    raw = load_raw(scenario)
-    for item in set_ or []:
-        key, val = parse_set(item)
-        apply_override(raw, key, val)
+    raw = load_raw(scenario, set_)
     axes = parse_grids(grid)
     from ..scenario.loader import validate
     from ..sweep.runner import plan_sweep

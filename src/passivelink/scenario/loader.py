@@ -27,8 +27,21 @@ def _builtin_text(name: str) -> str:
     return (resources.files("passivelink.scenario") / "builtin" / f"{name}.toml").read_text()
 
 
-def load_raw(name_or_path: str) -> dict:
-    """TOML dict of a built-in scenario name or a path to a TOML file."""
+def load_raw(name_or_path: str | None, overrides: list[str] | None = None) -> dict:
+    """TOML dict of a built-in scenario name or a path to a TOML file (None: no file, every field
+    at its default), with `--set dotted.key=value` overrides applied in order; not validated yet.
+
+    The one place a scenario is read and overridden: load_scenario validates the result, the
+    sweep and live commands keep the dict (grid points, --duration) and validate it themselves.
+    """
+    data = _read_raw(name_or_path) if name_or_path is not None else {}
+    for item in overrides or []:
+        key, val = parse_set(item)
+        apply_override(data, key, val)
+    return data
+
+
+def _read_raw(name_or_path: str) -> dict:
     path = Path(name_or_path)
     if name_or_path in builtin_names():
         text, where = _builtin_text(name_or_path), f"built-in scenario {name_or_path!r}"
@@ -218,11 +231,7 @@ def validate(data: dict) -> Scenario:
 
 def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     """Load and validate a scenario, applying `--set dotted.key=value` overrides in order."""
-    data = load_raw(name_or_path)
-    for item in overrides or []:
-        key, val = parse_set(item)
-        apply_override(data, key, val)
-    return validate(data)
+    return validate(load_raw(name_or_path, overrides))
 
 
 def to_toml(sc: Scenario) -> str:
