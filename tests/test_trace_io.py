@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 from scipy.io import loadmat
 
+from passivelink.core.io import write_json
 from passivelink.core.layout import TRACE_COLUMNS
 from passivelink.controllers import CONTROLLERS
 from passivelink.engine.simulate import simulate
@@ -136,3 +137,15 @@ def test_columns_an_architecture_lacks_are_nan_and_the_rest_finite(scenario_fact
 def test_x_ref_is_nan_without_a_hand(scenario_factory):
     sc = scenario_factory(duration_s=0.1).model_copy(update={"operator": cfg.Operator(kind="force")})
     assert np.all(np.isnan(simulate(sc, "wave")["x_ref"]))
+
+
+def test_write_json_is_indented_refuses_nan_and_leaves_nothing_on_error(tmp_path):
+    p = write_json(tmp_path / "a" / "m.json", {"x": 1.5, "y": [1]})
+    assert p.read_text() == json.dumps({"x": 1.5, "y": [1]}, indent=2) + "\n"
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "nan.json", {"x": float("nan")})
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["a"]  # no half-written or temporary file
+    # the formats of the files that predate it: reproduce's results.json and live's output.json
+    q = write_json(tmp_path / "r.json", {"x": float("nan"), "k": (1, 2)}, default=str, allow_nan=True, end="")
+    assert q.read_text() == json.dumps({"x": float("nan"), "k": (1, 2)}, indent=2, default=str)
+    assert write_json(tmp_path / "o.json", {"m": ["ready"]}, indent=1).read_text() == '{\n "m": [\n  "ready"\n ]\n}\n'

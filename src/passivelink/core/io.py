@@ -28,10 +28,15 @@ def atomic_write(path: str | Path, write) -> Path:
     return path
 
 
-def write_json(path: str | Path, data, default=None) -> Path:
-    """`data` as indented JSON (NaN/inf refused), written atomically."""
-    text = json.dumps(data, indent=2, allow_nan=False, default=default)
-    return atomic_write(path, lambda p: Path(p).write_text(text + "\n"))
+def write_json(path: str | Path, data, default=None, *, indent: int = 2, allow_nan: bool = False,
+               end: str = "\n") -> Path:
+    """`data` as indented JSON followed by `end`, written atomically; every JSON file goes through here.
+
+    NaN/inf are refused unless allow_nan (then they appear as NaN/Infinity, which strict JSON
+    readers reject). `default` converts what json cannot (as json.dumps's).
+    """
+    text = json.dumps(data, indent=indent, allow_nan=allow_nan, default=default)
+    return atomic_write(path, lambda p: Path(p).write_text(text + end))
 
 
 def write_text(path: str | Path, text: str) -> Path:

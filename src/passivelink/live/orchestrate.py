@@ -22,7 +22,6 @@ each node (suffix _m, _s).
 
 from __future__ import annotations
 
-import json
 import os
 import queue
 import shutil
@@ -41,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import layout as L
+from ..core.io import write_json, write_text
 from ..scenario import config as cfg
 
 EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
@@ -277,8 +277,7 @@ def write_scenario_file(sc: cfg.Scenario, path: Path) -> Path:
                 fix(v)
 
     fix(data)
-    path.write_text(tomli_w.dumps(data))
-    return path
+    return write_text(path, tomli_w.dumps(data))
 
 
 def run_live(sc: cfg.Scenario, controller: str, out: Path, opts: LiveOptions | None = None) -> LiveResult:
@@ -429,11 +428,9 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
     }
     tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing})
     m = metrics(tr)
-    from ..core.io import write_json
-
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", m)
     write_json(out / "timing.json", timing)
     run_figure(tr, out / "figure.png", title=f"{sc.name} - {controller} (live)")
-    (nodes_dir / "output.json").write_text(json.dumps(outputs, indent=1) + "\n")
+    write_json(nodes_dir / "output.json", outputs, indent=1)
     return LiveResult(trace=tr, metrics=m, timing=timing, out=out)

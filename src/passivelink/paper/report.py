@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
 from ..analysis.metrics import METRIC_LABELS, format_metric, metrics
+from ..core.io import write_json, write_text
 from ..engine.simulate import simulate
 from ..scenario.loader import load_scenario
 from . import claims as C
@@ -94,10 +94,11 @@ def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
                               "metrics": metrics(tr)}
     progress("ran the damping study")
     text = render(data, claims, sens, tdot, e["proposed"], damping)
-    (out / "results.md").write_text(text)
+    write_text(out / "results.md", text)
     data["claims"] = [{"number": c.number, "title": c.title, "holds": c.holds,
                        "numbers": {k: v for k, v in c.numbers.items() if k != "table"}} for c in claims]
-    (out / "results.json").write_text(json.dumps(data, indent=2, default=str))
+    # as this file has always been written: NaN kept, no newline at the end (docs/results.json)
+    write_json(out / "results.json", data, default=str, allow_nan=True, end="")
     return out / "results.md"
 
 

@@ -7,13 +7,13 @@ metrics.json; NaN/null where a metric does not apply). Rows are sorted by run nu
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from ..analysis.metrics import METRIC_NAMES, format_metric
+from ..core.io import atomic_write, write_json
 from .runner import SweepResult
 
 # Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
@@ -113,17 +113,13 @@ def write_results(res: SweepResult, out: Path) -> list[Path]:
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ..core.io import atomic_write as _atomic
-
     out.mkdir(parents=True, exist_ok=True)
     table = to_arrow(res)
-    paths = [
-        _atomic(out / "results.parquet", lambda p: pq.write_table(table, p)),
-        _atomic(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
+    return [
+        atomic_write(out / "results.parquet", lambda p: pq.write_table(table, p)),
+        atomic_write(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
+        write_json(out / "summary.json", _json_safe(summary(res))),
     ]
-    text = json.dumps(_json_safe(summary(res)), indent=2, allow_nan=False)
-    paths.append(_atomic(out / "summary.json", lambda p: Path(p).write_text(text + "\n")))
-    return paths
 
 
 def _json_safe(x):
