@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
-import json
 import sys
+import types
 import warnings
-from pathlib import Path
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from ..core.io import write_json  # noqa: F401  (re-exported for the commands)
+
+try:  # recent Typer vendors click as typer._click (imported by typer itself); older Typer uses click
+    from typer._click import exceptions as _cx
+except ImportError:
+    from click import exceptions as _cx
 
 console = Console()
 err_console = Console(stderr=True)
@@ -25,6 +29,8 @@ class CliError(Exception):
 
 def input_errors():
     """The exception types that mean bad user input (one-line message, exit 2)."""
+    # lazy: these modules load pydantic and Numba; run_cli calls this only for an exception that got
+    # past its Typer clauses, so --help, usage errors and light commands do not pay for them
     from ..controllers import UnknownController
     from ..channel.models import ChannelInputError
     from ..scenario.loader import ScenarioError
@@ -45,32 +51,26 @@ def split_names(text: str) -> list[str]:
     return names
 
 
-def fmt(v) -> str:
-    from ..analysis.metrics import format_metric
-
-    return format_metric(v)
-
-
-def _table_metrics():
-    from ..analysis.metrics import METRIC_LABELS
-
-    skip = {"peak_free_motion_feedback_rate_N_per_s", "diverged"}
-    return [m for m in METRIC_LABELS if m[0] not in skip]
+_NOT_IN_TABLES = ("peak_free_motion_feedback_rate_N_per_s", "diverged")
 
 
 def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
     """Metrics as rows, controllers as columns (fits a terminal for up to ~7 controllers)."""
+    from ..analysis.metrics import METRIC_LABELS, format_metric  # lazy: loads Numba (~0.6 s)
+
     table = Table(title=title or None)
     table.add_column("metric")
     for name in rows:
         table.add_column(name, justify="right")
-    for key, label, scale in _table_metrics():
+    for key, label, scale in METRIC_LABELS:
+        if key in _NOT_IN_TABLES:
+            continue
         cells = []
         for m in rows.values():
             v = m.get(key)
             if scale is not None and isinstance(v, float):
                 v = v * scale
-            cells.append(fmt(v))
+            cells.append(format_metric(v))
         table.add_row(label, *cells)
     return table
 
@@ -109,15 +109,7 @@ def run_cli(app: typer.Typer, argv=None) -> None:
 def _click_exceptions():
     """The exception classes Typer raises: recent Typer vendors click as typer._click and defines
     Exit/Abort itself; older Typer re-exports click's."""
-    import types
-
-    import typer
-
-    try:
-        from typer._click import exceptions as cx
-    except ImportError:
-        from click import exceptions as cx
-    ns = types.SimpleNamespace(**{k: getattr(cx, k) for k in dir(cx) if not k.startswith("_")})
+    ns = types.SimpleNamespace(**{k: getattr(_cx, k) for k in dir(_cx) if not k.startswith("_")})
     ns.Exit, ns.Abort = typer.Exit, typer.Abort
     return ns
 

@@ -1,4 +1,9 @@
-"""`passivelink node`, `proxy`, `live`, `keygen` (issue 5). Heavy modules are imported inside commands."""
+"""`passivelink node`, `proxy`, `live`, `keygen` (issue 5).
+
+Imported at every start-up (cli/main.py registers these commands), so the live/ modules are
+imported inside the commands: even the stdlib-only ones (net: socket, keys: hashlib/OpenSSL,
+safety) would add ~10 ms to `passivelink --help`, the others load pydantic and Numba.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from typing import List, Optional
 
 import typer
 
-from .common import SET_HELP, CliError, console, err_console, metrics_table, warn_lines
+from .common import SET_HELP, CliError, console, err_console, metrics_table, warn_lines, write_json
 
 node_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                        help="Run one half of an architecture in real time against a device, over UDP.")
@@ -22,7 +27,7 @@ KEY_HELP = "Shared HMAC key file (make one with 'passivelink keygen'); both node
 
 
 def _scenario(scenario: str | None, set_: list[str] | None, duration: float | None):
-    from ..scenario.loader import apply_override, load_raw, validate
+    from ..scenario.loader import apply_override, load_raw, validate  # lazy: pydantic
 
     data = load_raw(scenario or None, set_)
     if duration is not None:
@@ -33,7 +38,7 @@ def _scenario(scenario: str | None, set_: list[str] | None, duration: float | No
 
 
 def _addr(text: str | None, what: str):
-    from ..live.net import parse_addr
+    from ..live.net import parse_addr  # lazy: socket (see the module docstring)
 
     if text is None:
         return None
@@ -59,7 +64,7 @@ def _start_at(text: str) -> float | None:
 
 
 def _check_controller(sc, controller: str):
-    from ..engine.prepare import prepare
+    from ..engine.prepare import prepare  # lazy: Numba
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -68,7 +73,7 @@ def _check_controller(sc, controller: str):
 
 
 def _device_args(items: list[str] | None) -> dict:
-    from ..scenario.loader import parse_value
+    from ..scenario.loader import parse_value  # lazy: pydantic
 
     out = {}
     for item in items or []:
@@ -82,6 +87,7 @@ def _device_args(items: list[str] | None) -> dict:
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
               inject_stall, rt_priority, as_json):
+    # lazy: device and node load Numba, keys hashlib, net socket (see the module docstring)
     from ..live.device import DeviceSpecError
     from ..live.keys import KeyFileError, key_file_is_private, read_key_file
     from ..live.net import parse_window
@@ -199,8 +205,8 @@ def proxy(
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
     """User-space UDP impairment relay applying the simulator's channel models (seeded, logged)."""
-    from ..live.net import open_socket, parse_window, resolve
-    from ..live.proxy import Proxy, make_leg
+    from ..live.net import open_socket, parse_window, resolve  # lazy: socket
+    from ..live.proxy import Proxy, make_leg  # lazy: pydantic (channel models)
 
     if direction not in ("forward", "backward"):
         raise CliError(f"--direction {direction!r}: allowed: forward, backward")
@@ -249,7 +255,7 @@ def keygen(
     force: bool = typer.Option(False, "--force", help="Replace an existing key file."),
 ):
     """Make a shared HMAC-SHA256 key for the live nodes (32 random bytes, hex)."""
-    from ..live.keys import KeyFileError, generate_key, write_key_file
+    from ..live.keys import KeyFileError, generate_key, write_key_file  # lazy: hashlib/OpenSSL
 
     if out is None:
         print(generate_key().hex())
@@ -281,11 +287,11 @@ def live(
     compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
 ):
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
-    from ..live.orchestrate import LiveError, LiveOptions, netns_unavailable, run_live
-
     sc = _scenario(scenario, set_, duration)
     name = controller or sc.controller
     _check_controller(sc, name)
+    from ..live.orchestrate import LiveError, LiveOptions, netns_unavailable, run_live  # lazy: Numba
+
     stalls: dict = {}
     for spec in inject_stall or []:
         side, sep, rest = spec.partition(":")
@@ -310,9 +316,8 @@ def live(
         raise CliError(str(exc)) from None
     rows = {f"{name} (live)": res.metrics}
     if compare_sim:
-        from ..analysis.metrics import metrics
-        from ..engine.simulate import simulate
-        from .common import write_json
+        from ..analysis.metrics import metrics  # lazy: Numba
+        from ..engine.simulate import simulate  # lazy: Numba
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -343,12 +348,12 @@ def live_merge(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ):
     """Merge node traces of a run on two machines into one live trace, with metrics and figure."""
+    # lazy: Numba (metrics, orchestrate, trace), matplotlib (plots), pydantic (proxy)
     from ..analysis.metrics import metrics
     from ..analysis.plots import run_figure
     from ..live.orchestrate import merge_traces
     from ..live.proxy import read_proxy_log
     from ..trace.trace import read_trace
-    from .common import write_json
 
     if ages not in ("steps", "clock"):
         raise CliError(f"--ages {ages!r}: allowed: steps, clock")

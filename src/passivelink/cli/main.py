@@ -1,4 +1,11 @@
-"""passivelink command-line interface."""
+"""passivelink command-line interface.
+
+Start-up: this module and the command modules it registers (live_cmd, sweep_cmd) are imported by
+every invocation, `passivelink --help` included, so at module level they import only typer, rich
+and cli/common. What loads pydantic (the scenario loader, ~0.2 s), Numba (controllers, engine,
+analysis.metrics, trace: ~0.6 s), matplotlib (~0.5 s), pyarrow, scipy or Dask is imported inside
+the command that needs it, marked `# lazy:` with what it would load.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +15,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.table import Table
 
 from . import live_cmd, sweep_cmd
 from .common import SET_HELP, CliError, console, metrics_table, run_cli, split_names, warn_lines, write_json
@@ -24,7 +32,7 @@ ENGINE_HELP = "compiled (Numba, default) or reference (the same loop interpreted
 
 
 def _engine(name: str) -> str:
-    from ..engine.simulate import ENGINES
+    from ..engine.simulate import ENGINES  # lazy: the engine loads Numba
 
     if name not in ENGINES:
         raise CliError(f"--engine {name!r} is unknown; allowed: {', '.join(ENGINES)}")
@@ -32,15 +40,15 @@ def _engine(name: str) -> str:
 
 
 def _load(scenario: str, overrides: list[str] | None):
-    from ..scenario.loader import load_scenario
+    from ..scenario.loader import load_scenario  # lazy: pydantic
 
     return load_scenario(scenario, overrides or [])
 
 
 def _simulate_checked(sc, controllers: list[str], engine: str):
     """Validate every input before anything is written, then run."""
-    from ..engine.prepare import prepare
-    from ..engine.simulate import simulate
+    from ..engine.prepare import prepare  # lazy: Numba
+    from ..engine.simulate import simulate  # lazy: Numba
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -77,7 +85,7 @@ def run(
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
 ):
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png."""
-    from ..analysis.metrics import metrics
+    from ..analysis.metrics import metrics  # lazy: Numba
 
     sc = _load(scenario, set_)
     name = controller or sc.controller
@@ -89,7 +97,7 @@ def run(
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", m)
     if figure:
-        from ..analysis.plots import run_figure
+        from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
         run_figure(tr, out / "figure.png")
     if "csv" in exports:
@@ -104,8 +112,8 @@ def run(
 
 
 def controller_list() -> list[str]:
-    """Every registered controller (imported here: the registry loads Numba)."""
-    from ..controllers import controller_names
+    """Every registered controller."""
+    from ..controllers import controller_names  # lazy: the registry loads Numba
 
     return controller_names()
 
@@ -122,9 +130,9 @@ def compare(
     engine: str = typer.Option("compiled", "--engine", help=ENGINE_HELP),
 ):
     """Run several controllers on one scenario: table, overlay figure, metrics.json keyed by controller."""
-    from ..analysis.metrics import metrics
-    from ..analysis.plots import compare_figure
-    from ..trace.trace import read_trace
+    from ..analysis.metrics import metrics  # lazy: Numba
+    from ..analysis.plots import compare_figure  # lazy: matplotlib
+    from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
 
     sc = _load(scenario, set_)
     names = split_names(controllers) if controllers else controller_list()
@@ -154,7 +162,7 @@ def reproduce(
     quick: bool = typer.Option(False, "--quick", help="Shorter stability sweep (3 delays, 15 s runs)."),
 ):
     """Regenerate the paper's Fig. 5, 6, 8, 9 equivalents, the results table and the claim checks."""
-    from ..paper.report import reproduce as run_reproduction
+    from ..paper.report import reproduce as run_reproduction  # lazy: Numba and matplotlib
 
     path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick)
     console.print(f"wrote {path} and {out}/figures/", highlight=False)
@@ -163,9 +171,7 @@ def reproduce(
 @app.command()
 def scenarios():
     """List the built-in scenarios."""
-    from rich.table import Table
-
-    from ..scenario.loader import builtin_names, load_scenario
+    from ..scenario.loader import builtin_names, load_scenario  # lazy: pydantic
 
     table = Table(title="built-in scenarios")
     table.add_column("name")
@@ -181,9 +187,7 @@ def scenarios():
 @app.command()
 def controllers():
     """List the registered controllers."""
-    from rich.table import Table
-
-    from ..controllers import CONTROLLERS
+    from ..controllers import CONTROLLERS  # lazy: the registry loads Numba
 
     table = Table(title="controllers")
     for col in ("name", "transmits", "paper", "what it is"):
@@ -199,7 +203,7 @@ def show(
     set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
 ):
     """Print the fully resolved scenario as TOML (a valid scenario file)."""
-    from ..scenario.loader import to_toml
+    from ..scenario.loader import to_toml  # lazy: pydantic
 
     print(to_toml(_load(scenario, set_)), end="")
 
@@ -211,7 +215,7 @@ def export(
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: next to the trace)."),
 ):
     """Export a saved trace to CSV and/or MATLAB .mat."""
-    from ..trace.trace import read_trace
+    from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
 
     kinds = _exports(to)
     tr = read_trace(trace)

@@ -1,11 +1,12 @@
 """`passivelink sweep`: every grid point x controller x seed, metrics per run (issue 4).
 
-Module-level imports stay light (typer only): numba, dask and matplotlib load inside the command,
-so `passivelink run` start-up does not pay for them.
+Module-level imports stay light (typer only): pydantic, Numba, pyarrow, matplotlib and Dask load
+inside the command, so the start-up of every other command does not pay for them.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import List, Optional
 
@@ -57,8 +58,8 @@ def sweep(
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures."),
 ):
     """Sweep a scenario over a grid x seeds: results.parquet/csv, summary.json, heatmaps, distributions."""
-    from ..scenario.loader import load_raw
-    from ..sweep.grid import parse_grids
+    from ..scenario.loader import load_raw, validate  # lazy: pydantic
+    from ..sweep.grid import parse_grids  # lazy: pydantic
 
     if workers is not None and workers < 1:
         raise CliError(f"--workers {workers}: must be >= 1")
@@ -70,8 +71,7 @@ def sweep(
         raise CliError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
     raw = load_raw(scenario, set_)
     axes = parse_grids(grid)
-    from ..scenario.loader import validate
-    from ..sweep.runner import plan_sweep
+    from ..sweep.runner import plan_sweep  # lazy: Numba
 
     base = validate(raw)  # the base scenario itself must be valid too
     plan = plan_sweep(raw, axes, _controllers(controller, base.controller), seeds,
@@ -84,10 +84,11 @@ def sweep(
 
 
 def _run_with_progress(plan, scheduler, workers, chunk):
+    # lazy: rich.progress (~9 ms), needed only while a sweep runs
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
 
-    from ..sweep.runner import run_sweep
+    from ..sweep.runner import run_sweep  # lazy: Numba
 
     total = plan.n_runs
     where = scheduler or "local"
@@ -99,8 +100,6 @@ def _run_with_progress(plan, scheduler, workers, chunk):
         t0 = [None]
 
         def progress(done, steps):
-            import time
-
             if t0[0] is None:
                 t0[0] = time.perf_counter(), done, steps
                 bar.update(task, completed=done)
@@ -120,10 +119,9 @@ def _run_with_progress(plan, scheduler, workers, chunk):
 
 
 def _write(res, out: Path, no_plots: bool):
-    from ..sweep.plots import write_figures
-    from ..sweep.results import summary_table, write_results
-    from ..analysis.metrics import M_DIVERGED
-    from ..trace.trace import Trace
+    from ..analysis.metrics import M_DIVERGED  # lazy: Numba
+    from ..sweep.results import summary_table, write_results  # lazy: pyarrow
+    from ..trace.trace import Trace  # lazy: Numba
 
     paths = write_results(res, out)
     for i, arr in sorted(res.traces.items()):
@@ -132,6 +130,8 @@ def _write(res, out: Path, no_plots: bool):
                    diverged=bool(res.metrics[i][M_DIVERGED] > 0.5))
         paths.append(tr.to_parquet(out / "traces" / f"run-{i}.parquet"))
     if not no_plots:
+        from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots
+
         paths += write_figures(res, out)
     console.print(summary_table(res))
     rate = res.steps / res.wall_s / 1e6 if res.wall_s > 0 else float("nan")
