@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from ..scenario.config import Scenario
 from ..trace.trace import Trace
+from .compiled import simulate_arrays_compiled
 from .prepare import prepare
+from .reference import simulate_arrays
 
 ENGINES = ("compiled", "reference")
 
@@ -18,10 +20,9 @@ def simulate(sc: Scenario, controller: str | None = None, engine: str = "compile
     name = controller or sc.controller
     inp = prepare(sc, name)
     if engine == "reference":
-        from .reference import simulate_arrays
+        arr, diverged = simulate_arrays(inp)
     elif engine == "compiled":
-        from .compiled import simulate_arrays_compiled as simulate_arrays
+        arr, diverged = simulate_arrays_compiled(inp)
     else:
         raise ValueError(f"engine {engine!r} is unknown; allowed: {', '.join(ENGINES)}")
-    arr, diverged = simulate_arrays(inp)
     return Trace(array=arr, scenario=sc, controller=name, diverged=diverged, columns=inp.controller.columns)

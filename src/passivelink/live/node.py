@@ -47,6 +47,7 @@ from ..engine.loop import new_receiver
 from ..engine.period import IO_C, IO_E0, IO_EC, IO_EK, IO_F0, IO_K, IO_SEND_T, IO_SEQ, IO_T, IO_V, IO_X, make_period
 from ..engine.prepare import RunInputs, operator_inputs, pack_params
 from ..scenario.config import Scenario
+from ..trace.trace import Trace
 from . import packets as pk
 from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_realtime, wait_until
 from .device import Device, make_device
@@ -380,8 +381,6 @@ class Node:
         }
 
     def trace(self):
-        from ..trace.trace import Trace  # pyarrow-backed; only needed when the run is over
-
         return Trace(array=self.rows[:self.rows_valid], scenario=self.cfg.scenario, controller=self.cfg.controller,
                      diverged=self.diverged, source=f"live-{self.cfg.side}", columns=self.columns)
 

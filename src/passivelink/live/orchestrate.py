@@ -38,10 +38,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
+from ..analysis.metrics import metrics
+from ..controllers import get_controller
 from ..core import layout as L
 from ..core.io import write_json, write_text
 from ..scenario import config as cfg
+from ..scenario.loader import to_toml
+from ..trace.trace import Trace, read_trace
+from .keys import write_key_file
+from .proxy import FATE_RELAYED, read_proxy_log
 
 EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
                  "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s")
@@ -87,9 +94,6 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
     one monotonic clock). ages="steps": T = (k - newest accepted seq) dt, for nodes on two machines
     whose monotonic clocks are unrelated (valid when both started together, e.g. --start-at with NTP).
     """
-    from ..controllers import get_controller
-    from ..trace.trace import Trace
-
     columns = get_controller(controller).columns + EXTRA_COLUMNS
     n = min(master.array.shape[0], slave.array.shape[0])
     arr = np.full((n, len(columns)), np.nan)
@@ -120,8 +124,6 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
 
 def applied_delays(log: np.ndarray, leg: int, n: int) -> np.ndarray:
     """Delay the proxy applied to packet k of a leg (send - receive), NaN if not relayed."""
-    from .proxy import FATE_RELAYED
-
     out = np.full(n, np.nan)
     rows = log[(log[:, 0] == leg) & (log[:, 2] >= 0) & (log[:, 2] < n)]
     seq = rows[:, 2].astype(np.int64)
@@ -259,10 +261,6 @@ def _addr(s) -> str:
 
 def write_scenario_file(sc: cfg.Scenario, path: Path) -> Path:
     """The resolved scenario as TOML, with relative input paths made absolute (the file moves)."""
-    import tomli_w
-
-    from ..scenario.loader import to_toml
-
     data = tomllib.loads(to_toml(sc))
 
     def fix(d):
@@ -309,11 +307,9 @@ def _sigterm_as_interrupt():
 
 
 def _run_live(sc, controller, out, opts) -> LiveResult:
-    from ..analysis.metrics import metrics
+    # lazy: matplotlib (~0.5 s) is needed for the figure after the run; imported here, not at the
+    # top, it does not delay the start of the three processes
     from ..analysis.plots import run_figure
-    from ..trace.trace import read_trace
-    from .keys import write_key_file
-    from .proxy import read_proxy_log
 
     nodes_dir = out / "nodes"
     nodes_dir.mkdir(parents=True, exist_ok=True)

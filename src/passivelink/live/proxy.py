@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..channel.models import STREAMS  # numpy only: the proxy starts without Numba
+from ..channel.models import STREAMS, link_delays  # numpy only: the proxy starts without Numba
+from ..core.io import atomic_write
 from ..scenario import config as cfg
 from . import packets as pk
 from .clock import clock, set_timer_slack, start_time_from_unix, summary, try_realtime
@@ -60,8 +61,6 @@ class DelaySchedule:
         self._cache: dict[int, np.ndarray] = {}
 
     def _sample(self, c: int) -> np.ndarray:
-        from ..channel.models import link_delays
-
         return link_delays(self.link, self.seed, self.stream, self.chunk, self.dt, chunk=c)
 
     def delay(self, index: int) -> float:
@@ -179,21 +178,20 @@ class Proxy:
 
     def save(self, path: str | Path, report: dict | None = None) -> Path:
         """Parquet log (columns LOG_COLUMNS; times on the proxy clock from its start instant)."""
+        # lazy: pyarrow (~0.1-0.3 s) once the proxy stops, not while it starts up and relays
         import pyarrow as pa
         import pyarrow.parquet as pq
-
-        from ..core.io import atomic_write as _atomic
 
         arr = self.log_array()
         table = pa.table({c: arr[:, i] for i, c in enumerate(LOG_COLUMNS)})
         meta = {"legs": [leg.name for leg in self.legs], "fates": FATE_NAMES, "report": report or self.report()}
         table = table.replace_schema_metadata({b"passivelink-proxy": json.dumps(meta).encode()})
-        return _atomic(Path(path), lambda p: pq.write_table(table, p))
+        return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 
 
 def read_proxy_log(path: str | Path) -> tuple[np.ndarray, dict]:
     """(log array with LOG_COLUMNS, metadata) of a proxy log written by Proxy.save."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # lazy: see Proxy.save
 
     table = pq.read_table(path)
     meta = json.loads((table.schema.metadata or {}).get(b"passivelink-proxy", b"{}"))

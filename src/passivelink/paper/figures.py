@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.plots import MM, _save, plt
+from ..analysis.plots import MM, _save, compare_figure, plt
 
 
 def tracking_figure(trace, path, title):
@@ -78,8 +78,6 @@ def tdot_figure(trace, path, title, window=(2.0, 3.0)):
 
 
 def overlay_figure(traces, path, title):
-    from ..analysis.plots import compare_figure
-
     return compare_figure(traces, path, title=title)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 from ..analysis.metrics import METRIC_LABELS, format_metric, metrics
 from ..core.io import write_json, write_text
 from ..engine.simulate import simulate
@@ -155,8 +157,6 @@ def render(data, claims, sens, tdot, tr_energy, damping) -> str:
 
 def contact_onsets(trace) -> int:
     """How many times the slave comes into contact (the presets intend 3)."""
-    import numpy as np
-
     c = np.abs(trace["f_e"]) > trace.scenario.metrics.contact_threshold_N
     return int(np.count_nonzero(c[1:] & ~c[:-1]) + (1 if c[0] else 0))
 
@@ -247,8 +247,6 @@ def _claim_body(c) -> str:
 
 
 def _energy_body(tr, damping) -> str:
-    import numpy as np
-
     em_obs = tr["E_m_obs"][-1]
     eb = tr["E_Bact"][-1]
     em = tr["E_m"]

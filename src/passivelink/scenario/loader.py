@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 import tomllib
+import typing
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import tomli_w
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from .config import Scenario
 
@@ -140,10 +141,6 @@ def parse_set(item: str) -> tuple[str, Any]:
 
 def _model_at(loc):
     """The pydantic model class that owns the last key of an error location (None if unknown)."""
-    import typing
-
-    from pydantic import BaseModel
-
     model = Scenario
     for part in loc[:-1]:
         if isinstance(part, int):
@@ -154,14 +151,14 @@ def _model_at(loc):
         if field is None:
             return None
         tp = field.annotation
-        nxt = _unwrap(tp, typing, BaseModel)
+        nxt = _unwrap(tp)
         if nxt is None:
             return None
         model = nxt
     return model
 
 
-def _unwrap(tp, typing, BaseModel):
+def _unwrap(tp):
     """A field's model type through list[...], Optional, Annotated; a union returns None here."""
     for _ in range(5):
         if isinstance(tp, type) and issubclass(tp, BaseModel):

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.metrics import METRIC_NAMES
+from ..analysis.plots import plt  # matplotlib, Agg back-end
 from .runner import SweepResult
 
 # Heatmaps drawn for every sweep with >= 2 grid axes: (metric, how cells aggregate the seeds).
@@ -18,15 +19,6 @@ HEATMAPS = (("diverged", "fraction"), ("rms_position_error_m", "median"))
 DISTRIBUTIONS = (("final_position_error_m", "drift: final |x_m - x_s| [mm]", 1e3),
                  ("peak_free_motion_feedback_N", "peak free-motion f_fb [N]", 1.0),
                  ("rms_position_error_m", "rms position error [mm]", 1e3))
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def axis_label(name: str) -> str:
@@ -69,7 +61,6 @@ def cell_values(res: SweepResult, controller: str, metric: str, how: str,
 
 
 def heatmap(res: SweepResult, metric: str, how: str, path: Path) -> Path:
-    plt = _plt()
     plan = res.plan
     ctrls = plan.controllers
     ax_x, ax_y = plan.axes[0], plan.axes[1]
@@ -101,7 +92,6 @@ def heatmap(res: SweepResult, metric: str, how: str, path: Path) -> Path:
 
 def distributions(res: SweepResult, path: Path) -> Path:
     """Box plots over all finished runs (seeds and grid points) per controller."""
-    plt = _plt()
     plan = res.plan
     ctrl = _ctrl_array(res)
     fig, axs = plt.subplots(1, len(DISTRIBUTIONS), figsize=(4.2 * len(DISTRIBUTIONS), 3.6),

@@ -11,6 +11,10 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+from rich.table import Table
 
 from ..analysis.metrics import METRIC_NAMES, format_metric
 from ..core.io import atomic_write, write_json
@@ -57,8 +61,6 @@ def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
 
 
 def to_arrow(res: SweepResult):
-    import pyarrow as pa
-
     cols = result_columns(res)
     arrays = {}
     for k, v in cols.items():
@@ -110,9 +112,6 @@ def summary(res: SweepResult) -> dict:
 
 def write_results(res: SweepResult, out: Path) -> list[Path]:
     """results.parquet, results.csv, summary.json in `out` (written atomically)."""
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
     out.mkdir(parents=True, exist_ok=True)
     table = to_arrow(res)
     return [
@@ -134,8 +133,6 @@ def _json_safe(x):
 
 def summary_table(res: SweepResult):
     """Rich table: one row per controller."""
-    from rich.table import Table
-
     s = summary(res)
     title = (f"{s['scenario']}: {s['runs_finished']}/{s['runs_planned']} runs "
              "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")

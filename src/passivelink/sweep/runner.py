@@ -21,11 +21,13 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import numba
 import numpy as np
 
 from ..analysis.metrics import N_METRICS
 from ..controllers import get_controller
-from ..engine.prepare import check_r_passivity
+from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
+from ..engine.prepare import check_r_passivity, prepare
 from ..scenario import config as cfg
 from ..scenario.config import Scenario
 from .grid import GridAxis, GridError, expand
@@ -95,8 +97,6 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
 def _check_file_inputs(points, controller: str) -> None:
     """Points that read files (delay traces, CSV references) are prepared once now, so an
     unreadable or malformed file is a clean error before anything runs, not in the middle."""
-    from ..engine.prepare import prepare
-
     for _, sc in points:
         links = (sc.channel.forward, sc.channel.backward)
         if any(isinstance(link.delay, cfg.TraceDelay) for link in links) or \
@@ -119,8 +119,6 @@ def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None) -> list[tuple[i
 
 def chunk_spec(plan: SweepPlan, start: int, stop: int):
     """The ChunkSpec of runs [start, stop): only the points it uses travel with it."""
-    from ..engine.batch import ChunkSpec
-
     used = sorted({plan.runs[i][0] for i in range(start, stop)})
     local = {p: j for j, p in enumerate(used)}
     runs = tuple((local[p], c, s) for p, c, s in plan.runs[start:stop])
@@ -170,10 +168,6 @@ class _Collector:
 
 
 def _run_local(plan, bounds, col, stop, workers):
-    import numba
-
-    from ..engine.batch import prepare_chunk, run_inputs
-
     before = numba.get_num_threads()
     if workers:
         numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
@@ -200,9 +194,7 @@ def _local_chunks(plan, bounds, col, stop, prepare_chunk, run_inputs):
 
 
 def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
-    from distributed import Client, as_completed
-
-    from ..engine.batch import run_chunk
+    from distributed import Client, as_completed  # lazy: dask.distributed (~0.5 s) only with --scheduler
 
     try:
         client = Client(address, timeout=timeout_s, set_as_default=False)

@@ -17,6 +17,7 @@ from ..controllers import Controller, get_controller
 from ..core import layout as L
 from ..core.io import atomic_write
 from ..scenario.config import Scenario
+from ..scenario.loader import from_toml, to_toml
 
 _META_KEY = b"passivelink"
 
@@ -58,13 +59,13 @@ class Trace:
         return self["t"]
 
     def meta(self) -> dict:
-        from ..scenario.loader import to_toml
-
         return {"format": 1, "controller": self.controller, "diverged": self.diverged,
                 "source": self.source, "scenario_toml": to_toml(self.scenario), "info": self.info}
 
     # --- Parquet -------------------------------------------------------------------------------
     def to_parquet(self, path: str | Path) -> Path:
+        # lazy: pyarrow (~0.1-0.3 s) is paid when a trace is written or read, not by every import
+        # of this module (each simulation, each live node's start-up)
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -78,7 +79,7 @@ class Trace:
                                                         comments="", fmt="%.10g"))
 
     def to_mat(self, path: str | Path) -> Path:
-        from scipy.io import savemat
+        from scipy.io import savemat  # lazy: scipy.io (~0.2 s) only for .mat export
 
         data = {c: self.array[:, i] for i, c in enumerate(self.columns)}
         data["controller"] = self.controller
@@ -92,9 +93,7 @@ class TraceError(ValueError):
 
 def read_trace(path: str | Path) -> Trace:
     """Read a Parquet trace written by passivelink (simulated or live)."""
-    import pyarrow.parquet as pq
-
-    from ..scenario.loader import from_toml
+    import pyarrow.parquet as pq  # lazy: see Trace.to_parquet
 
     try:
         table = pq.read_table(path)
