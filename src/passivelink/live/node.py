@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import gc
 import math
-import signal
 import socket
 import time
 import warnings
@@ -48,11 +47,13 @@ from ..engine.loop import new_receiver
 from ..engine.period import IO_C, IO_E0, IO_EC, IO_EK, IO_F0, IO_K, IO_SEND_T, IO_SEQ, IO_T, IO_V, IO_X, make_period
 from ..engine.prepare import RunInputs, operator_inputs, pack_params
 from ..scenario.config import Scenario
+from ..trace.trace import Trace
 from . import packets as pk
 from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_realtime, wait_until
 from .device import Device, make_device
 from .net import open_socket, resolve
 from .safety import Limits, Watchdog, blend, brake_command, hold_command
+from .signals import stop_on_signals
 
 SIDES = ("master", "slave")
 # Columns every node logs after the trace's own columns: its bookkeeping and the command it sent.
@@ -191,11 +192,7 @@ class Node:
 
     # --- signals -----------------------------------------------------------------------------
     def install_signal_handlers(self):
-        def handler(signum, frame):
-            self.stop_reason = signal.Signals(signum).name
-
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, handler)
+        stop_on_signals(self)
 
     def address(self) -> tuple:
         return self.sock.getsockname()
@@ -384,8 +381,6 @@ class Node:
         }
 
     def trace(self):
-        from ..trace.trace import Trace  # pyarrow-backed; only needed when the run is over
-
         return Trace(array=self.rows[:self.rows_valid], scenario=self.cfg.scenario, controller=self.cfg.controller,
                      diverged=self.diverged, source=f"live-{self.cfg.side}", columns=self.columns)
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 from ..analysis.metrics import METRIC_LABELS, format_metric, metrics
+from ..core.io import write_json, write_text
 from ..engine.simulate import simulate
 from ..scenario.loader import load_scenario
 from . import claims as C
@@ -94,10 +96,11 @@ def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
                               "metrics": metrics(tr)}
     progress("ran the damping study")
     text = render(data, claims, sens, tdot, e["proposed"], damping)
-    (out / "results.md").write_text(text)
+    write_text(out / "results.md", text)
     data["claims"] = [{"number": c.number, "title": c.title, "holds": c.holds,
                        "numbers": {k: v for k, v in c.numbers.items() if k != "table"}} for c in claims]
-    (out / "results.json").write_text(json.dumps(data, indent=2, default=str))
+    # as this file has always been written: NaN kept, no newline at the end (docs/results.json)
+    write_json(out / "results.json", data, default=str, allow_nan=True, end="")
     return out / "results.md"
 
 
@@ -154,8 +157,6 @@ def render(data, claims, sens, tdot, tr_energy, damping) -> str:
 
 def contact_onsets(trace) -> int:
     """How many times the slave comes into contact (the presets intend 3)."""
-    import numpy as np
-
     c = np.abs(trace["f_e"]) > trace.scenario.metrics.contact_threshold_N
     return int(np.count_nonzero(c[1:] & ~c[:-1]) + (1 if c[0] else 0))
 
@@ -246,8 +247,6 @@ def _claim_body(c) -> str:
 
 
 def _energy_body(tr, damping) -> str:
-    import numpy as np
-
     em_obs = tr["E_m_obs"][-1]
     eb = tr["E_Bact"][-1]
     em = tr["E_m"]

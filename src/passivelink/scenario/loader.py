@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 import tomllib
+import typing
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import tomli_w
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from .config import Scenario
 
@@ -27,8 +28,21 @@ def _builtin_text(name: str) -> str:
     return (resources.files("passivelink.scenario") / "builtin" / f"{name}.toml").read_text()
 
 
-def load_raw(name_or_path: str) -> dict:
-    """TOML dict of a built-in scenario name or a path to a TOML file."""
+def load_raw(name_or_path: str | None, overrides: list[str] | None = None) -> dict:
+    """TOML dict of a built-in scenario name or a path to a TOML file (None: no file, every field
+    at its default), with `--set dotted.key=value` overrides applied in order; not validated yet.
+
+    The one place a scenario is read and overridden: load_scenario validates the result, the
+    sweep and live commands keep the dict (grid points, --duration) and validate it themselves.
+    """
+    data = _read_raw(name_or_path) if name_or_path is not None else {}
+    for item in overrides or []:
+        key, val = parse_set(item)
+        apply_override(data, key, val)
+    return data
+
+
+def _read_raw(name_or_path: str) -> dict:
     path = Path(name_or_path)
     if name_or_path in builtin_names():
         text, where = _builtin_text(name_or_path), f"built-in scenario {name_or_path!r}"
@@ -127,10 +141,6 @@ def parse_set(item: str) -> tuple[str, Any]:
 
 def _model_at(loc):
     """The pydantic model class that owns the last key of an error location (None if unknown)."""
-    import typing
-
-    from pydantic import BaseModel
-
     model = Scenario
     for part in loc[:-1]:
         if isinstance(part, int):
@@ -141,14 +151,14 @@ def _model_at(loc):
         if field is None:
             return None
         tp = field.annotation
-        nxt = _unwrap(tp, typing, BaseModel)
+        nxt = _unwrap(tp)
         if nxt is None:
             return None
         model = nxt
     return model
 
 
-def _unwrap(tp, typing, BaseModel):
+def _unwrap(tp):
     """A field's model type through list[...], Optional, Annotated; a union returns None here."""
     for _ in range(5):
         if isinstance(tp, type) and issubclass(tp, BaseModel):
@@ -218,11 +228,7 @@ def validate(data: dict) -> Scenario:
 
 def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     """Load and validate a scenario, applying `--set dotted.key=value` overrides in order."""
-    data = load_raw(name_or_path)
-    for item in overrides or []:
-        key, val = parse_set(item)
-        apply_override(data, key, val)
-    return validate(data)
+    return validate(load_raw(name_or_path, overrides))
 
 
 def to_toml(sc: Scenario) -> str:

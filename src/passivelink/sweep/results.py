@@ -7,13 +7,17 @@ metrics.json; NaN/null where a metric does not apply). Rows are sorted by run nu
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+from rich.table import Table
 
-from ..analysis.metrics import METRIC_NAMES
+from ..analysis.metrics import METRIC_NAMES, format_metric
+from ..core.io import atomic_write, write_json
 from .runner import SweepResult
 
 # Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
@@ -57,8 +61,6 @@ def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
 
 
 def to_arrow(res: SweepResult):
-    import pyarrow as pa
-
     cols = result_columns(res)
     arrays = {}
     for k, v in cols.items():
@@ -110,20 +112,13 @@ def summary(res: SweepResult) -> dict:
 
 def write_results(res: SweepResult, out: Path) -> list[Path]:
     """results.parquet, results.csv, summary.json in `out` (written atomically)."""
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    from ..core.io import atomic_write as _atomic
-
     out.mkdir(parents=True, exist_ok=True)
     table = to_arrow(res)
-    paths = [
-        _atomic(out / "results.parquet", lambda p: pq.write_table(table, p)),
-        _atomic(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
+    return [
+        atomic_write(out / "results.parquet", lambda p: pq.write_table(table, p)),
+        atomic_write(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
+        write_json(out / "summary.json", _json_safe(summary(res))),
     ]
-    text = json.dumps(_json_safe(summary(res)), indent=2, allow_nan=False)
-    paths.append(_atomic(out / "summary.json", lambda p: Path(p).write_text(text + "\n")))
-    return paths
 
 
 def _json_safe(x):
@@ -138,10 +133,6 @@ def _json_safe(x):
 
 def summary_table(res: SweepResult):
     """Rich table: one row per controller."""
-    from rich.table import Table
-
-    from ..cli.common import fmt
-
     s = summary(res)
     title = (f"{s['scenario']}: {s['runs_finished']}/{s['runs_planned']} runs "
              "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")
@@ -157,7 +148,7 @@ def summary_table(res: SweepResult):
         cells = [str(e["runs"]), "-" if frac is None else f"{100 * frac:.1f} %"]
         for key, _, scale in SUMMARY_SHOWN:
             v = e[key]["median"]
-            cells.append(fmt(None if v is None else v * scale))
-        cells.append(fmt(e["peak_free_motion_feedback_N"]["p95"]))
+            cells.append(format_metric(None if v is None else v * scale))
+        cells.append(format_metric(e["peak_free_motion_feedback_N"]["p95"]))
         table.add_row(c, *cells)
     return table
