@@ -1,10 +1,10 @@
-# make demo / make test create .venv on first use.
+# make demo / make test / make test-fast create .venv on first use.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-fast bench clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -17,6 +17,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# Everything except the real-time live runs (marker `live`), which depend on the machine's load.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not live"
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

@@ -29,6 +29,8 @@ from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import to_toml
 from passivelink.trace.trace import read_trace
 
+pytestmark = pytest.mark.live  # every test here runs processes in real time (make test-fast skips them)
+
 BIN = Path(sys.executable).parent
 EPS_W = 1e-9
 

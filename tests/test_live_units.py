@@ -1,5 +1,6 @@
-"""Pieces of the live layer that need no real time: watchdog, blending, proxy delay schedule, proxy
-relay (in-process, loopback), simulated devices, CLI input errors."""
+"""Pieces of the live layer that need no real time: watchdog, blending, proxy delay schedule,
+simulated devices, CLI input errors; and the proxy relay (in-process, loopback), which does run the
+proxy's real-time loop (marked `live`)."""
 
 import socket
 import threading
@@ -61,6 +62,7 @@ def test_delay_schedule_chunk0_is_the_simulators_channel_and_later_chunks_are_se
     assert s.delay(k) == pytest.approx(0.1 + 0.05 * np.sin(2 * np.pi * k * dt))
 
 
+@pytest.mark.live  # the proxy's relay loop in a thread, on the wall clock
 def test_proxy_relays_with_the_models_delays_and_losses():
     link = cfg.Link(delay=cfg.ConstantDelay(value_s=0.02), loss=cfg.BernoulliLoss(probability=0.3))
     n = 200
