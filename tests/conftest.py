@@ -24,6 +24,30 @@ def scenario_factory():
     return make_scenario
 
 
+# One link of every delay / loss model family (both directions use the same link in the tests).
+CHANNELS = {
+    "constant": cfg.Link(delay=cfg.ConstantDelay(value_s=0.08)),
+    "sinusoidal": cfg.Link(delay=cfg.SinusoidalDelay(mean_s=0.1, amplitude_s=0.05, frequency_hz=1.0)),
+    "uniform+bernoulli": cfg.Link(delay=cfg.UniformDelay(low_s=0.02, high_s=0.12),
+                                  loss=cfg.BernoulliLoss(probability=0.2)),
+    "normal+gilbert": cfg.Link(delay=cfg.NormalDelay(mean_s=0.1, std_s=0.03, low_s=0.02, high_s=0.3),
+                               loss=cfg.GilbertElliottLoss(p_good_to_bad=0.02, p_bad_to_good=0.2)),
+    "exponential": cfg.Link(delay=cfg.ExponentialDelay(shift_s=0.03, scale_s=0.03, max_s=0.5)),
+}
+
+
+@pytest.fixture
+def channels():
+    """The links above by name (a fresh dict: a test may add its own)."""
+    return dict(CHANNELS)
+
+
+@pytest.fixture(params=list(CHANNELS))
+def channel(request):
+    """Each link of CHANNELS in turn (the test id names it)."""
+    return CHANNELS[request.param]
+
+
 @pytest.fixture(autouse=True)
 def _quiet_r_passivity_warnings():
     with warnings.catch_warnings():

@@ -23,9 +23,6 @@ from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import load_scenario
 
-from test_engines import CHANNELS
-
-
 
 def with_seed(sc, seed):
     return sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"seed": seed})})
@@ -44,8 +41,9 @@ def trace_link(tmp_path_factory):
     return cfg.Link(delay=cfg.TraceDelay(path=path), loss=cfg.BernoulliLoss(probability=0.05))
 
 
-def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_channel(scenario_factory, trace_link):
-    links = dict(CHANNELS, trace=trace_link)
+def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_channel(scenario_factory, channels,
+                                                                                       trace_link):
+    links = dict(channels, trace=trace_link)
     scs, ctrls = [], []
     for name, link in links.items():
         for c in CONTROLLERS:
@@ -61,9 +59,9 @@ def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_c
         assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
 
 
-def test_batch_equals_reference_engine_for_every_architecture(scenario_factory):
+def test_batch_equals_reference_engine_for_every_architecture(scenario_factory, channels):
     """Directly against the oracle (not only through the compiled single-run engine)."""
-    link = CHANNELS["uniform+bernoulli"]
+    link = channels["uniform+bernoulli"]
     sc = scenario_factory(duration_s=0.3, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=7)
     names = list(CONTROLLERS)
     res = simulate_batch([sc] * len(names), names, keep=tuple(range(len(names))))
@@ -90,10 +88,10 @@ def test_diverging_and_different_length_runs_share_a_chunk(scenario_factory):
     assert set(res.traces) == {0, 2}  # only the traces asked for are kept
 
 
-def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory):
-    link = CHANNELS["normal+gilbert"]
+def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory, channels):
+    link = channels["normal+gilbert"]
     const = scenario_factory(duration_s=0.4)
-    rand = scenario_factory(duration_s=0.5, fwd=link, bwd=CHANNELS["exponential"])
+    rand = scenario_factory(duration_s=0.5, fwd=link, bwd=channels["exponential"])
     stiffer = scenario_factory(duration_s=0.4, walls=[cfg.Wall(stiffness_N_per_m=5e4)], k_pr_Ns_per_m=50.0)
     spec = ChunkSpec(points=(const, rand, stiffer),
                      runs=((0, "wave", 3), (1, "proposed", 0), (1, "tdpa", 5), (0, "direct", 9),
@@ -136,8 +134,8 @@ def test_compiled_held_sequence_equals_a_vectorised_oracle(delays, dt, ring_n):
     assert np.array_equal(held_sequence(d, dt, ring_n), np.maximum.accumulate(newest))
 
 
-def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory):
-    for name, link in CHANNELS.items():
+def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory, channels):
+    for name, link in channels.items():
         sc = scenario_factory(duration_s=0.3, fwd=link, bwd=link)
         for seed in (0, 11):
             ref = prepare(with_seed(sc, seed), "proposed")
@@ -167,9 +165,9 @@ def test_run_chunk_without_keep_returns_metrics_only(scenario_factory):
     assert res.steps == 4 * sc.n_steps
 
 
-def test_compiled_single_loop_is_the_batch_loop(scenario_factory):
+def test_compiled_single_loop_is_the_batch_loop(scenario_factory, channels):
     """run_loop_jit (engine/compiled.py) and the batch kernel inline the same run_loop."""
-    sc = scenario_factory(duration_s=0.3, fwd=CHANNELS["sinusoidal"], bwd=CHANNELS["sinusoidal"])
+    sc = scenario_factory(duration_s=0.3, fwd=channels["sinusoidal"], bwd=channels["sinusoidal"])
     inp = prepare(sc, "power-pc")
     out = np.full((inp.n_steps, L.N_COLUMNS), np.nan)
     rows, div = run_loop_jit("power-pc")(inp.params, inp.controller_params, inp.x_ref, inp.v_ref, inp.f_script, inp.held_fwd,
@@ -178,18 +176,17 @@ def test_compiled_single_loop_is_the_batch_loop(scenario_factory):
     assert np.array_equal(res.traces[0], out[:rows], equal_nan=True)
 
 
-def test_python_control_benchmark_model_is_the_same_model(scenario_factory):
+def test_python_control_benchmark_model_is_the_same_model(scenario_factory, channels, monkeypatch):
     """benchmarks/pycontrol_model.py must mirror the loop, or its steps/s compares unlike things."""
     pytest.importorskip("control")
-    import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))  # undone after the test
     import pycontrol_model
 
     from passivelink.engine.reference import simulate_arrays
 
-    link = CHANNELS["uniform+bernoulli"]
+    link = channels["uniform+bernoulli"]
     sc = scenario_factory(duration_s=0.15, walls=[cfg.Wall(position_m=0.0005)], fwd=link, bwd=link)
     inp = prepare(sc, "proposed")
     ref, _ = simulate_arrays(inp)
