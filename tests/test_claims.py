@@ -56,7 +56,15 @@ def test_claim4_protected_controllers_stay_bounded_unprotected_fail_on_stiff_wal
 
 
 def test_claim5_slave_observer_nonnegative_after_pc_on_presets():
-    assert C.passivity().holds
+    n = C.passivity().numbers
+    presets = ("paper-simulation", "paper-experiment", "random-delay-loss")
+    for name in presets:
+        for c in ("power-pc", "proposed"):
+            # Post-PC slave power never negative; tolerance 1e-9 W (the PC makes P_s exactly 0 when
+            # it acts, rounding aside).
+            assert n[f"{name}/{c}_min_P_s_W"] >= -1e-9, (name, c)
+            assert n[f"{name}/{c}_all_finite"] is True, (name, c)  # no NaN/inf in a physical column
+    assert len(n) == 2 * 2 * len(presets)  # every preset and controller was run
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
