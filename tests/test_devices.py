@@ -8,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from passivelink.blocks.device import actuated_step, device_step, impedance_response, r_passivity_margin
-from passivelink.blocks.environment import wall_force
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 
@@ -78,31 +77,50 @@ def test_device_step_converges_to_the_exact_mass_damper_response():
         assert v == pytest.approx(exact, rel=tol)
 
 
-def stiff_wall_map_radius(k_wall, c_wall, c_impl, k_impl):
-    """Spectral radius of one loop period of a device in contact with a wall.
+def contact_energies(k_wall, f0, x0, steps=200):
+    """A 10 g, 10 N s/m device against a Kelvin-Voigt wall at 10 mm (k_wall, 2 N s/m) at 1 kHz,
+    pushed by a constant actuator force f0, from rest at x0, stepped by the engine's contact step
+    (plants.builtin.slave_contact_step: the wall integrated implicitly). Returns the mechanical
+    energy after each step, E = m v^2/2 + k_wall d^2/2 - f0 d (d = penetration), and the last d."""
+    from passivelink.engine.prepare import pack_params
+    from passivelink.plants.builtin import slave_contact_step
 
-    The loop (engine/loop.py) passes the environment force as f_ext computed at t_n (explicit),
-    while viscosity and controller gains are implicit.
-    """
-    cols = []
-    for x, v in ((1.0, 0.0), (0.0, 1.0)):
-        f_env = -(k_wall * x + c_wall * v)
-        cols.append(device_step(x, v, M, c_impl, k_impl, f_env, DT))
-    return max(abs(np.linalg.eigvals(np.array(cols).T)))
+    sc = cfg.Scenario(slave=cfg.Device(mass_kg=M, viscosity_Ns_per_m=B),
+                      environment=cfg.Environment(walls=[cfg.Wall(position_m=0.01, stiffness_N_per_m=k_wall,
+                                                                  damping_Ns_per_m=2.0)]))
+    p = pack_params(sc)
+
+    def e(x, v):
+        d = max(0.0, x - 0.01)
+        return 0.5 * M * v * v + 0.5 * k_wall * d * d - f0 * d
+
+    x, v = x0, 0.0
+    out = [e(x, v)]
+    for _ in range(steps):
+        x, v, _, _ = slave_contact_step(p, x, v, f0, 0.0, 0.0, DT)
+        out.append(e(x, v))
+    return np.array(out), x - 0.01
 
 
-@pytest.mark.parametrize("k_wall", [2e3, 1e4, 5e4])
-def test_device_against_stiff_wall_is_stable_at_1khz(k_wall):
-    # 10 g, 10 N s/m device alone (no controller gains) against a wall with 2 N s/m damping:
-    # the period map contracts for walls up to ~57 kN/m (the wall force enters explicitly; see the
-    # docs). 2-50 kN/m covers the built-in scenarios (2 and 10 kN/m) with margin.
-    assert stiff_wall_map_radius(k_wall, 2.0, B, 0.0) < 1.0
+@pytest.mark.parametrize("k_wall", [2e3, 1e4, 1e5, 1e6])
+def test_contact_with_a_stiff_wall_never_gains_energy_at_1khz(k_wall):
+    # Up to 1 MN/m (k dt^2/m = 100: an explicit wall force would multiply the energy every period).
+    # Tolerance: 1e-12 of the energy scale, rounding (measured: < 3e-16).
+    # Released at rest 1 mm inside the wall, no command: the free decay that pushes it out.
+    e, _ = contact_energies(k_wall, 0.0, 0.011)
+    assert np.all(np.diff(e) <= 1e-12 * e[0])
+    # Held in contact by 1 N, released at rest 1.5x the static penetration deep: the device stays
+    # in contact, energy decreases every period, and it settles at d = f0 / k (rel. 1e-6 after 0.2 s).
+    d_eq = 1.0 / k_wall
+    e, d_end = contact_energies(k_wall, 1.0, 0.01 + 1.5 * d_eq)
+    assert np.all(np.diff(e) <= 1e-12 * abs(e[0]))
+    assert d_end == pytest.approx(d_eq, rel=1e-6)
 
 
 def release_exit_energy_ratio(k_wall, dt):
     """Kinetic energy with which a 10 g, 10 N s/m device released at rest 1 mm inside a
     Kelvin-Voigt wall (2 N s/m) leaves it, over the spring energy stored at release."""
-    # The engine's contact step (engine/loop.slave_contact_step: wall integrated implicitly).
+    # The engine's contact step (plants.builtin.slave_contact_step: wall integrated implicitly).
     from passivelink.plants.builtin import slave_contact_step
     from passivelink.engine.prepare import pack_params
 

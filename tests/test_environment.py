@@ -101,7 +101,7 @@ def test_slave_pressed_into_a_wall_reads_the_wall_force(scenario_factory):
     assert contact.any() and (~contact).any()
     assert np.all(f_e[~contact] == 0.0)
     assert np.all(f_e >= 0.0)  # wall on side +1: only pushes
-    # In contact the wall is integrated implicitly (engine/loop.slave_contact_step): f_e of row n is
+    # In contact the wall is integrated implicitly (plants.builtin.slave_contact_step): f_e of row n is
     # the wall law at the end-of-period state, row n+1 (unless the slave left, f_e = 0 then).
     w = sc.environment.walls[0]
     rows = np.flatnonzero(contact[:-1] & (f_e[:-1] > 0))
