@@ -280,7 +280,8 @@ def make(side, scenario, params, force_limit_N, mass_kg=0.01):
 def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
     (tmp_path / "mydriver.py").write_text(PLUGIN)
     key_file = write_key_file(tmp_path / "key")
-    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    # the driver's folder in front of the inherited path (replacing it would run another passivelink)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (str(tmp_path), os.environ.get("PYTHONPATH")))))
     r = subprocess.run([str(BIN / "passivelink"), "node", "slave", "free-motion", "--duration", "0.5",
                         "--listen", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key-file", str(key_file),
                         "--device", "mydriver:make", "--device-arg", "mass_kg=0.02", "--out", str(tmp_path)],
