@@ -5,8 +5,14 @@ the simulator's delay and loss for packet k, so the channel is the same packet f
 differs is timing -- a packet whose delay ends close to a period boundary is picked up one period
 later (or earlier) than in the simulation because of proxy and scheduler latency, the delay-rate
 estimate sees real timestamps, and a stall skips control steps. Those shift the tracking metrics
-by a few per cent on a quiet machine; the tolerances below are wider because these machines stall
-and the test suite may share them with other work.
+by a few per cent on a quiet machine, and by no more than 5 % (positions) / 15 % (forces) with two
+CPU burners running, when 40-50 % of the steps were skipped in stalls of up to 35 ms.
+
+The tests share the machine with other work, so they judge each run by what it recorded, not by
+a plan that presumes a quiet CPU: which steps each node ran (ran_m/ran_s) and at what time of its
+own clock (t + late), which packets it accepted (rx_seq), what the proxy did with every datagram
+(nodes/proxy.parquet) and the longest stalls (timing.json). A bound that a stall can legitimately
+move is widened only by what the stall the run recorded explains.
 """
 
 import json
@@ -25,6 +31,7 @@ from passivelink.engine.simulate import simulate
 from passivelink.live import packets as pk
 from passivelink.live.keys import read_key_file, write_key_file
 from passivelink.live.orchestrate import LiveOptions, netns_unavailable, run_live
+from passivelink.live.proxy import FATE_LOST, FATE_OUTAGE, FATE_PENDING, FATE_RELAYED, read_proxy_log
 from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import to_toml
 from passivelink.trace.trace import read_trace
@@ -33,6 +40,9 @@ pytestmark = pytest.mark.live  # every test here runs processes in real time (ma
 
 BIN = Path(sys.executable).parent
 EPS_W = 1e-9
+SYNC_TOL_M = 0.008  # |x_m - x_s| on a run without long stalls (the simulation reaches 4.4 mm)
+V_REF_MAX = 2 * np.pi * 0.5 * 0.012  # peak speed of the operator reference of live_scenario [m/s]
+WATCHDOG_S, RAMP_S = 0.25, 0.1  # the nodes' defaults
 
 
 def live_scenario(duration_s=3.0, loss=0.05, seed=4):
@@ -56,6 +66,63 @@ def assert_bounded_and_passive(tr):
     assert np.nanmin(tr["P_s"][normal]) >= -EPS_W
 
 
+def longest_stall_s(timing):
+    """The longest time the run recorded one side not acting on time: a node's longest stall, or
+    the proxy releasing a packet late."""
+    worst = [timing[side]["timing"]["longest_stall_s"] for side in ("master", "slave")]
+    for leg in (timing.get("proxy") or {}).get("legs", {}).values():
+        worst.append(leg["release_late_s"]["max"] or 0.0)
+    return max(worst)
+
+
+def stall_slack_m(timing):
+    """How much further apart a recorded stall can put master and slave: while one side is stalled
+    (or its packets are held), the other moves on, at most at the reference's peak speed."""
+    return V_REF_MAX * longest_stall_s(timing)
+
+
+def assert_synchronised(tr, timing):
+    # Catches a live loop that loses synchronisation or becomes unstable; a stall the run recorded
+    # can add its own slack (see stall_slack_m), nothing else can.
+    assert np.max(np.abs(tr["x_m"] - tr["x_s"])) < SYNC_TOL_M + stall_slack_m(timing)
+
+
+def node_clock(t, ran, late):
+    """Time of each step on the node's own clock since its step 0 (when it woke); NaN if skipped."""
+    return np.where(ran == 1, t + late, np.nan)
+
+
+def accepted_rows(rx_seq):
+    """Rows in which the node accepted a packet (its newest accepted sequence number went up)."""
+    seq = np.where(np.isfinite(rx_seq), rx_seq, -1.0)
+    return np.flatnonzero(np.diff(np.concatenate(([-1.0], seq))) > 0)
+
+
+def assert_watchdog_follows_the_node_clock(t, ran, late, rx_seq, watchdog, gain):
+    """The watchdog as the node's own record shows it, on every step the node ran: tripped exactly
+    when no packet was accepted for more than WATCHDOG_S of its clock (since step 0 before the
+    first packet), and the gain moved towards 0 (tripped) or 1 by the elapsed time / RAMP_S, so a
+    stall counts as time. Returns the number of trips (rising edges)."""
+    clk = node_clock(t, ran, late)
+    got = np.zeros(len(t), dtype=bool)
+    got[accepted_rows(rx_seq)] = True
+    last_valid, prev, trips, was = 0.0, None, 0, False
+    for k in np.flatnonzero(ran == 1):
+        if got[k]:
+            last_valid = clk[k]
+        age = clk[k] - last_valid
+        if abs(age - WATCHDOG_S) > 1e-9:  # exactly at the timeout rounding decides
+            assert bool(watchdog[k]) == (age > WATCHDOG_S), (t[k], age)
+        tripped = bool(watchdog[k])
+        if prev is not None:
+            step = (clk[k] - clk[prev]) / RAMP_S
+            expected = max(0.0, gain[prev] - step) if tripped else min(1.0, gain[prev] + step)
+            assert gain[k] == pytest.approx(expected, abs=1e-9), t[k]
+        trips += tripped and not was
+        was, prev = tripped, k
+    return trips
+
+
 @pytest.fixture(scope="module")
 def loopback_run(tmp_path_factory):
     """`passivelink live` through the proxy: proposed, 50-150 ms uniform delay, 5 % loss, 3 s."""
@@ -73,37 +140,77 @@ def test_live_run_through_the_proxy_stays_bounded_and_passive(loopback_run):
     tr = read_trace(out / "trace.parquet")
     assert tr.source == "live" and tr.array.shape[0] == sc.n_steps
     assert_bounded_and_passive(tr)
-    # Synchronisation error bounded: the simulation's maximum reaches 4.4 mm on this scenario.
-    assert np.max(np.abs(tr["x_m"] - tr["x_s"])) < 0.008
     for name in ("metrics.json", "timing.json", "figure.png"):
         assert (out / name).exists()
     timing = json.loads((out / "timing.json").read_text())
+    assert_synchronised(tr, timing)
     for side in ("master", "slave"):
         t = timing[side]
         assert t["stopped_by"] == "duration" and t["timing"]["steps"] == sc.n_steps
         assert set(t["timing"]["wake_late_s"]) == {"p50", "p99", "max"}
         assert t["packets"]["accepted"] > 100 and t["packets"]["auth"] == 0
-    assert timing["proxy"]["legs"]["forward"]["lost"] > 0
+        # Skipped steps are what the trace logs with ran = 0, counted the same in the report.
+        s = side[0]
+        assert t["timing"]["steps_run"] == int(np.sum(tr[f"ran_{s}"] == 1))
+        assert t["timing"]["steps_skipped"] == int(np.sum(tr[f"ran_{s}"] == 0))
+        trips = assert_watchdog_follows_the_node_clock(tr.t, tr[f"ran_{s}"], tr[f"late_{s}"], tr[f"rx_seq_{s}"],
+                                                       tr[f"watchdog_{s}"], tr[f"gain_{s}"])
+        assert trips == t["watchdog"]["trips"]
+
+
+def assert_metrics_close_to_the_simulation(live, sim, timing):
+    """Live metrics against the simulation's, relative tolerances (module docstring: why not zero).
+    The position errors may in addition grow by what the longest recorded stall explains
+    (stall_slack_m). The force metrics are compared when no stall reached 0.1 s: the tolerances
+    were measured with stalls up to 35 ms; a longer stall changes the contact forces in ways no
+    simple bound captures, and such a run is then judged by positions, passivity and packets."""
+    slack = stall_slack_m(timing)
+    for key in ("rms_position_error_m", "max_position_error_m"):
+        assert abs(live[key] - sim[key]) <= 0.15 * sim[key] + slack, key
+    if longest_stall_s(timing) < 0.1:
+        for key, rel in (("peak_free_motion_feedback_N", 0.25), ("force_tracking_rmse_N", 0.3)):
+            assert live[key] == pytest.approx(sim[key], rel=rel), key
+    assert not live["diverged"]
 
 
 def test_live_metrics_land_close_to_the_simulation(loopback_run):
     out, rows, sc = loopback_run
     live, sim = rows["proposed (live)"], rows["proposed (simulation)"]
     assert sim == json.loads((out / "metrics-sim.json").read_text())
-    # Relative tolerances (see the module docstring for why they are not zero).
-    for key, rel in (("rms_position_error_m", 0.15), ("max_position_error_m", 0.15),
-                     ("peak_free_motion_feedback_N", 0.25), ("force_tracking_rmse_N", 0.3)):
-        assert live[key] == pytest.approx(sim[key], rel=rel), key
-    assert not live["diverged"]
-    # The channel itself is the simulator's: every packet the simulation loses is lost live.
+    assert_metrics_close_to_the_simulation(live, sim, json.loads((out / "timing.json").read_text()))
+
+
+def test_live_channel_is_the_simulators_packet_for_packet(loopback_run):
+    """Judged on the packets the nodes actually sent (a skipped step sends none), not on the plan."""
+    out, rows, sc = loopback_run
     tr = read_trace(out / "trace.parquet")
     ref = simulate(sc, "proposed", engine="reference")
-    for col in ("delay_fwd", "delay_bwd"):
-        lost_sim = np.isnan(ref[col])
-        assert np.all(np.isnan(tr[col][lost_sim]))
-        both = ~lost_sim & np.isfinite(tr[col])
-        assert both.sum() > 0.8 * (~lost_sim).sum()  # the rest: steps skipped in a stall (never sent)
-        assert np.all(tr[col][both] >= ref[col][both] - 1e-9)  # the proxy never releases early
+    log, _ = read_proxy_log(out / "nodes" / "proxy.parquet")
+    timing = json.loads((out / "timing.json").read_text())
+    n = sc.n_steps
+    for leg, (name, col, ran) in enumerate((("forward", "delay_fwd", "ran_m"), ("backward", "delay_bwd", "ran_s"))):
+        sent = np.flatnonzero(tr[ran] == 1)
+        rows_ = log[log[:, 0] == leg]
+        seq, fate = rows_[:, 2].astype(np.int64), rows_[:, 6]
+        # Catches a skipped step that sends, a packet sent twice or lost on loopback: the proxy
+        # read, in order, exactly the packets the node sent -- all of them up to the last one it
+        # read (the last few may still sit in its socket when it is stopped). A proxy that stops
+        # reading early leaves the nodes without packets: the metrics test catches that.
+        assert np.array_equal(seq, sent[:len(seq)]), name
+        assert np.sum(fate == FATE_RELAYED) > 100, name
+        # Catches a mis-seeded or mis-indexed channel: the proxy loses packet k exactly when the
+        # simulation does, and no packet for any other reason (no outage, none beyond max delay).
+        lost_sim = np.isnan(ref[col][seq])
+        assert np.array_equal(fate == FATE_LOST, lost_sim), name
+        assert np.all((fate[~lost_sim] == FATE_RELAYED) | (fate[~lost_sim] == FATE_PENDING)), name
+        assert timing["proxy"]["legs"][name]["lost"] == int(lost_sim.sum()) > 0
+        # Catches a merge that puts delays on the wrong rows: the trace has a delay exactly for the
+        # packets the proxy relayed ...
+        relayed = np.zeros(n, dtype=bool)
+        relayed[seq[fate == FATE_RELAYED]] = True
+        assert np.array_equal(np.isfinite(tr[col]), relayed), name
+        # ... and never shorter than the simulator's (late is the proxy's latency; early is a bug).
+        assert np.all(tr[col][relayed] >= ref[col][relayed] - 1e-9), name
 
 
 def test_live_run_across_two_network_namespaces(tmp_path):
@@ -114,35 +221,66 @@ def test_live_run_across_two_network_namespaces(tmp_path):
     res = run_live(sc, "proposed", tmp_path / "out", LiveOptions(netns=True))
     assert res.timing["mode"] == "netns+proxy"
     assert_bounded_and_passive(res.trace)
-    assert np.max(np.abs(res.trace["x_m"] - res.trace["x_s"])) < 0.008
+    assert_synchronised(res.trace, res.timing)
     for side in ("master", "slave"):
         assert res.timing[side]["packets"]["accepted"] > 100
     sim = simulate(sc, "proposed", engine="reference")
     from passivelink.analysis.metrics import metrics
 
-    assert res.metrics["rms_position_error_m"] == pytest.approx(metrics(sim)["rms_position_error_m"], rel=0.15)
+    assert_metrics_close_to_the_simulation(res.metrics, metrics(sim), res.timing)
 
 
 def test_watchdog_holds_on_a_cut_link_and_the_run_recovers(tmp_path):
+    """A 1 s outage from 1.0 s on the proxy's clock. On a quiet machine the last packets before the
+    cut arrive by 1.15 s (150 ms delay), both watchdogs trip 0.25 s later, the gains reach 0 by
+    ~1.5 s and packets are back from ~2.05 s. A stall moves those instants, so the test takes them
+    from what the run recorded."""
     sc = live_scenario(duration_s=3.5, loss=0.0)
     res = run_live(sc, "proposed", tmp_path / "out", LiveOptions(outage="1.0:1.0"))
     tr, timing = res.trace, res.timing
-    t = tr.t
-    assert timing["master"]["watchdog"]["trips"] >= 1 and timing["slave"]["watchdog"]["trips"] >= 1
-    # Last packets before the cut arrive by 1.15 s (150 ms delay); trip 0.25 s later, ramp 0.1 s.
-    hold = (t >= 1.55) & (t < 2.0)
-    assert np.all(tr["watchdog_s"][hold] == 1) and np.all(tr["gain_s"][hold] == 0.0)
-    assert np.all(tr["watchdog_m"][hold] == 1) and np.all(tr["gain_m"][hold] == 0.0)
+    log, _ = read_proxy_log(res.out / "nodes" / "proxy.parquet")
+    # The outage as the proxy logged it: every datagram it received in [1.0, 2.0) of its clock was
+    # dropped for the outage, no other (catches an outage window applied at the wrong times).
+    assert np.array_equal(log[:, 6] == FATE_OUTAGE, (log[:, 3] >= 1.0) & (log[:, 3] < 2.0))
+    dropped = {leg: set(log[(log[:, 0] == leg) & (log[:, 6] == FATE_OUTAGE), 2].astype(int)) for leg in (0, 1)}
+    assert min(len(d) for d in dropped.values()) > 100  # the cut happened, each way (~1000 packets quiet)
+    for side, leg in (("master", 1), ("slave", 0)):  # the master receives the backward leg
+        s = side[0]
+        rx = tr[f"rx_seq_{s}"]
+        # None of them reached the node ...
+        assert not dropped[leg] & set(rx[accepted_rows(rx)].astype(int)), side
+        # ... and its watchdog did what its own clock and packets say (timeout, ramp), on every step.
+        trips = assert_watchdog_follows_the_node_clock(tr.t, tr[f"ran_{s}"], tr[f"late_{s}"], rx,
+                                                       tr[f"watchdog_{s}"], tr[f"gain_{s}"])
+        # A 1 s cut is longer than the timeout whatever the load: at least one trip, as reported.
+        assert trips == timing[side]["watchdog"]["trips"] >= 1, side
+    # The hold: the rows where both sides command the safe state (gain 0), the longest stretch.
+    both = np.concatenate(([0], ((tr["gain_m"] == 0.0) & (tr["gain_s"] == 0.0)).astype(int), [0]))
+    edges = np.flatnonzero(np.diff(both))
+    start, stop = max(zip(edges[::2], edges[1::2]), key=lambda ab: ab[1] - ab[0])
+    hold = slice(start, stop)
+    # Quiet machine: ~0.58 s. Shorter only if a stall delayed the trip or ate into the hold.
+    long_hold = (stop - start) * sc.simulation.dt_s >= 0.2
+    assert long_hold or longest_stall_s(timing) >= 0.2
     # Safe force: the operator feels nothing (no local loop in this scenario) ...
     assert np.max(np.abs(tr["f_fb"][hold])) < 1e-9
-    # ... and the slave holds its position with damping while the master keeps moving.
-    assert np.ptp(tr["x_s"][hold]) < 0.2e-3 and np.ptp(tr["x_m"][hold]) > 2e-3
-    # Recovery: packets are back from ~2.05 s; by 2.6 s both are back to normal, synchronised again.
-    after = t >= 2.6
-    assert np.all(tr["watchdog_s"][after] == 0) and np.all(tr["gain_s"][after] == 1.0)
-    assert np.all(tr["watchdog_m"][after] == 0) and np.all(tr["gain_m"][after] == 1.0)
+    # ... and the slave holds, with damping, the position it had when its watchdog tripped (the
+    # ramp's blended command moves it by up to ~0.7 mm, the hold PD brings it back within ~0.1 s:
+    # measured 1e-8 m off at the end of a quiet hold), while the master keeps moving with the hand
+    # (the reference moves > 5 mm in any 0.2 s of 1.4-2.1 s).
+    trip_s = max(k for k in range(1, start + 1) if tr["watchdog_s"][k] == 1 and tr["watchdog_s"][k - 1] == 0)
+    if long_hold:
+        settled = slice(start + int(round(0.1 / sc.simulation.dt_s)), stop)
+        assert np.ptp(tr["x_s"][settled]) < 0.2e-3
+        assert abs(tr["x_s"][stop - 1] - tr["x_s"][trip_s]) < 0.05e-3
+        assert np.ptp(tr["x_m"][hold]) > 2e-3
+    # Recovery: after the hold both sides are back to normal and the run ends synchronised (the
+    # watchdog check above holds the exact instants; loss = 0, so only a stall can trip it again).
+    after = np.arange(len(tr.t)) >= stop
+    normal = (tr["watchdog_m"] == 0) & (tr["gain_m"] == 1.0) & (tr["watchdog_s"] == 0) & (tr["gain_s"] == 1.0)
+    assert np.any(normal & after)
     assert_bounded_and_passive(tr)
-    assert abs(tr["x_m"][-1] - tr["x_s"][-1]) < 0.006
+    assert abs(tr["x_m"][-1] - tr["x_s"][-1]) < 0.006 + stall_slack_m(timing)
 
 
 def test_a_50ms_stall_is_survived_without_instability(tmp_path):
@@ -157,8 +295,16 @@ def test_a_50ms_stall_is_survived_without_instability(tmp_path):
         window = (tr.t > at) & (tr.t < at + 0.06)
         assert np.sum(ran[window] == 0) >= 40  # skipped steps are logged (device coasting), not lost
     assert_bounded_and_passive(tr)
-    assert np.max(np.abs(tr["x_m"] - tr["x_s"])) < 0.008
-    assert timing["slave"]["watchdog"]["trips"] == 0  # 50 ms < the 0.25 s watchdog
+    assert_synchronised(tr, timing)  # the injected 50 ms count among the recorded stalls
+    # 50 ms < the 0.25 s timeout: neither watchdog trips for the stalls (it trips only when the
+    # node's own clock and packets say so; a longer stall from the load could trip it legitimately).
+    for side in ("master", "slave"):
+        s = side[0]
+        trips = assert_watchdog_follows_the_node_clock(tr.t, tr[f"ran_{s}"], tr[f"late_{s}"], tr[f"rx_seq_{s}"],
+                                                       tr[f"watchdog_{s}"], tr[f"gain_{s}"])
+        assert trips == timing[side]["watchdog"]["trips"]
+        if longest_stall_s(timing) < 0.1:  # the 50 ms stalls alone never starve a side for 0.25 s
+            assert trips == 0, side
 
 
 def _ready(proc):
@@ -186,9 +332,10 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
         sent = {"forged": 0, "replayed": 0, "truncated": 0, "random": 0, "version": 0, "oversized": 0}
         captured = []
         payload = (0.0,) * get_controller(sc.controller).forward.width  # what the slave's controller expects
-        t_end = time.monotonic() + 1.5  # the node runs 2 s: it reads everything sent
+        # 600 packets at ~1 ms (a loaded machine sends fewer in the 1.5 s); the node runs 2 s.
+        t_end = time.monotonic() + 1.5
         k = 0
-        while time.monotonic() < t_end and proc.poll() is None:
+        while k < 600 and time.monotonic() < t_end and proc.poll() is None:
             good = codec.encode(pk.TYPE_FORWARD, k, time.monotonic(), payload)
             tx.sendto(good, dest)
             captured.append(good)
@@ -209,6 +356,7 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
                 sent["oversized"] += 1
             k += 1
             time.sleep(0.001)
+        t_last_sent = time.monotonic()
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
@@ -217,15 +365,23 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
     rep = json.loads(out[out.index("{"):out.rindex("}") + 1])
     pkts = rep["packets"]
     assert rep["stopped_by"] == "duration" and rep["timing"]["steps"] == sc.n_steps  # kept running
-    # Direct loopback keeps the order, so every count is exact.
-    assert sent["forged"] > 50
-    assert (pkts["auth"], pkts["stale"], pkts["truncated"], pkts["malformed"], pkts["version"], pkts["oversized"]) == (
-        sent["forged"], sent["replayed"], sent["truncated"], sent["random"], sent["version"], sent["oversized"])
-    assert pkts["accepted"] > 100
     saved = json.loads((tmp_path / "slave-timing.json").read_text())
     assert saved["packets"] == pkts
     tr = read_trace(tmp_path / "slave.parquet")
     assert tr.array.shape[0] == sc.n_steps and np.all(np.isfinite(tr["x_s"]))
+    assert sent["forged"] >= 10  # each kind of attack sent at least 10 times (55 on a quiet machine)
+    got = (pkts["auth"], pkts["stale"], pkts["truncated"], pkts["malformed"], pkts["version"], pkts["oversized"],
+           pkts["accepted"] + pkts["superseded"])
+    want = (sent["forged"], sent["replayed"], sent["truncated"], sent["random"], sent["version"], sent["oversized"], k)
+    # Did the node read its socket after our last datagram? Its last step that ran, on the shared
+    # monotonic clock, says so (a node stalled through its end leaves the tail unread).
+    clk = node_clock(tr.t, tr["ran"], tr["late"])
+    if rep["t0_monotonic"] + np.nanmax(clk) > t_last_sent:
+        # Direct loopback keeps the order, so every count is exact; every genuine packet is
+        # accepted or superseded by a newer one within a drain (the replays are the stale ones).
+        assert got == want
+    else:
+        assert all(g <= w for g, w in zip(got, want))  # nothing counted that was not sent
 
 
 def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
@@ -242,9 +398,13 @@ def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
     assert rep["stopped_by"] == "SIGTERM"
     tr = read_trace(tmp_path / "master.parquet")
     assert 0 < tr.array.shape[0] == rep["timing"]["steps"] < 10000
-    if tr.array.shape[0] >= 400:  # ran past the 0.25 s timeout + 0.1 s ramp (not guaranteed under load)
-        assert rep["watchdog"]["trips"] == 1  # nobody answers: the master's felt force went to zero
-        assert tr["gain"][-1] == 0.0 and tr["watchdog"][-1] == 1
+    # Nobody answers: the watchdog trips 0.25 s into the run on the node's clock, once, and the
+    # felt force ramps to zero over 0.1 s (checked on every step the node ran).
+    trips = assert_watchdog_follows_the_node_clock(tr.t, tr["ran"], tr["late"], tr["rx_seq"], tr["watchdog"], tr["gain"])
+    assert trips == rep["watchdog"]["trips"]
+    last = np.nanmax(node_clock(tr.t, tr["ran"], tr["late"]))  # the last step ran (SIGTERM is seen there)
+    if last > WATCHDOG_S + RAMP_S:  # ran past the timeout and the ramp (quiet: ~1 s in 1 s)
+        assert trips == 1 and tr["gain"][-1] == 0.0 and tr["watchdog"][-1] == 1
 
 
 PLUGIN = '''
@@ -291,8 +451,13 @@ def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
     # the device's x, v are the trace's x_s, v_s; its own column f_cmd is kept under its name
     assert "f_cmd" in tr.columns and tr.array.shape[0] == 500
     np.testing.assert_array_equal(tr["f_cmd"], tr["f_act"])
-    # No master: the watchdog holds the slave where it is, so it stays at rest.
-    assert np.all(np.abs(tr["x_s"]) < 1e-9) and tr["watchdog"][-1] == 1
+    # No master: the watchdog trips 0.25 s into the run on the node's clock (checked on every step
+    # it ran; a stall through the end may leave the last steps coasting) ...
+    rep = json.loads((tmp_path / "slave-timing.json").read_text())
+    trips = assert_watchdog_follows_the_node_clock(tr.t, tr["ran"], tr["late"], tr["rx_seq"], tr["watchdog"], tr["gain"])
+    assert trips == rep["watchdog"]["trips"] == (np.nanmax(node_clock(tr.t, tr["ran"], tr["late"])) > WATCHDOG_S)
+    # ... and holds the slave where it is, so it stays at rest.
+    assert np.all(np.abs(tr["x_s"]) < 1e-9)
 
 
 def test_compare_accepts_a_live_trace(loopback_run, tmp_path, capsys):
@@ -322,6 +487,17 @@ def test_live_merge_rebuilds_the_trace_from_node_files_without_a_shared_clock(lo
     merged, ref = read_trace(tmp_path / "trace.parquet"), read_trace(out / "trace.parquet")
     for c in ("x_m", "x_s", "f_fb", "f_s", "delay_fwd"):
         assert np.array_equal(merged[c], ref[c], equal_nan=True)
-    ok = np.isfinite(ref["T1"]) & (ref["ran_s"] == 1)
-    # Step ages and clock ages differ by the nodes' scheduling jitter: at most about a period.
-    assert np.median(np.abs(merged["T1"][ok] - ref["T1"][ok])) < 1.5e-3
+    # Step ages vs clock ages, row by row, from what the nodes recorded. At a slave step k that
+    # holds master packet j: clock age = step age + (wake lateness of slave step k) - (wake
+    # lateness of master step j) - (master's time from waking to sending j) + (t0_s - t0_m). The
+    # lateness of a step that ran is below a period (a later wake skips steps), so the stalls of a
+    # loaded machine do not widen this; a step-age off by one period would break it.
+    timing = json.loads((out / "timing.json").read_text())
+    ok = np.flatnonzero(np.isfinite(ref["T1"]) & (ref["ran_s"] == 1))
+    j = ref["rx_seq_s"][ok].astype(np.int64)
+    assert np.array_equal(merged["T1"][ok], (ok - j) * sc.simulation.dt_s)  # the step age itself
+    assert np.all(ref["ran_m"][j] == 1)  # a packet comes from a step the master ran
+    diff = ref["T1"][ok] - merged["T1"][ok]
+    skew, send_max = timing["start_skew_s"], timing["master"]["timing"]["compute_s"]["max"]
+    assert np.all(diff <= ref["late_s"][ok] + skew + 1e-9)
+    assert np.all(diff >= -ref["late_m"][j] - send_max - skew - 1e-9)
