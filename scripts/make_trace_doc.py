@@ -19,6 +19,9 @@ import sys
 import textwrap
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import generated_section  # noqa: E402  (scripts/generated_section.py)
+
 from passivelink.controllers import CONTROLLERS
 from passivelink.core import layout as L
 
@@ -189,25 +192,11 @@ def render_section() -> str:
 
 def render(text: str | None = None) -> str:
     """docs/trace.md with its generated section replaced by a fresh rendering."""
-    text = DOC.read_text() if text is None else text
-    try:
-        head, rest = text.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-    except ValueError:
-        raise SystemExit(f"{DOC.relative_to(ROOT)}: the BEGIN/END markers of the generated section are missing")
-    return head + render_section() + tail
+    return generated_section.render(DOC, BEGIN, END, render_section(), text)
 
 
 def main(argv):
-    text = render()
-    if "--check" in argv:
-        if DOC.read_text() != text:
-            print(f"{DOC.relative_to(ROOT)} is stale: run scripts/make_trace_doc.py", file=sys.stderr)
-            return 1
-        return 0
-    DOC.write_text(text)
-    print(f"wrote {DOC.relative_to(ROOT)}")
-    return 0
+    return generated_section.main(argv, DOC, render(), "make_trace_doc.py")
 
 
 if __name__ == "__main__":

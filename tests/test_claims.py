@@ -15,6 +15,7 @@ from passivelink.engine.prepare import RPassivityWarning, prepare
 from passivelink.engine.simulate import simulate
 from passivelink.paper import claims as C
 from passivelink.scenario import config as cfg
+from strategies import R_FAMILY, r_family_scenario
 
 
 def test_claim1_proposed_removes_the_free_motion_force_but_not_the_force_rate():
@@ -68,29 +69,10 @@ def test_claim5_slave_observer_nonnegative_after_pc_on_presets():
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    controller=st.sampled_from(["power-pc", "proposed"]),
-    low=st.floats(0.0, 0.2),
-    spread=st.floats(0.0, 0.2),
-    loss=st.floats(0.0, 0.3),
-    k_pr=st.floats(2.0, 80.0),
-    lam=st.floats(0.2, 6.0),
-    b=st.floats(5.0, 400.0),
-    wall_k=st.floats(0.0, 20000.0),
-    seed=st.integers(0, 1000),
-)
-def test_slave_observer_power_is_nonnegative_after_pc_for_any_scenario(controller, low, spread, loss, k_pr,
-                                                                       lam, b, wall_k, seed):
+@given(controller=st.sampled_from(["power-pc", "proposed"]), **R_FAMILY)
+def test_slave_observer_power_is_nonnegative_after_pc_for_any_scenario(controller, **drawn):
     """Claim 5 as an invariant: post-PC slave power >= -1e-9 W at every step; physical columns finite."""
-    link = cfg.Link(delay=cfg.UniformDelay(low_s=low, high_s=low + spread),
-                    loss=cfg.BernoulliLoss(probability=loss))
-    sc = cfg.Scenario(
-        simulation=cfg.Simulation(duration_s=1.5, seed=seed),
-        channel=cfg.Channel(forward=link, backward=link),
-        environment=cfg.Environment(walls=[cfg.Wall(position_m=0.005, stiffness_N_per_m=wall_k)]),
-        operator=cfg.Operator(reference=cfg.Sinusoid(amplitude_m=0.01, frequency_hz=1.0)),
-        gains=cfg.Gains(k_pr_Ns_per_m=k_pr, lambda_per_s=lam, observer_impedance_Ns_per_m=b),
-    )
+    sc = r_family_scenario(**drawn)
     tr = simulate(sc, controller)
     assert np.min(tr["P_s"]) >= -1e-9
     cols = [tr.columns.index(k) for k in C.PHYSICAL]

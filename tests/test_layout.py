@@ -96,3 +96,14 @@ def test_registry_order_is_the_declared_rank():
     ranks = [c.rank for c in CONTROLLERS.values()]
     assert ranks == sorted(ranks) and len(set(ranks)) == len(ranks)
     assert list(CONTROLLERS)[:6] == ["direct", "wave", "tdpa", "r-passivity", "power-pc", "proposed"]
+
+
+def test_physics_substeps_must_divide_the_control_period():
+    from passivelink.plants.base import SubstepError, substeps_for
+
+    assert substeps_for(1e-3, 2e-4) == 5
+    assert substeps_for(1e-3, 1e-3) == 1
+    assert substeps_for(1e-3, 1e-3 / 7) == 7  # rounding of the ratio is tolerated
+    for bad in (3e-4, 2e-3, 0.0, -1e-4, float("nan")):
+        with pytest.raises(SubstepError, match="integer multiple|positive"):
+            substeps_for(1e-3, bad)

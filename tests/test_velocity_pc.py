@@ -16,6 +16,7 @@ from passivelink.controllers import velocity_pc as V
 from passivelink.core.layout import D_LOC_B, D_LOC_K, DEVICE
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
+from strategies import R_FAMILY, r_family_scenario
 from passivelink.scenario.loader import load_scenario
 
 LAM = 2.0  # lambda [1/s]
@@ -160,32 +161,12 @@ def test_free_motion_felt_force_has_no_position_proportional_part():
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    low=st.floats(0.0, 0.2),
-    spread=st.floats(0.0, 0.2),
-    loss=st.floats(0.0, 0.3),
-    k_pr=st.floats(2.0, 80.0),
-    lam=st.floats(0.2, 6.0),
-    b=st.floats(5.0, 400.0),
-    wall_k=st.floats(0.0, 20000.0),
-    alpha_max=st.one_of(st.just(math.inf), st.floats(1.0, 500.0)),
-    seed=st.integers(0, 1000),
-)
-def test_post_pc_master_power_is_nonnegative_wherever_the_pc_can_act(low, spread, loss, k_pr, lam, b,
-                                                                      wall_k, alpha_max, seed):
+@given(alpha_max=st.one_of(st.just(math.inf), st.floats(1.0, 500.0)), **R_FAMILY)
+def test_post_pc_master_power_is_nonnegative_wherever_the_pc_can_act(alpha_max, **drawn):
     """P_m >= -1e-9 W (metrics.power_eps_W) at every row where alpha is not saturated and
     |v_m| >= velocity_eps (ideal sensing: the trace's v_m is the measured one). The other rows --
     a deficit with the master at rest, or alpha at alpha_max -- are the only violations."""
-    link = cfg.Link(delay=cfg.UniformDelay(low_s=low, high_s=low + spread),
-                    loss=cfg.BernoulliLoss(probability=loss))
-    sc = cfg.Scenario(
-        simulation=cfg.Simulation(duration_s=1.5, seed=seed),
-        channel=cfg.Channel(forward=link, backward=link),
-        environment=cfg.Environment(walls=[cfg.Wall(position_m=0.005, stiffness_N_per_m=wall_k)]),
-        operator=cfg.Operator(reference=cfg.Sinusoid(amplitude_m=0.01, frequency_hz=1.0)),
-        gains=cfg.Gains(k_pr_Ns_per_m=k_pr, lambda_per_s=lam, observer_impedance_Ns_per_m=b,
-                        alpha_max_Ns_per_m=alpha_max),
-    )
+    sc = r_family_scenario(**drawn, alpha_max_Ns_per_m=alpha_max)
     tr = simulate(sc, "velocity-pc")
     assert not tr.diverged
     acting = (np.abs(tr["v_m"]) >= sc.gains.velocity_eps_m_per_s) & (tr["alpha"] < alpha_max)

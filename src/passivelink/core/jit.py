@@ -16,6 +16,10 @@ from numba.extending import register_jitable
 
 jitable = register_jitable(_nrt=False)
 jitable_alloc = register_jitable
+# Inlined at the Numba IR level into every caller: for the period functions, which take ~25 array
+# arguments -- called, LLVM passes each array as a 7-field struct every period and does not inline
+# them, which halved the compiled loop's speed (docs/benchmarks.md).
+jitable_inline = register_jitable(_nrt=False, inline="always")
 
 
 def specialise(tag: str):
@@ -37,4 +41,4 @@ def specialise(tag: str):
     return rename
 
 
-__all__ = ["jitable", "jitable_alloc", "specialise"]
+__all__ = ["jitable", "jitable_alloc", "jitable_inline", "specialise"]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..controllers.base import Controller
-from ..core.jit import jitable_alloc, specialise
+from ..core.jit import jitable, jitable_alloc, specialise
 from ..core.layout import DEVICE, P_MASTER, P_SLAVE, RX_SEQ, RX_WIDTH, SE_WIDTH
 from .period import make_period
 
@@ -39,10 +39,23 @@ def make_run_loop(ctrl: Controller):
     w_bw = ctrl.backward.width
     w_dev = DEVICE.width
 
+    @jitable
+    @specialise(ctrl.name)
+    def run_steps(p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+                  ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out):
+        # Without reference counting (core/jit.jitable), with `step` inlined (core/jit.jitable_inline):
+        # called from the allocating run_loop, `step` took ~25 arrays per period and its row and
+        # ring views cost atomic counter updates (measured: 6.9 vs 8.6 M steps/s for proposed).
+        n_steps = out.shape[0]
+        for n in range(n_steps):
+            if step(n, p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+                    ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out[n]):
+                return n + 1, True
+        return n_steps, False
+
     @jitable_alloc
     @specialise(ctrl.name)
     def run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out):
-        n_steps = out.shape[0]
         dev_m = p[P_MASTER:P_MASTER + w_dev]
         dev_s = p[P_SLAVE:P_SLAVE + w_dev]
         q = np.zeros(4)
@@ -58,11 +71,8 @@ def make_run_loop(ctrl: Controller):
         pay_s = np.zeros(w_fw)
         tx_f = np.zeros(w_fw)
         tx_b = np.zeros(w_bw)
-        for n in range(n_steps):
-            if step(n, p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
-                    ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out[n]):
-                return n + 1, True
-        return n_steps, False
+        return run_steps(p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+                         ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out)
 
     _LOOPS[ctrl.name] = run_loop
     return run_loop

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..channel.receiver import accept
 from ..controllers.base import Controller, state_signal_map
-from ..core.jit import jitable, specialise
+from ..core.jit import jitable, jitable_inline, specialise
 from ..core.layout import (
     DEVICE, N_PARAMS, RECEIVER, C_DELAY_BWD, C_DELAY_FWD, C_FE, C_FFB, C_FH, C_FS, C_T, C_T1, C_T2, C_TDOT1, C_TDOT2, C_VM, C_VS,
     C_XM, C_XREF, C_XS, P_DT, P_MASTER, P_OP_HAND, P_SLAVE, P_TDOT_MAX, P_TDOT_TAU, P_V_BOUND, P_X_BOUND,
@@ -165,7 +165,7 @@ def make_period(ctrl: Controller) -> Period:
         log_half(t, rx, st, row, C_T1, C_TDOT1, s_cols, s_slots, s_nan)
         return f0, c, k
 
-    @jitable
+    @jitable_inline
     @specialise(ctrl.name)
     def step(n, p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
              ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, row):

@@ -74,10 +74,13 @@ def master_advance(p, x, v, f_script, x_ref, v_ref, f0, c, k):
     Returns (x', v', actuator force, hand force f_h), forces averaged over the period.
     """
     n_sub = int(p[P_SUBSTEPS])
-    h = p[P_DT] / n_sub
     hand = p[P_OP_HAND]
     k_h = p[P_OP_K] * hand
     b_h = p[P_OP_B] * hand
+    if n_sub == 1:
+        return hand_step(x, v, p[P_MASTER + D_MASS], p[P_MASTER + D_VISC], k_h, b_h, f_script, x_ref, v_ref,
+                         f0, c, k, p[P_MASTER + D_FMAX], p[P_DT])
+    h = p[P_DT] / n_sub
     fa_sum = 0.0
     fh_sum = 0.0
     for _ in range(n_sub):
@@ -95,6 +98,8 @@ def slave_advance(p, x, v, f0, c, k):
     Returns (x', v', actuator force, f_e), forces averaged over the period.
     """
     n_sub = int(p[P_SUBSTEPS])
+    if n_sub == 1:
+        return slave_contact_step(p, x, v, f0, c, k, p[P_DT])
     h = p[P_DT] / n_sub
     fa_sum = 0.0
     fe_sum = 0.0
