@@ -51,9 +51,11 @@ def build_system(inp: RunInputs):
         x = np.array(x, dtype=float)
         n = int(round(u[0]))
         s = {name: x[sl] for name, sl in at.items()}
-        step(n, p, pc, dev_m, dev_s, s["q"], s["ms"], s["ss"], s["rx_m"], s["rx_s"], s["se_m"], s["se_s"],
-             s["pay_m"], s["pay_s"], tx_f, tx_b, ring_f, ring_b, inp.held_fwd, inp.held_bwd,
-             inp.delay_fwd, inp.delay_bwd, inp.f_script, inp.x_ref, inp.v_ref, row)
+        q = s["q"]
+        _, q[0], q[1], q[2], q[3] = step(n, p, pc, dev_m, dev_s, q[0], q[1], q[2], q[3], s["ms"], s["ss"],
+                                         s["rx_m"], s["rx_s"], s["se_m"], s["se_s"], s["pay_m"], s["pay_s"],
+                                         tx_f, tx_b, ring_f, ring_b, inp.held_fwd, inp.held_bwd,
+                                         inp.delay_fwd, inp.delay_bwd, inp.f_script, inp.x_ref, inp.v_ref, row)
         return x
 
     def output(t, x, u, params):

@@ -41,15 +41,18 @@ def make_run_loop(ctrl: Controller):
 
     @jitable
     @specialise(ctrl.name)
-    def run_steps(p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+    def run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
                   ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out):
         # Without reference counting (core/jit.jitable), with `step` inlined (core/jit.jitable_inline):
         # called from the allocating run_loop, `step` took ~25 arrays per period and its row and
         # ring views cost atomic counter updates (measured: 6.9 vs 8.6 M steps/s for proposed).
         n_steps = out.shape[0]
+        x_m = v_m = x_s = v_s = 0.0
         for n in range(n_steps):
-            if step(n, p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
-                    ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out[n]):
+            bad, x_m, v_m, x_s, v_s = step(n, p, pc, dev_m, dev_s, x_m, v_m, x_s, v_s, ms, ss, rx_m, rx_s, se_m,
+                                           se_s, pay_m, pay_s, tx_f, tx_b, ring_f, ring_b, held_fwd, held_bwd,
+                                           delay_fwd, delay_bwd, f_script, x_ref, v_ref, out[n])
+            if bad:
                 return n + 1, True
         return n_steps, False
 
@@ -58,7 +61,6 @@ def make_run_loop(ctrl: Controller):
     def run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out):
         dev_m = p[P_MASTER:P_MASTER + w_dev]
         dev_s = p[P_SLAVE:P_SLAVE + w_dev]
-        q = np.zeros(4)
         ms = np.zeros(w_ms)
         ss = np.zeros(w_ss)
         rx_m = new_receiver()
@@ -71,7 +73,7 @@ def make_run_loop(ctrl: Controller):
         pay_s = np.zeros(w_fw)
         tx_f = np.zeros(w_fw)
         tx_b = np.zeros(w_bw)
-        return run_steps(p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+        return run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
                          ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out)
 
     _LOOPS[ctrl.name] = run_loop

@@ -167,17 +167,18 @@ def make_period(ctrl: Controller) -> Period:
 
     @jitable_inline
     @specialise(ctrl.name)
-    def step(n, p, pc, dev_m, dev_s, q, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
-             ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, row):
-        """Period n of the simulated teleoperator. q = [x_m, v_m, x_s, v_s] (true state, in/out).
+    def step(n, p, pc, dev_m, dev_s, x_m, v_m, x_s, v_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f,
+             tx_b, ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, row):
+        """Period n of the simulated teleoperator from the true state (x_m, v_m, x_s, v_s) at t_n.
 
         held_*: newest packet arrived by step n (channel/schedule.py); the ring buffers store the
-        payloads in flight (row k % ring length holds packet k). Returns True if the new state is
-        non-finite or out of the divergence bounds.
+        payloads in flight (row k % ring length holds packet k). Returns (diverged, x_m', v_m', x_s',
+        v_s'): the state at t_{n+1}, and True if it is non-finite or out of the divergence bounds.
+        (The state travels in registers, not in a small array that two threads of the batch engine
+        could share a cache line of.)
         """
         dt = p[P_DT]
         t = n * dt
-        x_m, v_m, x_s, v_s = q[0], q[1], q[2], q[3]
         ring_n = ring_f.shape[0]
         # 2. sensing, and what the slave plant tells its controller about the contact
         xm_meas, vm_meas = device_read(p, P_MASTER, se_m, x_m, v_m, dt)
@@ -211,14 +212,11 @@ def make_period(ctrl: Controller) -> Period:
         row[C_XREF] = x_ref[n] if p[P_OP_HAND] > 0.0 else NAN
         row[C_DELAY_FWD] = delay_fwd[n]
         row[C_DELAY_BWD] = delay_bwd[n]
-        q[0] = xm1
-        q[1] = vm1
-        q[2] = xs1
-        q[3] = vs1
         bad = not (math.isfinite(xm1) and math.isfinite(vm1) and math.isfinite(xs1) and math.isfinite(vs1))
         xb = p[P_X_BOUND]
         vb = p[P_V_BOUND]
-        return bad or abs(xm1) > xb or abs(xs1) > xb or abs(vm1) > vb or abs(vs1) > vb
+        bad = bad or abs(xm1) > xb or abs(xs1) > xb or abs(vm1) > vb or abs(vs1) > vb
+        return bad, xm1, vm1, xs1, vs1
 
     def packed(side):
         lay = workspace_layout(ctrl, side)
