@@ -173,6 +173,9 @@ def test_cli_ctrl_c_stops_cleanly_and_writes_the_finished_rows(tmp_path, capsys,
 
     monkeypatch.setattr(runner._Collector, "add", add_then_interrupt)
     out = tmp_path / "sw"
+    # The disposition to restore is whatever the process had: a test run started in the background
+    # by a non-interactive shell inherits SIGINT ignored, not Python's default handler.
+    before = signal.getsignal(signal.SIGINT)
     with pytest.raises(SystemExit) as exc:
         main(["sweep", "stiff-wall-200ms", *SHORT, "-c", "direct,proposed", "--grid", f"{DELAY}=0:0.2:0.05",
               "--chunk", "3", "--out", str(out), "--no-plots"])
@@ -181,7 +184,7 @@ def test_cli_ctrl_c_stops_cleanly_and_writes_the_finished_rows(tmp_path, capsys,
     assert 3 <= len(t) < 10 and [r["run"] for r in t] == list(range(len(t)))
     captured = capsys.readouterr()
     assert "interrupted: kept the" in captured.out
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # handler restored
 
 
 def test_metrics_of_a_sweep_do_not_depend_on_chunking_or_threads():
