@@ -119,20 +119,42 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     if n == 0:
         out[M_DIVERGED] = 1.0 if diverged else 0.0
         return out
+    # The columns used, gathered in one pass over the rows: the trace is row-major, so every pass
+    # over one column would touch every row's cache lines again (the batch engine runs this per run).
+    x_m = np.empty(n)
+    x_s = np.empty(n)
+    f_fb = np.empty(n)
+    f_e = np.empty(n)
+    t2 = np.empty(n)
+    f_h = np.empty(n)
+    f_s = np.empty(n)
+    e_m = np.empty(n)
+    e_s = np.empty(n)
+    p_m = np.empty(n)
+    p_s = np.empty(n)
+    for i in range(n):
+        x_m[i] = tr[i, L.C_XM]
+        x_s[i] = tr[i, L.C_XS]
+        f_fb[i] = tr[i, L.C_FFB]
+        f_e[i] = tr[i, L.C_FE]
+        t2[i] = tr[i, L.C_T2]
+        f_h[i] = tr[i, L.C_FH]
+        f_s[i] = tr[i, L.C_FS]
+        e_m[i] = tr[i, L.C_EM]
+        e_s[i] = tr[i, L.C_ES]
+        p_m[i] = tr[i, L.C_PM]
+        p_s[i] = tr[i, L.C_PS]
     # one in-order pass (np.mean sums pairwise, compiled code in order: the same loop for both)
     s2 = 0.0
     emax = 0.0
     for i in range(n):
-        e = tr[i, L.C_XM] - tr[i, L.C_XS]
+        e = x_m[i] - x_s[i]
         s2 += e * e
         if abs(e) > emax:
             emax = abs(e)
     out[0] = math.sqrt(s2 / n)
-    out[1] = abs(tr[n - 1, L.C_XM] - tr[n - 1, L.C_XS])
+    out[1] = abs(x_m[n - 1] - x_s[n - 1])
     out[2] = emax
-    f_fb = tr[:, L.C_FFB]
-    f_e = tr[:, L.C_FE]
-    t2 = tr[:, L.C_T2]
     # force tracking against the delay-aligned environment force
     s = 0.0
     cnt = 0
@@ -175,22 +197,22 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     out[5] = peak_rate
     if peak_rate_free >= 0.0:
         out[6] = peak_rate_free
-    out[7] = _nanmin(tr[:, L.C_EM])
-    out[8] = _nanmin(tr[:, L.C_ES])
+    out[7] = _nanmin(e_m)
+    out[8] = _nanmin(e_s)
     viol = 0
     if check == CHECK_NONE:
         viol = -1
     elif check == CHECK_ENERGY:
         for i in range(n):
-            if tr[i, L.C_EM] < -energy_eps or tr[i, L.C_ES] < -energy_eps:
+            if e_m[i] < -energy_eps or e_s[i] < -energy_eps:
                 viol += 1
     elif check == CHECK_CHANNEL_ENERGY:
         for i in range(n):
-            if tr[i, L.C_EM] - tr[i, L.C_ES] < -energy_eps:
+            if e_m[i] - e_s[i] < -energy_eps:
                 viol += 1
     else:
         for i in range(n):
-            if tr[i, L.C_PM] < -power_eps or tr[i, L.C_PS] < -power_eps:
+            if p_m[i] < -power_eps or p_s[i] < -power_eps:
                 viol += 1
     out[M_PASSIVITY] = viol
     eb = tr[n - 1, L.C_EBACT]
@@ -228,11 +250,11 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     e_min = 0.0
     e_act = 0.0
     for i in range(n - 1):
-        dxm = tr[i + 1, L.C_XM] - tr[i, L.C_XM]
-        e_op += tr[i, L.C_FH] * dxm
+        dxm = x_m[i + 1] - x_m[i]
+        e_op += f_h[i] * dxm
         if e_op < e_min:
             e_min = e_op
-        e_act += -tr[i, L.C_FFB] * dxm + tr[i, L.C_FS] * (tr[i + 1, L.C_XS] - tr[i, L.C_XS])
+        e_act += -f_fb[i] * dxm + f_s[i] * (x_s[i + 1] - x_s[i])
     out[M_CHATTER + 3] = e_min if e_op == e_op else math.nan
     out[M_CHATTER + 4] = e_act
     onsets = 0

@@ -149,7 +149,6 @@ def make_period(ctrl: Controller) -> Period:
         f0, c, k = master_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
-        log_half(t, rx, st, row, C_T2, C_TDOT2, m_cols, m_slots, m_nan)
         return f0, c, k
 
     @jitable
@@ -162,7 +161,6 @@ def make_period(ctrl: Controller) -> Period:
         f0, c, k = slave_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, e0, ec, ek, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
-        log_half(t, rx, st, row, C_T1, C_TDOT1, s_cols, s_slots, s_nan)
         return f0, c, k
 
     @jitable_inline
@@ -191,6 +189,9 @@ def make_period(ctrl: Controller) -> Period:
         kf = held_fwd[n]
         f0s, cs, ks = slave_half(t, p, pc, dev_s, ss, rx_s, pay_s, kf, kf * dt, ring_f[kf % ring_n],
                                  xs_meas, vs_meas, e0, ec, ek, tx_b, row)
+        # 6. the halves' signals
+        log_half(t, rx_m, ms, row, C_T2, C_TDOT2, m_cols, m_slots, m_nan)
+        log_half(t, rx_s, ss, row, C_T1, C_TDOT1, s_cols, s_slots, s_nan)
         slot = n % ring_n
         for j in range(tx_f.shape[0]):
             ring_f[slot, j] = tx_f[j]
@@ -238,6 +239,7 @@ def make_period(ctrl: Controller) -> Period:
         f0, c, k = master_half(ws[IO_T], ws[ma_p:ma_pc], ws[ma_pc:ma_st], ws[ma_d:ma_d + w_dev], ws[ma_st:ma_rx],
                                ws[ma_rx:ma_pay], ws[ma_pay:ma_off], int(ws[IO_SEQ]), ws[IO_SEND_T],
                                ws[ma_off:ma_tx], ws[IO_X], ws[IO_V], ws[ma_tx:ma_end], row)
+        log_half(ws[IO_T], ws[ma_rx:ma_pay], ws[ma_st:ma_rx], row, C_T2, C_TDOT2, m_cols, m_slots, m_nan)
         ws[IO_F0] = f0
         ws[IO_C] = c
         ws[IO_K] = k
@@ -250,6 +252,7 @@ def make_period(ctrl: Controller) -> Period:
                               ws[sa_rx:sa_pay], ws[sa_pay:sa_off], int(ws[IO_SEQ]), ws[IO_SEND_T],
                               ws[sa_off:sa_tx], ws[IO_X], ws[IO_V], ws[IO_E0], ws[IO_EC], ws[IO_EK],
                               ws[sa_tx:sa_end], row)
+        log_half(ws[IO_T], ws[sa_rx:sa_pay], ws[sa_st:sa_rx], row, C_T1, C_TDOT1, s_cols, s_slots, s_nan)
         ws[IO_F0] = f0
         ws[IO_C] = c
         ws[IO_K] = k
