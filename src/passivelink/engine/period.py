@@ -9,10 +9,11 @@ compiled code indexes plain addresses:
        its payload if it is newer (channel/receiver.accept);
     2. sensing has been done by the plant (its `read`, before this call);
     3. the controller half computes the packet payload it sends and the actuator command;
-    6. its logged signals: the receiver's packet age and delay rate, and the controller's declared
-       signals, into the row under the trace's own column names.
-  The live node calls these compiled (live/node.py), between its socket, its plant's read and its
-  plant's command.
+  and `log_half`, step 6 of a side: the receiver's packet age and delay rate and the controller's
+  declared signals, into the row under the trace's own column names. (Kept out of the halves so
+  that they stay small enough for LLVM to inline.) `master_packed` / `slave_packed` are half + log
+  on one workspace: the live node calls these compiled (live/node.py), between its socket, its
+  plant's read and its plant's command.
 - `step`: one period of the simulated teleoperator (the reference loop, the compiled loop, the
   batch engine and the python-control benchmark model all call it) --
     sensing of both plants (and the slave plant's contact information), the master half, the slave
