@@ -99,127 +99,38 @@ COUNT_METRICS = ("passivity_violations", "free_motion_chatter_steps", "contact_o
 
 
 @jitable_alloc
-def _nanmin(x):
-    m = math.inf
-    found = False
-    for v in x:
-        if v == v and v < m:
-            m = v
-            found = True
-    return m if found else math.nan
-
-
-@jitable_alloc
 def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_eps, power_eps,
                   chatter_threshold, hf_cutoff_hz):
     """All metrics of trace array `tr` (rows x columns, core/layout.TRACE first) as a float vector
-    (METRIC_NAMES order). check: the controller's passivity check (controllers/base.PASSIVITY_CODES)."""
+    (METRIC_NAMES order). check: the controller's passivity check (controllers/base.PASSIVITY_CODES).
+
+    One in-order pass over the rows (after the contact prefix count): the trace is row-major, so
+    a pass per column would fetch every row's cache lines again, and the batch engine runs this
+    once per run. Every sum runs in row order, so compiled and interpreted metrics are
+    bit-identical (np.mean would sum pairwise).
+    """
     out = np.full(N_METRICS, math.nan)
     n = tr.shape[0]
     if n == 0:
         out[M_DIVERGED] = 1.0 if diverged else 0.0
         return out
-    # The columns used, gathered in one pass over the rows: the trace is row-major, so every pass
-    # over one column would touch every row's cache lines again (the batch engine runs this per run).
-    x_m = np.empty(n)
-    x_s = np.empty(n)
-    f_fb = np.empty(n)
-    f_e = np.empty(n)
-    t2 = np.empty(n)
-    f_h = np.empty(n)
-    f_s = np.empty(n)
-    e_m = np.empty(n)
-    e_s = np.empty(n)
-    p_m = np.empty(n)
-    p_s = np.empty(n)
+    g = int(round(guard_s / dt))
+    # contact[i] = number of contact rows before row i (prefix count): free motion is a window
+    # [i - g, i + g] without contact; the one array the metrics allocate.
+    contact = np.empty(n + 1, dtype=np.int64)
+    contact[0] = 0
     for i in range(n):
-        x_m[i] = tr[i, L.C_XM]
-        x_s[i] = tr[i, L.C_XS]
-        f_fb[i] = tr[i, L.C_FFB]
-        f_e[i] = tr[i, L.C_FE]
-        t2[i] = tr[i, L.C_T2]
-        f_h[i] = tr[i, L.C_FH]
-        f_s[i] = tr[i, L.C_FS]
-        e_m[i] = tr[i, L.C_EM]
-        e_s[i] = tr[i, L.C_ES]
-        p_m[i] = tr[i, L.C_PM]
-        p_s[i] = tr[i, L.C_PS]
-    # one in-order pass (np.mean sums pairwise, compiled code in order: the same loop for both)
+        contact[i + 1] = contact[i] + (1 if abs(tr[i, L.C_FE]) > contact_threshold else 0)
     s2 = 0.0
     emax = 0.0
-    for i in range(n):
-        e = x_m[i] - x_s[i]
-        s2 += e * e
-        if abs(e) > emax:
-            emax = abs(e)
-    out[0] = math.sqrt(s2 / n)
-    out[1] = abs(x_m[n - 1] - x_s[n - 1])
-    out[2] = emax
-    # force tracking against the delay-aligned environment force
-    s = 0.0
+    s_ft = 0.0
     cnt = 0
-    for i in range(n):
-        if t2[i] == t2[i]:
-            j = i - int(round(t2[i] / dt))
-            if j >= 0:
-                fa = f_e[j]
-                if abs(fa) > contact_threshold:
-                    d = f_fb[i] - fa
-                    s += d * d
-                    cnt += 1
-    if cnt > 0:
-        out[3] = math.sqrt(s / cnt)
-    # free motion: no contact within +- guard
-    g = int(round(guard_s / dt))
-    contact = np.zeros(n + 1)
-    for i in range(n):
-        contact[i + 1] = contact[i] + (1.0 if abs(f_e[i]) > contact_threshold else 0.0)
     peak = -1.0
     peak_rate_free = -1.0
     peak_rate = 0.0
-    freem = np.zeros(n + 1)  # 1 where free; freem[n] = 0 (no row after the last)
-    for i in range(n):
-        lo = max(0, i - g)
-        hi = min(n, i + g + 1)
-        free = contact[hi] - contact[lo] == 0.0
-        if free:
-            freem[i] = 1.0
-        if i + 1 < n:
-            rate = abs(f_fb[i + 1] - f_fb[i]) / dt
-            if rate > peak_rate:
-                peak_rate = rate
-            if free and rate > peak_rate_free:
-                peak_rate_free = rate
-        if free and abs(f_fb[i]) > peak:
-            peak = abs(f_fb[i])
-    if peak >= 0.0:
-        out[4] = peak
-    out[5] = peak_rate
-    if peak_rate_free >= 0.0:
-        out[6] = peak_rate_free
-    out[7] = _nanmin(e_m)
-    out[8] = _nanmin(e_s)
+    em_min = math.inf
+    es_min = math.inf
     viol = 0
-    if check == CHECK_NONE:
-        viol = -1
-    elif check == CHECK_ENERGY:
-        for i in range(n):
-            if e_m[i] < -energy_eps or e_s[i] < -energy_eps:
-                viol += 1
-    elif check == CHECK_CHANNEL_ENERGY:
-        for i in range(n):
-            if e_m[i] - e_s[i] < -energy_eps:
-                viol += 1
-    else:
-        for i in range(n):
-            if p_m[i] < -power_eps or p_s[i] < -power_eps:
-                viol += 1
-    out[M_PASSIVITY] = viol
-    eb = tr[n - 1, L.C_EBACT]
-    out[10] = eb
-    out[M_DIVERGED] = 1.0 if diverged else 0.0
-    out[12] = tr[n - 1, L.C_T] + dt if diverged else math.nan
-    # felt force over free motion: chatter, total variation, high-frequency content
     chatter = 0
     tv = 0.0
     n_tv = 0
@@ -227,40 +138,104 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     y = 0.0
     s_hf = 0.0
     n_hf = 0
-    for i in range(n):
-        if i > 0:
-            y = a * (y + f_fb[i] - f_fb[i - 1])
-        if freem[i] == 0.0:
-            continue
-        s_hf += y * y
-        n_hf += 1
-        if freem[i + 1] > 0.0:  # the step d_i = f_fb[i+1] - f_fb[i] lies in free motion
-            d = f_fb[i + 1] - f_fb[i]
-            tv += abs(d)
-            n_tv += 1
-            if i + 2 < n and freem[i + 2] > 0.0:
-                d1 = f_fb[i + 2] - f_fb[i + 1]
-                if abs(d) > chatter_threshold and abs(d1) > chatter_threshold and d * d1 < 0.0:
-                    chatter += 1
-    out[M_CHATTER] = chatter
-    out[M_CHATTER + 1] = tv / (n_tv * dt) if n_tv > 0 else math.nan
-    out[M_CHATTER + 2] = math.sqrt(s_hf / n_hf) if n_hf > 0 else math.nan
-    # energies at the ports
     e_op = 0.0
     e_min = 0.0
     e_act = 0.0
-    for i in range(n - 1):
-        dxm = x_m[i + 1] - x_m[i]
-        e_op += f_h[i] * dxm
-        if e_op < e_min:
-            e_min = e_op
-        e_act += -f_fb[i] * dxm + f_s[i] * (x_s[i + 1] - x_s[i])
+    onsets = 0
+    was_contact = False
+    free_next = contact[min(n, g + 1)] - contact[0] == 0  # row 0
+    for i in range(n):
+        row = tr[i]
+        x_m = row[L.C_XM]
+        x_s = row[L.C_XS]
+        f_fb = row[L.C_FFB]
+        f_e = row[L.C_FE]
+        e = x_m - x_s
+        s2 += e * e
+        if abs(e) > emax:
+            emax = abs(e)
+        t2 = row[L.C_T2]
+        if t2 == t2:
+            j = i - int(round(t2 / dt))
+            if j >= 0:
+                fa = tr[j, L.C_FE]
+                if abs(fa) > contact_threshold:
+                    d = f_fb - fa
+                    s_ft += d * d
+                    cnt += 1
+        free = free_next
+        if i + 1 < n:
+            free_next = contact[min(n, i + g + 2)] - contact[max(0, i + 1 - g)] == 0
+        else:
+            free_next = False
+        if i + 1 < n:
+            f_fb1 = tr[i + 1, L.C_FFB]
+            rate = abs(f_fb1 - f_fb) / dt
+            if rate > peak_rate:
+                peak_rate = rate
+            if free and rate > peak_rate_free:
+                peak_rate_free = rate
+        if free and abs(f_fb) > peak:
+            peak = abs(f_fb)
+        em = row[L.C_EM]
+        es = row[L.C_ES]
+        if em == em and em < em_min:
+            em_min = em
+        if es == es and es < es_min:
+            es_min = es
+        if check == CHECK_ENERGY:
+            if em < -energy_eps or es < -energy_eps:
+                viol += 1
+        elif check == CHECK_CHANNEL_ENERGY:
+            if em - es < -energy_eps:
+                viol += 1
+        elif check != CHECK_NONE:
+            if row[L.C_PM] < -power_eps or row[L.C_PS] < -power_eps:
+                viol += 1
+        if i > 0:
+            y = a * (y + f_fb - tr[i - 1, L.C_FFB])
+        if free:
+            s_hf += y * y
+            n_hf += 1
+            if free_next:
+                d = tr[i + 1, L.C_FFB] - f_fb
+                tv += abs(d)
+                n_tv += 1
+                if i + 2 < n and contact[min(n, i + g + 3)] - contact[max(0, i + 2 - g)] == 0:
+                    d1 = tr[i + 2, L.C_FFB] - tr[i + 1, L.C_FFB]
+                    if abs(d) > chatter_threshold and abs(d1) > chatter_threshold and d * d1 < 0.0:
+                        chatter += 1
+        if i + 1 < n:
+            dxm = tr[i + 1, L.C_XM] - x_m
+            e_op += row[L.C_FH] * dxm
+            if e_op < e_min:
+                e_min = e_op
+            e_act += -f_fb * dxm + row[L.C_FS] * (tr[i + 1, L.C_XS] - x_s)
+        in_contact = abs(f_e) > contact_threshold
+        if in_contact and not was_contact:
+            onsets += 1
+        was_contact = in_contact
+    out[0] = math.sqrt(s2 / n)
+    out[1] = abs(tr[n - 1, L.C_XM] - tr[n - 1, L.C_XS])
+    out[2] = emax
+    if cnt > 0:
+        out[3] = math.sqrt(s_ft / cnt)
+    if peak >= 0.0:
+        out[4] = peak
+    out[5] = peak_rate
+    if peak_rate_free >= 0.0:
+        out[6] = peak_rate_free
+    out[7] = em_min if em_min < math.inf else math.nan
+    out[8] = es_min if es_min < math.inf else math.nan
+    out[M_PASSIVITY] = -1 if check == CHECK_NONE else viol
+    out[10] = tr[n - 1, L.C_EBACT]
+    out[M_DIVERGED] = 1.0 if diverged else 0.0
+    out[12] = tr[n - 1, L.C_T] + dt if diverged else math.nan
+    out[M_CHATTER] = chatter
+    out[M_CHATTER + 1] = tv / (n_tv * dt) if n_tv > 0 else math.nan
+    out[M_CHATTER + 2] = math.sqrt(s_hf / n_hf) if n_hf > 0 else math.nan
     out[M_CHATTER + 3] = e_min if e_op == e_op else math.nan
     out[M_CHATTER + 4] = e_act
-    onsets = 0
-    for i in range(n):
-        if abs(f_e[i]) > contact_threshold and (i == 0 or not abs(f_e[i - 1]) > contact_threshold):
-            onsets += 1
     out[M_CHATTER + 5] = onsets
     return out
 
