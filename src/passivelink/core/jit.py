@@ -10,9 +10,21 @@ more than half of the compiled step time (docs/benchmarks.md). Functions that
 allocate arrays (the loop, the metrics) use ``jitable_alloc``.
 """
 
+import os
 import re
 
+import llvmlite.binding as llvm
 from numba.extending import register_jitable
+
+# LLVM inlines a call only if the callee's cost is under a threshold (225 at Numba's -O3). A
+# controller's half sits near it, and a half left out of line is called with ~15 arrays of seven
+# machine words each, every period: one more line in proposed's master half once cost 30 % of
+# the batch throughput, with no change in what it computes. So the threshold is raised, for this
+# process, before anything is compiled (PASSIVELINK_INLINE_THRESHOLD; 0 keeps LLVM's default). It
+# is part of the cache key (core/jitcache.py). It applies to every Numba compilation in the process.
+INLINE_THRESHOLD = int(os.environ.get("PASSIVELINK_INLINE_THRESHOLD", "3000"))
+if INLINE_THRESHOLD > 0:
+    llvm.set_option("passivelink", f"-inline-threshold={INLINE_THRESHOLD}")
 
 jitable = register_jitable(_nrt=False)
 jitable_alloc = register_jitable

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numba
 
+from .jit import INLINE_THRESHOLD
+
 _PKG = Path(__file__).resolve().parent.parent
 # Folders whose code can end up inside a compiled function.
 _JIT_DIRS = ("core", "blocks", "controllers", "plants", "channel", "engine", "analysis")
@@ -25,6 +27,7 @@ def source_hash() -> str:
         h.update(path.relative_to(_PKG).as_posix().encode())
         h.update(path.read_bytes())
     h.update(numba.__version__.encode())
+    h.update(f"inline-threshold={INLINE_THRESHOLD}".encode())
     return h.hexdigest()[:16]
 
 
