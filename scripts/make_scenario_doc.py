@@ -41,7 +41,7 @@ NAMED_UNITS = {
     "p_good_to_bad": "-", "p_bad_to_good": "-", "loss_good": "-", "loss_bad": "-", "seed": "-",
     "tdot_bound": "-", "enabled": "-", "kind": "-", "model": "-", "name": "-", "description": "-",
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
-    "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-",
+    "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment
 # there). The test requires every field to have one or the other.

@@ -42,8 +42,9 @@ NOTES = {
     "T1": "t_n − the send time of the packet the slave holds. Equals the delay while packets flow; grows "
           "while a packet is held (loss, reordering).",
     "T2": "t_n − the send time of the packet the master holds; as T1.",
-    "Tdot1": "1 − Δsend/Δreceive between accepted packets, low-passed (τ = `gains.tdot_filter_s`) and "
-             "bounded (`gains.tdot_bound`); 0 until two packets have been accepted.",
+    "Tdot1": "the estimate of `gains.tdot_estimator` (channel/receiver.py; default: the derivative of the "
+             "backward-Euler low-pass, τ = `gains.tdot_filter_s`, of the newest packet's delay), bounded "
+             "(`gains.tdot_bound`); 0 until a packet has been accepted.",
     "Tdot2": "As Tdot1, at the master's receiver.",
     "P_m": "direct: f_m v_m; wave: F_m v_m; tdpa: (f_m + α v_m) v_m; r-passivity family: eq 27 on "
            "(f_m, r_m) plus what the PC dissipates.",

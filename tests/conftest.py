@@ -3,8 +3,14 @@
 import warnings
 
 import pytest
+from hypothesis import settings
 
 from passivelink.scenario import config as cfg
+
+# No wall-clock deadlines: the first example of a property may compile a Numba function (seconds
+# on a cold cache) and the suite must pass on a loaded machine; tests judge results, not speed.
+settings.register_profile("passivelink", deadline=None)
+settings.load_profile("passivelink")
 
 
 def make_scenario(delay_s=0.05, duration_s=2.0, walls=(), seed=0, fwd=None, bwd=None, **gains):

@@ -15,7 +15,7 @@ from passivelink.core.layout import RX_SEQ, RX_TDOT
 from passivelink.channel.models import (
     ChannelInputError, gilbert_elliott_states, link_delays, read_delay_trace, sample_delays, sample_losses,
 )
-from passivelink.channel.receiver import accept, delay_rate_update
+from passivelink.channel.receiver import TDOT_DELAY_DERIVATIVE, TDOT_RATE_FILTER, accept, delay_rate, delay_rate_update
 from passivelink.channel.schedule import arrival_steps, held_sequence, ring_size
 from passivelink.engine.loop import new_receiver
 from passivelink.engine.prepare import prepare
@@ -197,7 +197,7 @@ def test_live_receiver_accepts_only_newer_packets(seqs):
     rx = new_receiver()
     newest = -1
     for i, k in enumerate(seqs):
-        ok = accept(rx, float(k), k * DT, (i + 60) * DT, 0.05, 0.5)
+        ok = accept(rx, float(k), k * DT, (i + 60) * DT, 0.05, 0.5, TDOT_RATE_FILTER)
         assert ok == (k > newest)
         newest = max(newest, k)
         assert rx[RX_SEQ] == newest
@@ -229,6 +229,72 @@ def test_reordering_through_a_delay_trace_scenario(scenario_factory):
 
 
 # --- delay-rate estimate -------------------------------------------------------------------------
+def estimate_tdot(delays_s, tau=0.05, bound=0.5, mode=TDOT_DELAY_DERIVATIVE, offset_s=0.0):
+    """Tdot per control period of a receiver fed by the channel schedule of per-packet delays
+    (one packet per period, arrival at the first period at or after it lands), as in the period."""
+    ring = ring_size(float(np.nanmax(delays_s)) + 0.01, DT)
+    held = held_sequence(delays_s, DT, ring)
+    rx = new_receiver()
+    out = np.zeros(len(delays_s))
+    for n, k in enumerate(held):
+        t = n * DT + offset_s  # receiver clock
+        if k >= 0:
+            accept(rx, k, k * DT, t, tau, bound, mode)
+        out[n] = delay_rate(rx, t, tau, bound, mode)
+    return out, held
+
+
+def test_delay_derivative_of_a_stationary_random_delay_has_zero_mean():
+    # 20 s of i.i.d. delays 50 +- 20 ms (uniform) with 10 % loss: the true mean rate is 0. The
+    # delay-derivative estimator telescopes (mean = (y_end - y_start)/duration); the first
+    # estimator ("rate-filter") is biased, as docs/paper.md reports.
+    rng = np.random.default_rng(3)
+    d = rng.uniform(0.03, 0.07, 20000)
+    d[rng.random(d.size) < 0.1] = np.nan
+    tdot, held = estimate_tdot(d)
+    live = held >= 0
+    assert abs(tdot[live].mean()) <= 0.005
+    biased, _ = estimate_tdot(d, mode=TDOT_RATE_FILTER)
+    assert biased[live].mean() < -0.02
+
+
+def test_delay_derivative_tracks_a_sinusoidal_delay():
+    # T(s) = 0.1 + A sin(w s) by send time s; in receive time t = s + T(s) its rate is
+    # T'(s)/(1 + T'(s)). The estimate is that rate through the first-order low-pass (tau), plus
+    # the quantisation of arrivals to control periods: a packet is seen up to dt late, and a jump
+    # of q <= dt in the delay seen moves the estimate by at most q/tau. So |error| <= dt/tau
+    # = 0.02 (the rate itself peaks at 0.067), and its rms is stated below.
+    a, w, tau = 0.02, 2 * np.pi * 0.5, 0.05
+    n = 10000
+    s = np.arange(n) * DT
+    tdot, held = estimate_tdot(0.1 + a * np.sin(w * s), tau=tau)
+    # reference: the same low-pass applied to the exact rate in receive time, finely integrated
+    sf = np.linspace(0, n * DT, 20 * n)
+    tf = sf + 0.1 + a * np.sin(w * sf)
+    ratef = a * w * np.cos(w * sf) / (1 + a * w * np.cos(w * sf))
+    yf = np.zeros_like(ratef)
+    for i in range(1, len(sf)):
+        h = tf[i] - tf[i - 1]
+        yf[i] = yf[i - 1] + h / (tau + h) * (ratef[i] - yf[i - 1])
+    t = np.arange(n) * DT
+    ref = np.interp(t, tf, yf)
+    settled = t > 0.1 + 6 * tau
+    assert np.max(np.abs(ratef)) == pytest.approx(a * w / (1 - a * w), rel=1e-3)
+    err = tdot[settled] - ref[settled]
+    assert np.max(np.abs(err)) <= DT / tau
+    assert np.sqrt(np.mean(err ** 2)) <= 0.007  # measured 0.0056
+
+
+def test_delay_derivative_ignores_a_clock_offset_and_is_bounded():
+    d = np.full(3000, 0.08)
+    for offset in (0.0, 123.456):
+        tdot, _ = estimate_tdot(d, offset_s=offset)
+        assert np.max(np.abs(tdot)) < 1e-9
+    step = np.where(np.arange(3000) < 1500, 0.08, 0.5)  # a 420 ms jump with tau = 0: one huge rate
+    tdot, _ = estimate_tdot(step, tau=0.0, bound=0.3)
+    assert np.max(np.abs(tdot)) == 0.3
+
+
 def test_delay_rate_of_a_constant_delay_is_zero_whatever_the_clock_offset():
     for offset in (0.0, 123.456):  # receiver clock offset [s]: cancels in the differences
         tdot = 0.0
@@ -282,3 +348,22 @@ def test_packets_beyond_max_delay_never_arrive(scenario_factory):
     assert np.all(inp.held_fwd == -1) and np.all(inp.held_bwd == -1)
     tr = simulate(sc, "direct")
     assert np.all(np.isnan(tr["T1"])) and np.all(tr["x_s"] == 0.0)
+
+
+def test_delay_rate_on_the_random_delay_presets_is_unbiased():
+    # Stationary random delay (uniform 50-150 ms per packet): the true mean rate is 0. With the
+    # default estimator the mean is within 0.005 (measured ~1e-4); the observers' energy sum then
+    # lies within 2 mJ of the Tdot = 0 sum (measured 0.4 mJ on paper-simulation), where the biased
+    # 0.1.0 estimator credited the observers with about +20 mJ (docs/results.md, "Delay-rate estimate").
+    from passivelink.scenario.loader import load_scenario
+
+    ends = {}
+    for est in ("delay-derivative", "zero", "rate-filter"):
+        tr = simulate(load_scenario("paper-simulation", [f"gains.tdot_estimator={est}"]), "proposed")
+        if est == "delay-derivative":
+            for side in ("1", "2"):
+                live = np.isfinite(tr["T" + side])
+                assert abs(np.mean(tr["Tdot" + side][live])) <= 0.005
+        ends[est] = tr["E_m_obs"][-1] + tr["E_s_obs"][-1]
+    assert abs(ends["delay-derivative"] - ends["zero"]) <= 0.002
+    assert ends["rate-filter"] - ends["zero"] > 0.01

@@ -19,6 +19,7 @@ SIMULATION = Block(
     Field("v_bound", "m/s", "divergence bound on |v| of either device"),
     Field("tdot_tau", "s", "time constant of the delay-rate filter (channel/receiver.py)"),
     Field("tdot_max", "-", "bound on |Tdot|"),
+    Field("tdot_mode", "", "delay-rate estimator (channel/receiver.TDOT_ESTIMATORS)"),
     Field("physics_substeps", "", "physics integration steps per control period"),
     Field("sampled", "", "1: actuators hold the command evaluated at the sample instant (zero-order "
           "hold); 0: ideal servo (the command acts on the end-of-period state)"),
@@ -69,7 +70,7 @@ PARAMS = Layout(
 )
 N_PARAMS = PARAMS.width
 
-P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_SUBSTEPS, P_SAMPLED = (
+P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_TDOT_MODE, P_SUBSTEPS, P_SAMPLED = (
     PARAMS.at("simulation", f) for f in SIMULATION.names)
 P_MASTER = PARAMS.start("master")  # first slot of the master's DEVICE block
 P_SLAVE = PARAMS.start("slave")
@@ -89,10 +90,13 @@ RECEIVER = Block(
     Field("seq", "", "newest accepted sequence number (-1 = none yet)"),
     Field("send_t", "s", "send time of that packet (sender's clock)"),
     Field("recv_t", "s", "local time it was accepted"),
-    Field("tdot", "-", "filtered delay-rate estimate"),
+    Field("tdot", "-", "delay-rate estimate in use"),
     Field("n_accepted", "", "packets accepted so far"),
+    Field("delay", "s", "delay of the newest accepted packet, recv_t - send_t (clock offset included)"),
+    Field("delay_lp", "s", "low-passed delay (delay-derivative estimator)"),
+    Field("tick_t", "s", "local time of the estimator's last update"),
 )
-RX_SEQ, RX_SEND_T, RX_RECV_T, RX_TDOT, RX_N_ACCEPTED = RECEIVER.offsets(*RECEIVER.names)
+RX_SEQ, RX_SEND_T, RX_RECV_T, RX_TDOT, RX_N_ACCEPTED, RX_DELAY, RX_DELAY_LP, RX_TICK_T = RECEIVER.offsets(*RECEIVER.names)
 RX_WIDTH = RECEIVER.width
 
 # --- sensor state (one per device; blocks/sensors.py) ---------------------------------------------

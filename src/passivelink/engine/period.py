@@ -6,7 +6,8 @@ compiled code indexes plain addresses:
 
 - `master_half` / `slave_half`: one side's period around the controller half --
     1. delivery: the receiver is offered the newest packet that has arrived (if any) and copies
-       its payload if it is newer (channel/receiver.accept);
+       its payload if it is newer (channel/receiver.accept), and updates its delay-rate
+       estimate for this period (channel/receiver.delay_rate);
     2. sensing has been done by the plant (its `read`, before this call);
     3. the controller half computes the packet payload it sends and the actuator command;
   and `make_log_half`, step 6 of a side (generated per controller): the receiver's packet age
@@ -30,12 +31,12 @@ from __future__ import annotations
 import math
 import re
 
-from ..channel.receiver import accept
+from ..channel.receiver import accept, delay_rate
 from ..controllers.base import Controller, state_signal_map
 from ..core.jit import jitable, jitable_inline, specialise
 from ..core.layout import (
     DEVICE, N_PARAMS, RECEIVER, C_DELAY_BWD, C_DELAY_FWD, C_FE, C_FFB, C_FH, C_FS, C_T, C_T1, C_T2, C_TDOT1, C_TDOT2, C_VM, C_VS,
-    C_XM, C_XREF, C_XS, P_DT, P_MASTER, P_OP_HAND, P_SLAVE, P_TDOT_MAX, P_TDOT_TAU, P_V_BOUND, P_X_BOUND,
+    C_XM, C_XREF, C_XS, P_DT, P_MASTER, P_OP_HAND, P_SLAVE, P_TDOT_MAX, P_TDOT_MODE, P_TDOT_TAU, P_V_BOUND, P_X_BOUND,
     P_SAMPLED, RX_N_ACCEPTED, RX_SEND_T, RX_TDOT, SIGNAL_COLUMNS, TRACE,
 )
 from ..core.schema import Block, Field, Layout
@@ -141,8 +142,6 @@ def make_period(ctrl: Controller) -> Period:
         return _CACHE[ctrl.name]
     log_master = make_log_half(ctrl, "master")
     log_slave = make_log_half(ctrl, "slave")
-    n_fw = ctrl.forward.width
-    n_bw = ctrl.backward.width
     master_step = ctrl.master_step
     slave_step = ctrl.slave_step
 
@@ -154,10 +153,11 @@ def make_period(ctrl: Controller) -> Period:
         seq/send_t/offered: the newest packet that has arrived (seq < 0: none); pay: the payload
         held (in/out); tx: the payload to send (out); row: the trace row (signals written).
         """
-        if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX]):
-            for j in range(n_bw):
+        if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE]):
+            for j in range(offered.shape[0]):
                 pay[j] = offered[j]
-        f0, c, k = master_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, tx)
+        tdot = delay_rate(rx, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE])
+        f0, c, k = master_step(p[P_DT], pc, dev, st, pay, tdot, x, v, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
         return f0, c, k
@@ -166,10 +166,11 @@ def make_period(ctrl: Controller) -> Period:
     @specialise(ctrl.name)
     def slave_half(t, p, pc, dev, st, rx, pay, seq, send_t, offered, x, v, e0, ec, ek, tx, row):
         """The slave side's period; (e0, ec, ek): what the plant tells it about its contact."""
-        if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX]):
-            for j in range(n_fw):
+        if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE]):
+            for j in range(offered.shape[0]):
                 pay[j] = offered[j]
-        f0, c, k = slave_step(p[P_DT], pc, dev, st, pay, rx[RX_TDOT], x, v, e0, ec, ek, tx)
+        tdot = delay_rate(rx, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE])
+        f0, c, k = slave_step(p[P_DT], pc, dev, st, pay, tdot, x, v, e0, ec, ek, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
         return f0, c, k

@@ -11,6 +11,7 @@ import numpy as np
 from ..blocks.device import r_passivity_margin
 from ..blocks.sensors import encoder_resolution, lowpass_alpha
 from ..channel.models import ChannelInputError, direction_delays
+from ..channel.receiver import TDOT_ESTIMATORS
 from ..controllers import Controller, get_controller, pack_controller_params
 from ..core import layout as L
 from ..channel.schedule import held_sequence, ring_size
@@ -51,6 +52,7 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     p[L.P_V_BOUND] = sc.simulation.velocity_bound_m_per_s
     p[L.P_TDOT_TAU] = sc.gains.tdot_filter_s
     p[L.P_TDOT_MAX] = sc.gains.tdot_bound
+    p[L.P_TDOT_MODE] = TDOT_ESTIMATORS[sc.gains.tdot_estimator]
     p[L.P_SUBSTEPS] = sc.simulation.physics_substeps
     sampled = sc.control.rendering == "sampled"
     p[L.P_SAMPLED] = 1.0 if sampled else 0.0

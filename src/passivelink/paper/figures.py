@@ -59,7 +59,8 @@ def energy_figure(trace, path, title):
 
 
 def tdot_figure(trace, path, title, window=(2.0, 3.0)):
-    """Why Tdot must be filtered: the age of the packet in use, its raw derivative, the estimate."""
+    """Why Tdot must be estimated, not differentiated: the age of the packet in use, its raw
+    derivative per step, and the receiver's estimate (gains.tdot_estimator)."""
     t = trace.t
     m = (t >= window[0]) & (t <= window[1])
     age = trace["T1"]
@@ -68,7 +69,7 @@ def tdot_figure(trace, path, title, window=(2.0, 3.0)):
     ax[0].plot(t[m], age[m] * 1e3, lw=0.8)
     ax[0].set_ylabel("$T_1$ in use [ms]")
     ax[1].plot(t[m], raw[m], lw=0.5, color="0.6", label="raw d$T_1$/dt per step")
-    ax[1].plot(t[m], trace["Tdot1"][m], color="C3", label="filtered, bounded estimate")
+    ax[1].plot(t[m], trace["Tdot1"][m], color="C3", label=f"estimate ({trace.scenario.gains.tdot_estimator})")
     ax[1].set_ylim(-3, 3)
     ax[1].set_ylabel(r"$\dot T_1$ [-]")
     ax[1].set_xlabel("time [s]")

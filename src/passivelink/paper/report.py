@@ -78,11 +78,15 @@ def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
         sc = load_scenario("paper-simulation", [f"gains.observer_impedance_Ns_per_m={b}"])
         sens[b] = {c: metrics(_quiet(simulate, sc, c)) for c in ("power-pc", "proposed")}
     tdot = {}
-    for label, ov in (("filtered (default: tau 50 ms, bound 0.5)", []),
-                      ("ignored (Tdot = 0)", ["gains.tdot_bound=0.0"]),
+    for label, ov in (("delay-derivative (default)", []),
+                      ("rate-filter (0.1.0)", ["gains.tdot_estimator=rate-filter"]),
+                      ("zero (Tdot = 0)", ["gains.tdot_estimator=zero"]),
                       ("unfiltered (tau 0, bound 0.99)", ["gains.tdot_filter_s=0.0", "gains.tdot_bound=0.99"])):
         sc = load_scenario("paper-experiment", ov)
-        tdot[label] = metrics(_quiet(simulate, sc, "proposed"))
+        tr = _quiet(simulate, sc, "proposed")
+        tdot[label] = {"metrics": metrics(tr), "mean_tdot1": float(np.mean(tr["Tdot1"][np.isfinite(tr["T1"])])),
+                       "mean_tdot2": float(np.mean(tr["Tdot2"][np.isfinite(tr["T2"])])),
+                       "observers_J": float(tr["E_m_obs"][-1] + tr["E_s_obs"][-1])}
     progress("ran sensitivity studies")
 
     damping = {}
@@ -146,11 +150,19 @@ def render(data, claims, sens, tdot, tr_energy, damping) -> str:
                  f"{_fmt(a['force_tracking_rmse_N'])} | {_fmt(p['force_tracking_rmse_N'])} | {_fmt(p['passivity_violations'])} |")
     L.append("")
     L.append("## Delay-rate estimate (Tdot in eq 27-28)\n")
-    L.append("Tdot is estimated from packet timestamps as 1 - Δsend/Δreceive between accepted packets "
-             "(no clock synchronisation). Per step the raw value is 1 while a packet is held and a large "
-             "negative number at each fresh arrival, so it is low-passed and bounded. Effect on "
-             "`proposed` (paper-experiment):\n")
-    L.append(metrics_markdown(tdot) + "\n")
+    L.append("Tdot is estimated from packet timestamps alone (no clock synchronisation; "
+             "`gains.tdot_estimator`, channel/receiver.py). The default is the derivative of the "
+             "low-passed delay of the newest packet (tau 50 ms): its samples telescope, so a stationary "
+             "delay has mean rate 0. The 0.1.0 estimator filtered 1 - Δsend/Δreceive once per accepted "
+             "packet, weighted by Δreceive/(tau + Δreceive), and is biased under random delay. The delay "
+             "here is stationary (true mean rate 0). Observers: E_m_obs + E_s_obs at the end of the run, "
+             "eq 27 + eq 28 integrated. Effect on `proposed` (paper-experiment):\n")
+    L.append("| estimator | mean Tdot1 | mean Tdot2 | observers E_m_obs + E_s_obs [J] |")
+    L.append("|---|---:|---:|---:|")
+    for label, r in tdot.items():
+        L.append(f"| {label} | {r['mean_tdot1']:.4f} | {r['mean_tdot2']:.4f} | {_fmt(r['observers_J'])} |")
+    L.append("")
+    L.append(metrics_markdown({k: r["metrics"] for k, r in tdot.items()}) + "\n")
     L.append("![tdot](figures/tdot.png)\n")
     return "\n".join(L) + "\n"
 

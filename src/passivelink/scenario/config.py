@@ -236,6 +236,9 @@ class Gains(Strict):
     b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render
     alpha_max_Ns_per_m: NonNegOrInf = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
     tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
+    # delay-rate estimator of the power observers (channel/receiver.py): the derivative of the
+    # low-passed packet delay (unbiased), the first per-packet rate filter (biased), or Tdot = 0
+    tdot_estimator: Literal["delay-derivative", "rate-filter", "zero"] = "delay-derivative"
     tdot_bound: Annotated[float, Field(ge=0, lt=1)] = 0.5  # |Tdot| bound
     # E_i of eq 1, credited to each TDPA observer at the start (the standard TDPA starts from 0).
     tdpa_initial_energy_J: NonNeg = 0.0
