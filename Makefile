@@ -20,7 +20,7 @@ test: $(STAMP)
 
 # Everything except the real-time live runs (marker `live`), which depend on the machine's load.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not live"
+	$(BIN)/python -m pytest -m "not live and not slow" -n auto
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

@@ -41,6 +41,7 @@ def trace_link(tmp_path_factory):
     return cfg.Link(delay=cfg.TraceDelay(path=path), loss=cfg.BernoulliLoss(probability=0.05))
 
 
+@pytest.mark.slow  # every controller x every channel family; test_batch_equals_reference_engine_for_every_architecture is the fast tier's
 def test_batch_traces_and_metrics_equal_single_runs_for_every_architecture_and_channel(scenario_factory, channels,
                                                                                        trace_link):
     links = dict(channels, trace=trace_link)
