@@ -38,7 +38,7 @@ class Encoder(Strict):
     enabled: bool = False
     counts_per_rev: Annotated[int, Field(gt=0)] = 32000  # the paper's rig: 32,000 PPR
     pulley_radius_m: PosFloat = 0.013  # the paper's rig: R = 13 mm
-    velocity_cutoff_hz: PosFloat = 100.0  # first-order low-pass on the backward difference
+    velocity_cutoff_hz: PosOrInf = 100.0  # first-order low-pass on the backward difference (inf: none)
 
 
 class Device(Strict):
