@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pytest
 
+from passivelink.blocks.device import zoh_damping_limit
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 
@@ -132,6 +133,8 @@ def test_zoh_velocity_gain_bound_of_the_table_I_device():
     a = math.exp(-b * T / m)
     exact_zoh = b * (1 + a) / (1 - a)
     assert exact_zoh == pytest.approx(21.64, abs=0.01)
+    assert zoh_damping_limit(m, b, T) == exact_zoh
+    assert zoh_damping_limit(m, 0.0, T) == 2 * m / T
     # The engine's plant with fine physics sub-steps converges to the exact ZOH plant.
     # Backward Euler over-damps by O(h): the error falls as 1/n (measured: +0.21 % at n = 200).
     errors = [abs(boundary(m, b, T, n, K=0.0) / exact_zoh - 1.0) for n in (20, 200, 2000)]
@@ -139,3 +142,15 @@ def test_zoh_velocity_gain_bound_of_the_table_I_device():
     # With one backward-Euler step per period the rendered bound is b + 2m/T = 30 N s/m, not 21.6:
     # the integrator, not the device, would decide -- why physics_substeps exists.
     assert boundary(m, b, T, 1, K=0.0) == pytest.approx(b + 2 * m / T, rel=1e-9)
+
+
+def test_table_I_needs_more_than_1_kHz_under_sampled_control():
+    """docs/results.md, "Sampled control": K_pr = 32 N s/m exceeds the 1 kHz ZOH limit of the
+    Table I device (21.6 N s/m), so r-passivity diverges on paper-simulation at 1 kHz and is bounded
+    at 5 kHz; the measured K_pr boundary at 1 kHz lies within 10 % of the limit."""
+    from passivelink.paper.control_rate import kpr_boundary, sampled_overrides
+    from passivelink.scenario.loader import load_scenario
+
+    assert simulate(load_scenario("paper-simulation", sampled_overrides(1000.0)), "r-passivity").diverged
+    assert not simulate(load_scenario("paper-simulation", sampled_overrides(5000.0)), "r-passivity").diverged
+    assert kpr_boundary(0.01, 1000.0) == pytest.approx(zoh_damping_limit(0.01, 10.0, 1e-3), rel=0.1)

@@ -8,6 +8,8 @@ terms are unconditionally stable and dissipative; the device still sees every fo
 zero-order hold over the period.
 """
 
+import math
+
 from ..core.jit import jitable
 from ..core.layout import D_MASS, D_PORT_MODEL, D_VISC
 
@@ -89,3 +91,14 @@ def saturate(f, f_max):
 def r_passivity_margin(mass, viscosity, local_damping, lam):
     """Device r-passivity condition: b + B >= lambda m (section II-C). Returns b + B - lambda m."""
     return viscosity + local_damping - lam * mass
+
+
+def zoh_damping_limit(mass, viscosity, dt):
+    """Largest velocity gain c [N s/m] a digital controller renders stably on a mass-damper (m, b)
+    through a zero-order hold of period dt, from the sampled velocity: the closed loop
+    v_{k+1} = (a - (1 - a) c/b) v_k, a = exp(-b dt/m), is stable iff c < b (1 + a)/(1 - a).
+    (About 21.6 N s/m for the 10 g, 10 N s/m device of Table I at 1 kHz; -> 2m/dt for b -> 0.)"""
+    if viscosity <= 0.0:
+        return 2.0 * mass / dt
+    a = math.exp(-viscosity * dt / mass)
+    return viscosity * (1.0 + a) / (1.0 - a)

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.plots import MM, _save, compare_figure, plt
+from ..blocks.device import zoh_damping_limit
 
 
 def tracking_figure(trace, path, title):
@@ -82,4 +83,34 @@ def overlay_figure(traces, path, title):
     return compare_figure(traces, path, title=title)
 
 
-__all__ = ["tracking_figure", "damping_figure", "energy_figure", "tdot_figure", "overlay_figure", "Path"]
+__all__ = ["tracking_figure", "damping_figure", "energy_figure", "tdot_figure", "overlay_figure",
+           "kpr_boundary_figure", "Path"]
+
+
+def kpr_boundary_figure(study, path, title):
+    """Largest stable K_pr vs device mass per control rate: measured (r-passivity on
+    paper-simulation, markers) and the zero-order-hold damping limit (lines)."""
+    rows = study["rows"]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for i, rate in enumerate(sorted({r["rate_hz"] for r in rows})):
+        sel = [r for r in rows if r["rate_hz"] == rate]
+        m = np.array([r["mass_kg"] for r in sel])
+        mf = np.geomspace(m.min(), m.max(), 50)
+        ax.plot(mf * 1e3, [zoh_damping_limit(x, study["viscosity_Ns_per_m"], 1.0 / rate) for x in mf],
+                color=f"C{i}", lw=1)
+        ax.plot(m * 1e3, [r["measured_Ns_per_m"] for r in sel], "o", color=f"C{i}",
+                label=f"{rate / 1e3:g} kHz")
+    ax.axhline(32.0, color="0.3", ls="--", lw=1)
+    ax.annotate("Table I K_pr = 32 N s/m", (m.min() * 1e3, 32.0), xytext=(2, 3), textcoords="offset points",
+                fontsize=8, color="0.3")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ticks = sorted({r["mass_kg"] * 1e3 for r in rows})
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+    ax.minorticks_off()
+    ax.set_xlabel("device mass m [g] (viscosity %g N s/m)" % study["viscosity_Ns_per_m"])
+    ax.set_ylabel("largest stable K_pr [N s/m]")
+    ax.legend(title="control rate (markers: measured;\nlines: ZOH limit b(1+a)/(1-a))", fontsize=8,
+              title_fontsize=8, loc="upper left")
+    fig.suptitle(title)
+    return _save(fig, path, layout="constrained")
