@@ -60,10 +60,15 @@ def make_log_half(ctrl: Controller, side: str):
     cols, slots = state_signal_map(signals, state, ctrl.columns)
     c_age, c_tdot = (C_T2, C_TDOT2) if side == "master" else (C_T1, C_TDOT1)
     name = f"log_{side}__{re.sub(r'[^0-9A-Za-z_]', '_', ctrl.name)}"
+    pairs = list(zip(cols, slots))
     lines = [f"def {name}(t, rx, st, row):",
-             f"    row[{c_age}] = t - rx[{RX_SEND_T}] if rx[{RX_N_ACCEPTED}] > 0.0 else NAN",
-             f"    row[{c_tdot}] = rx[{RX_TDOT}]"]
-    lines += [f"    row[{c}] = st[{k}]" for c, k in zip(cols, slots)]
+             f"    age = t - rx[{RX_SEND_T}] if rx[{RX_N_ACCEPTED}] > 0.0 else NAN",
+             f"    tdot = rx[{RX_TDOT}]"]
+    # every load before the first store: the compiler must assume that `row` may alias `st` and
+    # `rx`, so a load after a store to the row could not be moved ahead of it
+    lines += [f"    s{j} = st[{k}]" for j, (_, k) in enumerate(pairs)]
+    lines += [f"    row[{c_age}] = age", f"    row[{c_tdot}] = tdot"]
+    lines += [f"    row[{c}] = s{j}" for j, (c, _) in enumerate(pairs)]
     lines += [f"    row[{c}] = NAN" for c in _unlogged(ctrl, side, signals)]
     namespace = {"NAN": NAN}
     exec(compile("\n".join(lines) + "\n", f"<passivelink.engine.period {name}>", "exec"), namespace)
