@@ -66,6 +66,11 @@ NOTES = {
     "E_s_obs": "wave, tdpa: equal to E_s.",
     "wave_u": "u_m = (b v_m + F_m)/√(2b).",
     "wave_v": "w_s = (b v_sd − F_s)/√(2b).",
+    "P_ch_m": "The channel seen as a two-port, master side: the force the master received times the flow it "
+              "sends. direct, tdpa: f_m v_m; wave: F_m v_m; r-passivity family: f_m r_m.",
+    "P_ch_s": "Slave side: the force the slave sends times the flow it received. direct: f_s v_d; tdpa: "
+              "f_s v_sd; wave: F_s v_sd; r-passivity family: f_s r_sd. The metric channel_energy_min_J "
+              "integrates P_ch_m − P_ch_s.",
     "delay_fwd": "From the channel model (simulation) or the proxy's log (live).",
     "delay_bwd": "From the channel model (simulation) or the proxy's log (live).",
 }

@@ -186,3 +186,16 @@ def test_contact_onsets_count_the_rising_edges():
         f_e[a:a + 50] = 0.5  # 300 and 301 overlap: one contact
     f_e[0] = 0.5  # the first row in contact counts
     assert metrics(synthetic(f_e=f_e))["contact_onsets"] == 4
+
+
+def test_channel_energy_min_integrates_the_two_port_powers():
+    # 0.2 W into the channel for 100 steps (+0.02 J), then 0.5 W out for 100 steps (-0.05 J):
+    # E_ch ends at -0.03 J, its minimum; without declared port powers (NaN) the metric is null.
+    n = 1000
+    p_m = np.zeros(n)
+    p_s = np.zeros(n)
+    p_m[100:200] = 0.2
+    p_s[300:400] = 0.5
+    m = metrics(synthetic(n=n, P_ch_m=p_m, P_ch_s=p_s))
+    assert m["channel_energy_min_J"] == pytest.approx(-0.03, rel=1e-9)
+    assert metrics(synthetic(n=n))["channel_energy_min_J"] is None

@@ -108,3 +108,36 @@ def test_eq14_energy_balance_with_constant_delay(scenario_factory):
     observed = np.sum(tr["P_m_obs"][:n] + tr["P_s_obs"][:n]) * dt
     stored = (np.sum(f_s[n - n_hop:n] ** 2) / (2 * b) + b * np.sum(r_m[n - n_hop:n] ** 2) / 2) * dt
     assert power_in == pytest.approx(observed + stored, abs=1e-12)
+
+
+R_FAMILY = ("r-passivity", "power-pc", "proposed", "velocity-pc")
+
+
+@pytest.mark.parametrize("controller", R_FAMILY)
+def test_observers_sum_to_the_channel_two_port_energy_with_a_constant_delay(controller):
+    """eq 27 + eq 28 = eq 16: with a constant delay (Tdot = 0) the observers' sum is the channel's
+    two-port energy sum (P_ch_m - P_ch_s) dt minus the energy in transit, which is back to zero
+    once the operator has come to rest (wall-contact ends at rest). Exact up to rounding."""
+    from passivelink.scenario.loader import load_scenario
+
+    tr = simulate(load_scenario("wall-contact"), controller)
+    e_ch = np.sum((tr["P_ch_m"] - tr["P_ch_s"]) * tr.scenario.simulation.dt_s)
+    assert abs(tr["E_m_obs"][-1] + tr["E_s_obs"][-1] - e_ch) <= 1e-9
+    assert abs(e_ch) > 1e-4  # not trivially zero
+
+
+@pytest.mark.parametrize("controller", R_FAMILY)
+def test_observers_track_the_channel_energy_under_random_delay(controller):
+    """Random delay (paper-simulation): the Tdot terms make the observers' sum differ from the
+    channel's two-port energy; with the default, unbiased estimator by at most 2 mJ at the end
+    (measured 0.03-1.05 mJ); the biased 0.1.0 estimator credited up to +22 mJ."""
+    from passivelink.scenario.loader import load_scenario
+
+    for est, bound in (("delay-derivative", 0.002),):
+        tr = simulate(load_scenario("paper-simulation", [f"gains.tdot_estimator={est}"]), controller)
+        e_ch = np.sum((tr["P_ch_m"] - tr["P_ch_s"]) * tr.scenario.simulation.dt_s)
+        assert abs(tr["E_m_obs"][-1] + tr["E_s_obs"][-1] - e_ch) <= bound
+    if controller == "proposed":
+        tr = simulate(load_scenario("paper-simulation", ["gains.tdot_estimator=rate-filter"]), controller)
+        e_ch = np.sum((tr["P_ch_m"] - tr["P_ch_s"]) * tr.scenario.simulation.dt_s)
+        assert tr["E_m_obs"][-1] + tr["E_s_obs"][-1] - e_ch > 0.01

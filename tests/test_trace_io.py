@@ -117,7 +117,7 @@ NAN_COLUMNS = {
     "proposed": {"alpha", "x_sd", "wave_u", "wave_v"},
     # a local configuration: the master logs only its wall's power, the slave nothing
     "virtual-wall": {"P_s", "E_m", "E_s", "alpha", "beta", "B_act", "r_m", "r_sd", "r_sm", "x_sd", "P_m_obs",
-                     "P_s_obs", "E_m_obs", "E_s_obs", "E_Bact", "wave_u", "wave_v"},
+                     "P_s_obs", "E_m_obs", "E_s_obs", "E_Bact", "wave_u", "wave_v", "P_ch_m", "P_ch_s"},
 }
 # NaN only until the first packet has arrived (age of the packet in use).
 NAN_BEFORE_FIRST_PACKET = {"T1", "T2"}

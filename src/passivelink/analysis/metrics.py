@@ -33,6 +33,10 @@ With d_i = f_fb[i+1] - f_fb[i] the felt-force step of row i, and "free" the free
   work both actuators did on their devices over the run.
 - contact_onsets: rows where |f_e| exceeds metrics.contact_threshold_N and did not in the row before
   (the first row counts if it is in contact).
+- channel_energy_min_J: min over n of E_ch(n) = sum_{i<n} (P_ch_m[i] - P_ch_s[i]) dt, the energy the
+  operator side has put into the communication channel as a two-port (E_ch(0) = 0, so <= 0):
+  negative means the channel, as its ports see it, released energy it was never given. NaN for a
+  controller that does not declare its channel port powers (virtual-wall).
 """
 
 from __future__ import annotations
@@ -65,6 +69,7 @@ METRIC_NAMES = (
     "operator_energy_min_J",
     "actuator_net_energy_J",
     "contact_onsets",
+    "channel_energy_min_J",
 )
 N_METRICS = len(METRIC_NAMES)
 
@@ -86,6 +91,7 @@ METRIC_LABELS = (
     ("operator_energy_min_J", "min operator energy [J]", 1.0),
     ("actuator_net_energy_J", "actuator net energy [J]", 1.0),
     ("contact_onsets", "contact onsets", None),
+    ("channel_energy_min_J", "min channel energy [J]", 1.0),
     ("diverged", "diverged", None),
     ("diverged_at_s", "diverged at [s]", 1.0),
 )
@@ -141,6 +147,8 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     e_op = 0.0
     e_min = 0.0
     e_act = 0.0
+    e_ch = 0.0
+    e_ch_min = 0.0
     onsets = 0
     was_contact = False
     free_next = contact[min(n, g + 1)] - contact[0] == 0  # row 0
@@ -211,6 +219,9 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
             if e_op < e_min:
                 e_min = e_op
             e_act += -f_fb * dxm + row[L.C_FS] * (tr[i + 1, L.C_XS] - x_s)
+        e_ch += (row[L.C_P_CH_M] - row[L.C_P_CH_S]) * dt
+        if e_ch < e_ch_min:
+            e_ch_min = e_ch
         in_contact = abs(f_e) > contact_threshold
         if in_contact and not was_contact:
             onsets += 1
@@ -237,6 +248,7 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
     out[M_CHATTER + 3] = e_min if e_op == e_op else math.nan
     out[M_CHATTER + 4] = e_act
     out[M_CHATTER + 5] = onsets
+    out[M_CHATTER + 6] = e_ch_min if e_ch == e_ch else math.nan
     return out
 
 

@@ -31,8 +31,9 @@ MASTER_STATE = Block(
     Field("e_obs", "J", "integral of P_m^o"),
     Field("p", "W", "observer power after the PC (plus what the PC dissipates)"),
     Field("e", "J", "integral of p"),
+    Field("p_ch", "W", "power into the channel at the master port, f_m r_m"),
 )
-M_R, M_P_OBS, M_E_OBS, M_P, M_E = MASTER_STATE.offsets(*MASTER_STATE.names)
+M_R, M_P_OBS, M_E_OBS, M_P, M_E, M_P_CH = MASTER_STATE.offsets(*MASTER_STATE.names)
 
 SLAVE_STATE = Block(
     "r-passivity-slave",
@@ -44,16 +45,18 @@ SLAVE_STATE = Block(
     Field("p", "W", "P_s^o after the PC"),
     Field("e", "J", "integral of p"),
     Field("f", "N", "force rendered on the slave this period"),
+    Field("p_ch", "W", "power out of the channel at the slave port, f_s r_sd"),
 )
-S_R_SD, S_R_SM, S_BETA, S_P_OBS, S_E_OBS, S_P, S_E, S_F = SLAVE_STATE.offsets(*SLAVE_STATE.names)
+S_R_SD, S_R_SM, S_BETA, S_P_OBS, S_E_OBS, S_P, S_E, S_F, S_P_CH = SLAVE_STATE.offsets(*SLAVE_STATE.names)
 
 FORWARD = Block("r-forward", Field("r", "m/s", "r_m = v_m + lambda x_m"))
 FW_R = FORWARD.offset("r")
 BACKWARD = Block("r-backward", Field("f", "N", "slave coupling force"))
 BW_F = BACKWARD.offset("f")
 
-MASTER_SIGNALS = {"P_m": "p", "E_m": "e", "r_m": "r", "P_m_obs": "p_obs", "E_m_obs": "e_obs"}
-SLAVE_SIGNALS = {"P_s": "p", "E_s": "e", "r_sd": "r_sd", "r_sm": "r_sm", "P_s_obs": "p_obs", "E_s_obs": "e_obs"}
+MASTER_SIGNALS = {"P_m": "p", "E_m": "e", "r_m": "r", "P_m_obs": "p_obs", "E_m_obs": "e_obs", "P_ch_m": "p_ch"}
+SLAVE_SIGNALS = {"P_s": "p", "E_s": "e", "r_sd": "r_sd", "r_sm": "r_sm", "P_s_obs": "p_obs", "E_s_obs": "e_obs",
+                 "P_ch_s": "p_ch"}
 
 
 @jitable
@@ -63,6 +66,7 @@ def master_observe(dt, pc, st, rx, tdot, x, v, tx):
     r_m = v + pc[LAM] * x
     tx[FW_R] = r_m
     st[M_R] = r_m
+    st[M_P_CH] = f_m * r_m
     p_obs = power_observer_master(f_m, r_m, tdot, pc[B_OBS])
     st[M_P_OBS] = p_obs
     st[M_E_OBS] += p_obs * dt
@@ -115,6 +119,7 @@ def slave_r_controller(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx
     st[S_R_SD] = r_sd
     st[S_R_SM] = r_sm
     st[S_F] = f
+    st[S_P_CH] = f * r_sd
     tx[BW_F] = f
     return kpr * r_sm, c + kpr, k + kpr * lam
 

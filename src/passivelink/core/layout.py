@@ -148,6 +148,8 @@ TRACE = Block(
     Field("E_Bact", "J", "energy dissipated by the adaptive damping, integral B_act v_m^2 dt", owner=M),
     Field("wave_u", "sqrt(W)", "forward wave sent at step n", owner=M),
     Field("wave_v", "sqrt(W)", "backward wave sent at step n", owner=S),
+    Field("P_ch_m", "W", "power into the channel at the master port: force received x flow sent", owner=M),
+    Field("P_ch_s", "W", "power out of the channel at the slave port: force sent x flow received", owner=S),
     Field("delay_fwd", "s", "realised delay of the forward packet sent at step n (NaN = lost)"),
     Field("delay_bwd", "s", "realised delay of the backward packet sent at step n (NaN = lost)"),
 )
@@ -155,7 +157,7 @@ TRACE_COLUMNS = TRACE.flat_names()
 N_COLUMNS = len(TRACE_COLUMNS)
 (C_T, C_XM, C_VM, C_XS, C_VS, C_FH, C_FE, C_FFB, C_FS, C_T1, C_T2, C_TDOT1, C_TDOT2, C_PM, C_PS, C_EM,
  C_ES, C_ALPHA, C_BETA, C_BACT, C_RM, C_RSD, C_RSM, C_XSD, C_XREF, C_PM_OBS, C_PS_OBS, C_EM_OBS, C_ES_OBS,
- C_EBACT, C_WAVE_U, C_WAVE_V, C_DELAY_FWD, C_DELAY_BWD) = TRACE.offsets(*TRACE.names)
+ C_EBACT, C_WAVE_U, C_WAVE_V, C_P_CH_M, C_P_CH_S, C_DELAY_FWD, C_DELAY_BWD) = TRACE.offsets(*TRACE.names)
 
 # Columns written by the plants and the channel (the rest are controller signals).
 PLANT_COLUMNS = ("x_m", "v_m", "x_s", "v_s", "f_h", "f_e", "f_fb", "f_s", "x_ref")

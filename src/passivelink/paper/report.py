@@ -18,7 +18,7 @@ from . import figures as F
 # The metrics shown in the results tables (labels from analysis/metrics.METRIC_LABELS).
 _SHOWN = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "force_tracking_rmse_N",
           "peak_free_motion_feedback_N", "peak_free_motion_feedback_rate_N_per_s", "min_energy_master_J",
-          "min_energy_slave_J", "passivity_violations", "diverged")
+          "min_energy_slave_J", "passivity_violations", "operator_energy_min_J", "channel_energy_min_J", "diverged")
 TABLE = tuple(m for m in METRIC_LABELS if m[0] in _SHOWN)
 
 

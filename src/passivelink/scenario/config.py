@@ -12,6 +12,8 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ..core.layout import N_COLUMNS
+
 PosFloat = Annotated[float, Field(gt=0)]
 # Fields where "no limit" is meaningful take inf; NaN still fails their comparison constraint.
 PosOrInf = Annotated[float, Field(gt=0, allow_inf_nan=True)]
@@ -272,7 +274,7 @@ class Simulation(Strict):
             raise ValueError(f"must be at least one control period (dt_s = {dt:g} s)")
         if dt is not None and round(v / dt) > MAX_STEPS:
             raise ValueError(f"must be at most {MAX_STEPS:,} control periods (a trace of that length "
-                             f"takes {MAX_STEPS * 34 * 8 / 2**30:.1f} GiB)")
+                             f"takes {MAX_STEPS * N_COLUMNS * 8 / 2**30:.1f} GiB)")
         return v
 
 
