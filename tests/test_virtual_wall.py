@@ -154,3 +154,13 @@ def test_table_I_needs_more_than_1_kHz_under_sampled_control():
     assert simulate(load_scenario("paper-simulation", sampled_overrides(1000.0)), "r-passivity").diverged
     assert not simulate(load_scenario("paper-simulation", sampled_overrides(5000.0)), "r-passivity").diverged
     assert kpr_boundary(0.01, 1000.0) == pytest.approx(zoh_damping_limit(0.01, 10.0, 1e-3), rel=0.1)
+
+
+def test_wave_is_bounded_exactly_below_the_zoh_limit_of_its_master():
+    """The wave master renders b v_m from the sampled velocity: under sampled control `wave` is
+    bounded for a wave impedance b below the master's ZOH damping limit (b T/m ~ 2), within 10 %."""
+    from passivelink.paper.control_rate import gain_boundary
+
+    for m, rate in ((0.01, 1000.0), (0.05, 5000.0)):
+        b = gain_boundary(m, rate, "wave", "wave_impedance_Ns_per_m")
+        assert b == pytest.approx(zoh_damping_limit(m, 10.0, 1.0 / rate), rel=0.1)

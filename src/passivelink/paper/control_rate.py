@@ -8,7 +8,8 @@ bounded by blocks/device.zoh_damping_limit: for the Table I device (10 g, 10 N s
 - `rate_table`: every controller on `paper-simulation` with sampled control at 1, 2, 5 and 10 kHz
   (the physics integrated at 10 kHz or the control rate if faster), next to the ideal-servo run;
 - `kpr_boundary`: the largest K_pr for which `r-passivity` (eq 25, no PC) stays bounded on the
-  first 4 s of `paper-simulation` with both devices of mass m, by bisection, against the ZOH limit.
+  first 4 s of `paper-simulation` with both devices of mass m, by bisection, against the ZOH limit;
+- `wave_boundary_study`: the same for the wave impedance b of `wave`, reported as b T/m.
 """
 
 from __future__ import annotations
@@ -45,27 +46,47 @@ def rate_table(controllers, preset: str = "paper-simulation", rates=RATES_HZ) ->
     return out
 
 
-def _bounded(mass_kg: float, k_pr: float, rate_hz: float, preset: str, duration_s: float) -> bool:
+def _bounded(controller: str, gain_key: str, gain: float, mass_kg: float, rate_hz: float, preset: str,
+             duration_s: float) -> bool:
     sc = load_scenario(preset, sampled_overrides(rate_hz) + [
         f"simulation.duration_s={duration_s}", f"master.mass_kg={mass_kg!r}", f"slave.mass_kg={mass_kg!r}",
-        f"gains.k_pr_Ns_per_m={k_pr!r}"])
-    return not simulate(sc, "r-passivity").diverged
+        f"gains.{gain_key}={gain!r}"])
+    return not simulate(sc, controller).diverged
 
 
-def kpr_boundary(mass_kg: float, rate_hz: float, preset: str = "paper-simulation", duration_s: float = 4.0,
-                 iterations: int = 10) -> float:
-    """Largest K_pr [N s/m] with a bounded run (geometric bisection between 1 and 5000 N s/m)."""
+def gain_boundary(mass_kg: float, rate_hz: float, controller: str = "r-passivity", gain_key: str = "k_pr_Ns_per_m",
+                  preset: str = "paper-simulation", duration_s: float = 4.0, iterations: int = 10) -> float:
+    """Largest gain [N s/m] (`gains.<gain_key>`) with a bounded run of `controller`, both devices of
+    mass m, sampled control at rate_hz: geometric bisection between 1 and 5000 N s/m."""
     lo, hi = 1.0, 5000.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if not _bounded(mass_kg, lo, rate_hz, preset, duration_s):
+        if not _bounded(controller, gain_key, lo, mass_kg, rate_hz, preset, duration_s):
             return float("nan")
-        if _bounded(mass_kg, hi, rate_hz, preset, duration_s):
+        if _bounded(controller, gain_key, hi, mass_kg, rate_hz, preset, duration_s):
             return hi
         for _ in range(iterations):
             mid = float(np.sqrt(lo * hi))
-            lo, hi = (mid, hi) if _bounded(mass_kg, mid, rate_hz, preset, duration_s) else (lo, mid)
+            ok = _bounded(controller, gain_key, mid, mass_kg, rate_hz, preset, duration_s)
+            lo, hi = (mid, hi) if ok else (lo, mid)
     return float(np.sqrt(lo * hi))
+
+
+def kpr_boundary(mass_kg: float, rate_hz: float, **kw) -> float:
+    """Largest K_pr of r-passivity (eq 25) with a bounded run (gain_boundary)."""
+    return gain_boundary(mass_kg, rate_hz, "r-passivity", "k_pr_Ns_per_m", **kw)
+
+
+def wave_boundary_study(masses_kg=(0.01, 0.05), rates=RATES_HZ, viscosity=10.0) -> list[dict]:
+    """The wave impedance b at which `wave` stops being bounded (its master renders b v_m from the
+    sampled velocity), as b T/m, against the ZOH damping limit of the master device."""
+    rows = []
+    for rate in rates:
+        for m in masses_kg:
+            b = gain_boundary(m, rate, "wave", "wave_impedance_Ns_per_m")
+            rows.append({"rate_hz": rate, "mass_kg": m, "measured_Ns_per_m": b, "bT_over_m": b / rate / m,
+                         "zoh_limit_Ns_per_m": zoh_damping_limit(m, viscosity, 1.0 / rate)})
+    return rows
 
 
 def boundary_study(masses_kg=(0.005, 0.01, 0.02, 0.05), rates=RATES_HZ, viscosity=10.0) -> dict:

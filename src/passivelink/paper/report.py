@@ -91,6 +91,7 @@ def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
     progress("ran sensitivity studies")
     rates = CR.rate_table(C.ALL)
     boundary = CR.boundary_study()
+    boundary["wave"] = CR.wave_boundary_study()
     F.kpr_boundary_figure(boundary, fig / "kpr-boundary.png", "Sampled control: largest stable K_pr (r-passivity)")
     data["control_rate"] = {"table": rates, "kpr_boundary": boundary}
     progress("ran the control-rate study")
@@ -207,6 +208,15 @@ def render_control_rate(rates, boundary) -> list[str]:
                  f"{_fmt(r['zoh_limit_Ns_per_m'])} |")
     L.append("")
     L.append("![K_pr boundary](figures/kpr-boundary.png)\n")
+    L.append("The wave master renders b v_m from the sampled velocity (docs/paper.md), so `wave` is bounded "
+             "only while its wave impedance b stays below the same limit for the master device: b T/m about 2 "
+             "for a light viscosity. Largest bounded b, same procedure:\n")
+    L.append("| rate [kHz] | m [g] | measured b [N s/m] | b T/m | ZOH limit [N s/m] |")
+    L.append("|---:|---:|---:|---:|---:|")
+    for r in boundary["wave"]:
+        L.append(f"| {r['rate_hz'] / 1e3:g} | {r['mass_kg'] * 1e3:g} | {_fmt(r['measured_Ns_per_m'])} | "
+                 f"{_fmt(r['bT_over_m'])} | {_fmt(r['zoh_limit_Ns_per_m'])} |")
+    L.append("")
     return L
 
 
