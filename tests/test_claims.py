@@ -89,3 +89,13 @@ def test_r_passivity_condition_violation_warns_with_the_values():
     msgs = [str(w.message) for w in caught if issubclass(w.category, RPassivityWarning)]
     assert len(msgs) == 1
     assert "slave" in msgs[0] and "0.01" in msgs[0] and "0.02" in msgs[0]
+
+
+def test_claim6_proposed_returns_energy_to_the_operator_on_low_viscosity_devices():
+    """The measured failure of docs/results.md, claim 6: with 1 N s/m devices proposed gives the
+    operator back a few mJ (measured -2.85 mJ) where power-pc gives none."""
+    c = C.operator_passivity(scenarios=("paper-simulation",), viscosities=(1.0,))
+    t = c.numbers["table"]
+    assert not c.holds
+    assert t[(1.0, "paper-simulation", "proposed")]["operator_energy_min_J"] < -1e-3
+    assert t[(1.0, "paper-simulation", "power-pc")]["operator_energy_min_J"] >= -1e-9

@@ -55,7 +55,12 @@ def spikes(scenario="paper-simulation", overrides=()) -> Claim:
         numbers={"peak_free_force_power_pc_N": pf[0], "peak_free_force_proposed_N": pf[1],
                  "force_ratio": ratio_f, "peak_free_rate_power_pc_N_per_s": pr[0],
                  "peak_free_rate_proposed_N_per_s": pr[1], "rate_ratio": ratio_r,
-                 "peak_free_rate_proposed_received_force_N_per_s": _free_rate_of_received_force(tr_b)},
+                 "peak_free_rate_proposed_received_force_N_per_s": _free_rate_of_received_force(tr_b),
+                 # what "spikes" are, measured: chatter (a felt-force step and back), the mean
+                 # |df_fb/dt| and the high-pass rms of the felt force, all over free motion
+                 **{f"{k}_{c}": m[k] for c, m in (("power_pc", a), ("proposed", b))
+                    for k in ("free_motion_chatter_steps", "free_motion_feedback_total_variation_N_per_s",
+                              "free_motion_feedback_hf_rms_N")}},
     )
 
 
@@ -209,6 +214,28 @@ def passivity(scenarios=("paper-simulation", "paper-experiment", "random-delay-l
     return Claim(5, "Passivity of the slave port",
                  "After the slave PC acts, the slave observer power is >= -eps at every step; no NaN anywhere.",
                  holds=bool(ok), numbers=nums)
+
+
+def operator_passivity(scenarios=("paper-simulation", "paper-experiment"), viscosities=(10.0, 1.0, 0.1),
+                       eps_j=1e-6) -> Claim:
+    """Claim 6 (the paper's title: *passive* teleoperation, judged at the operator's hand): with
+    proposed the operator never gets energy back, operator_energy_min_J >= -eps, on the presets
+    and with both devices' viscosity lowered to 1 and 0.1 N s/m (Table I: 10)."""
+    table = {}
+    ok = True
+    for visc in viscosities:
+        for name in scenarios:
+            sc = load_scenario(name, [f"master.viscosity_Ns_per_m={visc}", f"slave.viscosity_Ns_per_m={visc}"])
+            for c in ALL:
+                _, m = _run(sc, c)
+                table[(visc, name, c)] = {"operator_energy_min_J": m["operator_energy_min_J"],
+                                          "diverged": m["diverged"]}
+                if c == "proposed":
+                    ok &= m["operator_energy_min_J"] >= -eps_j and not m["diverged"]
+    return Claim(6, "Passivity at the operator's port",
+                 "With proposed the operator never gets back more energy than they put in "
+                 "(min of the integral of f_h v_m >= -1 uJ), on the presets and with 10x and 100x less "
+                 "device viscosity.", holds=bool(ok), numbers={"table": table, "eps_J": eps_j})
 
 
 # Columns that must be finite in every r-passivity-family run (others are NaN by definition, see

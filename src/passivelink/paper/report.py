@@ -73,6 +73,8 @@ def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
     progress("checked claim 4 (stability sweep)")
     claims.append(C.passivity())
     progress("checked claim 5")
+    claims.append(C.operator_passivity())
+    progress("checked claim 6")
 
     sens = {}
     for b in (30.0, 50.0, 77.3, 100.0, 200.0):
@@ -252,12 +254,21 @@ def _claim_body(c) -> str:
              f"{n['peak_free_force_proposed_N']:.3g} N (ratio {n['force_ratio']:.2g}). Peak free-motion "
              f"force rate: power-pc {n['peak_free_rate_power_pc_N_per_s']:.3g} N/s, proposed "
              f"{n['peak_free_rate_proposed_N_per_s']:.3g} N/s (ratio {n['rate_ratio']:.2g}).\n")
+        s += (f"\nWhat the spikes are, measured over free motion (docs/metrics.md): chatter steps (a felt-force "
+              f"step > 10 mN one way and back the next) power-pc {n['free_motion_chatter_steps_power_pc']:.0f}, "
+              f"proposed {n['free_motion_chatter_steps_proposed']:.0f}; mean |df_fb/dt| power-pc "
+              f"{n['free_motion_feedback_total_variation_N_per_s_power_pc']:.3g} N/s, proposed "
+              f"{n['free_motion_feedback_total_variation_N_per_s_proposed']:.3g} N/s; high-pass (50 Hz) rms "
+              f"power-pc {n['free_motion_feedback_hf_rms_N_power_pc'] * 1e3:.3g} mN, proposed "
+              f"{n['free_motion_feedback_hf_rms_N_proposed'] * 1e3:.3g} mN. By these, proposed does remove "
+              "the benchmark's chatter; the peak-rate criterion of the claim misses it.\n")
         if not c.holds:
             s += ("\n*Why not:* the force-magnitude half holds. The rate half does not, for two measured "
-                  "reasons. (1) The benchmark's master PC does not chatter here: with b large enough for "
+                  "reasons. (1) The benchmark's master PC chatters (above), but its steps are tens of mN "
+                  "on top of a large, smooth force: with b large enough for "
                   "the slave PC to let motion start (b >= K_pr/(sqrt 2 - 1)), eq 27 is dominated by "
-                  "-b r_m^2/2, so alpha = -P_m^o/r_m^2 stays near b/2 and acts as a large, smooth extra "
-                  "damping -- about 1 N of felt force in free motion, not spikes (Fig. 5 equivalent). "
+                  "-b r_m^2/2, so alpha = -P_m^o/r_m^2 stays near b/2 and acts as a large extra "
+                  "damping -- about 1 N of felt force in free motion (Fig. 5 equivalent). "
                   "(2) The fastest changes of proposed's felt force come from the channel, not from the "
                   "damping law: without the B_act v_m term its peak free-motion rate is "
                   f"{n['peak_free_rate_proposed_received_force_N_per_s']:.3g} N/s. Under random "
@@ -308,6 +319,21 @@ def _claim_body(c) -> str:
         return (f"Smallest post-PC slave observer power over the presets: {worst:.3g} W (tolerance 1e-9 W); "
                 f"all physical columns finite: {'yes' if fin else 'no'}. tests/test_claims.py repeats the "
                 "check with hypothesis over random delays, losses, gains and stiffness.\n\n")
+    if c.number == 6:
+        t = n["table"]
+        ctrls = list(dict.fromkeys(k[2] for k in t))
+        cols = list(dict.fromkeys(k[:2] for k in t))
+        lines = ["min over the run of the energy the operator put in, ∫ f_h v_m dt [J] (negative: energy "
+                 "returned to the operator's hand; `operator_energy_min_J`):\n",
+                 "| controller | " + " | ".join(f"{name}, {v:g} N s/m" for v, name in cols) + " |",
+                 "|---|" + "---:|" * len(cols)]
+        for ctrl in ctrls:
+            cells = []
+            for v, name in cols:
+                r = t[(v, name, ctrl)]
+                cells.append("diverged" if r["diverged"] else _fmt(r["operator_energy_min_J"]))
+            lines.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n\n"
     return "\n"
 
 
