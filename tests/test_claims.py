@@ -99,3 +99,22 @@ def test_claim6_proposed_returns_energy_to_the_operator_on_low_viscosity_devices
     assert not c.holds
     assert t[(1.0, "paper-simulation", "proposed")]["operator_energy_min_J"] < -1e-3
     assert t[(1.0, "paper-simulation", "power-pc")]["operator_energy_min_J"] >= -1e-9
+
+
+def test_pareto_front_keeps_only_undominated_points():
+    from passivelink.paper.damping_map import pareto
+
+    def row(onsets, ratio, diverged=False):
+        return {"contact_onsets": onsets, "force_ratio": ratio, "diverged": diverged}
+
+    rows = [row(3, 4.0), row(3, 9.0), row(10, 9.5), row(20, 9.5), row(2, 1.0), row(1, 50.0, diverged=True)]
+    assert pareto(rows) == [row(2, 1.0), row(3, 9.0), row(10, 9.5)]
+
+
+def test_a_softer_k_pr_gives_proposed_steady_contact_and_the_claimed_force_ratio():
+    """docs/results.md, "Choosing ζ and K_pr": with K_pr = 16 N s/m and ζ = 0.03 m²/s² proposed
+    makes the 3 intended contacts and its free-motion force is > 5x below power-pc's."""
+    from passivelink.paper.damping_map import zeta_kpr_map
+
+    (r,) = zeta_kpr_map(zetas=(0.03,), kprs=(16.0,))
+    assert r["contact_onsets"] == 3 and r["force_ratio"] > 5 and not r["diverged"]

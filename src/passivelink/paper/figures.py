@@ -84,7 +84,7 @@ def overlay_figure(traces, path, title):
 
 
 __all__ = ["tracking_figure", "damping_figure", "energy_figure", "tdot_figure", "overlay_figure",
-           "kpr_boundary_figure", "Path"]
+           "kpr_boundary_figure", "zeta_map_figure", "Path"]
 
 
 def kpr_boundary_figure(study, path, title):
@@ -112,5 +112,37 @@ def kpr_boundary_figure(study, path, title):
     ax.set_ylabel("largest stable K_pr [N s/m]")
     ax.legend(title="control rate (markers: measured;\nlines: ZOH limit b(1+a)/(1-a))", fontsize=8,
               title_fontsize=8, loc="upper left")
+    fig.suptitle(title)
+    return _save(fig, path, layout="constrained")
+
+
+def zeta_map_figure(rows, front, path, title):
+    """proposed over ζ x K_pr: contact onsets against the free-motion force ratio power-pc/proposed,
+    colour = ζ, marker = K_pr; the Pareto front circled."""
+    # constrained from the start: a colorbar added before the layout engine is set breaks it
+    fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
+    zetas = sorted({r["zeta_m2_per_s2"] for r in rows})
+    kprs = sorted({r["k_pr_Ns_per_m"] for r in rows})
+    markers = "osD^v<>p"
+    cmap = plt.get_cmap("viridis")
+    for j, k in enumerate(kprs):
+        for i, z in enumerate(zetas):
+            r = next(r for r in rows if r["zeta_m2_per_s2"] == z and r["k_pr_Ns_per_m"] == k)
+            if r["diverged"]:
+                continue
+            ax.plot(r["force_ratio"], r["contact_onsets"], markers[j % len(markers)], ls="none",
+                    color=cmap(i / max(1, len(zetas) - 1)), ms=7,
+                    label=f"K_pr {k:g} N s/m" if i == len(zetas) // 2 else None)
+    for r in front:
+        ax.plot(r["force_ratio"], r["contact_onsets"], "o", ms=15, mfc="none", mec="C3", mew=1.5)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, len(zetas) - 1))
+    cb = fig.colorbar(sm, ax=ax, ticks=range(len(zetas)))
+    cb.ax.set_yticklabels([f"{z:g}" for z in zetas])
+    cb.set_label("ζ [m²/s²]")
+    ax.axvline(5.0, color="0.5", ls="--", lw=1)
+    ax.axhline(3.0, color="0.5", ls=":", lw=1)
+    ax.set_xlabel("free-motion force ratio power-pc / proposed [-] (Claim 1 asks ≥ 5)")
+    ax.set_ylabel("contact onsets [-] (3 intended)")
+    ax.legend(fontsize=8, loc="upper left")
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")
