@@ -9,6 +9,9 @@ Measured, side by side in one process:
   compiled_single_steps_per_s  the compiled loop on one run (engine/compiled.py), trace kept
   compiled_batch_steps_per_s   the batch kernel over 1,000 runs (seeds) on all cores, metrics
                                computed in place; inputs prepared beforehand (timed separately)
+  compiled_batch_substeps_control_steps_per_s / _physics_steps_per_s
+                               the same batch with sampled control and 10 physics sub-steps
+                               per control period, per control step and per physics step
   python_control_steps_per_s   the same model as a python-control discrete-time nlsys
                                (benchmarks/pycontrol_model.py; checked equal to the reference)
 In fresh processes:
@@ -66,6 +69,18 @@ def best_of(fn, reps, name=None):
     return best[0], out
 
 
+def load_overrides(sc, overrides):
+    """sc with --set style overrides applied, validated."""
+    from passivelink.scenario.config import Scenario
+    from passivelink.scenario.loader import apply_override, parse_set
+
+    data = sc.model_dump(mode="json")
+    for item in overrides:
+        key, value = parse_set(item)
+        apply_override(data, key, value)
+    return Scenario.model_validate(data)
+
+
 def workload(duration_s):
     from passivelink.scenario.loader import load_scenario
 
@@ -119,6 +134,20 @@ def bench_engines(cfg, out):
     out["batch_prepare_s_per_run"] = t_prep / runs
     out["batch_end_to_end_steps_per_s"] = res.steps / (t + t_prep)
     out["batch_over_reference"] = out["compiled_batch_steps_per_s"] / out["reference_steps_per_s"]
+
+    # (d) the same batch with sampled control and 10 physics sub-steps per control period: what
+    # physics sub-stepping costs, per control step and per physics step (integration steps of
+    # both plants)
+    n_sub = 10
+    sc_sub = load_overrides(sc, ["control.rendering=sampled", f"simulation.physics_substeps={n_sub}"])
+    simulate_batch([load_overrides(workload(0.01), ["control.rendering=sampled",
+                                                   f"simulation.physics_substeps={n_sub}"])], ["proposed"])
+    spec = ChunkSpec(points=(sc_sub,), runs=tuple((0, "proposed", s) for s in range(runs)))
+    inputs = prepare_chunk(spec)
+    t, res = best_of(lambda: run_inputs(inputs), cfg["reps"], "batch_substeps")
+    out["batch_physics_substeps"] = n_sub
+    out["compiled_batch_substeps_control_steps_per_s"] = res.steps / t
+    out["compiled_batch_substeps_physics_steps_per_s"] = res.steps * n_sub / t
 
     # what a user would otherwise write: python-control, same model (verified bit-equal)
     import pycontrol_model
