@@ -27,7 +27,6 @@ def test_packet_round_trips_with_documented_size():
     p = CODEC.decode(data, pk.TYPE_FORWARD, len(PAYLOAD))
     assert p == pk.Packet(pk.TYPE_FORWARD, pk.FLAG_HOLD, 7, 12.5, PAYLOAD)
     assert data[:2] == b"PL" and data[2] == pk.VERSION
-    assert pk.peek_seq(data) == 7
 
 
 def _retag(body, codec_key=KEY):

@@ -7,21 +7,32 @@
     4      1     flags: bit 0 HOLD (sender's watchdog is tripped); other bits 0
     5      1     reserved, 0
     6      2     payload length L in bytes (multiple of 8, <= 8 * MAX_PAYLOAD_FLOATS)
-    8      8     sequence number (u64; the sender's step index)
+    8      8     sequence number (u64, at most MAX_SEQ; the sender's step index)
     16     8     send time (f64, sender's monotonic clock [s])
     24     L     payload: L/8 float64 (the controller's forward / backward block, controllers/)
     24+L   32    HMAC-SHA256 over bytes [0, 24+L) with the shared key
 
-A receiver checks, in this order, and drops with the first reason that applies:
+Authenticate before parsing. The tag is always the last TAG_LEN bytes of the datagram, so a
+receiver checks only the datagram's size against the smallest and largest valid packet, then the
+HMAC over everything before the tag -- before any header field is read. Only an authenticated
+datagram is parsed (fixed-width unsigned fields, each range-checked); no field of an
+unauthenticated datagram is ever used for anything but naming why it was dropped.
+
+A receiver drops with the first reason that applies:
   truncated  shorter than header + tag, or shorter than the declared payload needs
   oversized  longer than the largest valid packet, or declaring a payload above the maximum
   malformed  bad magic, reserved byte or unknown flags set, payload length not a multiple of 8,
              trailing bytes, wrong packet type or payload width for this receiver, non-finite
-             numbers (checked after authentication)
-  version    a version other than VERSION (the rest of the layout may then differ)
+             numbers
+  version    a version other than VERSION
   auth       the HMAC tag does not match
+  sequence   (authenticated) a sequence number above MAX_SEQ
   stale      (node level) not newer than the newest accepted sequence number: replays, duplicates,
              reordered packets
+For a datagram whose tag does not match, the reason is the first of truncated / oversized /
+malformed / version that its bytes show (a diagnosis for the counters, compared with constants
+only), else auth: a corrupted or foreign datagram is counted as it was counted before the
+authenticate-first order, and nothing it says is acted on.
 `decode` never raises: any bytes give either a Packet or a reason string (tests fuzz it).
 """
 
@@ -46,9 +57,12 @@ HEADER_LEN = HEADER.size  # 24
 TAG_LEN = 32
 MIN_DATAGRAM = HEADER_LEN + TAG_LEN
 MAX_DATAGRAM = HEADER_LEN + 8 * MAX_PAYLOAD_FLOATS + TAG_LEN
-MAX_SEQ = 2**64 - 1
+# The receivers keep sequence numbers in float64 (the half's receiver state, the trace's rx_seq):
+# integers above 2**53 are not all representable there, so the protocol ends at 2**53 - 1 (285
+# thousand years of steps at 1 kHz). A larger one in an authenticated packet is dropped.
+MAX_SEQ = 2**53 - 1
 
-DROP_REASONS = ("truncated", "oversized", "malformed", "version", "auth", "stale")
+DROP_REASONS = ("truncated", "oversized", "malformed", "version", "auth", "sequence", "stale")
 
 
 class Packet(NamedTuple):
@@ -90,10 +104,16 @@ class Codec:
 
     def _decode(self, data, expect_type, width):
         size = len(data)
+        # The size is a property of the datagram, not a header field: it bounds the work (no HMAC
+        # over a 64 kB flood datagram) and locates the tag.
         if size < MIN_DATAGRAM:
             return "truncated"
         if size > MAX_DATAGRAM:
             return "oversized"
+        end = size - TAG_LEN
+        if not hmac.compare_digest(self._tag(memoryview(data)[:end]), data[end:]):
+            return _diagnose(data)
+        # Authenticated: only now are the header's fields read.
         magic, version, ptype, flags, reserved, length, seq, send_t = HEADER.unpack_from(data, 0)
         if magic != MAGIC:
             return "malformed"
@@ -103,30 +123,49 @@ class Codec:
             return "oversized"
         if length % 8 or reserved or flags & ~KNOWN_FLAGS:
             return "malformed"
-        end = HEADER_LEN + length
-        if size < end + TAG_LEN:
+        if end < HEADER_LEN + length:
             return "truncated"
-        if size > end + TAG_LEN:
+        if end > HEADER_LEN + length:
             return "malformed"
-        tag = data[end:end + TAG_LEN]
-        if not hmac.compare_digest(self._tag(memoryview(data)[:end]), tag):
-            return "auth"
         n = length // 8
         if expect_type is not None and ptype != expect_type:
             return "malformed"
+        if ptype not in (TYPE_FORWARD, TYPE_BACKWARD):
+            return "malformed"
         if width is not None and n != width:
             return "malformed"
+        if seq > MAX_SEQ:
+            return "sequence"
         payload = self._floats[n].unpack_from(data, HEADER_LEN)
         if not math.isfinite(send_t) or not all(math.isfinite(x) for x in payload):
             return "malformed"
         return Packet(ptype, flags, seq, send_t, payload)
 
 
-def peek_seq(data: bytes) -> int | None:
-    """Sequence number from the header without authenticating (the proxy holds no key)."""
-    if len(data) < HEADER_LEN or data[:2] != MAGIC or data[2] != VERSION:
-        return None
-    return HEADER.unpack_from(data, 0)[6]
+# The checks the diagnosis makes on the fixed-width header (each byte/short compared with constants).
+_LAYOUT = struct.Struct("<2sBxBBH")
+
+
+def _diagnose(data) -> str:
+    """Why a datagram of valid size failed authentication, for the counters only (module docstring).
+
+    Reads the magic, version, flags, reserved byte and declared length as fixed-width unsigned
+    values and compares them with constants; the result never selects anything but a counter."""
+    magic, version, flags, reserved, length = _LAYOUT.unpack_from(data, 0)
+    if magic != MAGIC:
+        return "malformed"
+    if version != VERSION:
+        return "version"
+    if length > 8 * MAX_PAYLOAD_FLOATS:
+        return "oversized"
+    if length % 8 or reserved or flags & ~KNOWN_FLAGS:
+        return "malformed"
+    need = HEADER_LEN + length + TAG_LEN
+    if len(data) < need:
+        return "truncated"
+    if len(data) > need:
+        return "malformed"
+    return "auth"
 
 
 def new_counters() -> dict:
