@@ -72,28 +72,26 @@ def test_proxy_relays_with_the_models_delays_and_losses():
     sink.bind(("127.0.0.1", 0))
     sink.settimeout(2.0)
     lsock = open_socket(("127.0.0.1", 0))
-    leg = Leg("forward", lsock, sink.getsockname(), DelaySchedule(link, 5, 1, 0.001, n, 2.0))
+    codec = pk.Codec(b"z" * 32)
+    leg = Leg("forward", lsock, sink.getsockname(), DelaySchedule(link, 5, 1, 0.001, n, 2.0), codec)
     px = Proxy([leg], duration_s=None)
     th = threading.Thread(target=px.run, daemon=True)
     th.start()
-    codec = pk.Codec(b"z" * 32)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     for k in range(n):
         tx.sendto(codec.encode(pk.TYPE_FORWARD, k, 0.0, (0.0,) * 5), lsock.getsockname())
-    tx.sendto(b"garbage", lsock.getsockname())  # relayed like any datagram, indexed by arrival
+    tx.sendto(b"garbage", lsock.getsockname())  # not a packet: rejected, counted, never relayed
     expected = link_delays(link, 5, 1, n, 0.001)
     keep = int(np.sum(np.isfinite(expected)))
     got = set()
     while len(got) < keep:
         data, _ = sink.recvfrom(4096)
-        seq = pk.peek_seq(data)
-        if seq is not None:
-            got.add(seq)
+        got.add(codec.decode(data, pk.TYPE_FORWARD).seq)  # only authenticated packets come through
     px.stop_reason = "test"
     th.join(2.0)
     assert got == set(np.nonzero(np.isfinite(expected))[0].tolist())
-    log = px.log_array()
-    rows = log[log[:, 2] >= 0]
+    assert leg.received == n + 1 and leg.rejected["truncated"] == 1 and sum(leg.rejected.values()) == 1
+    rows = px.log_array()
     assert np.array_equal(rows[:, 2], np.arange(n))
     assert np.array_equal(rows[:, 6] == FATE_LOST, np.isnan(expected))
     relayed = rows[rows[:, 6] == FATE_RELAYED]
@@ -155,8 +153,8 @@ def test_address_and_window_parsing():
     (["node", "slave", "free-motion", "--peer", "nowhere", "--key-file", "K", "--listen", "127.0.0.1:0"], "HOST:PORT"),
     (["node", "slave", "free-motion", "--peer", "127.0.0.1:9", "--key-file", "K"], "exactly one of --listen"),
     (["node", "slave", "free-motion", "--peer", "127.0.0.1:9", "--key-file", "K", "--listen", "127.0.0.1:0", "--device", "nomodule:x"], "cannot load"),
-    (["proxy", "--listen", "127.0.0.1:0", "--to", "127.0.0.1:9", "--back-to", "127.0.0.1:9"], "backward leg"),
-    (["proxy", "--listen", "127.0.0.1:0", "--to", "127.0.0.1:9", "--outage", "soon"], "--outage"),
+    (["proxy", "--listen", "127.0.0.1:0", "--to", "127.0.0.1:9", "--key-file", "K", "--back-to", "127.0.0.1:9"], "backward leg"),
+    (["proxy", "--listen", "127.0.0.1:0", "--to", "127.0.0.1:9", "--key-file", "K", "--outage", "soon"], "--outage"),
     (["live", "free-motion", "--inject-stall", "proxy:1:1"], "SIDE"),
     (["keygen", "--out", "K"], "exists"),
 ])

@@ -190,6 +190,7 @@ def proxy(
     listen: Optional[str] = typer.Option(None, "--listen", help="Receive on HOST:PORT (first leg)."),
     listen_fd: Optional[int] = typer.Option(None, "--listen-fd", help="Use an inherited, bound UDP socket for the first leg."),
     to: str = typer.Option(..., "--to", help="Relay the first leg to HOST:PORT."),
+    key_file: Path = typer.Option(..., "--key-file", help="The nodes' shared key file: the proxy authenticates every datagram and relays only the nodes' packets."),
     back_listen: Optional[str] = typer.Option(None, "--back-listen", help="Bidirectional: receive the backward leg on HOST:PORT."),
     back_listen_fd: Optional[int] = typer.Option(None, "--back-listen-fd", help="Inherited socket for the backward leg."),
     back_to: Optional[str] = typer.Option(None, "--back-to", help="Bidirectional: relay the backward leg to HOST:PORT."),
@@ -205,6 +206,7 @@ def proxy(
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
     """User-space UDP impairment relay applying the simulator's channel models (seeded, logged)."""
+    from ..live.keys import KeyFileError, key_file_is_private, read_key_file  # lazy: hashlib/OpenSSL
     from ..live.net import open_socket, parse_window, resolve  # lazy: socket
     from ..live.proxy import Proxy, make_leg  # lazy: pydantic (channel models)
 
@@ -221,13 +223,19 @@ def proxy(
         out_outage = parse_window(outage) if outage else None
     except ValueError as exc:
         raise CliError(f"--outage: {exc}") from None
+    try:
+        key = read_key_file(key_file)
+    except KeyFileError as exc:
+        raise CliError(str(exc)) from None
+    if not key_file_is_private(key_file):
+        err_console.print(f"warning: key file {str(key_file)!r} is readable by others (chmod 600 it)", highlight=False)
     sc = _scenario(scenario, set_, None)
     try:
         sock = open_socket(_addr(listen, "--listen"), listen_fd)
-        legs = [make_leg(direction, direction, sock, resolve(_addr(to, "--to")), sc, seed)]
+        legs = [make_leg(direction, direction, sock, resolve(_addr(to, "--to")), sc, key, seed)]
         if two_way:
             bsock = open_socket(_addr(back_listen, "--back-listen"), back_listen_fd)
-            legs.append(make_leg("backward", "backward", bsock, resolve(_addr(back_to, "--back-to")), sc, seed))
+            legs.append(make_leg("backward", "backward", bsock, resolve(_addr(back_to, "--back-to")), sc, key, seed))
     except OSError as exc:
         raise CliError(f"proxy: cannot open a socket ({exc.strerror or exc})") from None
     px = Proxy(legs, outage=out_outage, duration_s=duration)
@@ -244,8 +252,10 @@ def proxy(
         for name, r in rep["legs"].items():
             late = r["release_late_s"]
             p99 = "-" if late["p99"] is None else f"{late['p99'] * 1e6:.0f} us"
-            print(f"proxy {name}: {r['datagrams']} datagrams, relayed {r['relayed']}, lost {r['lost']}, "
-                  f"too late {r['too_late']}, outage {r['outage']}, pending {r['pending']}; release late p99 {p99}")
+            rejected = ", ".join(f"{k} {v}" for k, v in r["rejected"].items())
+            print(f"proxy {name}: {r['received']} received; {r['datagrams']} packets, relayed {r['relayed']}, "
+                  f"lost {r['lost']}, too late {r['too_late']}, outage {r['outage']}, pending {r['pending']}; "
+                  f"release late p99 {p99}; rejected: {rejected}")
         if log is not None:
             print(f"wrote {log}")
 

@@ -364,7 +364,7 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
             # The proxy is stopped by SIGTERM once the nodes are done; its --duration only makes sure
             # it cannot outlive an orchestrator that was killed.
             guard = f"{sc.simulation.duration_s + opts.start_delay_s + 120.0:g}"
-            specs.insert(1, ("proxy", pre["proxy"] + cli + ["proxy", "--scenario", str(scen), *p_args, *outage,
+            specs.insert(1, ("proxy", pre["proxy"] + cli + ["proxy", "--scenario", str(scen), "--key-file", str(key), *p_args, *outage,
                                                             "--duration", guard, "--start-at", "-",
                                                             *map(str, opts.proxy_args),
                                                             "--log", str(nodes_dir / "proxy.parquet")],

@@ -8,10 +8,11 @@ or what is delayed beyond `channel.max_delay_s` (as the simulator's buffers do).
 
 Which delay? Packet seq k gets entry k of the per-packet delays the simulator uses for the same
 scenario and seed (channel/models.link_delays, streams 1 forward / 2 backward): a live run and a
-simulated run then see the same delays and the same losses, packet for packet. The sequence
-number is read from the header without authentication (the proxy holds no key; a forged header
-only picks another delay); datagrams without a readable header take the next index of an arrival
-counter. Delays are sampled in chunks of `chunk` packets; chunk 0 is exactly link_delays(...) for
+simulated run then see the same delays and the same losses, packet for packet. The proxy holds
+the nodes' key and authenticates every datagram before it reads the sequence number (packets.py):
+a datagram that does not decode as a packet of the leg's type is dropped, counted by reason
+(`rejected` in the report) and neither logged nor relayed, so no unauthenticated byte reaches the
+delay schedule, the log or the next hop. Delays are sampled in chunks of `chunk` packets; chunk 0 is exactly link_delays(...) for
 the scenario's duration, later chunks (runs longer than the scenario) come from independent
 streams [seed, stream, 0|1, chunk] with the same models (a Gilbert-Elliott chain restarts good).
 
@@ -19,8 +20,8 @@ An outage window (`outage`: start, duration, on the proxy's clock from its start
 every datagram that arrives during it, as if the cable were pulled there (datagrams already in
 flight are still delivered): the watchdog test uses it.
 
-The proxy logs every datagram (leg, seq, receive time, target delay, send time, fate) and writes
-the log as Parquet when it stops (SIGINT/SIGTERM or `duration`).
+The proxy logs every authenticated datagram (leg, seq, receive time, target delay, send time,
+fate) and writes the log as Parquet when it stops (SIGINT/SIGTERM or `duration`).
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ FATE_TOO_LATE = 2  # delay beyond channel.max_delay_s
 FATE_OUTAGE = 3  # inside the outage window
 FATE_PENDING = 4  # still held when the proxy stopped
 FATE_NAMES = ("relayed", "lost", "too_late", "outage", "pending")
+# Why the proxy drops a datagram before it gets a fate: the receivers' reasons (packets.py), except
+# "stale" -- reordering and duplicates are the receiving node's business, the proxy relays them.
+REJECT_REASONS = tuple(r for r in pk.DROP_REASONS if r != "stale")
 LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate")
 
 
@@ -75,13 +79,17 @@ class DelaySchedule:
 
 @dataclass
 class Leg:
-    """One direction: datagrams arriving on `sock` go to `to` after the schedule's delay."""
+    """One direction: authenticated packets of type `ptype` arriving on `sock` go to `to` after the
+    schedule's delay; everything else is counted in `rejected` by reason and dropped."""
 
     name: str
     sock: socket.socket
     to: tuple
     schedule: DelaySchedule
-    arrivals: int = 0
+    codec: pk.Codec
+    ptype: int = pk.TYPE_FORWARD
+    received: int = 0  # datagrams read from the socket, rejected ones included
+    rejected: dict = field(default_factory=lambda: {r: 0 for r in REJECT_REASONS})
     log: list = field(default_factory=list)  # rows [leg, index, seq, t_recv, delay, t_sent, fate]
 
 
@@ -107,9 +115,12 @@ class Proxy:
                 return
             except OSError:
                 return
-            seq = pk.peek_seq(data)
-            index = seq if seq is not None else leg.arrivals
-            leg.arrivals += 1
+            leg.received += 1
+            pkt = leg.codec.decode(data, leg.ptype)
+            if pkt.__class__ is str:
+                leg.rejected[pkt] += 1
+                continue
+            index = seq = pkt.seq  # authenticated and at most pk.MAX_SEQ
             d = leg.schedule.delay(index)
             if in_outage:
                 fate = FATE_OUTAGE
@@ -119,7 +130,7 @@ class Proxy:
                 fate = FATE_TOO_LATE
             else:
                 fate = FATE_PENDING
-            row = [li, index, -1 if seq is None else seq, now - self.t0, d, math.nan, fate]
+            row = [li, index, seq, now - self.t0, d, math.nan, fate]
             leg.log.append(row)
             if fate == FATE_PENDING:
                 self._n += 1
@@ -172,7 +183,8 @@ class Proxy:
             fates = {FATE_NAMES[f]: int(np.sum(a[:, 6] == f)) for f in range(len(FATE_NAMES))}
             sent = a[a[:, 6] == FATE_RELAYED]
             lateness = sent[:, 5] - (sent[:, 3] + sent[:, 4])
-            legs[leg.name] = {"datagrams": int(a.shape[0]), **fates, "release_late_s": summary(lateness)}
+            legs[leg.name] = {"received": leg.received, "rejected": dict(leg.rejected), "datagrams": int(a.shape[0]),
+                              **fates, "release_late_s": summary(lateness)}
         return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs,
                 "scheduling": getattr(self, "scheduling", "normal scheduling")}
 
@@ -199,9 +211,12 @@ def read_proxy_log(path: str | Path) -> tuple[np.ndarray, dict]:
     return arr, meta
 
 
-def make_leg(name: str, direction: str, sock: socket.socket, to: tuple, sc: cfg.Scenario, seed: int | None = None) -> Leg:
-    """A leg applying the scenario's channel.<direction> model, seeded as the simulator is."""
+def make_leg(name: str, direction: str, sock: socket.socket, to: tuple, sc: cfg.Scenario, key: bytes,
+             seed: int | None = None) -> Leg:
+    """A leg applying the scenario's channel.<direction> model, seeded as the simulator is, to the
+    packets of that direction authenticated with `key` (the nodes' shared key)."""
     link = sc.channel.forward if direction == "forward" else sc.channel.backward
     sched = DelaySchedule(link, sc.simulation.seed if seed is None else seed, STREAMS[direction],
                           sc.simulation.dt_s, sc.n_steps, sc.channel.max_delay_s)
-    return Leg(name=name, sock=sock, to=to, schedule=sched)
+    ptype = pk.TYPE_FORWARD if direction == "forward" else pk.TYPE_BACKWARD
+    return Leg(name=name, sock=sock, to=to, schedule=sched, codec=pk.Codec(key), ptype=ptype)
