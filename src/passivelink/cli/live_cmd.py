@@ -48,19 +48,75 @@ def _addr(text: str | None, what: str):
         raise CliError(f"{what}: {exc}") from None
 
 
-def _start_at(text: str) -> float | None:
-    """Parse --start-at; '-' reads the instant from stdin (the 'ready' line has been printed)."""
+START_AHEAD_MAX_S = 86400.0  # a rendezvous more than a day ahead is a typo, not a plan
+
+
+def _start_at(text: str, stdin: bool = True) -> float | None:
+    """Parse --start-at; '-' reads the instant from stdin (the 'ready' line has been printed).
+
+    With stdin=False, '-' is returned unparsed as None (a check before any socket is opened)."""
+    import time
+
     if text == "now":
         return None
     if text == "-":
+        if not stdin:
+            return None
         line = sys.stdin.readline().strip()
         text = line or "now"
         if text == "now":
             return None
     try:
-        return float(text)
+        t = float(text)
     except ValueError:
         raise CliError(f"--start-at {text!r}: expected a Unix time, '-' or 'now'") from None
+    # inf/nan would wait forever; so would an instant years ahead (the wait only ends on a signal)
+    if not (math.isfinite(t) and t <= time.time() + START_AHEAD_MAX_S):
+        raise CliError(f"--start-at {text!r}: expected a finite Unix time at most {START_AHEAD_MAX_S:g} s from now, "
+                       "'-' or 'now'")
+    return t
+
+
+RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
+
+
+def _check_number(what: str, v: float | None, low: float = 0.0, strict: bool = False, inf_ok: bool = False,
+                  unit: str = "") -> None:
+    """Refuse a numeric option outside [low, inf) (or (low, inf) if strict), NaN, and infinity
+    unless inf_ok; the one-line error names the option and what is allowed. None passes (default)."""
+    if v is None:
+        return
+    ok = (v > low if strict else v >= low) and (math.isfinite(v) or (inf_ok and v > 0))
+    if not ok:
+        rel = ">" if strict else ">="
+        kind = "a number" if inf_ok else "a finite number"
+        extra = " (inf for none)" if inf_ok else ""
+        raise CliError(f"{what} {v!r}: must be {kind} {rel} {low:g}{unit}{extra}")
+
+
+def _check_int(what: str, v: int | None, low: int, high: int | None = None) -> None:
+    """Refuse an integer option outside low..high (None passes: the option was not given)."""
+    if v is None:
+        return
+    if v < low or (high is not None and v > high):
+        allowed = f"{low}..{high}" if high is not None else f">= {low}"
+        raise CliError(f"{what} {v}: must be an integer {allowed}")
+
+
+def _check_node_numbers(duration: float | None, watchdog: float, ramp: float, spin: float, force_limit: float,
+                        velocity_limit: float, rt_priority: int, rt_max: int = RT_PRIORITY_MAX,
+                        hold_stiffness: float | None = None, hold_damping: float | None = None) -> None:
+    """The numeric options a node takes (`node` and `live` pass them on), checked before anything runs."""
+    _check_number("--duration", duration, strict=True, unit=" [s]")
+    _check_number("--watchdog", watchdog, unit=" [s]")
+    _check_number("--ramp", ramp, unit=" [s]")
+    _check_number("--spin", spin, unit=" [s]")
+    _check_number("--force-limit", force_limit, strict=True, inf_ok=True, unit=" [N]")
+    _check_number("--velocity-limit", velocity_limit, strict=True, inf_ok=True, unit=" [m/s]")
+    _check_int("--rt-priority", rt_priority, 0, rt_max)
+    # the hold is a passive spring-damper only with both >= 0 (safety.py)
+    _check_number("--hold-stiffness", hold_stiffness, unit=" [N/m]")
+    _check_number("--hold-damping", hold_damping, unit=" [N s/m]")
 
 
 def _check_controller(sc, controller: str):
@@ -87,6 +143,11 @@ def _device_args(items: list[str] | None) -> dict:
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
               inject_stall, rt_priority, as_json):
+    # Numbers first: a bad one is refused in milliseconds, before Numba loads or a socket opens.
+    _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
+                        hold_stiffness=hold_stiffness, hold_damping=hold_damping)
+    _check_int("--listen-fd", listen_fd, 0)
+    _start_at(start_at, stdin=False)
     # lazy: device and node load Numba, keys hashlib, net socket (see the module docstring)
     from ..live.device import DeviceSpecError
     from ..live.keys import KeyFileError, key_file_is_private, read_key_file
@@ -105,12 +166,6 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
         raise CliError(str(exc)) from None
     if not key_file_is_private(key_file):
         err_console.print(f"warning: key file {str(key_file)!r} is readable by others (chmod 600 it)", highlight=False)
-    for what, v in (("--watchdog", watchdog), ("--ramp", ramp), ("--spin", spin)):
-        if not (v >= 0 and math.isfinite(v)):
-            raise CliError(f"{what} {v!r}: must be a finite number >= 0")
-    for what, v in (("--force-limit", force_limit), ("--velocity-limit", velocity_limit)):
-        if not v > 0:
-            raise CliError(f"{what} {v!r}: must be > 0 (inf for none)")
     try:
         stalls = tuple(parse_window(s) for s in inject_stall or [])
     except ValueError as exc:
@@ -206,6 +261,13 @@ def proxy(
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
     """User-space UDP impairment relay applying the simulator's channel models (seeded, logged)."""
+    # --seed: numpy seeds with integers >= 0; --duration nan/inf and --start-at inf would never stop
+    _check_int("--listen-fd", listen_fd, 0)
+    _check_int("--back-listen-fd", back_listen_fd, 0)
+    _check_int("--seed", seed, 0)
+    _check_number("--duration", duration, strict=True, unit=" [s]")
+    _check_int("--rt-priority", rt_priority, 0, RT_PRIORITY_MAX)
+    _start_at(start_at, stdin=False)
     from ..live.keys import KeyFileError, key_file_is_private, read_key_file  # lazy: hashlib/OpenSSL
     from ..live.net import open_socket, parse_window, resolve  # lazy: socket
     from ..live.proxy import Proxy, make_leg  # lazy: pydantic (channel models)
@@ -297,6 +359,9 @@ def live(
     compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
 ):
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
+    # the proxy runs at rt_priority + 1 (below), so the nodes' maximum is one less
+    _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
+                        rt_max=RT_PRIORITY_MAX - 1)
     sc = _scenario(scenario, set_, duration)
     name = controller or sc.controller
     _check_controller(sc, name)

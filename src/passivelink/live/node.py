@@ -169,6 +169,9 @@ class Node:
         # coupling damping (31 N s/m on 10 g) would make the hold creep with a 0.16 s time constant.
         mass = float(p[d + L.D_MASS])
         self.hold_b = 2.0 * math.sqrt(self.hold_k * mass) if cfg.hold_damping_Ns_per_m is None else cfg.hold_damping_Ns_per_m
+        for what, v in (("hold stiffness", self.hold_k), ("hold damping", self.hold_b)):
+            if not (math.isfinite(v) and v >= 0.0):  # a negative spring or damper generates energy
+                raise ValueError(f"{what} {v!r}: must be a finite number >= 0")
         self.brake_b = max(self.hold_b, g.coupling_damping_Ns_per_m)  # velocity-limit brake
         self.x_hold = 0.0
         self.cmd = (0.0, self.local_b, self.local_k)

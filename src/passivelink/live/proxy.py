@@ -59,6 +59,9 @@ class DelaySchedule:
     """Per-packet delay [s] (NaN = lost) of one direction, by packet index, sampled in chunks."""
 
     def __init__(self, link: cfg.Link, seed: int, stream: int, dt: float, chunk: int, max_delay_s: float):
+        # numpy seeds with non-negative integers only; refused here, not at the first packet
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed {seed!r}: must be an integer >= 0")
         self.link, self.seed, self.stream, self.dt = link, seed, stream, dt
         self.chunk = max(1, int(chunk))
         self.max_delay_s = max_delay_s
