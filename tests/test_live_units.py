@@ -15,7 +15,7 @@ from passivelink.live import packets as pk
 from passivelink.live.net import open_socket, parse_addr, parse_window
 from passivelink.controllers import get_controller
 from passivelink.live.node import node_columns
-from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, DelaySchedule, Leg, Proxy
+from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, LOG_ROWS_DEFAULT, DelaySchedule, Leg, LogRing, Proxy, make_leg
 from passivelink.live.safety import Watchdog, blend, hold_command
 from passivelink.live.signals import stop_on_signals
 from passivelink.scenario import config as cfg
@@ -168,3 +168,65 @@ def test_live_commands_reject_bad_input_in_one_line(tmp_path, monkeypatch, capsy
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2
     assert err.startswith("error:") and needle in err and "\n" not in err
+
+
+def test_log_ring_keeps_the_newest_rows_and_counts_the_rest():
+    ring = LogRing(3)
+    nums = [ring.append((0, k, k, 0.0, 0.0, np.nan, 4)) for k in range(5)]
+    assert nums == [0, 1, 2, 3, 4] and len(ring) == 3 and ring.dropped == 2
+    ring.update(0, 9.0, FATE_RELAYED)  # overwritten long ago: nothing happens
+    ring.update(4, 1.5, FATE_RELAYED)
+    a = ring.array()
+    assert a[:, 1].tolist() == [2, 3, 4] and a[2, 5] == 1.5 and a[2, 6] == FATE_RELAYED
+    assert np.all(a[:2, 6] == 4)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError):
+            LogRing(bad)
+
+
+def test_proxy_memory_stays_bounded_once_its_log_is_full():
+    """The proxy's log grew ~220 B per datagram without bound; with log_rows it stops growing, and
+    the report still counts every datagram's fate."""
+    import tracemalloc
+
+    from passivelink.live.clock import clock
+    from passivelink.cli.live_cmd import proxy as proxy_command
+    import inspect
+
+    # the CLI spells the default out (it must not import the proxy at start-up): keep them equal
+    assert inspect.signature(proxy_command).parameters["log_rows"].default.default == LOG_ROWS_DEFAULT
+    key = b"m" * 32
+    codec = pk.Codec(key)
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    out.bind(("127.0.0.1", 0))
+    lsock = open_socket(("127.0.0.1", 0))
+    # 1 s scenario: delay chunks of 1000 packets, so the schedule's chunk cache (4 chunks) is full early
+    sc = cfg.Scenario(simulation=cfg.Simulation(duration_s=1.0))
+    leg = make_leg("forward", "forward", lsock, out.getsockname(), sc, key, log_rows=1000)
+    px = Proxy([leg])
+    px.t0 = clock()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def feed(a, b):
+        for k in range(a, b, 200):
+            for j in range(k, min(b, k + 200)):
+                tx.sendto(codec.encode(pk.TYPE_FORWARD, j, 0.0, (0.0,)), lsock.getsockname())
+            while leg.received < min(b, k + 200):
+                px._receive(0, clock())
+            px._release(clock() + 10.0)  # the default channel's delay has passed: relay them all
+
+    feed(0, 30000)
+    tracemalloc.start()
+    try:
+        m0 = tracemalloc.get_traced_memory()[0]
+        feed(30000, 60000)
+        grown = tracemalloc.get_traced_memory()[0] - m0
+    finally:
+        tracemalloc.stop()
+    # measured: 33 kB here; unbounded, 30k more datagrams were 3.7 MB (this ring) / ~6.6 MB (the old lists)
+    assert grown < 256 * 1024, grown
+    rep = px.report()["legs"]["forward"]
+    assert rep["received"] == rep["datagrams"] == rep["relayed"] == 60000 and rep["log_rows_dropped"] == 59000
+    assert px.log_array()[:, 2].tolist() == list(range(59000, 60000))  # the newest rows, in order
+    for s in (out, lsock, tx):
+        s.close()

@@ -257,6 +257,8 @@ def proxy(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this long [s] (default: until SIGINT/SIGTERM)."),
     start_at: str = typer.Option("now", "--start-at", help="Clock origin (for --outage and the log): " + START_HELP),
     log: Optional[Path] = typer.Option(None, "--log", help="Write the per-datagram log (Parquet) here when stopping."),
+    # the default is live/proxy.LOG_ROWS_DEFAULT, spelled out: importing proxy here loads numpy (tested equal)
+    log_rows: int = typer.Option(1_000_000, "--log-rows", help="Keep the newest N log rows per leg (56 B each; older rows are counted, not kept)."),
     rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
@@ -265,6 +267,7 @@ def proxy(
     _check_int("--listen-fd", listen_fd, 0)
     _check_int("--back-listen-fd", back_listen_fd, 0)
     _check_int("--seed", seed, 0)
+    _check_int("--log-rows", log_rows, 1)
     _check_number("--duration", duration, strict=True, unit=" [s]")
     _check_int("--rt-priority", rt_priority, 0, RT_PRIORITY_MAX)
     _start_at(start_at, stdin=False)
@@ -294,10 +297,10 @@ def proxy(
     sc = _scenario(scenario, set_, None)
     try:
         sock = open_socket(_addr(listen, "--listen"), listen_fd)
-        legs = [make_leg(direction, direction, sock, resolve(_addr(to, "--to")), sc, key, seed)]
+        legs = [make_leg(direction, direction, sock, resolve(_addr(to, "--to")), sc, key, seed, log_rows)]
         if two_way:
             bsock = open_socket(_addr(back_listen, "--back-listen"), back_listen_fd)
-            legs.append(make_leg("backward", "backward", bsock, resolve(_addr(back_to, "--back-to")), sc, key, seed))
+            legs.append(make_leg("backward", "backward", bsock, resolve(_addr(back_to, "--back-to")), sc, key, seed, log_rows))
     except OSError as exc:
         raise CliError(f"proxy: cannot open a socket ({exc.strerror or exc})") from None
     px = Proxy(legs, outage=out_outage, duration_s=duration)

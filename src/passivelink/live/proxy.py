@@ -12,8 +12,8 @@ simulated run then see the same delays and the same losses, packet for packet. T
 the nodes' key and authenticates every datagram before it reads the sequence number (packets.py):
 a datagram that does not decode as a packet of the leg's type is dropped, counted by reason
 (`rejected` in the report) and neither logged nor relayed, so no unauthenticated byte reaches the
-delay schedule, the log or the next hop. Delays are sampled in chunks of `chunk` packets; chunk 0 is exactly link_delays(...) for
-the scenario's duration, later chunks (runs longer than the scenario) come from independent
+delay schedule, the log or the next hop. Delays are sampled in chunks of `chunk` packets; chunk 0
+is exactly link_delays(...) for the scenario's duration, later chunks (runs longer than the scenario) come from independent
 streams [seed, stream, 0|1, chunk] with the same models (a Gilbert-Elliott chain restarts good).
 
 An outage window (`outage`: start, duration, on the proxy's clock from its start instant) drops
@@ -21,7 +21,10 @@ every datagram that arrives during it, as if the cable were pulled there (datagr
 flight are still delivered): the watchdog test uses it.
 
 The proxy logs every authenticated datagram (leg, seq, receive time, target delay, send time,
-fate) and writes the log as Parquet when it stops (SIGINT/SIGTERM or `duration`).
+fate) and writes the log as Parquet when it stops (SIGINT/SIGTERM or `duration`). The log is
+bounded: each leg keeps its newest `log_rows` rows (LogRing, 56 bytes a row in one float64 array;
+default LOG_ROWS_DEFAULT) and counts the older ones it dropped; the report's fate counts are
+counters over every datagram, whatever the log kept.
 """
 
 from __future__ import annotations
@@ -53,6 +56,57 @@ FATE_NAMES = ("relayed", "lost", "too_late", "outage", "pending")
 # "stale" -- reordering and duplicates are the receiving node's business, the proxy relays them.
 REJECT_REASONS = tuple(r for r in pk.DROP_REASONS if r != "stale")
 LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate")
+# Rows each leg keeps: 1e6 rows are ~17 min of packets at 1 kHz and at most 56 MB. Before the
+# bound the log was a list of Python lists, ~220 B per datagram and unbounded: a long run, or a
+# flood of (authenticated) datagrams, grew the proxy without limit.
+LOG_ROWS_DEFAULT = 1_000_000
+
+
+class LogRing:
+    """The newest `capacity` rows of one leg's log (LOG_COLUMNS as float64), oldest first.
+
+    Storage grows by doubling up to `capacity` and then wraps; `written` counts every row ever
+    appended, `dropped` the ones overwritten. A row is addressed by its number (append's result):
+    `update` of a row already overwritten does nothing."""
+
+    def __init__(self, capacity: int = LOG_ROWS_DEFAULT):
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
+            raise ValueError(f"log rows {capacity!r}: must be an integer >= 1")
+        self.capacity = int(capacity)
+        self._a = np.empty((min(self.capacity, 4096), len(LOG_COLUMNS)))
+        self.written = 0
+
+    def append(self, row) -> int:
+        """Store one row (a sequence of len(LOG_COLUMNS) numbers); returns its number."""
+        i = self.written
+        if i < self.capacity and i == self._a.shape[0]:
+            grown = np.empty((min(self.capacity, 2 * i), self._a.shape[1]))
+            grown[:i] = self._a
+            self._a = grown
+        self._a[i % self.capacity] = row
+        self.written = i + 1
+        return i
+
+    def update(self, i: int, t_sent: float, fate: int) -> None:
+        """Set the send time and fate of row number i, if it is still kept."""
+        if self.written - i <= self.capacity:
+            r = self._a[i % self.capacity]
+            r[5] = t_sent
+            r[6] = fate
+
+    @property
+    def dropped(self) -> int:
+        return max(0, self.written - self.capacity)
+
+    def __len__(self) -> int:
+        return min(self.written, self.capacity)
+
+    def array(self) -> np.ndarray:
+        """The kept rows, oldest first (a copy)."""
+        if self.written <= self.capacity:
+            return self._a[:self.written].copy()
+        k = self.written % self.capacity
+        return np.concatenate((self._a[k:], self._a[:k]))
 
 
 class DelaySchedule:
@@ -93,7 +147,8 @@ class Leg:
     ptype: int = pk.TYPE_FORWARD
     received: int = 0  # datagrams read from the socket, rejected ones included
     rejected: dict = field(default_factory=lambda: {r: 0 for r in REJECT_REASONS})
-    log: list = field(default_factory=list)  # rows [leg, index, seq, t_recv, delay, t_sent, fate]
+    log: LogRing = field(default_factory=LogRing)  # the newest rows [leg, index, seq, t_recv, delay, t_sent, fate]
+    fates: list = field(default_factory=lambda: [0] * len(FATE_NAMES))  # every datagram's fate, counted
 
 
 class Proxy:
@@ -133,8 +188,8 @@ class Proxy:
                 fate = FATE_TOO_LATE
             else:
                 fate = FATE_PENDING
-            row = [li, index, seq, now - self.t0, d, math.nan, fate]
-            leg.log.append(row)
+            row = leg.log.append((li, index, seq, now - self.t0, d, math.nan, fate))
+            leg.fates[fate] += 1
             if fate == FATE_PENDING:
                 self._n += 1
                 heapq.heappush(self._heap, (now + d, self._n, li, data, row))
@@ -148,8 +203,9 @@ class Proxy:
                 leg.sock.sendto(data, leg.to)
             except OSError:
                 pass  # the receiver is gone; the datagram is lost, as on a network
-            row[5] = clock() - self.t0
-            row[6] = FATE_RELAYED
+            leg.log.update(row, clock() - self.t0, FATE_RELAYED)
+            leg.fates[FATE_PENDING] -= 1
+            leg.fates[FATE_RELAYED] += 1
 
     def run(self, start_at_unix: float | None = None, rt_priority: int = 0) -> dict:
         """Relay until a signal or the duration. The clock origin is the start instant."""
@@ -175,19 +231,21 @@ class Proxy:
         return self.report()
 
     def log_array(self) -> np.ndarray:
-        rows = [r for leg in self.legs for r in leg.log]
-        return np.array(rows, dtype=np.float64).reshape(-1, len(LOG_COLUMNS))
+        """The kept log rows of every leg (LOG_COLUMNS), leg by leg, each oldest first."""
+        return np.concatenate([leg.log.array() for leg in self.legs]).reshape(-1, len(LOG_COLUMNS))
 
     def report(self) -> dict:
-        arr = self.log_array()
+        """Per leg: datagrams received, rejected by reason, packets taken ("datagrams") and their
+        fates (counters over all of them), log rows dropped by the bound, and the release
+        lateness over the rows the log kept."""
         legs = {}
         for li, leg in enumerate(self.legs):
-            a = arr[arr[:, 0] == li]
-            fates = {FATE_NAMES[f]: int(np.sum(a[:, 6] == f)) for f in range(len(FATE_NAMES))}
+            a = leg.log.array()
+            fates = {FATE_NAMES[f]: leg.fates[f] for f in range(len(FATE_NAMES))}
             sent = a[a[:, 6] == FATE_RELAYED]
             lateness = sent[:, 5] - (sent[:, 3] + sent[:, 4])
-            legs[leg.name] = {"received": leg.received, "rejected": dict(leg.rejected), "datagrams": int(a.shape[0]),
-                              **fates, "release_late_s": summary(lateness)}
+            legs[leg.name] = {"received": leg.received, "rejected": dict(leg.rejected), "datagrams": leg.log.written,
+                              **fates, "log_rows_dropped": leg.log.dropped, "release_late_s": summary(lateness)}
         return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs,
                 "scheduling": getattr(self, "scheduling", "normal scheduling")}
 
@@ -215,11 +273,12 @@ def read_proxy_log(path: str | Path) -> tuple[np.ndarray, dict]:
 
 
 def make_leg(name: str, direction: str, sock: socket.socket, to: tuple, sc: cfg.Scenario, key: bytes,
-             seed: int | None = None) -> Leg:
+             seed: int | None = None, log_rows: int = LOG_ROWS_DEFAULT) -> Leg:
     """A leg applying the scenario's channel.<direction> model, seeded as the simulator is, to the
-    packets of that direction authenticated with `key` (the nodes' shared key)."""
+    packets of that direction authenticated with `key` (the nodes' shared key); its log keeps the
+    newest `log_rows` rows."""
     link = sc.channel.forward if direction == "forward" else sc.channel.backward
     sched = DelaySchedule(link, sc.simulation.seed if seed is None else seed, STREAMS[direction],
                           sc.simulation.dt_s, sc.n_steps, sc.channel.max_delay_s)
     ptype = pk.TYPE_FORWARD if direction == "forward" else pk.TYPE_BACKWARD
-    return Leg(name=name, sock=sock, to=to, schedule=sched, codec=pk.Codec(key), ptype=ptype)
+    return Leg(name=name, sock=sock, to=to, schedule=sched, codec=pk.Codec(key), ptype=ptype, log=LogRing(log_rows))
