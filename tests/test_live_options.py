@@ -35,6 +35,7 @@ CASES = [
     (PROXY + ["--start-at", "1e300"], "--start-at", "86400"),
     (PROXY + ["--rt-priority", "100"], "--rt-priority", "0..99"),
     (PROXY + ["--listen-fd", "-1"], "--listen-fd", ">= 0"),
+    (PROXY + ["--log-rows", "0"], "--log-rows", ">= 1"),
     (PROXY + ["--back-listen-fd", "-5", "--back-to", "127.0.0.1:9"], "--back-listen-fd", ">= 0"),
     (["node", "master", *NODE[2:], "--start-at", "nan"], "--start-at", "finite"),
     (NODE + ["--hold-stiffness", "nan"], "--hold-stiffness", "finite"),
