@@ -54,6 +54,10 @@ def _retag(body, codec_key=KEY):
     ("forged", "auth"),
     ("other_key", "auth"),
     ("flipped_payload", "auth"),
+    ("huge_seq_forged", "auth"),  # the datagram that stopped the proxy: seq 2**63, no valid tag
+    ("huge_seq_signed", "sequence"),  # authenticated, but beyond what float64 receivers hold exactly
+    ("max_seq_signed", None),
+    ("signed_version", "version"),
 ])
 def test_each_bad_packet_is_dropped_with_its_reason(case, reason):
     good = valid()
@@ -94,7 +98,19 @@ def test_each_bad_packet_is_dropped_with_its_reason(case, reason):
         data = bytearray(good)
         data[30] ^= 0x10
         data = bytes(data)
-    assert CODEC.decode(data, pk.TYPE_FORWARD, len(PAYLOAD)) == reason
+    elif case == "huge_seq_forged":
+        data = body[:8] + struct.pack("<Q", 2**63) + body[16:] + good[-32:]
+    elif case == "huge_seq_signed":
+        data = valid(seq=pk.MAX_SEQ + 1)
+    elif case == "max_seq_signed":
+        data = valid(seq=pk.MAX_SEQ)
+    elif case == "signed_version":
+        data = _retag(body[:2] + bytes([pk.VERSION + 1]) + body[3:])
+    got = CODEC.decode(data, pk.TYPE_FORWARD, len(PAYLOAD))
+    if reason is None:
+        assert isinstance(got, pk.Packet)
+    else:
+        assert got == reason
 
 
 @settings(max_examples=2000, deadline=None)
