@@ -10,8 +10,9 @@ Measured, side by side in one process:
   compiled_batch_steps_per_s   the batch kernel over 1,000 runs (seeds) on all cores, metrics
                                computed in place; inputs prepared beforehand (timed separately)
   compiled_batch_substeps_control_steps_per_s / _physics_steps_per_s
-                               the same batch with sampled control and 10 physics sub-steps
-                               per control period, per control step and per physics step
+                               the batch with sampled control at 5 kHz and 10 physics sub-steps
+                               per control period (4 s runs: the same 20,000 control steps),
+                               per control step and per physics step
   python_control_steps_per_s   the same model as a python-control discrete-time nlsys
                                (benchmarks/pycontrol_model.py; checked equal to the reference)
 In fresh processes:
@@ -118,6 +119,7 @@ def bench_engines(cfg, out):
                                                             equal_nan=True))
 
     # (c) compiled batch over many runs on all cores
+    from passivelink.analysis.metrics import METRIC_NAMES
     from passivelink.engine.batch import ChunkSpec, prepare_chunk, run_inputs, simulate_batch
 
     t0 = time.perf_counter()
@@ -135,17 +137,18 @@ def bench_engines(cfg, out):
     out["batch_end_to_end_steps_per_s"] = res.steps / (t + t_prep)
     out["batch_over_reference"] = out["compiled_batch_steps_per_s"] / out["reference_steps_per_s"]
 
-    # (d) the same batch with sampled control and 10 physics sub-steps per control period: what
-    # physics sub-stepping costs, per control step and per physics step (integration steps of
-    # both plants)
+    # (d) the batch under sampled control at 5 kHz (where Table I's gains are stable, results.md
+    # "Sampled control") with 10 physics sub-steps per control period, 4 s = the same 20,000 control
+    # steps per run: what sub-stepping the plants costs, per control step and per physics step
     n_sub = 10
-    sc_sub = load_overrides(sc, ["control.rendering=sampled", f"simulation.physics_substeps={n_sub}"])
-    simulate_batch([load_overrides(workload(0.01), ["control.rendering=sampled",
-                                                   f"simulation.physics_substeps={n_sub}"])], ["proposed"])
+    sampled = ["control.rendering=sampled", "simulation.dt_s=0.0002", f"simulation.physics_substeps={n_sub}"]
+    sc_sub = load_overrides(sc, sampled + [f"simulation.duration_s={cfg['duration_s'] / 5:g}"])
+    simulate_batch([load_overrides(workload(0.01), sampled)], ["proposed"])
     spec = ChunkSpec(points=(sc_sub,), runs=tuple((0, "proposed", s) for s in range(runs)))
     inputs = prepare_chunk(spec)
     t, res = best_of(lambda: run_inputs(inputs), cfg["reps"], "batch_substeps")
     out["batch_physics_substeps"] = n_sub
+    out["batch_substeps_diverged_runs"] = int(res.metrics[:, METRIC_NAMES.index("diverged")].sum())
     out["compiled_batch_substeps_control_steps_per_s"] = res.steps / t
     out["compiled_batch_substeps_physics_steps_per_s"] = res.steps * n_sub / t
 
