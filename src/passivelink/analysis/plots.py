@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..core.io import atomic_write  # noqa: E402
+
 MM = 1e3
 
 
@@ -17,14 +19,21 @@ def _save(fig, path, layout="fixed"):
     """Save and close. layout="fixed": fixed margins (for `run`, where constrained or tight layout
     would cost more than drawing the data, ~0.6 s); "constrained": no label clipped (reports)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if layout == "constrained":
         fig.set_layout_engine("constrained")
     else:
         fig.subplots_adjust(left=0.1, right=0.9, bottom=0.07, top=0.92, hspace=0.3)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
     return path
+
+
+def save_figure(fig, path, dpi) -> Path:
+    """Write `fig` to `path` atomically (a temporary name with the same suffix, then a rename: an
+    interrupt leaves the old file or none, never half a PNG) and close it."""
+    try:
+        return atomic_write(path, lambda p: fig.savefig(p, dpi=dpi, format=Path(path).suffix.lstrip(".") or None))
+    finally:
+        plt.close(fig)
 
 
 def run_figure(trace, path, title=None):

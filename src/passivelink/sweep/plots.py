@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.metrics import METRIC_NAMES
-from ..analysis.plots import plt  # matplotlib, Agg back-end
+from ..analysis.plots import plt, save_figure  # matplotlib, Agg back-end
 from .runner import SweepResult
 
 # Heatmaps drawn for every sweep with >= 2 grid axes: (metric, how cells aggregate the seeds).
@@ -85,9 +85,7 @@ def heatmap(res: SweepResult, metric: str, how: str, path: Path) -> Path:
     fig.colorbar(im, ax=axs[0].tolist(), label=label, shrink=0.9)
     extra = f"; aggregated over {', '.join(a.name for a in plan.axes[2:])}" if len(plan.axes) > 2 else ""
     fig.suptitle(f"{plan.scenario}: {plan.seeds} seed(s) per cell{extra}", fontsize=9)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def distributions(res: SweepResult, path: Path) -> Path:
@@ -109,9 +107,7 @@ def distributions(res: SweepResult, path: Path) -> Path:
         a.set_title(label, fontsize=9)
         a.grid(alpha=0.3)
     fig.suptitle(f"{plan.scenario}: {res.n_done} runs ({plan.seeds} seed(s) per grid point)", fontsize=9)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def max_stable(res: SweepResult, controller: str, delay_axis: int, other_axis: int,
