@@ -97,7 +97,7 @@ def test_divergence_is_a_result_not_a_crash(stiff_wall_direct):
     m = metrics(tr)
     # diverged_at_s is the time of the state that left the bounds: one period after the last row.
     assert m["diverged_at_s"] == pytest.approx(tr.t[-1] + dt, abs=1e-12)
-    assert m["passivity_violations"] == -1  # direct observes nothing
+    assert m["passivity_violations"] is None  # direct observes nothing: does not apply
     assert m["rms_position_error_m"] is not None
 
 

@@ -35,7 +35,8 @@ def test_metrics_have_the_contract_keys_and_are_strict_json(scenario_factory):
         assert set(CONTRACT_KEYS) <= set(m) and list(m) == list(METRIC_NAMES)
         json.dumps(m, allow_nan=False)  # NaN/inf become null, never invalid JSON
         assert isinstance(m["diverged"], bool)
-        assert isinstance(m["passivity_violations"], int)
+        # an int where the controller has a passivity check; null for direct (nothing observed)
+        assert isinstance(m["passivity_violations"], int) if c != "direct" else m["passivity_violations"] is None
 
 
 def test_position_error_metrics():
@@ -98,7 +99,7 @@ def test_min_energies_and_passivity_violations_per_architecture():
     m = metrics(synthetic("proposed", P_m=p, P_s=np.zeros(1000), E_m=0.0, E_s=0.0))
     assert m["passivity_violations"] == 10
     m = metrics(synthetic("direct"))
-    assert m["passivity_violations"] == -1  # nothing observed
+    assert m["passivity_violations"] is None  # nothing observed: does not apply (the vector keeps -1)
     assert m["min_energy_master_J"] is None and m["min_energy_slave_J"] is None
 
 

@@ -17,7 +17,8 @@ Definitions (e = x_m - x_s, all over the valid rows of the trace):
 - passivity_violations: rows where the quantity the controller declares as its passivity check
   (controllers/base.PASSIVITY_CHECKS) is below -eps: "energy", the observed energies E_m, E_s
   (tdpa); "power", the post-PC powers P_m, P_s (the r-passivity family: power-based PCs);
-  "channel-energy", the energy in transit E_m - E_s (wave); -1 for "none" (direct: nothing observed).
+  "channel-energy", the energy in transit E_m - E_s (wave); for "none" (direct: nothing observed)
+  the vector holds -1 and the dict/JSON null (metrics_from_vector: "does not apply", like NaN).
 - diverged, diverged_at_s.
 With d_i = f_fb[i+1] - f_fb[i] the felt-force step of row i, and "free" the free-motion rows:
 - free_motion_chatter_steps: rows i where rows i, i+1, i+2 are free, |d_i| > metrics.chatter_threshold_N,
@@ -256,14 +257,24 @@ def format_metric(v, scale=None, digits=4, dash="-") -> str:
     return str(v)
 
 
+def applicable(name: str, values):
+    """`values` of metric `name` as floats with NaN where the metric does not apply: NaN already, or
+    passivity_violations < 0 (metric_vector's -1 for a controller without a passivity check)."""
+    x = np.asarray(values, dtype=np.float64)
+    if name == "passivity_violations":
+        x = np.where(x < 0, math.nan, x)
+    return x
+
+
 def metrics_from_vector(vec) -> dict:
+    """The JSON-ready dict of a metric vector: null (None) where a metric does not apply."""
     d = {}
     for name, v in zip(METRIC_NAMES, vec):
         v = float(v)
         if name == "diverged":
             d[name] = bool(v)
         elif name in COUNT_METRICS:
-            d[name] = int(v) if v == v else None
+            d[name] = int(v) if v == v and not (name == "passivity_violations" and v < 0) else None
         else:
             d[name] = v if math.isfinite(v) else None
     return d

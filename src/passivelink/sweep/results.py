@@ -14,9 +14,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
+from rich.markup import escape
 from rich.table import Table
 
-from ..analysis.metrics import METRIC_NAMES, format_metric
+from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
 from ..core.io import atomic_write, write_json
 from .runner import SweepResult
 
@@ -56,7 +57,7 @@ def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
         if name == "diverged":
             cols[name] = col > 0.5
         else:
-            cols[name] = col
+            cols[name] = applicable(name, col)  # NaN (null in the files) where it does not apply
     return cols
 
 
@@ -105,19 +106,21 @@ def summary(res: SweepResult) -> dict:
                  "diverged_fraction": float(div.mean()) if div.size else None}
         for j, name in enumerate(METRIC_NAMES):
             if name != "diverged":
-                entry[name] = _stats(m[:, j])
+                entry[name] = _stats(applicable(name, m[:, j]))  # skips runs where it does not apply
         out["controllers"][c] = entry
     return out
 
 
-def write_results(res: SweepResult, out: Path) -> list[Path]:
-    """results.parquet, results.csv, summary.json in `out` (written atomically)."""
+def write_results(res: SweepResult, out: Path, head: dict | None = None) -> list[Path]:
+    """results.parquet, results.csv, summary.json in `out` (written atomically).
+
+    `head`: keys that lead summary.json (the CLI's schema_version and provenance)."""
     out.mkdir(parents=True, exist_ok=True)
     table = to_arrow(res)
     return [
         atomic_write(out / "results.parquet", lambda p: pq.write_table(table, p)),
         atomic_write(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
-        write_json(out / "summary.json", _json_safe(summary(res))),
+        write_json(out / "summary.json", _json_safe({**(head or {}), **summary(res)})),
     ]
 
 
@@ -136,13 +139,14 @@ def summary_table(res: SweepResult):
     s = summary(res)
     title = (f"{s['scenario']}: {s['runs_finished']}/{s['runs_planned']} runs "
              "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")
-    table = Table(title=title)
-    table.add_column("controller")
-    table.add_column("runs", justify="right")
-    table.add_column("diverged", justify="right")
+    # labels and names are plain text: Rich would read "[mm]" as markup and drop it
+    table = Table(title=escape(title))
+    table.add_column("controller", no_wrap=True)
+    table.add_column("runs", justify="right", no_wrap=True)
+    table.add_column("diverged", justify="right", no_wrap=True)
     for _, label, _ in SUMMARY_SHOWN:
-        table.add_column(label, justify="right")
-    table.add_column("p95 free f_fb [N]", justify="right")
+        table.add_column(escape(label), justify="right", no_wrap=True)
+    table.add_column(escape("p95 free f_fb [N]"), justify="right", no_wrap=True)
     for c, e in s["controllers"].items():
         frac = e["diverged_fraction"]
         cells = [str(e["runs"]), "-" if frac is None else f"{100 * frac:.1f} %"]
@@ -150,5 +154,5 @@ def summary_table(res: SweepResult):
             v = e[key]["median"]
             cells.append(format_metric(None if v is None else v * scale))
         cells.append(format_metric(e["peak_free_motion_feedback_N"]["p95"]))
-        table.add_row(c, *cells)
+        table.add_row(escape(c), *cells)
     return table
