@@ -53,11 +53,16 @@ def test_run_writes_trace_metrics_and_figure(tmp_path, capsys):
     assert "wrote" in stdout
 
 
-def test_run_json_prints_the_metrics_file(tmp_path, capsys):
+def test_run_json_prints_the_metrics_file_and_writes_what_its_help_says(tmp_path, capsys):
     out = tmp_path / "o"
-    code, stdout, _ = cli(["run", "free-motion", *SHORT, "--out", out, "--json"], capsys)
+    code, stdout, err = cli(["run", "free-motion", *SHORT, "--out", out, "--json"], capsys)
     assert code == 0
-    assert json.loads(stdout) == json.loads((out / "metrics.json").read_text())
+    assert json.loads(stdout) == json.loads((out / "metrics.json").read_text())  # stdout is only the JSON
+    assert sorted(p.name for p in out.iterdir()) == ["figure.png", "metrics.json", "trace.parquet"]
+    assert f"wrote {out / 'trace.parquet'}, {out / 'metrics.json'}, {out / 'figure.png'}" in err
+    _, help_text, _ = cli(["run", "--help"], capsys)
+    flat = " ".join(help_text.split())
+    assert "The files are written all the same: trace.parquet, metrics.json, figure.png" in flat
 
 
 def test_run_uses_the_scenarios_controller_and_default_output_folder(tmp_path, capsys, monkeypatch):
@@ -84,8 +89,10 @@ def test_compare_writes_one_trace_per_controller_and_metrics_keyed_by_controller
     code, stdout, _ = cli(["compare", "wall-contact", "--controllers", "direct,wave,tdpa", *SHORT,
                            "--out", out, "--json"], capsys)
     assert code == 0
-    m = json.loads((out / "metrics.json").read_text())
-    assert list(m) == ["direct", "wave", "tdpa"] and json.loads(stdout) == m
+    doc = json.loads((out / "metrics.json").read_text())
+    assert json.loads(stdout) == doc
+    m = doc["metrics"]
+    assert list(m) == ["direct", "wave", "tdpa"]
     for c in m:
         assert read_trace(out / f"{c}.parquet").controller == c
     assert (out / "compare.png").stat().st_size > 0
@@ -97,7 +104,9 @@ def test_compare_adds_a_saved_trace(tmp_path, capsys):
     code, _, _ = cli(["compare", "free-motion", "--controllers", "direct", *SHORT,
                       "--trace", tmp_path / "r" / "trace.parquet", "--out", out, "--json"], capsys)
     assert code == 0
-    assert list(json.loads((out / "metrics.json").read_text())) == ["direct", "wave (simulation: trace)"]
+    doc = json.loads((out / "metrics.json").read_text())
+    assert list(doc["metrics"]) == ["direct", "wave (simulation: trace)"]
+    assert doc["provenance"]["traces"] == [str(tmp_path / "r" / "trace.parquet")]
 
 
 def test_scenarios_lists_every_builtin(capsys, wide_console):

@@ -110,7 +110,7 @@ def test_divergence_is_reported_by_the_cli_with_exit_code_zero(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["run", "stiff-wall-200ms", "-c", "direct", "--out", str(out), "--json"])
     assert exc.value.code == 0
-    m = json.loads((out / "metrics.json").read_text())
+    m = json.loads((out / "metrics.json").read_text())["metrics"]
     assert m["diverged"] is True and 5.0 < m["diverged_at_s"] < 15.0
     assert (out / "figure.png").stat().st_size > 0 and (out / "trace.parquet").exists()
 

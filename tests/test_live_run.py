@@ -17,6 +17,7 @@ move is widened only by what the stall the run recorded explains.
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -132,6 +133,10 @@ def loopback_run(tmp_path_factory):
     r = subprocess.run([str(BIN / "passivelink"), "live", str(d / "sc.toml"), "--duration", "3", "--out", str(d / "out"),
                         "--json", "--compare-sim"], capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr
+    # a status line about every second (live_cmd.progress_interval(3) = 1 s): the run cannot end
+    # before its 3 s of real time, so the first one (due at 1 s) is there whatever the load
+    status = [x for x in r.stderr.splitlines() if x.startswith("live: ")]
+    assert status and all(re.fullmatch(r"live: \d+ s of 3 s", x) for x in status), r.stderr
     return d / "out", json.loads(r.stdout), sc
 
 

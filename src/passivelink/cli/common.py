@@ -1,13 +1,19 @@
-"""Helpers shared by CLI commands: clean errors, tables, output folders."""
+"""Helpers shared by CLI commands: clean errors, exit codes, tables, provenance of output files."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import shlex
+import signal
 import sys
 import types
 import warnings
 
 import typer
+import typer.core
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from ..core.io import write_json  # noqa: F401  (re-exported for the commands)
@@ -17,14 +23,60 @@ try:  # recent Typer vendors click as typer._click (imported by typer itself); o
 except ImportError:
     from click import exceptions as _cx
 
-console = Console()
+# Not a terminal (piped, redirected): no wrapping at 80 columns, no numbers cut to "…" (tables are
+# printed as wide as they need; see metrics_table); a terminal keeps Rich's width detection.
+console = Console() if sys.stdout.isatty() else Console(width=10_000)
 err_console = Console(stderr=True)
 
 SET_HELP = "Override a scenario field, e.g. --set channel.forward.delay.value_s=0.2 (repeatable)."
+SET_METAVAR = "KEY=VALUE"
+
+# Schema of every JSON file the CLI writes (metrics.json, compare's metrics.json, sweep summary.json,
+# reproduce results.json); bump it when a file's layout changes. See docs/metrics.md.
+SCHEMA_VERSION = 1
+# The command line of this invocation (set by run_cli), recorded in the files' provenance.
+_ARGV: list[str] = []
+
+# In an option's help, replaced by the registered controller names when the help is shown
+# (RegistryHelpCommand): the registry loads Numba, which `--help` must not pay for at start-up.
+CONTROLLERS_PLACEHOLDER = "{controllers}"
+CONTROLLER_HELP = "Controller: " + CONTROLLERS_PLACEHOLDER + " (default: the scenario's)."
+
+
+class RegistryHelpCommand(typer.core.TyperCommand):
+    """A command whose option help may name the controller registry's choices (CONTROLLERS_PLACEHOLDER)."""
+
+    def format_help(self, ctx, formatter):
+        from ..controllers import controller_names  # lazy: Numba (~0.6 s), only when this help is shown
+
+        names = ", ".join(controller_names())
+        for p in self.params:
+            text = getattr(p, "help", None)
+            if text and CONTROLLERS_PLACEHOLDER in text:
+                p.help = text.replace(CONTROLLERS_PLACEHOLDER, names)
+        return super().format_help(ctx, formatter)
 
 
 class CliError(Exception):
     """Bad input: printed as one line, exit code 2."""
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like KeyboardInterrupt (atomic writes remove their temporary file),
+    then run_cli exits 143 (128 + SIGTERM)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _install_sigterm():
+    """SIGTERM -> Terminated; returns the previous handler (None off the main thread, where Python
+    cannot install handlers: the CLI called from a thread keeps the default)."""
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:
+        return None
 
 
 def input_errors():
@@ -58,10 +110,10 @@ def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
     """Metrics as rows, controllers as columns (fits a terminal for up to ~7 controllers)."""
     from ..analysis.metrics import METRIC_LABELS, format_metric  # lazy: loads Numba (~0.6 s)
 
-    table = Table(title=title or None)
-    table.add_column("metric")
+    table = Table(title=escape(title) if title else None)
+    table.add_column("metric", no_wrap=True)
     for name in rows:
-        table.add_column(name, justify="right")
+        table.add_column(escape(name), justify="right", no_wrap=True)
     for key, label, scale in METRIC_LABELS:
         if key in _NOT_IN_TABLES:
             continue
@@ -70,11 +122,47 @@ def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
             v = m.get(key)
             if scale is not None and isinstance(v, float):
                 v = v * scale
-            cells.append(format_metric(v))
-        table.add_row(label, *cells)
+            cells.append(format_metric(v, dash="–"))
+        # labels carry units in brackets ([mm], [steps]): plain text, not Rich markup
+        table.add_row(escape(label), *cells)
     return table
 
 
+def scenario_sha256(sc) -> str:
+    """sha256 of the validated scenario's canonical JSON (sorted keys, no spaces; inf as Infinity)."""
+    text = json.dumps(sc.model_dump(mode="python"), sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def provenance(scenarios) -> dict:
+    """What made a file: package version, the scenario(s) (name, sha256, seed), the command line.
+
+    One scenario gives scenario/scenario_sha256/seed; several (reproduce) give `scenarios`, by name.
+    """
+    from .. import __version__
+
+    scenarios = list(scenarios)
+    out: dict = {"passivelink": __version__}
+    if len(scenarios) == 1:
+        sc = scenarios[0]
+        out.update(scenario=sc.name, scenario_sha256=scenario_sha256(sc), seed=sc.simulation.seed)
+    else:
+        out["scenarios"] = {sc.name: {"scenario_sha256": scenario_sha256(sc), "seed": sc.simulation.seed}
+                            for sc in scenarios}
+    out["command"] = shlex.join(_ARGV or ["passivelink"])
+    return out
+
+
+def document(prov: dict, key: str, payload) -> dict:
+    """A JSON document as the CLI writes it: schema_version, provenance, then `key`: payload."""
+    return {"schema_version": SCHEMA_VERSION, "provenance": prov, key: payload}
+
+
+def status_line(text: str) -> None:
+    """One plain line on stderr. Not through Rich: a Console keeps what it printed in its buffer until
+    after the flush, so a signal landing in between would print that line again with the next one."""
+    sys.stderr.write(text + "\n")
+    sys.stderr.flush()
 
 
 def exit_error(msg: str) -> None:
@@ -83,10 +171,19 @@ def exit_error(msg: str) -> None:
 
 
 def run_cli(app: typer.Typer, argv=None) -> None:
-    """Run the Typer app; bad input becomes one line on stderr and exit code 2."""
+    """Run the Typer app; bad input becomes one line on stderr and exit code 2.
+
+    Exit codes: 0 done, 2 bad input, 130 interrupted (SIGINT, Ctrl-C), 143 terminated (SIGTERM).
+    In non-standalone mode Typer turns KeyboardInterrupt (and `raise typer.Exit(n)` in a command)
+    into a *returned* exit code, so a returned int is the exit code (commands return None).
+    """
+    global _ARGV
     cx = _click_exceptions()
+    args = list(sys.argv[1:] if argv is None else argv)
+    _ARGV = ["passivelink", *(str(a) for a in args)]
+    previous = _install_sigterm()
     try:
-        app(args=argv, standalone_mode=False)
+        rv = app(args=args, standalone_mode=False)
     except cx.Exit as exc:
         raise SystemExit(exc.exit_code) from None
     except cx.Abort:
@@ -101,8 +198,18 @@ def run_cli(app: typer.Typer, argv=None) -> None:
     except input_errors() as exc:
         exit_error(str(exc))
     except KeyboardInterrupt:
-        err_console.print("interrupted")
+        status_line("interrupted")
         raise SystemExit(130) from None
+    except Terminated:
+        status_line("terminated")
+        raise SystemExit(143) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
+        if rv == 130:
+            status_line("interrupted")
+        raise SystemExit(rv)
     sys.exit(0)
 
 

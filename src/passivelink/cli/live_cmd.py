@@ -10,13 +10,17 @@ from __future__ import annotations
 import json
 import math
 import sys
+import threading
+import time
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
-from .common import SET_HELP, CliError, console, err_console, metrics_table, warn_lines, write_json
+from .common import (CONTROLLER_HELP, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console, err_console,
+                     metrics_table, status_line, warn_lines, write_json)
 
 node_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                        help="Run one half of an architecture in real time against a device, over UDP.")
@@ -142,8 +146,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
 def _node_command(side: str):
     def command(
         scenario: str = typer.Argument(..., help="Built-in scenario name or TOML file (the same on both nodes)."),
-        controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
-        set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+        controller: Optional[str] = typer.Option(None, "--controller", "-c", metavar="NAME", help=CONTROLLER_HELP),
+        set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
         duration: Optional[float] = typer.Option(None, "--duration", help="Run time [s] (default: the scenario's duration)."),
         listen: Optional[str] = typer.Option(None, "--listen", help="Bind the UDP socket to HOST:PORT."),
         listen_fd: Optional[int] = typer.Option(None, "--listen-fd", help="Use an inherited, bound UDP socket (passivelink live)."),
@@ -159,8 +163,8 @@ def _node_command(side: str):
         velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Brake above this measured speed [m/s]."),
         spin: float = typer.Option(0.0005, "--spin", help="Spin-wait this long before each deadline [s]."),
         device: str = typer.Option("sim", "--device", help="'sim' (the simulated device) or package.module:factory."),
-        device_arg: Optional[List[str]] = typer.Option(None, "--device-arg", help="key=value passed to a plug-in device factory (repeatable)."),
-        inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
+        device_arg: Optional[List[str]] = typer.Option(None, "--device-arg", metavar="KEY=VALUE", help="key=value passed to a plug-in device factory (repeatable)."),
+        inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", metavar="AT_S:DURATION_S", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
         rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
         as_json: bool = typer.Option(False, "--json", help="Print the timing report as JSON."),
     ):
@@ -173,8 +177,8 @@ def _node_command(side: str):
     return command
 
 
-node_app.command("master")(_node_command("master"))
-node_app.command("slave")(_node_command("slave"))
+node_app.command("master", cls=RegistryHelpCommand)(_node_command("master"))
+node_app.command("slave", cls=RegistryHelpCommand)(_node_command("slave"))
 
 
 def register(app: typer.Typer) -> None:
@@ -182,7 +186,7 @@ def register(app: typer.Typer) -> None:
     app.add_typer(node_app, name="node")
     app.command()(proxy)
     app.command()(keygen)
-    app.command()(live)
+    app.command(cls=RegistryHelpCommand)(live)
     app.command("live-merge")(live_merge)
 
 
@@ -194,7 +198,7 @@ def proxy(
     back_listen_fd: Optional[int] = typer.Option(None, "--back-listen-fd", help="Inherited socket for the backward leg."),
     back_to: Optional[str] = typer.Option(None, "--back-to", help="Bidirectional: relay the backward leg to HOST:PORT."),
     scenario: Optional[str] = typer.Option(None, "--scenario", help="Take channel models and seed from this scenario (default: an ideal channel)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP + " E.g. channel.forward.loss={kind=\"bernoulli\",probability=0.05}."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP + " E.g. channel.forward.loss={kind=\"bernoulli\",probability=0.05}."),
     direction: str = typer.Option("forward", "--direction", help="Channel model of the first leg: forward or backward (the backward leg is always backward)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Seed (default: the scenario's)."),
     outage: Optional[str] = typer.Option(None, "--outage", help="Drop everything during AT_S:DURATION_S after the start."),
@@ -269,14 +273,14 @@ def keygen(
 
 def live(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
-    controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
+    controller: Optional[str] = typer.Option(None, "--controller", "-c", metavar="NAME", help=CONTROLLER_HELP),
     duration: Optional[float] = typer.Option(None, "--duration", help="Run time [s] (default: the scenario's duration)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
     out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/<controller>-live)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
     use_proxy: bool = typer.Option(True, "--proxy/--no-proxy", help="Relay through the impairment proxy (scenario channel), or connect the nodes directly."),
     netns: bool = typer.Option(False, "--netns", help="Master in one network namespace, slave and proxy in another, joined by a veth pair (Linux, root)."),
-    inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", help="SIDE:AT_S:DURATION_S, e.g. slave:1.0:0.05 (testing; repeatable)."),
+    inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", metavar="SIDE:AT_S:DURATION_S", help="SIDE:AT_S:DURATION_S, e.g. slave:1.0:0.05 (testing; repeatable)."),
     outage: Optional[str] = typer.Option(None, "--outage", help="Cut the proxy during AT_S:DURATION_S (watchdog test)."),
     watchdog: float = typer.Option(0.25, "--watchdog", help="Node watchdog timeout [s]."),
     ramp: float = typer.Option(0.1, "--ramp", help="Watchdog force ramp [s]."),
@@ -311,7 +315,8 @@ def live(
                        proxy_args=["--rt-priority", rt_priority + 1 if rt_priority > 0 else 0])
     out = out or Path("out") / sc.name / f"{name}-live"
     try:
-        res = run_live(sc, name, out, opts)
+        with _status_every(progress_interval(sc.simulation.duration_s), sc.simulation.duration_s):
+            res = run_live(sc, name, out, opts)
     except LiveError as exc:
         raise CliError(str(exc)) from None
     rows = {f"{name} (live)": res.metrics}
@@ -337,6 +342,31 @@ def live(
                       f"longest stall {tm['longest_stall_s'] * 1e3:.1f} ms, watchdog trips {t[side]['watchdog']['trips']}",
                       highlight=False)
     console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.png", highlight=False)
+
+
+def progress_interval(duration_s: float) -> float:
+    """Seconds between `live`'s status lines: about three per run, at least 1 s, at most 5 s."""
+    return min(5.0, max(1.0, duration_s / 3.0))
+
+
+@contextmanager
+def _status_every(interval_s: float, duration_s: float):
+    """While the block runs, one line on stderr every interval_s of wall clock, so a live run is not
+    silent: 'live: 10 s of 30 s' (since the command started the nodes; bring-up counts)."""
+    done = threading.Event()
+    t0 = time.monotonic()
+
+    def tick():
+        while not done.wait(interval_s):
+            status_line(f"live: {time.monotonic() - t0:.0f} s of {duration_s:g} s")
+
+    thread = threading.Thread(target=tick, name="live-status", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
 
 
 def live_merge(

@@ -15,18 +15,39 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from . import live_cmd, sweep_cmd
-from .common import SET_HELP, CliError, console, metrics_table, run_cli, split_names, warn_lines, write_json
+from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
+                     console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
+                     write_json)
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
+    # -h as well as --help, on every command (sub-commands inherit the context settings)
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="Delayed bilateral teleoperation with passivity-based control: simulate, compare, reproduce.",
 )
+
+
+def _version(value: bool):
+    if value:
+        from .. import __version__  # the root package holds only the version: imports nothing
+
+        print(f"passivelink {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
+                                 help="Print the package version and exit."),
+):
+    """Delayed bilateral teleoperation with passivity-based control: simulate, compare, reproduce."""
 
 ENGINE_HELP = "compiled (Numba, default) or reference (the same loop interpreted; the oracle)."
 
@@ -45,6 +66,12 @@ def _load(scenario: str, overrides: list[str] | None):
     return load_scenario(scenario, overrides or [])
 
 
+def _started(sc, names: list[str], engine: str) -> None:
+    """One status line on stderr before a simulation starts (a long run is not silent; stdout stays
+    the table or the JSON)."""
+    status_line(f"simulating {sc.name} ({sc.simulation.duration_s:g} s) with {', '.join(names)} ({engine} engine)")
+
+
 def _simulate_checked(sc, controllers: list[str], engine: str):
     """Validate every input before anything is written, then run."""
     from ..engine.prepare import prepare  # lazy: Numba
@@ -55,6 +82,7 @@ def _simulate_checked(sc, controllers: list[str], engine: str):
         for c in controllers:
             prepare(sc, c)  # raises on unknown controller / unreadable CSV before any output
     warn_lines(caught)
+    _started(sc, controllers, engine)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return [simulate(sc, c, engine=engine) for c in controllers]
@@ -73,18 +101,33 @@ def _exports(text: str | None) -> list[str]:
     return out
 
 
-@app.command()
+def _wrote(out: Path, names: list[str], as_json: bool) -> None:
+    """The 'wrote ...' line: on stdout after the table, on stderr with --json (stdout is the JSON)."""
+    text = f"wrote {', '.join(str(out / n) for n in names)}"
+    if as_json:
+        status_line(text)
+    else:
+        console.print(text, highlight=False, markup=False, soft_wrap=True)
+
+
+def _json_help(content: str, files: str) -> str:
+    return (f"Print metrics.json's content (schema_version, provenance, {content}) to stdout instead of the "
+            f"table. The files are written all the same: {files}; the 'wrote' line goes to stderr.")
+
+
+@app.command(cls=RegistryHelpCommand)
 def run(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
-    controller: Optional[str] = typer.Option(None, "--controller", "-c", help="Controller (default: the scenario's)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/<controller>)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
-    engine: str = typer.Option("compiled", "--engine", help=ENGINE_HELP),
-    export: Optional[str] = typer.Option(None, "--export", help="Also write the trace as csv and/or mat (comma-separated)."),
+    controller: Optional[str] = typer.Option(None, "--controller", "-c", metavar="NAME", help=CONTROLLER_HELP),
+    set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default out/<scenario>/<controller>)."),
+    as_json: bool = typer.Option(False, "--json", help=_json_help(
+        "metrics", "trace.parquet, metrics.json, figure.png (unless --no-figure), --export's")),
+    engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
+    export: Optional[str] = typer.Option(None, "--export", metavar="FORMATS", help="Also write the trace as csv and/or mat (comma-separated)."),
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
 ):
-    """Simulate one scenario: writes trace.parquet, metrics.json and figure.png."""
+    """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: Numba
 
     sc = _load(scenario, set_)
@@ -93,22 +136,23 @@ def run(
     exports = _exports(export)
     (tr,) = _simulate_checked(sc, [name], engine)
     out = out or Path("out") / sc.name / name
-    m = metrics(tr)
+    doc = document(provenance([sc]), "metrics", metrics(tr))
+    written = ["trace.parquet", "metrics.json"]
     tr.to_parquet(out / "trace.parquet")
-    write_json(out / "metrics.json", m)
+    write_json(out / "metrics.json", doc)
     if figure:
         from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
         run_figure(tr, out / "figure.png")
-    if "csv" in exports:
-        tr.to_csv(out / "trace.csv")
-    if "mat" in exports:
-        tr.to_mat(out / "trace.mat")
+        written.append("figure.png")
+    for kind in exports:
+        (tr.to_csv if kind == "csv" else tr.to_mat)(out / f"trace.{kind}")
+        written.append(f"trace.{kind}")
     if as_json:
-        print(json.dumps(m, indent=2))
+        print(json.dumps(doc, indent=2))
     else:
-        console.print(metrics_table({name: m}, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
-        console.print(f"wrote {out}/trace.parquet, metrics.json" + (", figure.png" if figure else ""), highlight=False)
+        console.print(metrics_table({name: doc["metrics"]}, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
+    _wrote(out, written, as_json)
 
 
 def controller_list() -> list[str]:
@@ -118,16 +162,19 @@ def controller_list() -> list[str]:
     return controller_names(teleoperation_only=True)
 
 
-@app.command()
+@app.command(cls=RegistryHelpCommand)
 def compare(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
-    controllers: str = typer.Option("", "--controllers",
-                                    help="Comma-separated controller names (default: every teleoperation controller)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    trace: Optional[List[Path]] = typer.Option(None, "--trace", help="Add a saved trace (e.g. a live run) to the comparison (repeatable)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/compare)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON keyed by controller."),
-    engine: str = typer.Option("compiled", "--engine", help=ENGINE_HELP),
+    controllers: str = typer.Option("", "--controllers", "-c", metavar="NAME,NAME...",
+                                    help="Comma-separated controller names, from " + CONTROLLERS_PLACEHOLDER
+                                    + " (default: every teleoperation controller)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
+    trace: Optional[List[Path]] = typer.Option(None, "--trace", metavar="TRACE.parquet",
+                                               help="Add a saved trace (e.g. a live run) to the comparison (repeatable)."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default out/<scenario>/compare)."),
+    as_json: bool = typer.Option(False, "--json", help=_json_help(
+        "metrics keyed by controller", "metrics.json, compare.png, <controller>.parquet per simulated controller")),
+    engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
 ):
     """Run several controllers on one scenario: table, overlay figure, metrics.json keyed by controller."""
     from ..analysis.metrics import metrics  # lazy: Numba
@@ -145,26 +192,35 @@ def compare(
         traces.append(tr)
     out = out or Path("out") / sc.name / "compare"
     rows = {lab: metrics(tr) for lab, tr in zip(labels, traces)}
+    prov = provenance([sc])
+    if trace:
+        prov["traces"] = [str(p) for p in trace]
+    doc = document(prov, "metrics", rows)
     for name, tr in zip(names, traces):  # only what this command simulated
         tr.to_parquet(out / f"{name}.parquet")
-    write_json(out / "metrics.json", rows)
+    write_json(out / "metrics.json", doc)
     compare_figure(traces, out / "compare.png", title=f"{sc.name}: {', '.join(labels)}")
     if as_json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(doc, indent=2))
     else:
         console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
-        console.print(f"wrote {out}/metrics.json, compare.png and one trace per controller", highlight=False)
+    _wrote(out, ["metrics.json", "compare.png", *(f"{n}.parquet" for n in names)], as_json)
 
 
-@app.command()
+# short_help: the list of commands would cut the docstring at its first ". " ("Fig. 5")
+@app.command(short_help="Regenerate the paper's figures, results table and claim checks.")
 def reproduce(
-    out: Path = typer.Option(Path("out/reproduce"), "--out", help="Output folder (results.md, results.json, figures/)."),
+    out: Path = typer.Option(Path("out/reproduce"), "--out", metavar="DIR", help="Output folder (results.md, results.json, figures/)."),
     quick: bool = typer.Option(False, "--quick", help="Shorter stability sweep (3 delays, 15 s runs)."),
 ):
     """Regenerate the paper's Fig. 5, 6, 8, 9 equivalents, the results table and the claim checks."""
     from ..paper.report import reproduce as run_reproduction  # lazy: Numba and matplotlib
+    from ..scenario.loader import builtin_names, load_scenario  # lazy: pydantic
 
-    path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick)
+    # the report runs built-in scenarios (with the overrides results.md states): all of them, by name
+    prov = provenance([load_scenario(n) for n in builtin_names()])
+    path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick,
+                            provenance=prov, schema_version=SCHEMA_VERSION)
     console.print(f"wrote {path} and {out}/figures/", highlight=False)
 
 
@@ -174,13 +230,13 @@ def scenarios():
     from ..scenario.loader import builtin_names, load_scenario  # lazy: pydantic
 
     table = Table(title="built-in scenarios")
-    table.add_column("name")
-    table.add_column("duration [s]", justify="right")
-    table.add_column("controller")
+    table.add_column("name", no_wrap=True)
+    table.add_column(escape("duration [s]"), justify="right", no_wrap=True)  # plain text, not Rich markup
+    table.add_column("controller", no_wrap=True)
     table.add_column("description")
     for name in builtin_names():
         sc = load_scenario(name)
-        table.add_row(name, f"{sc.simulation.duration_s:g}", sc.controller, sc.description)
+        table.add_row(escape(name), f"{sc.simulation.duration_s:g}", escape(sc.controller), escape(sc.description))
     console.print(table)
 
 
@@ -193,14 +249,14 @@ def controllers():
     for col in ("name", "transmits", "paper", "what it is"):
         table.add_column(col)
     for a in CONTROLLERS.values():
-        table.add_row(a.name, a.transmits, a.paper, a.summary)
+        table.add_row(*(escape(x) for x in (a.name, a.transmits, a.paper, a.summary)))
     console.print(table)
 
 
 @app.command()
 def show(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
 ):
     """Print the fully resolved scenario as TOML (a valid scenario file)."""
     from ..scenario.loader import to_toml  # lazy: pydantic
@@ -211,8 +267,8 @@ def show(
 @app.command()
 def export(
     trace: Path = typer.Argument(..., help="A trace.parquet written by passivelink."),
-    to: str = typer.Option("csv", "--to", help="csv or mat (comma-separated for both)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: next to the trace)."),
+    to: str = typer.Option("csv", "--to", metavar="FORMATS", help="csv or mat (comma-separated for both)."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default: next to the trace)."),
 ):
     """Export a saved trace to CSV and/or MATLAB .mat."""
     from ..trace.trace import read_trace  # lazy: Numba (the controller registry)

@@ -12,7 +12,8 @@ from typing import List, Optional
 
 import typer
 
-from .common import SET_HELP, CliError, console, err_console
+from .common import (CONTROLLER_HELP, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console,
+                     err_console, provenance)
 
 GRID_HELP = ("Swept scenario key: KEY=start:stop:step (stop included) or KEY=v1,v2,...; "
              "KEY1+KEY2=... sets several keys to each value (repeatable; the last varies fastest).")
@@ -39,20 +40,20 @@ def _trace_runs(values: list[str] | None) -> tuple[int, ...]:
 
 def register(app: typer.Typer) -> None:
     """Add `sweep` to the CLI (cli/main.py calls this)."""
-    app.command()(sweep)
+    app.command(cls=RegistryHelpCommand)(sweep)
 
 
 def sweep(
     scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
-    controller: Optional[List[str]] = typer.Option(None, "--controller", "-c",
-                                                   help="Controller(s); repeat or comma-separate (default: the scenario's)."),
-    grid: Optional[List[str]] = typer.Option(None, "--grid", help=GRID_HELP),
+    controller: Optional[List[str]] = typer.Option(None, "--controller", "-c", metavar="NAME[,NAME...]",
+                                                   help=CONTROLLER_HELP.replace("Controller:", "Controller(s), repeat or comma-separate:")),
+    grid: Optional[List[str]] = typer.Option(None, "--grid", metavar="KEY=VALUES", help=GRID_HELP),
     seeds: int = typer.Option(1, "--seeds", help="Runs per grid point; run s uses seed = scenario seed + s."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local threads (default: all cores)."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run on a Dask cluster, e.g. tcp://HOST:PORT."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default out/<scenario>/sweep)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    trace_run: Optional[List[str]] = typer.Option(None, "--trace-run",
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help="Run on a Dask cluster, e.g. tcp://HOST:PORT."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default out/<scenario>/sweep)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
+    trace_run: Optional[List[str]] = typer.Option(None, "--trace-run", metavar="N[,N...]",
                                                   help="Also keep the full trace of these run numbers (comma-separated)."),
     chunk: Optional[int] = typer.Option(None, "--chunk", help="Runs per chunk (default: about 2 M steps)."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures."),
@@ -79,8 +80,35 @@ def sweep(
     for msg in plan.warnings:
         err_console.print(f"warning: {msg}", highlight=False, markup=False)
     out = out or Path("out") / base.name / "sweep"
+    if scheduler:
+        _check_scheduler(scheduler)  # before the progress bar: a refused address fails now, not in 30 s
     res = _run_with_progress(plan, scheduler, workers, chunk)
-    _write(res, out, no_plots)
+    _write(res, out, no_plots, provenance([base]))
+
+
+SCHEDULER_PROBE_S = 5.0
+
+
+def _check_scheduler(address: str, timeout_s: float = SCHEDULER_PROBE_S) -> None:
+    """Open (and close) a TCP connection to a tcp://, tls://, ws:// or wss:// scheduler address: a
+    refused or unreachable address is a one-line error at once (Dask's Client retries for 30 s).
+    Other schemes are left to Dask."""
+    import socket  # lazy: only with --scheduler
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    if parts.scheme not in ("tcp", "tls", "ws", "wss"):
+        return
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:  # a port that is not a number (or out of range)
+        raise CliError(f"--scheduler {address!r}: expected an address such as tcp://HOST:PORT") from None
+    if not host or port is None:
+        return  # Dask's defaults apply (e.g. tcp://HOST is port 8786)
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        raise CliError(f"--scheduler {address!r}: cannot connect ({exc.strerror or exc})") from None
 
 
 def _run_with_progress(plan, scheduler, workers, chunk):
@@ -118,12 +146,12 @@ def _run_with_progress(plan, scheduler, workers, chunk):
                          progress=progress, handle_sigint=True, on_interrupt=interrupted)
 
 
-def _write(res, out: Path, no_plots: bool):
+def _write(res, out: Path, no_plots: bool, prov: dict):
     from ..analysis.metrics import M_DIVERGED  # lazy: Numba
     from ..sweep.results import summary_table, write_results  # lazy: pyarrow
     from ..trace.trace import Trace  # lazy: Numba
 
-    paths = write_results(res, out)
+    paths = write_results(res, out, head={"schema_version": SCHEMA_VERSION, "provenance": prov})
     for i, arr in sorted(res.traces.items()):
         _, ctrl, _ = res.plan.runs[i]
         tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,

@@ -40,12 +40,21 @@ def _quiet(fn, *a, **k):
         return fn(*a, **k)
 
 
-def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
-    """Run everything; write out/results.md, out/results.json and out/figures/*.png."""
+def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict | None = None,
+              schema_version: int | None = None) -> Path:
+    """Run everything; write out/results.md, out/results.json and out/figures/*.png.
+
+    schema_version and provenance (what made the file: cli/common.provenance) lead results.json
+    when given.
+    """
     out = Path(out)
     fig = out / "figures"
     fig.mkdir(parents=True, exist_ok=True)
     data: dict = {}
+    if schema_version is not None:
+        data["schema_version"] = schema_version
+    if provenance is not None:
+        data["provenance"] = provenance
 
     sims = {}
     for name in ("paper-simulation", "paper-experiment"):
