@@ -143,7 +143,7 @@ def render(data, claims, sens, tdot, tr_energy, damping, rates, boundary) -> str
     L.append(_bounces_body(sims_bounces(data)))
     L.append("Metric definitions: [metrics.md](metrics.md). `violations` counts steps where a post-PC "
              "observed power (r-passivity family), energy (tdpa) or energy in transit (wave) is below "
-             "-1e-9; -1 means nothing is observed (direct).\n")
+             "-1e-9; – means it does not apply: nothing is observed (direct).\n")
     L.append("## The paper's claims\n")
     for c in claims:
         L.append(f"### Claim {c.number}: {c.title} — {'holds' if c.holds else 'does not hold'}\n")
