@@ -474,7 +474,7 @@ def test_compare_accepts_a_live_trace(loopback_run, tmp_path, capsys):
         cli_main(["compare", str(tmp_path / "sc.toml"), "--controllers", "proposed", "--trace", str(out / "trace.parquet"),
                   "--out", str(tmp_path / "cmp"), "--json"])
     assert exc.value.code == 0
-    got = json.loads(capsys.readouterr().out)
+    got = json.loads(capsys.readouterr().out)["metrics"]
     live_key = next(k for k in got if "live" in k)
     assert got[live_key]["rms_position_error_m"] == pytest.approx(rows["proposed (live)"]["rms_position_error_m"])
 

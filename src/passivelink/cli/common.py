@@ -111,9 +111,9 @@ def metrics_table(rows: dict[str, dict], title: str = "") -> Table:
     from ..analysis.metrics import METRIC_LABELS, format_metric  # lazy: loads Numba (~0.6 s)
 
     table = Table(title=escape(title) if title else None)
-    table.add_column("metric", no_wrap=True)
+    table.add_column("metric", overflow="fold")
     for name in rows:
-        table.add_column(escape(name), justify="right", no_wrap=True)
+        table.add_column(escape(name), justify="right", overflow="fold")
     for key, label, scale in METRIC_LABELS:
         if key in _NOT_IN_TABLES:
             continue

@@ -230,9 +230,9 @@ def scenarios():
     from ..scenario.loader import builtin_names, load_scenario  # lazy: pydantic
 
     table = Table(title="built-in scenarios")
-    table.add_column("name", no_wrap=True)
-    table.add_column(escape("duration [s]"), justify="right", no_wrap=True)  # plain text, not Rich markup
-    table.add_column("controller", no_wrap=True)
+    table.add_column("name", overflow="fold")
+    table.add_column(escape("duration [s]"), justify="right", overflow="fold")  # plain text, not Rich markup
+    table.add_column("controller", overflow="fold")
     table.add_column("description")
     for name in builtin_names():
         sc = load_scenario(name)

@@ -141,12 +141,12 @@ def summary_table(res: SweepResult):
              "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")
     # labels and names are plain text: Rich would read "[mm]" as markup and drop it
     table = Table(title=escape(title))
-    table.add_column("controller", no_wrap=True)
-    table.add_column("runs", justify="right", no_wrap=True)
-    table.add_column("diverged", justify="right", no_wrap=True)
+    table.add_column("controller", overflow="fold")
+    table.add_column("runs", justify="right", overflow="fold")
+    table.add_column("diverged", justify="right", overflow="fold")
     for _, label, _ in SUMMARY_SHOWN:
-        table.add_column(escape(label), justify="right", no_wrap=True)
-    table.add_column(escape("p95 free f_fb [N]"), justify="right", no_wrap=True)
+        table.add_column(escape(label), justify="right", overflow="fold")
+    table.add_column(escape("p95 free f_fb [N]"), justify="right", overflow="fold")
     for c, e in s["controllers"].items():
         frac = e["diverged_fraction"]
         cells = [str(e["runs"]), "-" if frac is None else f"{100 * frac:.1f} %"]
