@@ -23,6 +23,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from signal import SIGINT
 
 import numpy as np
 import pytest
@@ -410,6 +411,43 @@ def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
     last = np.nanmax(node_clock(tr.t, tr["ran"], tr["late"]))  # the last step ran (SIGTERM is seen there)
     if last > WATCHDOG_S + RAMP_S:  # ran past the timeout and the ramp (quiet: ~1 s in 1 s)
         assert trips == 1 and tr["gain"][-1] == 0.0 and tr["watchdog"][-1] == 1
+
+
+def _in_the_run_loop(pid: int) -> bool:
+    """The orchestrator's main thread sleeps in its wait-for-the-nodes loop: the one sleep of
+    live/orchestrate.py, entered after every process reported ready and was started."""
+    try:
+        return "nanosleep" in Path(f"/proc/{pid}/wchan").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/wchan").exists(), reason="needs Linux /proc/PID/wchan")
+def test_ctrl_c_stops_a_live_run_keeps_what_was_recorded_and_exits_130(tmp_path):
+    sc = live_scenario(duration_s=9.0)
+    (tmp_path / "sc.toml").write_text(to_toml(sc))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([str(BIN / "passivelink"), "live", str(tmp_path / "sc.toml"), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while proc.poll() is None and not _in_the_run_loop(proc.pid):
+            time.sleep(0.02)
+        proc.send_signal(SIGINT)  # the nodes run their 9 s in real time: the run is under way
+        proc.wait(timeout=120)
+        err = proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert proc.returncode == 130, err
+    assert err.splitlines()[-1].startswith("interrupted: kept what the nodes recorded")
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["interrupted"] is True
+    # stopped early (possibly before step 0: the nodes start 0.5 s after the loop is entered)
+    assert timing["master"]["timing"]["steps"] < sc.n_steps
+    assert read_trace(out / "trace.parquet").source == "live"
+    assert set(json.loads((out / "metrics.json").read_text())) >= {"rms_position_error_m", "diverged"}
 
 
 PLUGIN = '''

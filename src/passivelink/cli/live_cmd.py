@@ -331,7 +331,16 @@ def live(
         write_json(out / "metrics-sim.json", rows[f"{name} (simulation)"])
     if as_json:
         print(json.dumps(res.metrics if not compare_sim else rows, indent=2))
-        return
+    else:
+        _print_live(rows, sc, res, out)
+    if res.timing.get("interrupted"):
+        # Ctrl-C (or SIGTERM, which live/orchestrate maps to the same stop): what the nodes recorded
+        # was merged and written above; the exit code says the run did not go its full length
+        status_line("interrupted: kept what the nodes recorded (trace.parquet, metrics.json, timing.json)")
+        raise SystemExit(130)
+
+
+def _print_live(rows, sc, res, out):
     console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s live"))
     t = res.timing
     for side in ("master", "slave"):
