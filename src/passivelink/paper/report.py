@@ -41,12 +41,21 @@ def _quiet(fn, *a, **k):
         return fn(*a, **k)
 
 
-def reproduce(out: Path, progress=print, quick: bool = False) -> Path:
-    """Run everything; write out/results.md, out/results.json and out/figures/*.png."""
+def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict | None = None,
+              schema_version: int | None = None) -> Path:
+    """Run everything; write out/results.md, out/results.json and out/figures/*.png.
+
+    schema_version and provenance (what made the file: cli/common.provenance) lead results.json
+    when given.
+    """
     out = Path(out)
     fig = out / "figures"
     fig.mkdir(parents=True, exist_ok=True)
     data: dict = {}
+    if schema_version is not None:
+        data["schema_version"] = schema_version
+    if provenance is not None:
+        data["provenance"] = provenance
 
     sims = {}
     for name in ("paper-simulation", "paper-experiment"):
@@ -149,7 +158,7 @@ def render(data, claims, sens, tdot, tr_energy, damping, rates, boundary, zmap, 
     L.append(_bounces_body(sims_bounces(data)))
     L.append("Metric definitions: [metrics.md](metrics.md). `violations` counts steps where a post-PC "
              "observed power (r-passivity family), energy (tdpa) or energy in transit (wave) is below "
-             "-1e-9; -1 means nothing is observed (direct).\n")
+             "-1e-9; – means it does not apply: nothing is observed (direct).\n")
     L.append("## The paper's claims\n")
     for c in claims:
         L.append(f"### Claim {c.number}: {c.title} — {'holds' if c.holds else 'does not hold'}\n")
