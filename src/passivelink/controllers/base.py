@@ -39,7 +39,7 @@ from ..core.schema import Block, Field
 
 # What passivity_violations means (analysis/metrics.py): rows where ...
 PASSIVITY_CHECKS = {
-    "none": "nothing is observed: passivity_violations is -1",
+    "none": "nothing is observed: passivity_violations is null (-1 in the compiled metric vector)",
     "energy": "an observed port energy E_m or E_s is below -metrics.energy_eps_J",
     "channel-energy": "the energy in the channel, E_m - E_s, is below -metrics.energy_eps_J",
     "power": "a post-PC port power P_m or P_s is below -metrics.power_eps_W",
