@@ -16,22 +16,23 @@ import re
 import llvmlite.binding as llvm
 from numba.extending import register_jitable
 
-# LLVM inlines a call only if the callee's cost is under a threshold (225 at Numba's -O3). A
-# controller's half sits near it, and a half left out of line is called with ~15 arrays of seven
-# machine words each, every period: one more line in proposed's master half once cost 30 % of
-# the batch throughput, with no change in what it computes. So the threshold is raised, for this
-# process, before anything is compiled (PASSIVELINK_INLINE_THRESHOLD; 0 keeps LLVM's default). It
-# is part of the cache key (core/jitcache.py). It applies to every Numba compilation in the process.
-INLINE_THRESHOLD = int(os.environ.get("PASSIVELINK_INLINE_THRESHOLD", "3000"))
+# LLVM inlines a call only if the callee's cost is under a threshold (225 at Numba's -O3). The
+# functions of a control period (engine/period.py: the halves, `step`) are far above it, and one
+# left out of line is called with ~15-25 arrays of seven machine words each, every period: one
+# more line in proposed's master half once cost 30 % of the batch throughput. Numba's own IR-level
+# inlining (register_jitable(inline="always")) is no way out: it silently did not inline `step`
+# when other controllers had been compiled first in the process, so the speed of a cached loop
+# depended on what its first process compiled before it (measured: 0.68x against 1.2x of 0.1.0,
+# the same code). So the threshold is raised for this process, before anything is compiled
+# (PASSIVELINK_INLINE_THRESHOLD; 0 keeps LLVM's default): at 10,000 the whole period is inlined
+# into the loop whatever was compiled before. It is part of the cache key (core/jitcache.py) and
+# applies to every Numba compilation in the process.
+INLINE_THRESHOLD = int(os.environ.get("PASSIVELINK_INLINE_THRESHOLD", "10000"))
 if INLINE_THRESHOLD > 0:
     llvm.set_option("passivelink", f"-inline-threshold={INLINE_THRESHOLD}")
 
 jitable = register_jitable(_nrt=False)
 jitable_alloc = register_jitable
-# Inlined at the Numba IR level into every caller: for the period functions, which take ~25 array
-# arguments -- called, LLVM passes each array as a 7-field struct every period and does not inline
-# them, which halved the compiled loop's speed (docs/benchmarks.md).
-jitable_inline = register_jitable(_nrt=False, inline="always")
 
 
 def specialise(tag: str):
@@ -53,4 +54,4 @@ def specialise(tag: str):
     return rename
 
 
-__all__ = ["jitable", "jitable_alloc", "jitable_inline", "specialise"]
+__all__ = ["INLINE_THRESHOLD", "jitable", "jitable_alloc", "specialise"]

@@ -43,9 +43,9 @@ def make_run_loop(ctrl: Controller):
     @specialise(ctrl.name)
     def run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
                   ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out):
-        # Without reference counting (core/jit.jitable), with `step` inlined (core/jit.jitable_inline):
-        # called from the allocating run_loop, `step` took ~25 arrays per period and its row and
-        # ring views cost atomic counter updates (measured: 6.9 vs 8.6 M steps/s for proposed).
+        # Without reference counting (core/jit.jitable), `step` inlined by LLVM (core/jit.py raises
+        # its threshold): called, `step` took ~25 arrays per period and, from the allocating
+        # run_loop, its row and ring views cost atomic counter updates (6.9 vs 8.6 M steps/s).
         n_steps = out.shape[0]
         x_m = v_m = x_s = v_s = 0.0
         for n in range(n_steps):

@@ -33,7 +33,7 @@ import re
 
 from ..channel.receiver import accept, delay_rate
 from ..controllers.base import Controller, state_signal_map
-from ..core.jit import jitable, jitable_inline, specialise
+from ..core.jit import jitable, specialise
 from ..core.layout import (
     DEVICE, N_PARAMS, RECEIVER, C_DELAY_BWD, C_DELAY_FWD, C_FE, C_FFB, C_FH, C_FS, C_T, C_T1, C_T2, C_TDOT1, C_TDOT2, C_VM, C_VS,
     C_XM, C_XREF, C_XS, P_DT, P_MASTER, P_OP_HAND, P_SLAVE, P_TDOT_MAX, P_TDOT_MODE, P_TDOT_TAU, P_V_BOUND, P_X_BOUND,
@@ -180,7 +180,7 @@ def make_period(ctrl: Controller) -> Period:
             f0, c, k = sample_command(f0, c, k, x, v)
         return f0, c, k
 
-    @jitable_inline
+    @jitable
     @specialise(ctrl.name)
     def step(n, p, pc, dev_m, dev_s, x_m, v_m, x_s, v_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f,
              tx_b, ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, row):
