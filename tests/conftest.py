@@ -1,5 +1,6 @@
 """Shared fixtures: small scenarios built in code."""
 
+import signal
 import warnings
 
 import pytest
@@ -59,3 +60,10 @@ def _quiet_r_passivity_warnings():
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=UserWarning, module="passivelink")
         yield
+
+
+def sigint_as_a_terminal_gives_it():
+    """preexec_fn for processes a test interrupts with SIGINT: the default disposition, as a
+    foreground process in a terminal has it. A test run started in the background (nohup, `&`,
+    some CI runners) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -21,6 +21,7 @@ import pytest
 import typer.main
 
 import passivelink
+from conftest import sigint_as_a_terminal_gives_it
 from passivelink.analysis.metrics import METRIC_LABELS, format_metric
 from passivelink.cli import common
 from passivelink.cli.main import app
@@ -129,7 +130,7 @@ def test_a_signal_mid_run_exits_128_plus_signal_and_writes_nothing(tmp_path, sig
     ctrl = ["-c", "tdpa"] if command == "run" else ["-c", "direct,tdpa"]
     p = subprocess.Popen([*PY, command, "free-motion", *ctrl, "--engine", "reference",
                           "--set", "simulation.duration_s=200", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=sigint_as_a_terminal_gives_it)
     try:
         first = p.stderr.readline().decode()  # printed once the inputs are valid, just before simulating
         assert first.startswith("simulating free-motion (200 s)"), first
@@ -157,7 +158,7 @@ def test_a_signal_while_reading_the_scenario_from_stdin_exits_128_plus_signal(tm
     # long as it takes; the signal is sent once it is waiting there (nothing else reads a pipe).
     out = tmp_path / "o"
     p = subprocess.Popen([*PY, "run", "/dev/stdin", "--out", str(out)], stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=sigint_as_a_terminal_gives_it)
     try:
         while p.poll() is None and not _waiting_on_a_pipe(p.pid):
             time.sleep(0.02)

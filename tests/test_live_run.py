@@ -28,6 +28,7 @@ from signal import SIGINT
 import numpy as np
 import pytest
 
+from conftest import sigint_as_a_terminal_gives_it
 from passivelink.controllers import get_controller
 from passivelink.engine.simulate import simulate
 from passivelink.live import packets as pk
@@ -428,7 +429,8 @@ def test_ctrl_c_stops_a_live_run_keeps_what_was_recorded_and_exits_130(tmp_path)
     (tmp_path / "sc.toml").write_text(to_toml(sc))
     out = tmp_path / "out"
     proc = subprocess.Popen([str(BIN / "passivelink"), "live", str(tmp_path / "sc.toml"), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_as_a_terminal_gives_it)
     try:
         while proc.poll() is None and not _in_the_run_loop(proc.pid):
             time.sleep(0.02)
