@@ -186,9 +186,11 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     except OSError as exc:
         raise CliError(f"{side} node: cannot open its socket ({exc.strerror or exc})") from None
     host, port = node.address()[:2]
+    # Before 'ready': from then on `live` may stop the node (SIGTERM) at any moment, also while it
+    # waits for its start instant, and a stop must end the run cleanly (trace saved), not kill it.
+    node.install_signal_handlers()
     print(f"ready {json.dumps({'side': side, 'listen': f'{host}:{port}', 'steps': node.n_steps})}", flush=True)
     t_start = _start_at(start_at)
-    node.install_signal_handlers()
     rep = node.run(t_start)
     paths = node.save(rep)
     if as_json:
@@ -309,9 +311,9 @@ def proxy(
         raise CliError(f"proxy: cannot open a socket ({exc.strerror or exc})") from None
     px = Proxy(legs, outage=out_outage, duration_s=duration)
     listening = [f"{h}:{p}" for h, p in (leg.sock.getsockname()[:2] for leg in legs)]
+    px.install_signal_handlers()  # before 'ready', as the node does
     print(f"ready {json.dumps({'proxy': listening})}", flush=True)
     t_start = _start_at(start_at)
-    px.install_signal_handlers()
     rep = px.run(t_start, rt_priority)
     if log is not None:
         px.save(log, rep)
