@@ -70,22 +70,10 @@ def best_of(fn, reps, name=None):
     return best[0], out
 
 
-def load_overrides(sc, overrides):
-    """sc with --set style overrides applied, validated."""
-    from passivelink.scenario.config import Scenario
-    from passivelink.scenario.loader import apply_override, parse_set
-
-    data = sc.model_dump(mode="json")
-    for item in overrides:
-        key, value = parse_set(item)
-        apply_override(data, key, value)
-    return Scenario.model_validate(data)
-
-
-def workload(duration_s):
+def workload(duration_s, overrides=()):
     from passivelink.scenario.loader import load_scenario
 
-    return load_scenario("random-delay-loss", [f"simulation.duration_s={duration_s:g}"])
+    return load_scenario("random-delay-loss", [f"simulation.duration_s={duration_s:g}", *overrides])
 
 
 def bench_engines(cfg, out):
@@ -142,8 +130,8 @@ def bench_engines(cfg, out):
     # steps per run: what sub-stepping the plants costs, per control step and per physics step
     n_sub = 10
     sampled = ["control.rendering=sampled", "simulation.dt_s=0.0002", f"simulation.physics_substeps={n_sub}"]
-    sc_sub = load_overrides(sc, sampled + [f"simulation.duration_s={cfg['duration_s'] / 5:g}"])
-    simulate_batch([load_overrides(workload(0.01), sampled)], ["proposed"])
+    sc_sub = workload(cfg["duration_s"] / 5, sampled)
+    simulate_batch([workload(0.01, sampled)], ["proposed"])
     spec = ChunkSpec(points=(sc_sub,), runs=tuple((0, "proposed", s) for s in range(runs)))
     inputs = prepare_chunk(spec)
     t, res = best_of(lambda: run_inputs(inputs), cfg["reps"], "batch_substeps")

@@ -22,6 +22,7 @@ alone (no clock synchronisation: only differences of one clock enter). Three est
 Each is bounded to [-bound, bound].
 """
 
+from ..blocks.device import saturate
 from ..core.jit import jitable
 from ..core.layout import (
     RX_DELAY, RX_DELAY_LP, RX_N_ACCEPTED, RX_RECV_T, RX_SEND_T, RX_SEQ, RX_TDOT, RX_TICK_T,
@@ -31,15 +32,6 @@ from ..core.layout import (
 TDOT_ESTIMATORS = {"delay-derivative": 0.0, "rate-filter": 1.0, "zero": 2.0}
 TDOT_DELAY_DERIVATIVE = TDOT_ESTIMATORS["delay-derivative"]
 TDOT_RATE_FILTER = TDOT_ESTIMATORS["rate-filter"]
-
-
-@jitable
-def _bounded(x, bound):
-    if x > bound:
-        return bound
-    if x < -bound:
-        return -bound
-    return x
 
 
 @jitable
@@ -54,7 +46,7 @@ def delay_rate_update(tdot, send_prev, recv_prev, send_t, recv_t, tau, bound):
         return tdot
     raw = 1.0 - (send_t - send_prev) / d_recv
     w = d_recv / (tau + d_recv)
-    return _bounded(tdot + w * (raw - tdot), bound)
+    return saturate(tdot + w * (raw - tdot), bound)
 
 
 @jitable
@@ -87,7 +79,7 @@ def delay_derivative(delay, y, tick_t, tdot, t, tau, bound):
     if h <= 0.0:
         return y, tick_t, tdot
     y1 = y + h / (tau + h) * (delay - y)
-    return y1, t, _bounded((y1 - y) / h, bound)
+    return y1, t, saturate((y1 - y) / h, bound)
 
 
 @jitable

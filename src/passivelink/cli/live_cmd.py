@@ -123,6 +123,17 @@ def _check_node_numbers(duration: float | None, watchdog: float, ramp: float, sp
     _check_number("--hold-damping", hold_damping, unit=" [N s/m]")
 
 
+def _read_key(key_file):
+    """The shared key of --key-file (one-line error if unreadable), warning if others can read it."""
+    try:
+        key = read_key_file(key_file)
+    except KeyFileError as exc:
+        raise CliError(str(exc)) from None
+    if not key_file_is_private(key_file):
+        err_console.print(f"warning: key file {str(key_file)!r} is readable by others (chmod 600 it)", highlight=False)
+    return key
+
+
 def _check_controller(sc, controller: str):
     from ..engine.prepare import prepare  # lazy: Numba
 
@@ -164,12 +175,7 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     _check_controller(sc, name)
     if (listen is None) == (listen_fd is None):
         raise CliError("give exactly one of --listen HOST:PORT or --listen-fd FD")
-    try:
-        key = read_key_file(key_file)
-    except KeyFileError as exc:
-        raise CliError(str(exc)) from None
-    if not key_file_is_private(key_file):
-        err_console.print(f"warning: key file {str(key_file)!r} is readable by others (chmod 600 it)", highlight=False)
+    key = _read_key(key_file)
     try:
         stalls = tuple(parse_window(s) for s in inject_stall or [])
     except ValueError as exc:
@@ -294,12 +300,7 @@ def proxy(
         out_outage = parse_window(outage) if outage else None
     except ValueError as exc:
         raise CliError(f"--outage: {exc}") from None
-    try:
-        key = read_key_file(key_file)
-    except KeyFileError as exc:
-        raise CliError(str(exc)) from None
-    if not key_file_is_private(key_file):
-        err_console.print(f"warning: key file {str(key_file)!r} is readable by others (chmod 600 it)", highlight=False)
+    key = _read_key(key_file)
     sc = _scenario(scenario, set_, None)
     try:
         sock = open_socket(_addr(listen, "--listen"), listen_fd)

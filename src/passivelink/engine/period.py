@@ -78,6 +78,17 @@ def make_log_half(ctrl: Controller, side: str):
 
 
 @jitable
+def deliver(p, rx, pay, seq, send_t, offered, t):
+    """Step 1 of a side at local time t [s]: offer the newest packet that has arrived (seq < 0:
+    none) to the receiver, copy its payload into `pay` if it is newer, and return this period's
+    delay-rate estimate (channel/receiver.py)."""
+    if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE]):
+        for j in range(offered.shape[0]):
+            pay[j] = offered[j]
+    return delay_rate(rx, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE])
+
+
+@jitable
 def sample_command(f0, c, k, x, v):
     """The command a sampled (digital) actuator holds over the period: F = f0 - c v - k x at the
     sample instant from the measured (x, v), as the impedance command (F, 0, 0) -- zero-order hold.
@@ -158,10 +169,7 @@ def make_period(ctrl: Controller) -> Period:
         seq/send_t/offered: the newest packet that has arrived (seq < 0: none); pay: the payload
         held (in/out); tx: the payload to send (out); row: the trace row (signals written).
         """
-        if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE]):
-            for j in range(offered.shape[0]):
-                pay[j] = offered[j]
-        tdot = delay_rate(rx, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE])
+        tdot = deliver(p, rx, pay, seq, send_t, offered, t)
         f0, c, k = master_step(p[P_DT], pc, dev, st, pay, tdot, x, v, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)
@@ -171,10 +179,7 @@ def make_period(ctrl: Controller) -> Period:
     @specialise(ctrl.name)
     def slave_half(t, p, pc, dev, st, rx, pay, seq, send_t, offered, x, v, e0, ec, ek, tx, row):
         """The slave side's period; (e0, ec, ek): what the plant tells it about its contact."""
-        if seq >= 0 and accept(rx, seq, send_t, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE]):
-            for j in range(offered.shape[0]):
-                pay[j] = offered[j]
-        tdot = delay_rate(rx, t, p[P_TDOT_TAU], p[P_TDOT_MAX], p[P_TDOT_MODE])
+        tdot = deliver(p, rx, pay, seq, send_t, offered, t)
         f0, c, k = slave_step(p[P_DT], pc, dev, st, pay, tdot, x, v, e0, ec, ek, tx)
         if p[P_SAMPLED] > 0.0:
             f0, c, k = sample_command(f0, c, k, x, v)

@@ -115,14 +115,9 @@ class Codec:
             return _diagnose(data)
         # Authenticated: only now are the header's fields read.
         magic, version, ptype, flags, reserved, length, seq, send_t = HEADER.unpack_from(data, 0)
-        if magic != MAGIC:
-            return "malformed"
-        if version != VERSION:
-            return "version"
-        if length > 8 * MAX_PAYLOAD_FLOATS:
-            return "oversized"
-        if length % 8 or reserved or flags & ~KNOWN_FLAGS:
-            return "malformed"
+        reason = _header_reason(magic, version, flags, reserved, length)
+        if reason is not None:
+            return reason
         if end < HEADER_LEN + length:
             return "truncated"
         if end > HEADER_LEN + length:
@@ -146,12 +141,9 @@ class Codec:
 _LAYOUT = struct.Struct("<2sBxBBH")
 
 
-def _diagnose(data) -> str:
-    """Why a datagram of valid size failed authentication, for the counters only (module docstring).
-
-    Reads the magic, version, flags, reserved byte and declared length as fixed-width unsigned
-    values and compares them with constants; the result never selects anything but a counter."""
-    magic, version, flags, reserved, length = _LAYOUT.unpack_from(data, 0)
+def _header_reason(magic, version, flags, reserved, length):
+    """Why a header's fixed-width fields are not a valid header (a drop reason), or None. The same
+    checks serve an authenticated datagram (decode) and the diagnosis of one that failed."""
     if magic != MAGIC:
         return "malformed"
     if version != VERSION:
@@ -160,6 +152,18 @@ def _diagnose(data) -> str:
         return "oversized"
     if length % 8 or reserved or flags & ~KNOWN_FLAGS:
         return "malformed"
+    return None
+
+
+def _diagnose(data) -> str:
+    """Why a datagram of valid size failed authentication, for the counters only (module docstring).
+
+    Reads the magic, version, flags, reserved byte and declared length as fixed-width unsigned
+    values and compares them with constants; the result never selects anything but a counter."""
+    magic, version, flags, reserved, length = _LAYOUT.unpack_from(data, 0)
+    reason = _header_reason(magic, version, flags, reserved, length)
+    if reason is not None:
+        return reason
     need = HEADER_LEN + length + TAG_LEN
     if len(data) < need:
         return "truncated"
