@@ -125,6 +125,8 @@ def _check_node_numbers(duration: float | None, watchdog: float, ramp: float, sp
 
 def _read_key(key_file):
     """The shared key of --key-file (one-line error if unreadable), warning if others can read it."""
+    from ..live.keys import KeyFileError, key_file_is_private, read_key_file  # lazy: hashlib/OpenSSL
+
     try:
         key = read_key_file(key_file)
     except KeyFileError as exc:
@@ -163,9 +165,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
                         hold_stiffness=hold_stiffness, hold_damping=hold_damping)
     _check_int("--listen-fd", listen_fd, 0)
     _start_at(start_at, stdin=False)
-    # lazy: device and node load Numba, keys hashlib, net socket (see the module docstring)
+    # lazy: device and node load Numba, keys (in _read_key) hashlib, net socket (see the module docstring)
     from ..live.device import DeviceSpecError
-    from ..live.keys import KeyFileError, key_file_is_private, read_key_file
     from ..live.net import parse_window
     from ..live.node import Node, NodeConfig, format_report
     from ..live.safety import Limits
@@ -283,7 +284,6 @@ def proxy(
     _check_number("--duration", duration, strict=True, unit=" [s]")
     _check_int("--rt-priority", rt_priority, 0, RT_PRIORITY_MAX)
     _start_at(start_at, stdin=False)
-    from ..live.keys import KeyFileError, key_file_is_private, read_key_file  # lazy: hashlib/OpenSSL
     from ..live.net import open_socket, parse_window, resolve  # lazy: socket
     from ..live.proxy import Proxy, make_leg  # lazy: pydantic (channel models)
 
