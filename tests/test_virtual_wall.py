@@ -164,3 +164,69 @@ def test_wave_is_bounded_exactly_below_the_zoh_limit_of_its_master():
     for m, rate in ((0.01, 1000.0), (0.05, 5000.0)):
         b = gain_boundary(m, rate, "wave", "wave_impedance_Ns_per_m")
         assert b == pytest.approx(zoh_damping_limit(m, 10.0, 1.0 / rate), rel=0.1)
+
+
+# --- passivity of the port (Colgate & Schenkel: passive iff b > K T / 2 + |B|) ------------------
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+PASSIVITY_CASES = [  # (m [kg], b [N s/m], T [s]); 20 physics sub-steps: close to the exact ZOH plant
+    (0.1, 1.0, 1e-3),
+    (0.05, 2.0, 5e-4),
+    (0.2, 0.5, 2e-3),
+]
+SUB = 20
+
+
+def excited_wall(m, b, T, K, B, forces, duration_s, rendering="sampled"):
+    sc = wall_scenario(m, b, T, SUB, K, B, rendering=rendering, duration_s=duration_s)
+    return sc.model_copy(update={"operator": cfg.Operator(kind="force", forces=forces)})
+
+
+def sine_forces(amplitude_N, frequency_hz, T, duration_s):
+    """A sinusoidal force source, sampled and held over each control period."""
+    t = np.arange(int(round(duration_s / T))) * T
+    return [cfg.ForceStep(start_s=float(a), stop_s=float(a + T), force_N=float(amplitude_N * math.sin(2 * math.pi * frequency_hz * a)))
+            for a in t]
+
+
+def port_energy_min(tr):
+    from passivelink.analysis.metrics import metrics
+
+    return metrics(tr)["operator_energy_min_J"]
+
+
+@settings(max_examples=30, deadline=None)
+@given(case=st.sampled_from(PASSIVITY_CASES), k_frac=st.floats(0.0, 0.8), b_frac=st.floats(-0.8, 0.8),
+       pulses=st.lists(st.tuples(st.floats(0.0, 1.5), st.floats(0.001, 0.3), st.floats(-2.0, 2.0)),
+                       min_size=1, max_size=8))
+def test_sampled_wall_inside_colgate_schenkel_is_passive(case, k_frac, b_frac, pulses):
+    """Inside b > K T/2 + |B| (K and |B| at most 80 % of what the bound leaves), the energy the
+    operator's force has put into the port, sum f_h (x_{n+1} - x_n), never falls below 0 under
+    random force pulses: the port returns no energy it was not given (tolerance 1e-12 J)."""
+    m, b, T = case
+    B = b_frac * b
+    K = k_frac * 2.0 * (b - abs(B)) / T
+    forces = [cfg.ForceStep(start_s=s, stop_s=s + d, force_N=f) for s, d, f in pulses]
+    tr = simulate(excited_wall(m, b, T, K, B, forces, 2.0), "virtual-wall")
+    assert not tr.diverged
+    assert port_energy_min(tr) >= -1e-12
+
+
+@pytest.mark.parametrize("m,b,T", PASSIVITY_CASES)
+def test_sampled_wall_outside_colgate_schenkel_returns_energy(m, b, T):
+    """20 % past the bound (B = 0, K = 1.2 * 2b/T) a search over sinusoidal force sources near the
+    wall's resonance finds one under which the port returns energy to the operator (the port energy
+    falls below -0.1 mJ); the same search on the same wall rendered as an ideal servo finds none."""
+    K = 1.2 * 2.0 * b / T
+    f_res = math.sqrt(K / m) / (2 * math.pi)
+    duration = 3.0
+    found = {}
+    for rendering in ("sampled", "ideal-servo"):
+        lowest = math.inf
+        for f in f_res * np.array([0.8, 0.9, 1.0, 1.1, 1.2]):
+            tr = simulate(excited_wall(m, b, T, K, 0.0, sine_forces(0.1, f, T, duration), duration, rendering),
+                          "virtual-wall")
+            lowest = min(lowest, port_energy_min(tr))
+        found[rendering] = lowest
+    assert found["sampled"] < -1e-4
+    assert found["ideal-servo"] >= -1e-12
