@@ -42,6 +42,7 @@ NAMED_UNITS = {
     "tdot_bound": "-", "enabled": "-", "kind": "-", "model": "-", "name": "-", "description": "-",
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
+    "power_pc_port": "-", "alpha_zoh_fraction": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment
 # there). The test requires every field to have one or the other.

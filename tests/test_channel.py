@@ -220,11 +220,12 @@ def test_reordering_through_a_delay_trace_scenario(scenario_factory):
     link = cfg.Link(delay=cfg.TraceDelay(path=DATA / "delay_per_packet.csv"))
     sc = scenario_factory(duration_s=0.2, fwd=link, bwd=link)
     inp = prepare(sc, "direct")
-    np.testing.assert_array_equal(inp.held_fwd, held_sequence(inp.delay_fwd, DT, inp.ring_n))
+    dt = sc.simulation.dt_s
+    np.testing.assert_array_equal(inp.held_fwd, held_sequence(inp.delay_fwd, dt, inp.ring_n))
     tr = simulate(sc, "direct")
     # T1 = age of the packet in use: row n holds packet held[n] sent at held[n] dt.
     ok = inp.held_fwd >= 0
-    np.testing.assert_allclose(tr["T1"][ok], (np.arange(len(ok))[ok] - inp.held_fwd[ok]) * DT, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tr["T1"][ok], (np.arange(len(ok))[ok] - inp.held_fwd[ok]) * dt, rtol=0, atol=1e-12)
     assert np.all(np.isnan(tr["T1"][~ok]))
 
 
@@ -321,9 +322,9 @@ def test_trace_records_the_realised_per_packet_delays(scenario_factory):
     sc = scenario_factory(duration_s=1.0, seed=7, fwd=LINK,
                           bwd=cfg.Link(delay=cfg.ExponentialDelay(), loss=cfg.GilbertElliottLoss()))
     tr = simulate(sc, "tdpa")
-    n = len(tr.t)
-    np.testing.assert_array_equal(tr["delay_fwd"], link_delays(sc.channel.forward, 7, 1, n, DT))
-    np.testing.assert_array_equal(tr["delay_bwd"], link_delays(sc.channel.backward, 7, 2, n, DT))
+    n, dt = len(tr.t), sc.simulation.dt_s
+    np.testing.assert_array_equal(tr["delay_fwd"], link_delays(sc.channel.forward, 7, 1, n, dt))
+    np.testing.assert_array_equal(tr["delay_bwd"], link_delays(sc.channel.backward, 7, 2, n, dt))
     assert np.isnan(tr["delay_fwd"]).any()  # lost packets are NaN
     # The packet in use is never younger than its own realised delay.
     inp = prepare(sc, "tdpa")
@@ -354,7 +355,8 @@ def test_delay_rate_on_the_random_delay_presets_is_unbiased():
     # Stationary random delay (uniform 50-150 ms per packet): the true mean rate is 0. With the
     # default estimator the mean is within 0.005 (measured ~1e-4); the observers' energy sum then
     # lies within 2 mJ of the Tdot = 0 sum (measured 0.4 mJ on paper-simulation), where the biased
-    # 0.1.0 estimator credited the observers with about +20 mJ (docs/results.md, "Delay-rate estimate").
+    # 0.1.0 estimator credited the observers with about +20 mJ at 1 kHz and +9 mJ at the presets'
+    # 5 kHz (docs/results.md, "Delay-rate estimate").
     from passivelink.scenario.loader import load_scenario
 
     ends = {}
@@ -366,4 +368,4 @@ def test_delay_rate_on_the_random_delay_presets_is_unbiased():
                 assert abs(np.mean(tr["Tdot" + side][live])) <= 0.005
         ends[est] = tr["E_m_obs"][-1] + tr["E_s_obs"][-1]
     assert abs(ends["delay-derivative"] - ends["zero"]) <= 0.002
-    assert ends["rate-filter"] - ends["zero"] > 0.01
+    assert ends["rate-filter"] - ends["zero"] > 0.005

@@ -290,7 +290,7 @@ def test_unreadable_delay_trace_error_names_the_dotted_field(capsys, tmp_path):
 @pytest.mark.parametrize("override, field", [
     ("simulation.duration_s=inf", "simulation.duration_s"),
     ("simulation.dt_s=inf", "simulation.dt_s"),
-    ("simulation.duration_s=0.0004", "simulation.duration_s"),
+    ("simulation.duration_s=0.00009", "simulation.duration_s"),
     ("operator.reference.amplitude_m=nan", "operator.reference.amplitude_m"),
 ], ids=["infinite duration", "infinite dt", "no step", "nan amplitude"])
 def test_non_finite_or_empty_runs_are_rejected(override, field, capsys, tmp_path):

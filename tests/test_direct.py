@@ -38,28 +38,41 @@ def test_zero_delay_with_an_inviscid_slave_tracks_to_tens_of_micrometres(scenari
     assert np.max(np.abs(e)) < 1e-4
 
 
-@pytest.mark.parametrize("delay_s, hops", [(0.0, 1), (0.05, 50)])
-def test_direct_sends_master_state_and_reflects_the_slave_force(scenario_factory, delay_s, hops):
+@pytest.mark.parametrize("delay_s", [0.0, 0.05])
+def test_direct_sends_master_state_and_reflects_the_slave_force(scenario_factory, delay_s):
     sc = scenario_factory(delay_s=delay_s, duration_s=1.0, walls=[cfg.Wall(position_m=0.004)])
+    hops = max(1, int(round(delay_s / sc.simulation.dt_s)))  # a packet is delivered the period after it is sent at 0 delay
     tr = simulate(sc, "direct")
     # The slave's desired state is the master's state `hops` periods earlier (bit for bit) ...
     np.testing.assert_array_equal(tr["x_sd"][hops:], tr["x_m"][:-hops])
     np.testing.assert_array_equal(tr["r_sd"][hops:], tr["v_m"][:-hops])
-    # ... and the operator feels the force the slave half predicted it renders, `hops` periods
-    # late. The half knows only its nominal device and the force sensor's reading at the sample
-    # instant (plants/builtin.slave_contact), so in free motion the prediction is exact (to
-    # rounding), and in contact it misses by a fraction of how much the wall force changed over
-    # the period: |F_pred - F_applied| = (c dt + k dt^2) / (m + dt (b + c) + dt^2 k) |df_e| < |df_e|
-    # for the implicit step (blocks/device.py).
+    # ... and the operator feels the force the slave applied, `hops` periods late: under sampled
+    # control the slave's command is evaluated at the sample instant and held, so the force it
+    # reports is the force its actuator renders over the period, in free motion and in contact.
     d = tr["f_fb"][hops:] - tr["f_s"][:-hops]
+    contact = (tr["f_e"] != 0.0)[:-hops]
+    assert 0.1 < contact.mean() < 0.9  # both regimes are exercised
+    np.testing.assert_allclose(d, 0.0, rtol=0, atol=1e-12)
+    assert np.all(tr["f_fb"][:hops] == 0.0)  # nothing felt before the first packet
+
+
+def test_ideal_servo_slave_reports_a_predicted_force_in_contact(scenario_factory):
+    """With ideal-servo rendering the half knows only its nominal device and the force sensor's
+    reading at the sample instant (plants/builtin.slave_contact), so in contact its reported force
+    misses the applied one by a fraction of how much the wall force changed over the period:
+    |F_pred - F_applied| = (c dt + k dt^2) / (m + dt (b + c) + dt^2 k) |df_e| < |df_e|."""
+    sc = scenario_factory(delay_s=0.0, duration_s=1.0, walls=[cfg.Wall(position_m=0.004)])
+    # (one implicit physics step per period: the half's port model is that step, at 1 kHz)
+    sc = sc.model_copy(update={"control": cfg.Control(rendering="ideal-servo"),
+                               "simulation": cfg.Simulation(dt_s=1e-3, duration_s=1.0, physics_substeps=1)})
+    tr = simulate(sc, "direct")
+    d = tr["f_fb"][1:] - tr["f_s"][:-1]
     f_e = tr["f_e"]
-    change = np.abs(np.diff(f_e, prepend=0.0))[:-hops]
-    free = ((f_e == 0.0) & (np.roll(f_e, 1) == 0.0))[:-hops]
-    assert free.mean() > 0.3 and (~free).mean() > 0.3  # both regimes are exercised
+    change = np.abs(np.diff(f_e, prepend=0.0))[:-1]
+    free = ((f_e == 0.0) & (np.roll(f_e, 1) == 0.0))[:-1]
     np.testing.assert_allclose(d[free], 0.0, rtol=0, atol=1e-12)
     assert np.all(np.abs(d) <= change + 1e-12)
-    assert np.max(np.abs(d)) > 1e-3  # the mismatch in contact is real (23 mN at 0 delay, 67 mN at 50 ms)
-    assert np.all(tr["f_fb"][:hops] == 0.0)  # nothing felt before the first packet
+    assert np.max(np.abs(d)) > 1e-4  # the mismatch in contact is real
 
 
 @pytest.fixture(scope="module")

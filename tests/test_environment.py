@@ -94,7 +94,10 @@ def test_hunt_crossley_force_is_continuous_at_first_contact(v):
 
 def test_slave_pressed_into_a_wall_reads_the_wall_force(scenario_factory):
     # Direct coupling, no delay, hand pushing the master 4 mm past a 2 kN/m wall at 6 mm.
+    # One physics step per period: the wall's implicit step is then the period (with sub-steps the
+    # logged f_e is the mean over them, and contact can begin inside a period).
     sc = scenario_factory(delay_s=0.0, duration_s=2.0, walls=[cfg.Wall(position_m=0.006)])
+    sc = sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"physics_substeps": 1})})
     tr = simulate(sc, "direct")
     f_e, x_s = tr["f_e"], tr["x_s"]
     contact = x_s > 0.006  # in contact at the start of the period

@@ -6,6 +6,8 @@ import re
 
 import numpy as np
 import pytest
+
+from passivelink.scenario import config as cfg
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -84,8 +86,9 @@ def test_controller_declarations_are_complete(name):
         assert block.width >= 1
         for f in block.fields:
             assert f.unit is not None and f.doc, (name, block.name, f.name)
+    derived = ctrl.derive(cfg.Scenario()) if ctrl.derive is not None else {}
     for f in ctrl.params.fields:
-        assert f.source.startswith("gains."), f.source
+        assert f.source.startswith("gains.") or (f.source == "derived" and f.name in derived), f.source
     for col, slot in {**ctrl.master_signals, **ctrl.slave_signals}.items():
         assert col in ctrl.columns
     assert set(ctrl.master_signals).isdisjoint(ctrl.slave_signals)

@@ -50,12 +50,16 @@ WATCHDOG_S, RAMP_S = 0.25, 0.1  # the nodes' defaults
 
 def live_scenario(duration_s=3.0, loss=0.05, seed=4):
     link = cfg.Link(delay=cfg.UniformDelay(low_s=0.05, high_s=0.15), loss=cfg.BernoulliLoss(probability=loss))
+    # A 1 kHz rig (the live loop's period is 1 ms): sampled control then needs K_pr below the
+    # devices' 21.6 N s/m ZOH limit, so the 1 kHz point of docs/results.md ("Choosing zeta and
+    # K_pr"): K_pr = 16 N s/m, zeta = 0.03 m^2/s^2; physics at 10 kHz.
     return cfg.Scenario(
         name="live-test", controller="proposed",
-        simulation=cfg.Simulation(duration_s=duration_s, seed=seed),
+        simulation=cfg.Simulation(dt_s=1e-3, physics_substeps=10, duration_s=duration_s, seed=seed),
         operator=cfg.Operator(reference=cfg.Sinusoid(amplitude_m=0.012, frequency_hz=0.5)),
         environment=cfg.Environment(walls=[cfg.Wall(position_m=0.006)]),  # in contact 20 % of the time
         channel=cfg.Channel(forward=link, backward=link),
+        gains=cfg.Gains(k_pr_Ns_per_m=16.0, zeta_m2_per_s2=0.03),
     )
 
 

@@ -26,7 +26,10 @@ def synthetic(controller="direct", n=1000, diverged=False, **cols):
         arr[:, TRACE_COLUMNS.index(c)] = 0.0
     for c, v in cols.items():
         arr[:, TRACE_COLUMNS.index(c)] = v
-    return Trace(array=arr, scenario=cfg.Scenario(), controller=controller, diverged=diverged)
+    return Trace(array=arr, scenario=SYNTHETIC_SCENARIO, controller=controller, diverged=diverged)
+
+
+SYNTHETIC_SCENARIO = cfg.Scenario(simulation=cfg.Simulation(dt_s=DT))  # the synthetic rows' period
 
 
 def test_metrics_have_the_contract_keys_and_are_strict_json(scenario_factory):
@@ -131,7 +134,8 @@ def test_metrics_of_a_run_match_a_numpy_recomputation(scenario_factory):
     assert m["rms_position_error_m"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
     assert m["max_position_error_m"] == pytest.approx(np.max(np.abs(e)), rel=1e-12)
     assert m["final_position_error_m"] == pytest.approx(abs(e[-1]), rel=1e-12)
-    assert m["peak_feedback_rate_N_per_s"] == pytest.approx(np.max(np.abs(np.diff(tr["f_fb"]))) / DT, rel=1e-12)
+    assert m["peak_feedback_rate_N_per_s"] == pytest.approx(np.max(np.abs(np.diff(tr["f_fb"]))) / sc.simulation.dt_s,
+                                                            rel=1e-12)
     assert m["min_energy_master_J"] == pytest.approx(np.min(tr["E_m"]), rel=1e-12)
 
 
@@ -158,7 +162,7 @@ def test_high_pass_rms_of_a_sinusoid_matches_the_one_pole_gain():
     t = np.arange(n) * DT
     for fc in (10.0, 200.0):
         for f_sig in (2.0, 100.0):
-            sc = cfg.Scenario(metrics=cfg.Metrics(hf_cutoff_hz=fc))
+            sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=DT), metrics=cfg.Metrics(hf_cutoff_hz=fc))
             tr = synthetic(n=n, f_fb=np.sin(2 * np.pi * f_sig * t))
             tr.scenario = sc
             got = metrics(tr)["free_motion_feedback_hf_rms_N"]

@@ -35,7 +35,10 @@ def test_scripted_force_is_applied_exactly_in_its_window(scenario_factory):
 
 
 def test_hand_force_is_the_pd_on_the_end_of_period_state(scenario_factory):
+    # One physics step per period, so the end of the step is the end of the period (with n
+    # sub-steps the logged f_h is the mean of the PD over each sub-step's end state).
     sc = scenario_factory(delay_s=0.02, duration_s=1.0)
+    sc = sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"physics_substeps": 1})})
     tr = simulate(sc, "wave")
     inp = prepare(sc, "wave")
     op = sc.operator
@@ -93,7 +96,7 @@ def test_csv_reference_is_interpolated_linearly_and_held_at_the_ends(tmp_path):
 def test_csv_reference_drives_a_run(scenario_factory):
     op = cfg.Operator(reference=cfg.CsvReference(path=DATA / "reference.csv"))
     tr = simulate(with_operator(scenario_factory(duration_s=1.5), op), "direct")
-    assert tr["x_ref"][500] == pytest.approx(0.005, abs=1e-12)
+    assert tr["x_ref"][np.searchsorted(tr.t, 0.5)] == pytest.approx(0.005, abs=1e-12)
     assert np.max(tr["x_m"]) > 0.004  # the master follows the 5 mm plateau
 
 

@@ -57,11 +57,13 @@ def test_eq31_32_pc_dissipates_exactly_the_deficit_hand_computed():
     assert p == pytest.approx(beta * f * f, rel=1e-12)  # eq 32: beta = P/f^2, post-PC power 0
 
 
-def _slave_once(name, r_sd, x_s, v_s, dt):
+def _slave_once(name, r_sd, x_s, v_s, dt, rendering="ideal-servo"):
+    """(force sent, force the ideal servo renders over the period, params) of one slave step."""
     from passivelink.scenario import config as cfg
 
     ctrl = get_controller(name)
-    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=100 * dt))
+    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=100 * dt),
+                      control=cfg.Control(rendering=rendering))
     p = pack_params(sc)
     dev = p[L.P_SLAVE:L.P_SLAVE + L.DEVICE.width]
     pc = pack_controller_params(ctrl, sc)
@@ -75,12 +77,17 @@ def _slave_once(name, r_sd, x_s, v_s, dt):
 
 
 def test_eq25_slave_r_controller_sends_the_force_it_renders():
+    # ideal servo: the half predicts the force rendered on the end-of-period state
     f_sent, f_applied, p = _slave_once("r-passivity", 0.01, 0.001, 0.002, 1e-3)
     assert f_sent == pytest.approx(f_applied, rel=1e-12)
+    # sampled (the default): eq 25 at the sample instant, K_pr (r_sd - v_s - lambda x_s)
+    # = 32 (0.01 - 0.002 - 0.002) = 0.192 N, held over the period
+    f_sent, _, _ = _slave_once("r-passivity", 0.01, 0.001, 0.002, 1e-3, rendering="sampled")
+    assert f_sent == pytest.approx(0.192, rel=1e-12)
 
 
 def test_eq25_slave_r_controller_tends_to_the_sampled_law_as_dt_shrinks():
-    # eq 25 at the sample: K_pr (r_sd - v_s - lambda x_s) = 32 (0.01 - 0.002 - 0.002) = 0.192 N
+    # the ideal servo's force tends to eq 25 at the sample as dt -> 0
     f_sent, _, _ = _slave_once("r-passivity", 0.01, 0.001, 0.002, 1e-8)
     assert f_sent == pytest.approx(0.192, rel=1e-4)
 
@@ -110,7 +117,7 @@ def test_eq14_energy_balance_with_constant_delay(scenario_factory):
     assert power_in == pytest.approx(observed + stored, abs=1e-12)
 
 
-R_FAMILY = ("r-passivity", "power-pc", "proposed", "velocity-pc")
+R_FAMILY = ("r-passivity", "power-pc", "proposed")
 
 
 @pytest.mark.parametrize("controller", R_FAMILY)
@@ -129,15 +136,15 @@ def test_observers_sum_to_the_channel_two_port_energy_with_a_constant_delay(cont
 @pytest.mark.parametrize("controller", R_FAMILY)
 def test_observers_track_the_channel_energy_under_random_delay(controller):
     """Random delay (paper-simulation): the Tdot terms make the observers' sum differ from the
-    channel's two-port energy; with the default, unbiased estimator by at most 2 mJ at the end
-    (measured 0.03-1.05 mJ); the biased 0.1.0 estimator credited up to +22 mJ."""
+    channel's two-port energy; with the default, unbiased estimator by at most 5 mJ at the end
+    (measured up to 4.1 mJ at the presets' 5 kHz); the biased 0.1.0 estimator credits more (> 5 mJ)."""
     from passivelink.scenario.loader import load_scenario
 
-    for est, bound in (("delay-derivative", 0.002),):
+    for est, bound in (("delay-derivative", 0.005),):
         tr = simulate(load_scenario("paper-simulation", [f"gains.tdot_estimator={est}"]), controller)
         e_ch = np.sum((tr["P_ch_m"] - tr["P_ch_s"]) * tr.scenario.simulation.dt_s)
         assert abs(tr["E_m_obs"][-1] + tr["E_s_obs"][-1] - e_ch) <= bound
     if controller == "proposed":
         tr = simulate(load_scenario("paper-simulation", ["gains.tdot_estimator=rate-filter"]), controller)
         e_ch = np.sum((tr["P_ch_m"] - tr["P_ch_s"]) * tr.scenario.simulation.dt_s)
-        assert tr["E_m_obs"][-1] + tr["E_s_obs"][-1] - e_ch > 0.01
+        assert tr["E_m_obs"][-1] + tr["E_s_obs"][-1] - e_ch > 0.005

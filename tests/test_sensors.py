@@ -86,11 +86,11 @@ def test_encoder_settings_reach_the_parameter_vector():
 def test_direct_slave_receives_the_quantized_master_position(scenario_factory):
     # For `direct` the forward packet carries the master's *measured* position; the slave logs it
     # as x_sd. With the paper encoder it is an integer number of counts and within half a count
-    # of the true master position at the send time (constant 20 ms delay = 20 steps).
+    # of the true master position at the send time (constant 20 ms delay = 20 ms / dt steps).
     sc = scenario_factory(delay_s=0.02, duration_s=1.0)
     sc = sc.model_copy(update={"master": cfg.Device(encoder=cfg.Encoder(enabled=True))})
     tr = simulate(sc, "direct")
-    hops = 20
+    hops = int(round(0.02 / sc.simulation.dt_s))
     x_sd = tr["x_sd"][hops:]
     counts = x_sd / RES
     assert np.max(np.abs(counts - np.round(counts))) < 1e-6

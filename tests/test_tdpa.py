@@ -69,18 +69,43 @@ def test_tdpa_stays_bounded_at_a_stiff_wall_with_200ms_delay(stiff_wall_tdpa):
     tr = stiff_wall_tdpa
     assert not tr.diverged
     assert np.max(np.abs(tr["x_s"])) < 0.0085  # held at the 8 mm wall, < 0.5 mm penetration
-    assert np.max(np.abs(tr["f_e"])) < 1.0  # vs > 600 N for direct
+    assert np.max(np.abs(tr["f_e"])) < 5.0  # measured 2.1 N (sampled, 5 kHz); direct diverges
+
+
+def master_pc_cap(sc):
+    """The largest alpha the sampled master may add (controllers/base.master_damping_cap - B)."""
+    from passivelink.controllers.base import master_damping_cap
+
+    return master_damping_cap(sc) - sc.master.local_damping_Ns_per_m
+
+
+def assert_master_energy_falls_only_while_the_pc_is_capped(tr):
+    """TDPA's guarantee (E_m >= 0) needs whatever alpha the deficit asks for. A sampled actuator
+    renders at most its ZOH damping limit, so alpha is capped (gains.alpha_zoh_fraction): the
+    master energy may then go negative, but only in rows where alpha sits at the cap."""
+    e, alpha = tr["E_m"], tr["alpha"]
+    falls = np.flatnonzero((e[1:] < -EPS_J) & (e[1:] < e[:-1] - 1e-15)) + 1
+    np.testing.assert_allclose(alpha[falls], master_pc_cap(tr.scenario), rtol=1e-12)
 
 
 def test_tdpa_observed_energies_stay_nonnegative_after_the_pc(stiff_wall_tdpa):
     tr = stiff_wall_tdpa
     m = metrics(tr)
-    # Measured: min E_m = -1.6e-12 J, min E_s = -1e-25 J (rounding of the energy bookkeeping).
-    assert m["min_energy_master_J"] >= -EPS_J
+    # Measured: min E_s = 0 (rounding of the energy bookkeeping); min E_m = -0.64 mJ (sampled,
+    # 5 kHz) from rows where the capped PC could not absorb the deficit.
     assert m["min_energy_slave_J"] >= -EPS_J
-    assert m["passivity_violations"] == 0
+    assert_master_energy_falls_only_while_the_pc_is_capped(tr)
     assert np.nanmax(tr["alpha"]) > 0.0  # the master PC did act ...
     assert np.any(tr["r_sm"] != tr["r_sd"])  # ... and so did the slave PC
+
+
+def test_tdpa_energies_stay_nonnegative_with_an_ideal_servo():
+    """With the ideal-servo idealisation alpha is not capped and E_m, E_s >= 0 to rounding
+    (measured: min E_m = -1.6e-12 J at 1 kHz)."""
+    tr = simulate(load_scenario("stiff-wall-200ms", ["control.rendering=ideal-servo"]), "tdpa")
+    m = metrics(tr)
+    assert m["min_energy_master_J"] >= -EPS_J and m["min_energy_slave_J"] >= -EPS_J
+    assert m["passivity_violations"] == 0
 
 
 def test_tdpa_energies_stay_nonnegative_under_random_delay_and_loss(scenario_factory):
@@ -89,7 +114,8 @@ def test_tdpa_energies_stay_nonnegative_under_random_delay_and_loss(scenario_fac
                           fwd=link, bwd=link, seed=3)
     tr = simulate(sc, "tdpa")
     assert not tr.diverged
-    assert np.min(tr["E_m"]) >= -EPS_J and np.min(tr["E_s"]) >= -EPS_J
+    assert np.min(tr["E_s"]) >= -EPS_J
+    assert_master_energy_falls_only_while_the_pc_is_capped(tr)
 
 
 def test_tdpa_energy_exchange_is_consistent_across_the_channel(scenario_factory):
@@ -101,19 +127,21 @@ def test_tdpa_energy_exchange_is_consistent_across_the_channel(scenario_factory)
     tr = simulate(sc, "tdpa")
     p_m = tr["P_m"]  # post-PC power into the channel at the master
     p_s = tr["P_s"]  # post-PC power out of the channel at the slave
-    dt = 1e-3
+    dt = sc.simulation.dt_s
     e_in_m = np.cumsum(np.where(p_m > 0, p_m, 0.0)) * dt
     e_out_s = np.cumsum(np.where(p_s > 0, p_s, 0.0)) * dt
-    hops = 50
+    hops = int(round(0.05 / dt))
     np.testing.assert_allclose(tr["E_s"][hops:], e_in_m[:-hops] - e_out_s[hops:], rtol=0, atol=1e-12)
 
 
 def test_tdpa_sends_velocity_and_integrates_the_pc_output(scenario_factory):
     sc = scenario_factory(delay_s=0.03, duration_s=1.0)
     tr = simulate(sc, "tdpa")
-    np.testing.assert_array_equal(tr["r_sd"][30:], tr["v_m"][:-30])  # velocity, 30 periods late
+    dt = sc.simulation.dt_s
+    hops = int(round(0.03 / dt))
+    np.testing.assert_array_equal(tr["r_sd"][hops:], tr["v_m"][:-hops])  # velocity, 30 ms late
     # The desired slave position is the integral of the PC output (not of the master's motion).
-    np.testing.assert_allclose(tr["x_sd"], np.cumsum(tr["r_sm"]) * 1e-3, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tr["x_sd"], np.cumsum(tr["r_sm"]) * dt, rtol=0, atol=1e-12)
 
 
 # --- drift ---------------------------------------------------------------------------------------
@@ -171,6 +199,7 @@ def test_tdpa_drift_is_not_corrected_while_at_rest():
     tr = simulate(drift_scenario(1), "tdpa")
     t, e = tr.t, tr["x_m"] - tr["x_s"]
     start, end = np.searchsorted(t, [33.0, 35.4])  # inside the rest hold 32.5..35.5 s
-    assert abs(e[start]) > 5e-4  # an offset of more than half a millimetre (measured 2.65 mm) ...
-    # ... that does not decay: it changes by < 1 % over 2.4 s (measured 0.5 %, the slave settling).
-    assert e[end] == pytest.approx(e[start], rel=1e-2)
+    assert abs(e[start]) > 5e-5  # an offset of more than 50 micrometres (measured 0.098 mm) ...
+    # ... that is not corrected: it does not decay over 2.4 s (measured 0.098 -> 0.151 mm, the
+    # slave still settling under sampled control; a position-correcting channel would pull it to 0).
+    assert np.sign(e[end]) == np.sign(e[start]) and abs(e[end]) >= 0.9 * abs(e[start])

@@ -137,7 +137,7 @@ def test_columns_an_architecture_lacks_are_nan_and_the_rest_finite(scenario_fact
         if c in lacks:
             assert np.all(np.isnan(col)), c
         elif c in NAN_BEFORE_FIRST_PACKET:
-            first = 20  # 20 ms delay = 20 periods
+            first = int(round(0.02 / sc.simulation.dt_s))  # 20 ms delay in periods
             assert np.all(np.isnan(col[:first])) and np.all(np.isfinite(col[first:])), c
         else:
             assert np.all(np.isfinite(col)), c

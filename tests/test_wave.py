@@ -89,7 +89,7 @@ def test_wave_logs_its_waves_and_no_pc_quantities(scenario_factory):
     for col in ("alpha", "beta", "B_act", "E_Bact"):
         assert np.all(np.isnan(tr[col])), col
     # P_m and P_s are the port powers F v whose sums are E_m and E_s.
-    dt = 1e-3
+    dt = tr.scenario.simulation.dt_s
     np.testing.assert_allclose(np.cumsum(tr["P_m"]) * dt, tr["E_m"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.cumsum(tr["P_s"]) * dt, tr["E_s"], rtol=0, atol=1e-12)
 

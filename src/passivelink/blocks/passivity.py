@@ -27,6 +27,14 @@ def adaptive_damping(p_m, zeta, b_const, b_max):
 
 
 @jitable
+def master_pc_bound(alpha_max, damping_cap, local_damping):
+    """Largest gain [N s/m] a master impedance PC may add: alpha_max, and no more than keeps the
+    total damping B + alpha at damping_cap (the sampled actuator's ZOH limit times a margin)."""
+    room = damping_cap - local_damping
+    return min(alpha_max, room if room > 0.0 else 0.0)
+
+
+@jitable
 def master_impedance_pc(p_obs, r_m, r_eps, alpha_max):
     """Impedance-type PC at the master port (power-based benchmark, Fig. 5).
 

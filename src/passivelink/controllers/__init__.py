@@ -55,10 +55,14 @@ def controller_names(teleoperation_only: bool = False) -> list[str]:
 def pack_controller_params(ctrl: Controller, sc) -> np.ndarray:
     """The controller's parameter vector `pc` from scenario `sc` (each field's declared source)."""
     pc = np.zeros(ctrl.params.width)
+    derived = ctrl.derive(sc) if ctrl.derive is not None else {}
     for f in ctrl.params.fields:
-        obj = sc
-        for part in f.source.split("."):
-            obj = getattr(obj, part)
+        if f.source == "derived":
+            obj = derived[f.name]
+        else:
+            obj = sc
+            for part in f.source.split("."):
+                obj = getattr(obj, part)
         pc[ctrl.params.slice(f.name)] = obj
     return pc
 

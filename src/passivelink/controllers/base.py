@@ -3,7 +3,8 @@
 A controller is one module in passivelink/controllers that defines `CONTROLLER = Controller(...)`:
 
 - `params`: a Block of the gains it uses, each Field with `source`, the scenario field it comes from
-  (e.g. "gains.k_pr_Ns_per_m"); packed into the controller's own parameter vector `pc`;
+  (e.g. "gains.k_pr_Ns_per_m"), or "derived" for a value computed from the scenario by the
+  controller's `derive(scenario) -> {field name: value}`; packed into its parameter vector `pc`;
 - `master_state`, `slave_state`: Blocks of each half's state (all zero at t = 0);
 - `forward`, `backward`: Blocks of the packet payloads (master -> slave, slave -> master);
 - `master_signals`, `slave_signals`: trace column -> state field it logs from (columns of
@@ -34,6 +35,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
+import math
+
+from ..blocks.device import zoh_damping_limit
 from ..core.layout import TRACE, TRACE_COLUMNS
 from ..core.schema import Block, Field
 
@@ -67,6 +71,7 @@ class Controller:
     r_passive_devices: bool = False
     local: bool = False
     extra_signals: tuple[Field, ...] = field(default=())
+    derive: Callable | None = None  # scenario -> {param name: value} for params with source "derived"
 
     def __post_init__(self):
         if self.passivity not in PASSIVITY_CHECKS:
@@ -89,6 +94,9 @@ class Controller:
         for f in self.params.fields:
             if not f.source:
                 raise ValueError(f"controller {self.name!r}: parameter {f.name!r} has no scenario source")
+            if f.source == "derived" and self.derive is None:
+                raise ValueError(f"controller {self.name!r}: parameter {f.name!r} is derived but the "
+                                 "controller declares no derive()")
 
     @property
     def passivity_code(self) -> int:
@@ -103,6 +111,16 @@ class Controller:
     def signals(self) -> dict[str, str]:
         """Every column this controller logs -> 'master' or 'slave'."""
         return {**{c: "master" for c in self.master_signals}, **{c: "slave" for c in self.slave_signals}}
+
+
+def master_damping_cap(sc) -> float:
+    """Largest total damping [N s/m] a master PC may render: under sampled rendering
+    gains.alpha_zoh_fraction times the master device's zero-order-hold limit b (1 + a)/(1 - a),
+    a = exp(-b dt/m) (more diverges: docs/paper.md, "Sampled control"); an ideal servo has none."""
+    if sc.control.rendering != "sampled":
+        return math.inf
+    m = sc.master
+    return sc.gains.alpha_zoh_fraction * zoh_damping_limit(m.mass_kg, m.viscosity_Ns_per_m, sc.simulation.dt_s)
 
 
 def state_signal_map(signals: dict[str, str], state: Block, columns: tuple[str, ...]):

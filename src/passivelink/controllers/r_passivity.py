@@ -140,7 +140,7 @@ def slave_step(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx):
 
 @jitable
 def slave_step_with_pc(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx):
-    """Slave half of the PC variants (power-pc, proposed, velocity-pc): the eq 25 r-controller with
+    """Slave half of the PC variants (power-pc, proposed): the eq 25 r-controller with
     the eq 31-32 admittance PC."""
     return slave_r_controller(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx, True)
 

@@ -8,11 +8,11 @@ velocity the channel delivers). The channel sends velocity, so positions drift
 
 from ..blocks.device import port_response, saturate
 from ..blocks.observers import split_energy
-from ..blocks.passivity import tdpa_master_pc, tdpa_slave_pc
+from ..blocks.passivity import master_pc_bound, tdpa_master_pc, tdpa_slave_pc
 from ..core.jit import jitable
 from ..core.layout import D_FMAX, D_LOC_B, D_LOC_K
 from ..core.schema import Block, Field
-from .base import Controller
+from .base import Controller, master_damping_cap
 
 PARAMS = Block(
     "tdpa",
@@ -25,8 +25,10 @@ PARAMS = Block(
     Field("v_eps", "m/s", "|v| below which the master PC does not divide by it",
           source="gains.velocity_eps_m_per_s"),
     Field("f_eps", "N", "|f| below which the slave PC does not divide by it", source="gains.force_eps_N"),
+    Field("alpha_cap", "N s/m", "largest total master damping B + alpha the actuator may render "
+          "(controllers/base.master_damping_cap)", source="derived"),
 )
-K_COUPLE, B_COUPLE, LAM, E0, ALPHA_MAX, V_EPS, F_EPS = PARAMS.offsets(*PARAMS.names)
+K_COUPLE, B_COUPLE, LAM, E0, ALPHA_MAX, V_EPS, F_EPS, ALPHA_CAP = PARAMS.offsets(*PARAMS.names)
 
 MASTER_STATE = Block(
     "tdpa-master",
@@ -71,7 +73,7 @@ def master_step(dt, pc, dev, st, rx, tdot, x, v, tx):
     st[M_R] = v + pc[LAM] * x
     tx[FW_V] = v
     e_avail = pc[E0] + rx[BW_E_IN] - st[M_E_OUT]
-    alpha = tdpa_master_pc(f_m, v, e_avail, dt, pc[V_EPS], pc[ALPHA_MAX])
+    alpha = tdpa_master_pc(f_m, v, e_avail, dt, pc[V_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP], dev[D_LOC_B]))
     p_post = (f_m + alpha * v) * v
     st[M_E_IN], st[M_E_OUT] = split_energy(st[M_E_IN], st[M_E_OUT], p_post, dt)
     tx[FW_E_IN] = st[M_E_IN]
@@ -113,6 +115,11 @@ def slave_step(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx):
     return f0, c + bc, k + kc
 
 
+def derive(sc) -> dict:
+    """The derived parameter: the master PC's damping cap under sampled rendering."""
+    return {"alpha_cap": master_damping_cap(sc)}
+
+
 CONTROLLER = Controller(
     name="tdpa",
     summary="Energy-based two-port TDPA: POs at both ports, impedance PC at the master, admittance PC "
@@ -132,4 +139,5 @@ CONTROLLER = Controller(
     passivity="energy",
     master_step=master_step,
     slave_step=slave_step,
+    derive=derive,
 )

@@ -143,7 +143,10 @@ class Node:
         self.rx[:] = new_receiver()
         self.io = view["io"]
         # What the plant declares about itself: may the half predict with the nominal port model?
-        self.p[d + L.D_PORT_MODEL] = 1.0 if getattr(self.dev, "port_model", True) else 0.0
+        # (Never under sampled rendering, where pack_params already set 0: the half then holds
+        # F = f0 - c v - k x itself, so its prediction is exact whatever the plant.)
+        if not getattr(self.dev, "port_model", True):
+            self.p[d + L.D_PORT_MODEL] = 0.0
         self.dev_block = self.p[d:d + L.DEVICE.width]
         self.dt = float(p[L.P_DT])
         self.n_steps = sc.n_steps

@@ -38,7 +38,7 @@ def rate_table(controllers, preset: str = "paper-simulation", rates=RATES_HZ) ->
     out = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sc = load_scenario(preset)
+        sc = load_scenario(preset, ["control.rendering=ideal-servo"])
         out[f"ideal-servo, {1 / sc.simulation.dt_s:g} Hz"] = {c: metrics(simulate(sc, c)) for c in controllers}
         for rate in rates:
             sc = load_scenario(preset, sampled_overrides(rate))

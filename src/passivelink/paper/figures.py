@@ -146,3 +146,16 @@ def zeta_map_figure(rows, front, path, title):
     ax.legend(fontsize=8, loc="upper left")
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")
+
+
+def drift_figure(errors, path, title):
+    """Position error x_m - x_s over a long run, one line per controller: {name: (t [s], err [m])}."""
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for name, (t, err) in errors.items():
+        ax.plot(t, err * MM, lw=0.8, label=name)
+    ax.axhline(0.0, color="0.5", lw=0.5)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("x_m - x_s [mm]")
+    ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle(title)
+    return _save(fig, path, layout="constrained")

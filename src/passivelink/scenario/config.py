@@ -237,6 +237,13 @@ class Gains(Strict):
     b_act_const_Ns_per_m: NonNeg = 0.0  # eq 30 constant branch
     b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render
     alpha_max_Ns_per_m: NonNegOrInf = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
+    # power-pc's master impedance PC acts on the measured velocity v_m (the textbook PC) or on
+    # r_m = v_m + lambda x_m (0.1.0's reading of Fig. 5, which adds a spring alpha lambda x_m)
+    power_pc_port: Literal["velocity", "r"] = "velocity"
+    # Under sampled rendering the master PC gain alpha is capped so that the master's total
+    # damping B + alpha stays below this fraction of the device's zero-order-hold damping limit
+    # (blocks/device.zoh_damping_limit): a digital rig cannot render more (0.9 as Sai2's POPC).
+    alpha_zoh_fraction: Annotated[float, Field(ge=0, le=1)] = 0.9
     tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
     # delay-rate estimator of the power observers (channel/receiver.py): the derivative of the
     # low-passed packet delay (unbiased), the first per-packet rate filter (biased), or Tdot = 0
@@ -258,13 +265,17 @@ MAX_STEPS = 10_000_000
 
 
 class Simulation(Strict):
-    dt_s: PosFloat = 0.001  # control period (1 kHz)
+    # control period: 5 kHz, the rate at which Table I's gains (the defaults) render stably through
+    # a zero-order hold on the Table I devices (docs/paper.md, "Table I under sampled control"); 1 kHz needs gains
+    # below the devices' ZOH limit (21.6 N s/m for 10 g, 10 N s/m)
+    dt_s: PosFloat = 0.0002
     duration_s: PosFloat = 10.0
     seed: Annotated[int, Field(ge=0)] = 0
     position_bound_m: PosFloat = 1.0  # |x| beyond this = diverged
     velocity_bound_m_per_s: PosFloat = 50.0  # |v| beyond this = diverged
-    # physics integration steps per control period (the command is held over the period)
-    physics_substeps: Annotated[int, Field(ge=1, le=1000)] = 1
+    # physics integration steps per control period (the command is held over the period): 2 at
+    # the default rate integrates the plant at 10 kHz
+    physics_substeps: Annotated[int, Field(ge=1, le=1000)] = 2
 
     @field_validator("duration_s")
     @classmethod
@@ -281,11 +292,11 @@ class Simulation(Strict):
 class Control(Strict):
     """How the actuators render the controllers' commands."""
 
-    # "ideal-servo": the command F = f0 - c v - k x is rendered on the device's end-of-period state
-    # (an idealisation: a continuous servo inside the period). "sampled": F is evaluated at the
-    # sampling instant from the measured state and held over the period (zero-order hold), as a
-    # digital controller does.
-    rendering: Literal["ideal-servo", "sampled"] = "ideal-servo"
+    # "sampled" (the default): F = f0 - c v - k x is evaluated at the sampling instant from the
+    # measured state and held over the period (zero-order hold), as a digital controller does.
+    # "ideal-servo": F is rendered on the device's end-of-period state -- an idealisation, a
+    # continuous servo inside the period, which hides sampled-data instability (docs/paper.md).
+    rendering: Literal["sampled", "ideal-servo"] = "sampled"
 
 
 class Metrics(Strict):

@@ -1,4 +1,5 @@
-"""velocity-pc (controllers/velocity_pc.py): the master impedance PC on v_m, against analytic oracles.
+"""power-pc (controllers/power_pc.py): the master impedance PC on v_m (default) or on r_m
+(gains.power_pc_port = "r"), and its sampled-rendering damping cap, against analytic oracles.
 
 The tests parametrised over every registered controller (engines bit-identical, batch = simulate,
 live lockstep, declarations, NaN columns) cover it as well; these check its own maths.
@@ -12,7 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from passivelink.controllers import get_controller, pack_controller_params
-from passivelink.controllers import velocity_pc as V
+from passivelink.blocks.device import zoh_damping_limit
+from passivelink.controllers import power_pc as V
 from passivelink.core.layout import D_LOC_B, D_LOC_K, DEVICE
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
@@ -24,10 +26,13 @@ B_OBS = 100.0  # observer impedance b [N s/m]
 LOCAL_B, LOCAL_K = 0.5, 5.0  # eq 24 local gains of the master [N s/m], [N/m]
 
 
-def master_once(f_m, x, v, alpha_max=math.inf, tdot=0.0):
-    """One call of the master half from a fresh state: (command, state view, payload sent)."""
+def master_once(f_m, x, v, alpha_max=math.inf, tdot=0.0, port="velocity", rendering="ideal-servo"):
+    """One call of the master half from a fresh state: (command, state view, payload sent). The
+    default ideal-servo rendering leaves alpha uncapped (the ZOH cap is tested on its own)."""
     sc = cfg.Scenario(gains=cfg.Gains(lambda_per_s=LAM, observer_impedance_Ns_per_m=B_OBS,
-                                      alpha_max_Ns_per_m=alpha_max))
+                                      alpha_max_Ns_per_m=alpha_max, power_pc_port=port),
+                      simulation=cfg.Simulation(dt_s=1e-3, physics_substeps=10),
+                      control=cfg.Control(rendering=rendering))
     pc = pack_controller_params(V.CONTROLLER, sc)
     dev = np.zeros(DEVICE.width)
     dev[D_LOC_B] = LOCAL_B
@@ -43,9 +48,9 @@ def eq27(f_m, r_m, tdot, b):
     return f_m ** 2 / b - (f_m - b * r_m) ** 2 / (2 * b) - tdot * f_m ** 2 / (2 * b)
 
 
-def test_registered_after_proposed_with_the_power_check():
-    ctrl = get_controller("velocity-pc")
-    assert ctrl is V.CONTROLLER and ctrl.rank == 6
+def test_registered_with_the_power_check():
+    ctrl = get_controller("power-pc")
+    assert ctrl is V.CONTROLLER and ctrl.rank == 4
     assert ctrl.passivity == "power" and ctrl.r_passive_devices
     assert ctrl.master_signals["alpha"] == "alpha"
 
@@ -63,6 +68,27 @@ def test_master_step_deficit_is_absorbed_exactly_by_damping_on_v():
     assert abs(s["p"]) <= 1e-12 * abs(p)  # post-PC power P_m^o + alpha v_m^2 = 0
     # felt force f_m + alpha v_m as actuator damping: no alpha lambda stiffness
     assert (f0, c, k) == (-f_m, LOCAL_B + s["alpha"], LOCAL_K)
+
+
+def test_master_step_on_r_is_the_fig5_reading_with_a_spring():
+    f_m, x, v = 1.0, 0.01, 0.03
+    (f0, c, k), s, _ = master_once(f_m, x, v, port="r")
+    r_m = v + LAM * x
+    p = eq27(f_m, r_m, 0.0, B_OBS)
+    assert s["alpha"] == pytest.approx(-p / r_m ** 2, rel=1e-12)  # -P/r_m^2 = 28 N s/m
+    assert abs(s["p"]) <= 1e-12 * abs(p)
+    assert (f0, c, k) == (-f_m, LOCAL_B + s["alpha"], LOCAL_K + s["alpha"] * LAM)  # alpha lambda x_m
+
+
+def test_sampled_rendering_caps_the_total_damping_below_the_zoh_limit():
+    """alpha = 77.8 N s/m is asked for; a 10 g, 10 N s/m master at 1 kHz renders at most 21.64 N s/m
+    through a ZOH, so B + alpha = 0.9 x 21.64 N s/m and the rest of the deficit is booked."""
+    f_m, x, v = 1.0, 0.01, 0.03
+    (f0, c, k), s, _ = master_once(f_m, x, v, rendering="sampled")
+    cap = 0.9 * zoh_damping_limit(0.01, 10.0, 1e-3)
+    assert cap == pytest.approx(19.48, abs=0.01)
+    assert c == pytest.approx(cap, rel=1e-15) and s["alpha"] == pytest.approx(cap - LOCAL_B, rel=1e-15)
+    assert s["p"] == pytest.approx(-0.07 + s["alpha"] * v ** 2, rel=1e-12)
 
 
 def test_master_step_pc_is_off_when_the_observer_power_is_nonnegative():
@@ -109,11 +135,12 @@ def free_motion(tr):
 
 
 def felt_force_residual(tr):
-    """f_fb(n) - f_m(n) - (B + alpha(n)) v_m(n+1) - K x_m(n+1) over rows n with a packet.
+    """f_fb(n) - f_m(n) - (B + alpha(n)) v_m(n) - K x_m(n) over rows n with a packet.
 
-    The actuator renders F = f0 - c v' - k x' with primes the end of the period (row n+1), so for
-    c = B + alpha, k = K (velocity-pc) this is 0; for power-pc (k = K + alpha lambda) it is
-    alpha lambda x_m'. f_m(n) is the slave force of the packet in use, sent T2(n) earlier.
+    The sampled actuator holds F = f0 - c v_n - k x_n over the period, (x_n, v_n) the state measured
+    at the sample instant (ideal sensing here: the trace's), so for c = B + alpha, k = K (port
+    velocity) this is 0; for port r (k = K + alpha lambda) it is alpha lambda x_m(n). f_m(n) is the
+    slave force of the packet in use, sent T2(n) earlier.
     """
     sc = tr.scenario
     dt = sc.simulation.dt_s
@@ -122,27 +149,25 @@ def felt_force_residual(tr):
     sent = n - np.round(t2[n] / dt).astype(int)
     f_m = tr["f_s"][sent]
     b, k = sc.master.local_damping_Ns_per_m, sc.master.local_stiffness_N_per_m
-    res = tr["f_fb"][n] - f_m - (b + tr["alpha"][n]) * tr["v_m"][n + 1] - k * tr["x_m"][n + 1]
+    assert sc.control.rendering == "sampled"
+    res = tr["f_fb"][n] - f_m - (b + tr["alpha"][n]) * tr["v_m"][n] - k * tr["x_m"][n]
     return n, res
 
 
 def test_free_motion_felt_force_has_no_position_proportional_part():
-    """paper-simulation (the Fig. 5 scenario), measured on this branch:
+    """paper-simulation (the Fig. 5 scenario: sampled at 5 kHz), measured on this branch:
 
-    power-pc:    peak free-motion f_fb 1.198 N at t = 14.07 s, of which alpha lambda x_m' = 0.824 N
-                 (the spring towards the origin; up to 1.39 N over free motion); rms x_m - x_s 0.85 mm;
-    velocity-pc: peak free-motion f_fb 1.773 N at t = 13.85 s, all of it f_m + alpha v_m'
-                 (alpha = 67 N s/m at v_m = 74 mm/s); rms x_m - x_s 1.83 mm.
+    port r:        peak free-motion f_fb 1.198 N; alpha lambda x_m (the spring towards the origin)
+                   reaches 1.18 N over free motion;
+    port velocity: peak free-motion f_fb 1.076 N, all of it f_m + alpha v_m, with alpha capped at
+                   0.9 x the master's ZOH damping limit (without the cap it diverges).
 
-    Removing the spring does not lower the peak: alpha = -P_m^o/v_m^2 grows without bound as v_m
-    goes to 0 while the r-port deficit (its lambda x_m part) does not, so the master is damped
-    hardest where it moves least. Both facts are asserted; the second is pinned so that a change
-    that flips it is noticed.
+    Both facts are asserted, the peaks pinned so that a change that moves them is noticed.
     """
     sc = load_scenario("paper-simulation")
     lam = sc.gains.lambda_per_s
-    vel = simulate(sc, "velocity-pc")
-    pow_ = simulate(sc, "power-pc")
+    vel = simulate(sc, "power-pc")
+    pow_ = simulate(load_scenario("paper-simulation", ["gains.power_pc_port=r"]), "power-pc")
     free_v = free_motion(vel)
     free_p = free_motion(pow_)
 
@@ -150,14 +175,13 @@ def test_free_motion_felt_force_has_no_position_proportional_part():
     assert np.max(np.abs(res[free_v[n]])) <= 1e-12  # f_fb = f_m + alpha v_m' exactly (B = K = 0 here)
 
     n, res = felt_force_residual(pow_)
-    spring = pow_["alpha"][n] * lam * pow_["x_m"][n + 1]
+    spring = pow_["alpha"][n] * lam * pow_["x_m"][n]
     assert np.max(np.abs(res - spring)[free_p[n]]) <= 1e-12  # power-pc: the rest is alpha lambda x_m'
-    assert np.max(np.abs(spring[free_p[n]])) > 1.0  # measured 1.39 N
+    assert np.max(np.abs(spring[free_p[n]])) > 1.0  # measured 1.18 N
 
     peak_v = np.max(np.abs(vel["f_fb"][free_v]))
     peak_p = np.max(np.abs(pow_["f_fb"][free_p]))
-    assert peak_v == pytest.approx(1.773, abs=0.01) and peak_p == pytest.approx(1.198, abs=0.01)
-    assert peak_v > peak_p  # pinned: not lower
+    assert peak_v == pytest.approx(1.076, abs=0.01) and peak_p == pytest.approx(1.198, abs=0.01)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -166,10 +190,13 @@ def test_post_pc_master_power_is_nonnegative_wherever_the_pc_can_act(alpha_max, 
     """P_m >= -1e-9 W (metrics.power_eps_W) at every row where alpha is not saturated and
     |v_m| >= velocity_eps (ideal sensing: the trace's v_m is the measured one). The other rows --
     a deficit with the master at rest, or alpha at alpha_max -- are the only violations."""
+    from passivelink.controllers.base import master_damping_cap
+
     sc = r_family_scenario(**drawn, alpha_max_Ns_per_m=alpha_max)
-    tr = simulate(sc, "velocity-pc")
+    tr = simulate(sc, "power-pc")
     assert not tr.diverged
-    acting = (np.abs(tr["v_m"]) >= sc.gains.velocity_eps_m_per_s) & (tr["alpha"] < alpha_max)
+    bound = min(alpha_max, master_damping_cap(sc) - sc.master.local_damping_Ns_per_m)
+    acting = (np.abs(tr["v_m"]) >= sc.gains.velocity_eps_m_per_s) & (tr["alpha"] < bound)
     assert np.all(tr["P_m"][acting] >= -1e-9)
-    assert np.all(tr["alpha"] >= 0.0) and np.all(tr["alpha"] <= alpha_max)
+    assert np.all(tr["alpha"] >= 0.0) and np.all(tr["alpha"] <= bound)
     assert np.min(tr["P_s"]) >= -1e-9  # the slave half is power-pc's (claim 5)
