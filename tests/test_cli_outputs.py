@@ -311,7 +311,7 @@ def test_reproduce_passes_schema_version_and_provenance_to_results_json(tmp_path
 
     seen = {}
 
-    def fake(out, progress, quick, provenance, schema_version):
+    def fake(out, progress, quick, provenance, schema_version, **figure_options):
         seen.update(provenance=provenance, schema_version=schema_version)
         return Path(out) / "results.md"
 

@@ -1,28 +1,75 @@
-"""Figures: pure functions of traces (matplotlib, Agg backend)."""
+"""Figures: pure functions of traces (matplotlib, Agg backend).
+
+Every figure function takes `style=` (a Matplotlib style name or a .mplstyle file, applied with
+matplotlib.style.context while the figure is drawn) and writes the format of its path's suffix
+(.png, .svg or .pdf, FIGURE_FORMATS). Layout is constrained (no label clipped), legends sit beside
+the panels, off the data, and every axis names its unit (tests/test_figures.py checks all of this
+on every figure the project makes).
+"""
 
 from __future__ import annotations
 
+import contextlib
+import functools
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.style  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..core.io import atomic_write  # noqa: E402
 
 MM = 1e3
+FIGURE_FORMATS = ("png", "svg", "pdf")
 
 
-def _save(fig, path, layout="fixed"):
-    """Save and close. layout="fixed": fixed margins (for `run`, where constrained or tight layout
-    would cost more than drawing the data, ~0.6 s); "constrained": no label clipped (reports)."""
+class FigureStyleError(ValueError):
+    """--style names neither a Matplotlib style nor a readable style file."""
+
+
+def check_style(style: str | None) -> str | None:
+    """`style` if it is a Matplotlib style name or an existing .mplstyle file; FigureStyleError
+    (one line naming what is allowed) otherwise."""
+    if style is None:
+        return None
+    if style in matplotlib.style.available or style == "default" or Path(style).is_file():
+        try:
+            with matplotlib.style.context(style):
+                pass
+        except (OSError, ValueError, KeyError) as exc:
+            raise FigureStyleError(f"--style {style!r}: not a readable style file ({exc})") from None
+        return style
+    raise FigureStyleError(f"--style {style!r} is neither a style file nor a Matplotlib style; allowed: a "
+                           f".mplstyle path or one of {', '.join(sorted(matplotlib.style.available))}")
+
+
+def check_format(fmt: str) -> str:
+    """`fmt` lower-cased if it is one of FIGURE_FORMATS; ValueError otherwise."""
+    f = fmt.lower().lstrip(".")
+    if f not in FIGURE_FORMATS:
+        raise FigureStyleError(f"--format {fmt!r} is unknown; allowed: {', '.join(FIGURE_FORMATS)}")
+    return f
+
+
+def styled(fn):
+    """Decorator: the figure function accepts style=None (name or file) and draws inside
+    matplotlib.style.context(style), so rcParams apply to every artist it creates."""
+    @functools.wraps(fn)
+    def wrapper(*args, style: str | None = None, **kwargs):
+        with matplotlib.style.context(style) if style else contextlib.nullcontext():
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+def _save(fig, path, layout="constrained"):
+    """Save and close, with constrained layout (no label clipped; ~0.2-0.5 s more than fixed
+    margins, paid only by commands that draw)."""
     path = Path(path)
-    if layout == "constrained":
+    if layout == "constrained" and not fig.get_layout_engine():
         fig.set_layout_engine("constrained")
-    else:
-        fig.subplots_adjust(left=0.1, right=0.9, bottom=0.07, top=0.92, hspace=0.3)
     save_figure(fig, path, dpi=100)
     return path
 
@@ -36,60 +83,123 @@ def save_figure(fig, path, dpi) -> Path:
         plt.close(fig)
 
 
+def outside_legend(ax, **kw):
+    """A legend beside `ax` (to its right, top-aligned), off the data; constrained layout makes room."""
+    if not ax.get_legend_handles_labels()[0]:
+        return None
+    return ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, **kw)
+
+
+def _finite(trace, name) -> bool:
+    return name in trace.columns and bool(np.isfinite(trace[name]).any())
+
+
+@styled
 def run_figure(trace, path, title=None):
-    """Position tracking, force tracking, energies/controller activity of one run."""
+    """Position tracking, force tracking, energies, and the passivity controller's activity of one
+    run (a damping panel [N s/m] for α / B_act and a β panel [m/(N s)] where the controller has them)."""
     t = trace.t
-    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    damping = [(n, lab) for n, lab in (("alpha", r"master PC gain $\alpha$"), ("B_act", r"adaptive damping $B_{act}$"))
+               if _finite(trace, n)]
+    has_beta = _finite(trace, "beta")
+    n = 3 + bool(damping) + has_beta
+    fig, ax = plt.subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, layout="constrained")
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
-    if np.isfinite(trace["x_ref"]).any():
+    if _finite(trace, "x_ref"):
         ax[0].plot(t, trace["x_ref"] * MM, ":", color="gray", label="operator reference")
     ax[0].set_ylabel("position [mm]")
-    ax[0].legend(loc="upper right", fontsize=8)
     ax[1].plot(t, trace["f_fb"], label="felt by operator $f_{fb}$")
     ax[1].plot(t, trace["f_e"], label="environment $f_e$")
     ax[1].plot(t, trace["f_h"], alpha=0.5, lw=0.8, label="operator $f_h$")
     ax[1].set_ylabel("force [N]")
-    ax[1].legend(loc="upper right", fontsize=8)
     ax[2].plot(t, trace["E_m"], label="$E_m$ (master observer)")
     ax[2].plot(t, trace["E_s"], label="$E_s$ (slave observer)")
-    if np.isfinite(trace["E_Bact"]).any():
+    if _finite(trace, "E_Bact"):
         ax[2].plot(t, trace["E_Bact"], label=r"$\int B_{act} v_m^2 dt$")
     ax[2].set_ylabel("energy [J]")
-    ax[2].legend(loc="upper left", fontsize=8)
-    for name, lab in (("alpha", r"$\alpha$ [N s/m]"), ("B_act", r"$B_{act}$ [N s/m]")):
-        if np.isfinite(trace[name]).any():
-            ax[3].plot(t, trace[name], label=lab)
-    if np.isfinite(trace["beta"]).any():
-        ax3b = ax[3].twinx()
-        ax3b.plot(t, trace["beta"], color="C3", lw=0.8, label=r"$\beta$ [m/(N s)]")
-        ax3b.set_ylabel(r"$\beta$", color="C3")
-    ax[3].set_ylabel("PC activity")
-    ax[3].set_xlabel("time [s]")
-    if ax[3].lines:
-        ax[3].legend(loc="upper left", fontsize=8)
+    k = 3
+    if damping:
+        for name, lab in damping:
+            ax[k].plot(t, trace[name], label=lab)
+        ax[k].set_ylabel("PC damping [N s/m]")
+        k += 1
+    if has_beta:
+        ax[k].plot(t, trace["beta"], color="C3", lw=0.8, label=r"slave PC gain $\beta$")
+        ax[k].set_ylabel(r"$\beta$ [m/(N s)]")
+    ax[-1].set_xlabel("time [s]")
+    for a in ax:
+        outside_legend(a)
     fig.suptitle(title or f"{trace.scenario.name} - {trace.controller}" + (" (diverged)" if trace.diverged else ""))
     return _save(fig, path)
 
 
-def compare_figure(traces, path, title=None):
-    """Overlay of several controllers on one scenario: position error, felt force, slave position."""
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for i, tr in enumerate(traces):
-        c = f"C{i}"
-        lab = tr.controller + (" (diverged)" if tr.diverged else "")
-        ax[0].plot(tr.t, tr["x_s"] * MM, color=c, label=lab)
-        ax[1].plot(tr.t, (tr["x_m"] - tr["x_s"]) * MM, color=c, label=lab)
-        ax[2].plot(tr.t, tr["f_fb"], color=c, label=lab)
+def trace_label(trace) -> str:
+    """How a trace is named in a legend: its controller, plus its source when it is not a simulation
+    (a live run of `proposed` and a simulated one are told apart)."""
+    return trace.controller + ("" if trace.source == "simulation" else f" ({trace.source})")
+
+
+def stable_limits(series: list[np.ndarray], pad: float = 0.08) -> tuple[float, float] | None:
+    """y-limits spanning the finite values of `series` with a margin; None if there are none."""
+    vals = [s[np.isfinite(s)] for s in series]
+    vals = [v for v in vals if v.size]
+    if not vals:
+        return None
+    lo, hi = min(float(v.min()) for v in vals), max(float(v.max()) for v in vals)
+    span = hi - lo if hi > lo else max(abs(hi), 1e-9)
+    return lo - pad * span, hi + pad * span
+
+
+def _leaves(t, y, lim) -> float | None:
+    """First time y leaves [lim] (or becomes non-finite); None if it never does."""
+    out = ~np.isfinite(y) | (y < lim[0]) | (y > lim[1])
+    idx = np.flatnonzero(out)
+    return float(t[idx[0]]) if idx.size else None
+
+
+@styled
+def compare_figure(traces, path, title=None, labels=None):
+    """Overlay of several controllers (or saved traces) on one scenario: slave position, position
+    error, felt force.
+
+    When some runs diverged and others did not, each panel's y-axis spans the stable runs (a diverged
+    run would stretch it to metres and flatten the rest); a diverged run is drawn until it first
+    leaves that range, marked there with an 'x', and its legend entry says from when. The dashed
+    master / environment references are those of the first stable run.
+    """
+    labels = list(labels) if labels is not None else [trace_label(tr) for tr in traces]
+    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
+    panels = (lambda tr: tr["x_s"] * MM, lambda tr: (tr["x_m"] - tr["x_s"]) * MM, lambda tr: tr["f_fb"])
+    stable = [tr for tr in traces if not tr.diverged]
+    clip = bool(stable) and len(stable) < len(traces)
+    refs = ([lambda tr: tr["x_m"] * MM], [], [lambda tr: tr["f_e"]])  # the dashed references below
+    for a, value, ref_values in zip(ax, panels, refs):
+        lim = stable_limits([v(tr) for tr in stable for v in (value, *ref_values)]) if clip else None
+        for i, (tr, lab) in enumerate(zip(traces, labels)):
+            t, y = tr.t, value(tr)
+            if tr.diverged:
+                lab += " (diverged)"
+                t_out = _leaves(t, y, lim) if lim is not None else None
+                if t_out is not None:  # drawn up to where it leaves the stable runs' range
+                    keep = t < t_out
+                    edge = lim[1] if y[~keep][0] > lim[1] or not np.isfinite(y[~keep][0]) else lim[0]
+                    t, y = t[keep], y[keep]
+                    a.plot([t_out], [edge], "x", color=f"C{i}", ms=8, mew=2, clip_on=False)
+                    lab += f", off-scale from {t_out:.2g} s (x)"
+            a.plot(t, y, color=f"C{i}", label=lab)
+        if lim is not None:
+            a.set_ylim(*lim)
+    first = next((i for i, tr in enumerate(traces) if not tr.diverged), 0)
     if traces:
-        tr = traces[0]
-        ax[0].plot(tr.t, tr["x_m"] * MM, color="k", lw=0.8, ls="--", label=f"master ({tr.controller})")
-        ax[2].plot(tr.t, tr["f_e"], color="k", lw=0.8, ls="--", label=f"environment ({tr.controller})")
-    ax[0].set_ylabel("slave position [mm]")
+        ref, rl = traces[first], labels[first]
+        ax[0].plot(ref.t, ref["x_m"] * MM, color="k", lw=0.8, ls="--", label=f"master ({rl})")
+        ax[2].plot(ref.t, ref["f_e"], color="k", lw=0.8, ls="--", label=f"environment ({rl})")
+    ax[0].set_ylabel("slave position $x_s$ [mm]")
     ax[1].set_ylabel("$x_m - x_s$ [mm]")
     ax[2].set_ylabel("felt force $f_{fb}$ [N]")
     ax[2].set_xlabel("time [s]")
     for a in ax:
-        a.legend(loc="upper right", fontsize=8)
+        outside_legend(a)
     fig.suptitle(title or (traces[0].scenario.name if traces else ""))
     return _save(fig, path)

@@ -19,6 +19,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from . import live_cmd, sweep_cmd
+from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
                      console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
                      write_json)
@@ -126,6 +127,8 @@ def run(
     engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
     export: Optional[str] = typer.Option(None, "--export", metavar="FORMATS", help="Also write the trace as csv and/or mat (comma-separated)."),
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: Numba
@@ -134,6 +137,8 @@ def run(
     name = controller or sc.controller
     engine = _engine(engine)
     exports = _exports(export)
+    if figure:
+        fmt, style = check_figure_options(fmt, style)
     (tr,) = _simulate_checked(sc, [name], engine)
     out = out or Path("out") / sc.name / name
     doc = document(provenance([sc]), "metrics", metrics(tr))
@@ -143,8 +148,8 @@ def run(
     if figure:
         from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
-        run_figure(tr, out / "figure.png")
-        written.append("figure.png")
+        run_figure(tr, out / f"figure.{fmt}", style=style)
+        written.append(f"figure.{fmt}")
     for kind in exports:
         (tr.to_csv if kind == "csv" else tr.to_mat)(out / f"trace.{kind}")
         written.append(f"trace.{kind}")
@@ -175,6 +180,8 @@ def compare(
     as_json: bool = typer.Option(False, "--json", help=_json_help(
         "metrics keyed by controller", "metrics.json, compare.png, <controller>.parquet per simulated controller")),
     engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Run several controllers on one scenario: table, overlay figure, metrics.json keyed by controller."""
     from ..analysis.metrics import metrics  # lazy: Numba
@@ -184,6 +191,7 @@ def compare(
     sc = _load(scenario, set_)
     names = split_names(controllers) if controllers else controller_list()
     engine = _engine(engine)
+    fmt, style = check_figure_options(fmt, style)
     extra = [read_trace(p) for p in trace or []]
     traces = _simulate_checked(sc, names, engine)
     labels = list(names)
@@ -199,12 +207,12 @@ def compare(
     for name, tr in zip(names, traces):  # only what this command simulated
         tr.to_parquet(out / f"{name}.parquet")
     write_json(out / "metrics.json", doc)
-    compare_figure(traces, out / "compare.png", title=f"{sc.name}: {', '.join(labels)}")
+    compare_figure(traces, out / f"compare.{fmt}", title=f"{sc.name}: {', '.join(labels)}", labels=labels, style=style)
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
         console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
-    _wrote(out, ["metrics.json", "compare.png", *(f"{n}.parquet" for n in names)], as_json)
+    _wrote(out, ["metrics.json", f"compare.{fmt}", *(f"{n}.parquet" for n in names)], as_json)
 
 
 # short_help: the list of commands would cut the docstring at its first ". " ("Fig. 5")
@@ -212,15 +220,18 @@ def compare(
 def reproduce(
     out: Path = typer.Option(Path("out/reproduce"), "--out", metavar="DIR", help="Output folder (results.md, results.json, figures/)."),
     quick: bool = typer.Option(False, "--quick", help="Shorter stability sweep (3 delays, 15 s runs)."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Regenerate the paper's Fig. 5, 6, 8, 9 equivalents, the results table and the claim checks."""
     from ..paper.report import reproduce as run_reproduction  # lazy: Numba and matplotlib
     from ..scenario.loader import builtin_names, load_scenario  # lazy: pydantic
 
+    fmt, style = check_figure_options(fmt, style)
     # the report runs built-in scenarios (with the overrides results.md states): all of them, by name
     prov = provenance([load_scenario(n) for n in builtin_names()])
     path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick,
-                            provenance=prov, schema_version=SCHEMA_VERSION)
+                            provenance=prov, schema_version=SCHEMA_VERSION, fig_format=fmt, style=style)
     console.print(f"wrote {path} and {out}/figures/", highlight=False)
 
 

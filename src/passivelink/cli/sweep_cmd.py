@@ -14,6 +14,7 @@ import typer
 
 from .common import (CONTROLLER_HELP, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console,
                      err_console, provenance)
+from .figure_opts import check_figure_options, format_option, style_option
 
 GRID_HELP = ("Swept scenario key: KEY=start:stop:step (stop included) or KEY=v1,v2,...; "
              "KEY1+KEY2=... sets several keys to each value (repeatable; the last varies fastest).")
@@ -57,6 +58,8 @@ def sweep(
                                                   help="Also keep the full trace of these run numbers (comma-separated)."),
     chunk: Optional[int] = typer.Option(None, "--chunk", help="Runs per chunk (default: about 2 M steps)."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Sweep a scenario over a grid x seeds: results.parquet/csv, summary.json, heatmaps, distributions."""
     from ..scenario.loader import load_raw, validate  # lazy: pydantic
@@ -70,6 +73,7 @@ def sweep(
         raise CliError(f"--chunk {chunk}: must be >= 1")
     if scheduler and "://" not in scheduler:
         raise CliError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
+    figure_opts = None if no_plots else check_figure_options(fmt, style)
     raw = load_raw(scenario, set_)
     axes = parse_grids(grid)
     from ..sweep.runner import plan_sweep  # lazy: Numba
@@ -83,7 +87,7 @@ def sweep(
     if scheduler:
         _check_scheduler(scheduler)  # before the progress bar: a refused address fails now, not in 30 s
     res = _run_with_progress(plan, scheduler, workers, chunk)
-    _write(res, out, no_plots, provenance([base]))
+    _write(res, out, figure_opts, provenance([base]))
 
 
 SCHEDULER_PROBE_S = 5.0
@@ -146,7 +150,9 @@ def _run_with_progress(plan, scheduler, workers, chunk):
                          progress=progress, handle_sigint=True, on_interrupt=interrupted)
 
 
-def _write(res, out: Path, no_plots: bool, prov: dict):
+def _write(res, out: Path, figure_opts: tuple[str, str | None] | None, prov: dict):
+    """Results, kept traces and (unless figure_opts is None, --no-plots) the figures in
+    figure_opts = (format, style)."""
     from ..analysis.metrics import M_DIVERGED  # lazy: Numba
     from ..sweep.results import summary_table, write_results  # lazy: pyarrow
     from ..trace.trace import Trace  # lazy: Numba
@@ -157,10 +163,10 @@ def _write(res, out: Path, no_plots: bool, prov: dict):
         tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
                    diverged=bool(res.metrics[i][M_DIVERGED] > 0.5))
         paths.append(tr.to_parquet(out / "traces" / f"run-{i}.parquet"))
-    if not no_plots:
+    if figure_opts is not None:
         from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots
 
-        paths += write_figures(res, out)
+        paths += write_figures(res, out, *figure_opts)
     console.print(summary_table(res))
     rate = res.steps / res.wall_s / 1e6 if res.wall_s > 0 else float("nan")
     console.print(f"{res.n_done}/{res.plan.n_runs} runs in {res.wall_s:.2f} s ({rate:.1f} M scenario-steps/s); "

@@ -6,32 +6,34 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.plots import MM, _save, compare_figure, plt
+from ..analysis.plots import MM, _save, compare_figure, outside_legend, plt, styled
 from ..blocks.device import zoh_damping_limit
 
 
+@styled
 def tracking_figure(trace, path, title):
     """(a) position tracking, (b) force tracking -- the layout of Fig. 5, 6 and 8."""
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True, layout="constrained")
     t = trace.t
     ax[0].plot(t, trace["x_m"] * MM, label="master")
     ax[0].plot(t, trace["x_s"] * MM, label="slave")
     ax[0].set_ylabel("position [mm]")
     ax[0].set_title("(a) position tracking", fontsize=10)
-    ax[0].legend(loc="upper right", fontsize=8)
+    outside_legend(ax[0])
     ax[1].plot(t, trace["f_fb"], label="felt by the operator $f_{fb}$")
     ax[1].plot(t, trace["f_e"], label="environment $f_e$")
     ax[1].set_ylabel("force [N]")
     ax[1].set_xlabel("time [s]")
     ax[1].set_title("(b) force tracking", fontsize=10)
-    ax[1].legend(loc="upper right", fontsize=8)
+    outside_legend(ax[1])
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")
 
 
+@styled
 def damping_figure(trace, path, title):
     """Fig. 9: the damping added to the master by eq 30, with the observer power that drives it."""
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
     ax[0].plot(trace.t, trace["B_act"], color="C2")
     ax[0].set_ylabel("$B_{act}$ [N s/m]")
     ax[1].plot(trace.t, trace["P_m_obs"], color="C1", lw=0.8)
@@ -42,9 +44,10 @@ def damping_figure(trace, path, title):
     return _save(fig, path, layout="constrained")
 
 
+@styled
 def energy_figure(trace, path, title):
     """Master energy balance of `proposed`: observer energy, what B_act dissipated, and the slave."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(10, 4), layout="constrained")
     t = trace.t
     ax.plot(t, trace["E_m_obs"], label=r"$\int P_m^o dt$ (master observer)")
     ax.plot(t, trace["E_Bact"], label=r"$\int B_{act} v_m^2 dt$ (adaptive damping)")
@@ -54,11 +57,12 @@ def energy_figure(trace, path, title):
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("energy [J]")
-    ax.legend(fontsize=8)
+    outside_legend(ax)
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")
 
 
+@styled
 def tdot_figure(trace, path, title, window=(2.0, 3.0)):
     """Why Tdot must be estimated, not differentiated: the age of the packet in use, its raw
     derivative per step, and the receiver's estimate (gains.tdot_estimator)."""
@@ -66,7 +70,7 @@ def tdot_figure(trace, path, title, window=(2.0, 3.0)):
     m = (t >= window[0]) & (t <= window[1])
     age = trace["T1"]
     raw = np.gradient(age, t)
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
     ax[0].plot(t[m], age[m] * 1e3, lw=0.8)
     ax[0].set_ylabel("$T_1$ in use [ms]")
     ax[1].plot(t[m], raw[m], lw=0.5, color="0.6", label="raw d$T_1$/dt per step")
@@ -74,12 +78,14 @@ def tdot_figure(trace, path, title, window=(2.0, 3.0)):
     ax[1].set_ylim(-3, 3)
     ax[1].set_ylabel(r"$\dot T_1$ [-]")
     ax[1].set_xlabel("time [s]")
-    ax[1].legend(fontsize=8)
+    outside_legend(ax[1])
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")
 
 
+@styled
 def overlay_figure(traces, path, title):
+    """Several controllers on one scenario (analysis/plots.compare_figure)."""
     return compare_figure(traces, path, title=title)
 
 
@@ -87,11 +93,12 @@ __all__ = ["tracking_figure", "damping_figure", "energy_figure", "tdot_figure", 
            "kpr_boundary_figure", "zeta_map_figure", "Path"]
 
 
+@styled
 def kpr_boundary_figure(study, path, title):
     """Largest stable K_pr vs device mass per control rate: measured (r-passivity on
     paper-simulation, markers) and the zero-order-hold damping limit (lines)."""
     rows = study["rows"]
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 4.5), layout="constrained")
     for i, rate in enumerate(sorted({r["rate_hz"] for r in rows})):
         sel = [r for r in rows if r["rate_hz"] == rate]
         m = np.array([r["mass_kg"] for r in sel])
@@ -110,17 +117,18 @@ def kpr_boundary_figure(study, path, title):
     ax.minorticks_off()
     ax.set_xlabel("device mass m [g] (viscosity %g N s/m)" % study["viscosity_Ns_per_m"])
     ax.set_ylabel("largest stable K_pr [N s/m]")
-    ax.legend(title="control rate (markers: measured;\nlines: ZOH limit b(1+a)/(1-a))", fontsize=8,
-              title_fontsize=8, loc="upper left")
+    outside_legend(ax, title="control rate\n(markers: measured;\nlines: ZOH limit\nb(1+a)/(1-a))",
+                   title_fontsize=8)
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")
 
 
+@styled
 def zeta_map_figure(rows, front, path, title):
     """proposed over ζ x K_pr: contact onsets against the free-motion force ratio power-pc/proposed,
     colour = ζ, marker = K_pr; the Pareto front circled."""
     # constrained from the start: a colorbar added before the layout engine is set breaks it
-    fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
+    fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
     zetas = sorted({r["zeta_m2_per_s2"] for r in rows})
     kprs = sorted({r["k_pr_Ns_per_m"] for r in rows})
     markers = "osD^v<>p"
@@ -143,6 +151,6 @@ def zeta_map_figure(rows, front, path, title):
     ax.axhline(3.0, color="0.5", ls=":", lw=1)
     ax.set_xlabel("free-motion force ratio power-pc / proposed [-] (Claim 1 asks ≥ 5)")
     ax.set_ylabel("contact onsets [-] (3 intended)")
-    ax.legend(fontsize=8, loc="upper left")
+    outside_legend(ax)
     fig.suptitle(title)
     return _save(fig, path, layout="constrained")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -42,11 +43,12 @@ def _quiet(fn, *a, **k):
 
 
 def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict | None = None,
-              schema_version: int | None = None) -> Path:
-    """Run everything; write out/results.md, out/results.json and out/figures/*.png.
+              schema_version: int | None = None, fig_format: str = "png", style: str | None = None) -> Path:
+    """Run everything; write out/results.md, out/results.json and out/figures/*.<fig_format>.
 
     schema_version and provenance (what made the file: cli/common.provenance) lead results.json
-    when given.
+    when given. fig_format (png, svg, pdf) names the figure files, and results.md links them;
+    style (a Matplotlib style name or file) is applied to every figure.
     """
     out = Path(out)
     fig = out / "figures"
@@ -66,14 +68,14 @@ def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict |
     data["contact_onsets"] = {n: {c: m["contact_onsets"] for c, m in d.items()} for n, d in data["tables"].items()}
 
     s, e = sims["paper-simulation"], sims["paper-experiment"]
-    F.tracking_figure(s["power-pc"], fig / "fig5-power-pc.png", "Fig. 5 equivalent: power-pc on paper-simulation")
-    F.tracking_figure(s["proposed"], fig / "fig6-proposed.png", "Fig. 6 equivalent: proposed on paper-simulation")
-    F.tracking_figure(e["proposed"], fig / "fig8-experiment.png", "Fig. 8 equivalent: proposed on paper-experiment")
-    F.damping_figure(e["proposed"], fig / "fig9-damping.png", "Fig. 9 equivalent: B_act on paper-experiment")
-    F.energy_figure(e["proposed"], fig / "energy-proposed.png", "proposed on paper-experiment: energy balance")
-    F.tdot_figure(e["proposed"], fig / "tdot.png", "paper-experiment: delay-rate estimate (eq 27-28)")
-    F.overlay_figure([s[c] for c in ("tdpa", "wave", "power-pc", "proposed")], fig / "compare-simulation.png",
-                     "paper-simulation: tdpa, wave, power-pc, proposed")
+    F.tracking_figure(s["power-pc"], fig / f"fig5-power-pc.{fig_format}", "Fig. 5 equivalent: power-pc on paper-simulation", style=style)
+    F.tracking_figure(s["proposed"], fig / f"fig6-proposed.{fig_format}", "Fig. 6 equivalent: proposed on paper-simulation", style=style)
+    F.tracking_figure(e["proposed"], fig / f"fig8-experiment.{fig_format}", "Fig. 8 equivalent: proposed on paper-experiment", style=style)
+    F.damping_figure(e["proposed"], fig / f"fig9-damping.{fig_format}", "Fig. 9 equivalent: B_act on paper-experiment", style=style)
+    F.energy_figure(e["proposed"], fig / f"energy-proposed.{fig_format}", "proposed on paper-experiment: energy balance", style=style)
+    F.tdot_figure(e["proposed"], fig / f"tdot.{fig_format}", "paper-experiment: delay-rate estimate (eq 27-28)", style=style)
+    F.overlay_figure([s[c] for c in ("tdpa", "wave", "power-pc", "proposed")], fig / f"compare-simulation.{fig_format}",
+                     "paper-simulation: tdpa, wave, power-pc, proposed", style=style)
     progress("wrote figures")
 
     claims = [C.spikes(), C.synchronisation(), C.force_tracking()]
@@ -104,7 +106,7 @@ def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict |
     rates = CR.rate_table(C.ALL)
     boundary = CR.boundary_study()
     boundary["wave"] = CR.wave_boundary_study()
-    F.kpr_boundary_figure(boundary, fig / "kpr-boundary.png", "Sampled control: largest stable K_pr (r-passivity)")
+    F.kpr_boundary_figure(boundary, fig / f"kpr-boundary.{fig_format}", "Sampled control: largest stable K_pr (r-passivity)", style=style)
     data["control_rate"] = {"table": rates, "kpr_boundary": boundary}
     progress("ran the control-rate study")
 
@@ -120,7 +122,7 @@ def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict |
     progress("ran the damping study")
     zmap = DM.zeta_kpr_map()
     front = DM.pareto(zmap)
-    F.zeta_map_figure(zmap, front, fig / "zeta-kpr-map.png", "proposed on paper-simulation: ζ × K_pr")
+    F.zeta_map_figure(zmap, front, fig / f"zeta-kpr-map.{fig_format}", "proposed on paper-simulation: ζ × K_pr", style=style)
     checks = {}
     for r in front:
         ov = [f"gains.k_pr_Ns_per_m={r['k_pr_Ns_per_m']!r}", f"gains.zeta_m2_per_s2={r['zeta_m2_per_s2']!r}",
@@ -130,6 +132,8 @@ def reproduce(out: Path, progress=print, quick: bool = False, provenance: dict |
     data["zeta_kpr_map"] = {"rows": zmap, "pareto": front}
     progress("ran the zeta x K_pr map")
     text = render(data, claims, sens, tdot, e["proposed"], damping, rates, boundary, zmap, front, checks)
+    if fig_format != "png":  # the figure links of results.md name the files written
+        text = re.sub(r"\(figures/([\w-]+)\.png\)", lambda m: f"(figures/{m.group(1)}.{fig_format})", text)
     write_text(out / "results.md", text)
     data["claims"] = [{"number": c.number, "title": c.title, "holds": c.holds,
                        "numbers": {k: v for k, v in c.numbers.items() if k != "table"}} for c in claims]
