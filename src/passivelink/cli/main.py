@@ -89,7 +89,27 @@ def _simulate_checked(sc, controllers: list[str], engine: str):
         return [simulate(sc, c, engine=engine) for c in controllers]
 
 
-EXPORTS = ("csv", "mat")
+EXPORTS = ("csv", "mat", "mcap")
+
+
+def _export_to(tr, kind: str, path: Path) -> Path:
+    """Write trace `tr` as `kind` (EXPORTS) to `path`."""
+    if kind == "mcap":
+        from ..trace.mcap_export import write_mcap  # lazy: mcap, mcap-ros2-support (optional extra)
+
+        return write_mcap(tr, path)
+    return (tr.to_csv if kind == "csv" else tr.to_mat)(path)
+
+
+def _check_export_available(kinds: list[str]) -> None:
+    """An export whose optional package is missing is a one-line error before anything runs."""
+    if "mcap" in kinds:
+        import importlib.util
+
+        if importlib.util.find_spec("mcap_ros2") is None or importlib.util.find_spec("mcap") is None:
+            from ..trace.mcap_export import NEEDS  # imports numpy only
+
+            raise CliError(f"--to/--export mcap: {NEEDS}")
 
 
 def _exports(text: str | None) -> list[str]:
@@ -99,6 +119,7 @@ def _exports(text: str | None) -> list[str]:
     for x in out:
         if x not in EXPORTS:
             raise CliError(f"--export {x!r} is unknown; allowed: {', '.join(EXPORTS)}")
+    _check_export_available(out)
     return out
 
 
@@ -125,7 +146,7 @@ def run(
     as_json: bool = typer.Option(False, "--json", help=_json_help(
         "metrics", "trace.parquet, metrics.json, figure.png (unless --no-figure), --export's")),
     engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
-    export: Optional[str] = typer.Option(None, "--export", metavar="FORMATS", help="Also write the trace as csv and/or mat (comma-separated)."),
+    export: Optional[str] = typer.Option(None, "--export", metavar="FORMATS", help="Also write the trace as csv, mat and/or mcap (comma-separated)."),
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
     fmt: str = format_option(),
     style: Optional[str] = style_option(),
@@ -151,7 +172,7 @@ def run(
         run_figure(tr, out / f"figure.{fmt}", style=style)
         written.append(f"figure.{fmt}")
     for kind in exports:
-        (tr.to_csv if kind == "csv" else tr.to_mat)(out / f"trace.{kind}")
+        _export_to(tr, kind, out / f"trace.{kind}")
         written.append(f"trace.{kind}")
     if as_json:
         print(json.dumps(doc, indent=2))
@@ -277,19 +298,22 @@ def show(
 
 @app.command()
 def export(
-    trace: Path = typer.Argument(..., help="A trace.parquet written by passivelink."),
-    to: str = typer.Option("csv", "--to", metavar="FORMATS", help="csv or mat (comma-separated for both)."),
+    trace: Path = typer.Argument(..., help="A trace.parquet written by passivelink, or a run folder holding one."),
+    to: str = typer.Option("csv", "--to", metavar="FORMATS", help="csv, mat or mcap (comma-separated for several)."),
     out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default: next to the trace)."),
 ):
-    """Export a saved trace to CSV and/or MATLAB .mat."""
+    """Export a saved trace to CSV, MATLAB .mat and/or MCAP (ROS 2 messages, one topic per signal group)."""
     from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
 
     kinds = _exports(to)
+    if trace.is_dir():
+        if not (trace / "trace.parquet").is_file():
+            raise CliError(f"TRACE {str(trace)!r}: a folder without trace.parquet; give a trace file or a run folder")
+        trace = trace / "trace.parquet"
     tr = read_trace(trace)
     out = out or trace.parent
     for k in kinds:
-        path = out / f"{trace.stem}.{k}"
-        (tr.to_csv if k == "csv" else tr.to_mat)(path)
+        path = _export_to(tr, k, out / f"{trace.stem}.{k}")
         console.print(f"wrote {path}", highlight=False)
 
 
