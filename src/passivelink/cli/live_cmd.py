@@ -159,7 +159,7 @@ def _device_args(items: list[str] | None) -> dict:
 
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
-              inject_stall, rt_priority, as_json):
+              inject_stall, rt_priority, as_json, view_to=None):
     # Numbers first: a bad one is refused in milliseconds, before Numba loads or a socket opens.
     _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
                         hold_stiffness=hold_stiffness, hold_damping=hold_damping)
@@ -185,7 +185,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
                      listen=_addr(listen, "--listen"), listen_fd=listen_fd, out=out, spin_s=spin,
                      watchdog_s=watchdog, ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness,
                      hold_damping_Ns_per_m=hold_damping, limits=Limits(force_limit, velocity_limit),
-                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority)
+                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority,
+                     view_to=_addr(view_to, "--view-to"))
     try:
         node = Node(cfg)
     except DeviceSpecError as exc:
@@ -231,10 +232,12 @@ def _node_command(side: str):
         inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", metavar="AT_S:DURATION_S", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
         rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
         as_json: bool = typer.Option(False, "--json", help="Print the timing report as JSON."),
+        view_to: Optional[str] = typer.Option(None, "--view-to", metavar="HOST:PORT",
+                                              help="Send decimated rows to a live view (passivelink live --view)."),
     ):
         _run_node(side, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
                   watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device,
-                  device_arg, inject_stall, rt_priority, as_json)
+                  device_arg, inject_stall, rt_priority, as_json, view_to)
 
     command.__doc__ = (f"Run the {side} half in real time (1 kHz by default) against the {side} device; "
                        f"writes {side}.parquet and {side}-timing.json.")
@@ -367,6 +370,9 @@ def live(
     spin: float = typer.Option(0.0005, "--spin", help="Spin-wait before each deadline [s]."),
     rt_priority: int = typer.Option(0, "--rt-priority", help="SCHED_FIFO priority for the nodes and the proxy (0: normal scheduling; needs root or CAP_SYS_NICE)."),
     compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
+    view: bool = typer.Option(False, "--view", help="Serve the running session to Foxglove / Lichtblick over WebSocket "
+                                                    "(ws://127.0.0.1:8765; extra passivelink[view]); docs/live.md."),
+    view_port: int = typer.Option(8765, "--view-port", metavar="PORT", help="The live view's port (0: any free one)."),
 ):
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
     # the proxy runs at rt_priority + 1 (below), so the nodes' maximum is one less
@@ -395,11 +401,15 @@ def live(
                        # one above the nodes: it does little work, and spinning nodes must not delay it
                        proxy_args=["--rt-priority", rt_priority + 1 if rt_priority > 0 else 0])
     out = out or Path("out") / sc.name / f"{name}-live"
+    server = _view_server(view_port if view else None, sc, name, netns, opts)
     try:
         with _status_every(progress_interval(sc.simulation.duration_s), sc.simulation.duration_s):
             res = run_live(sc, name, out, opts)
     except LiveError as exc:
         raise CliError(str(exc)) from None
+    finally:
+        if server is not None:
+            server.close()
     rows = {f"{name} (live)": res.metrics}
     if compare_sim:
         from ..analysis.metrics import metrics  # lazy: Numba
@@ -419,6 +429,31 @@ def live(
         # was merged and written above; the exit code says the run did not go its full length
         status_line("interrupted: kept what the nodes recorded (trace.parquet, metrics.json, timing.json)")
         raise SystemExit(130)
+
+
+def _view_server(port, sc, controller, netns, opts):
+    """The live view's server (live/view.py) when --view is given; the nodes get --view-to."""
+    if port is None:
+        return None
+    if netns:
+        raise CliError("--view: not with --netns (the nodes in their namespaces cannot reach this process's loopback)")
+    if not 0 <= port <= 65535:
+        raise CliError(f"--view-port {port}: a port is 0..65535")
+    try:
+        from ..live.view import ViewServer  # lazy: foxglove-sdk (optional extra)
+
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise CliError("--view needs the optional extra: pip install 'passivelink[view]' (foxglove-sdk)") from None
+    from ..controllers import get_controller  # lazy: Numba
+
+    try:
+        server = ViewServer(get_controller(controller).columns, sc.simulation.dt_s, port=port)
+    except Exception as exc:  # the port is taken, or the server cannot start
+        raise CliError(f"--view-port {port}: cannot start the WebSocket server ({exc})") from None
+    opts.node_args += ["--view-to", server.feed_address]
+    status_line(f"live view: ws://127.0.0.1:{server.port} (open it in Foxglove or Lichtblick: Open connection, Foxglove WebSocket)")
+    return server
 
 
 def _print_live(rows, sc, res, out):

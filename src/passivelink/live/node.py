@@ -107,6 +107,7 @@ class NodeConfig:
     device_args: dict = field(default_factory=dict)
     rt_priority: int = 0
     max_drain: int = 512  # datagrams read per period at most: bounds a period's work under a flood
+    view_to: tuple[str, int] | None = None  # live view: decimated rows to this address (live/view.py)
 
 
 class Node:
@@ -192,6 +193,11 @@ class Node:
         self.diverged = False
         self.rows_valid = 0
         self.watchdog = None
+        self.view = None
+        if cfg.view_to is not None:  # lazy: only a run with --view pays for the feed's thread
+            from .view import ViewFeed
+
+            self.view = ViewFeed(cfg.view_to, self.columns, cfg.side)
 
     # --- signals -----------------------------------------------------------------------------
     def install_signal_handlers(self):
@@ -348,6 +354,8 @@ class Node:
                 timing.late[n] = late
                 self._step(n, now)
                 timing.compute[n] = clock() - now
+                if self.view is not None:
+                    self.view.offer(n, self.rows[n])  # a queue put, never blocks (live/view.py)
                 n += 1
                 if self._check_bounds():
                     self.diverged = True
@@ -357,6 +365,8 @@ class Node:
         finally:
             gc.enable()
             self.rows_valid = n
+            if self.view is not None:
+                self.view.close()
             try:
                 self.dev.close()
             except Exception:  # a driver's close must not lose the trace
@@ -381,6 +391,7 @@ class Node:
                        "velocity_limited_periods": self.limit_counts["velocity"]},
             "scheduling": {"spin_s": self.cfg.spin_s, "timer_slack_1ns": slack, "policy": sched},
             "t0_monotonic": self.t0,
+            **({"view": self.view.report()} if self.view is not None else {}),
         }
 
     def trace(self):
