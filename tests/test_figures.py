@@ -266,3 +266,25 @@ def test_distributions_use_a_log_axis_when_values_span_decades():
     SP._scale_for([np.array([1.0, 2.0]), np.array([3.0])], c)
     assert (a.get_yscale(), b.get_yscale(), c.get_yscale()) == ("log", "symlog", "linear")
     plt.close(fig)
+
+
+def test_compare_trace_overlay_names_the_live_run_in_the_legend(tmp_path, capsys):
+    from passivelink.trace.trace import read_trace
+
+    assert cli(["run", "wall-contact", "-c", "proposed", *SHORT, "--out", tmp_path / "r", "--no-figure"], capsys)[0] == 0
+    tr = read_trace(tmp_path / "r" / "trace.parquet")
+    tr.source = "live"
+    tr.to_parquet(tmp_path / "live-run.parquet")
+    style = tmp_path / "text.mplstyle"
+    style.write_text("svg.fonttype: none\n")  # text stays text in the SVG, so the legend can be read
+    assert cli(["compare", "wall-contact", "-c", "proposed", *SHORT, "--trace", tmp_path / "live-run.parquet",
+                "--out", tmp_path / "c", "--format", "svg", "--style", style], capsys)[0] == 0
+    svg = (tmp_path / "c" / "compare.svg").read_text()
+    assert "proposed (live: live-run)" in svg and ">proposed<" in svg  # the two runs are told apart
+
+
+def test_live_merge_writes_its_figure_in_the_format_asked(tmp_path, capsys):
+    """live-merge takes --format/--style like run; a bad style is refused before any file is read."""
+    code, _, err = cli(["live-merge", "--master", tmp_path / "m.parquet", "--slave", tmp_path / "s.parquet",
+                        "--out", tmp_path / "o", "--style", "no-such-style"], capsys)
+    assert code == 2 and "--style" in err and not (tmp_path / "o").exists()

@@ -28,6 +28,8 @@ def style_option() -> Optional[str]:
 
 def check_figure_options(fmt: str, style: str | None) -> tuple[str, str | None]:
     """(format, style) validated; CliError naming the option and what is allowed."""
+    if fmt == "png" and style is None:  # the defaults: no need to load matplotlib (live starts sooner)
+        return fmt, style
     from ..analysis.plots import FigureStyleError, check_format, check_style  # lazy: matplotlib
 
     try:

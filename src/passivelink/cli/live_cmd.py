@@ -21,6 +21,7 @@ import typer
 
 from .common import (CONTROLLER_HELP, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console, err_console,
                      metrics_table, status_line, warn_lines, write_json)
+from .figure_opts import check_figure_options, format_option, style_option
 
 node_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                        help="Run one half of an architecture in real time against a device, over UDP.")
@@ -373,6 +374,8 @@ def live(
     view: bool = typer.Option(False, "--view", help="Serve the running session to Foxglove / Lichtblick over WebSocket "
                                                     "(ws://127.0.0.1:8765; extra passivelink[view]); docs/live.md."),
     view_port: int = typer.Option(8765, "--view-port", metavar="PORT", help="The live view's port (0: any free one)."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
     # the proxy runs at rt_priority + 1 (below), so the nodes' maximum is one less
@@ -397,7 +400,9 @@ def live(
         err_console.print("warning: --no-proxy: the scenario's channel (delay, loss, outage) is not applied", highlight=False)
     node_args = ["--watchdog", watchdog, "--ramp", ramp, "--force-limit", force_limit,
                  "--velocity-limit", velocity_limit, "--spin", spin, "--rt-priority", rt_priority]
+    fmt, style = check_figure_options(fmt, style)
     opts = LiveOptions(proxy=use_proxy, netns=netns, stalls=stalls, outage=outage, node_args=node_args,
+                       figure_format=fmt, figure_style=style,
                        # one above the nodes: it does little work, and spinning nodes must not delay it
                        proxy_args=["--rt-priority", rt_priority + 1 if rt_priority > 0 else 0])
     out = out or Path("out") / sc.name / f"{name}-live"
@@ -423,7 +428,7 @@ def live(
     if as_json:
         print(json.dumps(res.metrics if not compare_sim else rows, indent=2))
     else:
-        _print_live(rows, sc, res, out)
+        _print_live(rows, sc, res, out, fmt)
     if res.timing.get("interrupted"):
         # Ctrl-C (or SIGTERM, which live/orchestrate maps to the same stop): what the nodes recorded
         # was merged and written above; the exit code says the run did not go its full length
@@ -456,7 +461,7 @@ def _view_server(port, sc, controller, netns, opts):
     return server
 
 
-def _print_live(rows, sc, res, out):
+def _print_live(rows, sc, res, out, fmt="png"):
     console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s live"))
     t = res.timing
     for side in ("master", "slave"):
@@ -466,7 +471,7 @@ def _print_live(rows, sc, res, out):
         console.print(f"{side}: wake late p99 {p99}, overruns {tm['overruns']} ({tm['steps_skipped']} steps skipped), "
                       f"longest stall {tm['longest_stall_s'] * 1e3:.1f} ms, watchdog trips {t[side]['watchdog']['trips']}",
                       highlight=False)
-    console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.png", highlight=False)
+    console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.{fmt}", highlight=False)
 
 
 def progress_interval(duration_s: float) -> float:
@@ -501,6 +506,8 @@ def live_merge(
     ages: str = typer.Option("steps", "--ages", help="T1/T2 from 'steps' (two machines: k - newest seq) or 'clock' (one machine)."),
     out: Path = typer.Option(..., "--out", help="Output folder (trace.parquet, metrics.json, figure.png)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Merge node traces of a run on two machines into one live trace, with metrics and figure."""
     # lazy: Numba (metrics, orchestrate, trace), matplotlib (plots), pydantic (proxy)
@@ -512,6 +519,7 @@ def live_merge(
 
     if ages not in ("steps", "clock"):
         raise CliError(f"--ages {ages!r}: allowed: steps, clock")
+    fmt, style = check_figure_options(fmt, style)
     m, s = read_trace(master), read_trace(slave)
     if (m.source, s.source) != ("live-master", "live-slave"):
         raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
@@ -528,9 +536,9 @@ def live_merge(
     res = metrics(tr)
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", res)
-    run_figure(tr, out / "figure.png", title=f"{m.scenario.name} - {m.controller} (live)")
+    run_figure(tr, out / f"figure.{fmt}", title=f"{m.scenario.name} - {m.controller} (live)", style=style)
     if as_json:
         print(json.dumps(res, indent=2))
     else:
         console.print(metrics_table({f"{m.controller} (live)": res}, title=m.scenario.name))
-        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.png", highlight=False)
+        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.{fmt}", highlight=False)

@@ -72,6 +72,8 @@ class LiveOptions:
     ready_timeout_s: float = 90.0
     start_delay_s: float = 0.5  # between the last 'ready' and step 0
     python: str = sys.executable
+    figure_format: str = "png"  # figure.<format>: png, svg, pdf (analysis/plots.FIGURE_FORMATS)
+    figure_style: str | None = None  # a Matplotlib style name or file for the figure
 
 
 @dataclass
@@ -427,6 +429,6 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", m)
     write_json(out / "timing.json", timing)
-    run_figure(tr, out / "figure.png", title=f"{sc.name} - {controller} (live)")
+    run_figure(tr, out / f"figure.{opts.figure_format}", title=f"{sc.name} - {controller} (live)", style=opts.figure_style)
     write_json(nodes_dir / "output.json", outputs, indent=1)
     return LiveResult(trace=tr, metrics=m, timing=timing, out=out)
