@@ -288,3 +288,25 @@ def test_live_merge_writes_its_figure_in_the_format_asked(tmp_path, capsys):
     code, _, err = cli(["live-merge", "--master", tmp_path / "m.parquet", "--slave", tmp_path / "s.parquet",
                         "--out", tmp_path / "o", "--style", "no-such-style"], capsys)
     assert code == 2 and "--style" in err and not (tmp_path / "o").exists()
+
+
+def test_compare_scales_to_the_stable_runs_and_marks_the_diverged_one(tmp_path, monkeypatch):
+    trs = [sim("stiff-wall-200ms", c, "simulation.duration_s=11") for c in ("direct", "proposed")]
+    assert trs[0].diverged and not trs[1].diverged
+    seen = {}
+    inner = P.save_figure
+
+    def capture(fig, path, dpi):
+        seen["ylim"] = [a.get_ylim() for a in fig.axes]
+        seen["labels"] = [t.get_text() for a in fig.axes if a.get_legend() for t in a.get_legend().get_texts()]
+        return inner(fig, path, dpi)
+
+    monkeypatch.setattr(P, "save_figure", capture)
+    P.compare_figure(trs, tmp_path / "c.png")
+    stable = trs[1]
+    for (lo, hi), y in zip(seen["ylim"], (np.r_[stable["x_s"], stable["x_m"]] * 1e3, (stable["x_m"] - stable["x_s"]) * 1e3,
+                                          np.r_[stable["f_fb"], stable["f_e"]])):
+        span = y.max() - y.min()
+        assert lo <= y.min() and hi >= y.max() and hi - lo <= 1.2 * span  # the stable run fills the axes
+    assert any(lab.startswith("direct (diverged), off-scale from") for lab in seen["labels"])
+    assert float(np.nanmax(np.abs(trs[0]["x_s"]))) * 1e3 > 10 * seen["ylim"][0][1]  # it would have flattened the rest
