@@ -21,6 +21,7 @@ import typer
 
 from .common import (CONTROLLER_HELP, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console, err_console,
                      metrics_table, status_line, warn_lines, write_json)
+from .figure_opts import check_figure_options, format_option, style_option
 
 node_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                        help="Run one half of an architecture in real time against a device, over UDP.")
@@ -159,7 +160,7 @@ def _device_args(items: list[str] | None) -> dict:
 
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
-              inject_stall, rt_priority, as_json):
+              inject_stall, rt_priority, as_json, view_to=None):
     # Numbers first: a bad one is refused in milliseconds, before Numba loads or a socket opens.
     _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
                         hold_stiffness=hold_stiffness, hold_damping=hold_damping)
@@ -185,7 +186,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
                      listen=_addr(listen, "--listen"), listen_fd=listen_fd, out=out, spin_s=spin,
                      watchdog_s=watchdog, ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness,
                      hold_damping_Ns_per_m=hold_damping, limits=Limits(force_limit, velocity_limit),
-                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority)
+                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority,
+                     view_to=_addr(view_to, "--view-to"))
     try:
         node = Node(cfg)
     except DeviceSpecError as exc:
@@ -231,10 +233,12 @@ def _node_command(side: str):
         inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", metavar="AT_S:DURATION_S", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
         rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
         as_json: bool = typer.Option(False, "--json", help="Print the timing report as JSON."),
+        view_to: Optional[str] = typer.Option(None, "--view-to", metavar="HOST:PORT",
+                                              help="Send decimated rows to a live view (passivelink live --view)."),
     ):
         _run_node(side, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
                   watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device,
-                  device_arg, inject_stall, rt_priority, as_json)
+                  device_arg, inject_stall, rt_priority, as_json, view_to)
 
     command.__doc__ = (f"Run the {side} half in real time (1 kHz by default) against the {side} device; "
                        f"writes {side}.parquet and {side}-timing.json.")
@@ -367,6 +371,11 @@ def live(
     spin: float = typer.Option(0.0005, "--spin", help="Spin-wait before each deadline [s]."),
     rt_priority: int = typer.Option(0, "--rt-priority", help="SCHED_FIFO priority for the nodes and the proxy (0: normal scheduling; needs root or CAP_SYS_NICE)."),
     compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
+    view: bool = typer.Option(False, "--view", help="Serve the running session to Foxglove / Lichtblick over WebSocket "
+                                                    "(ws://127.0.0.1:8765; extra passivelink[view]); docs/live.md."),
+    view_port: int = typer.Option(8765, "--view-port", metavar="PORT", help="The live view's port (0: any free one)."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
     # the proxy runs at rt_priority + 1 (below), so the nodes' maximum is one less
@@ -391,15 +400,21 @@ def live(
         err_console.print("warning: --no-proxy: the scenario's channel (delay, loss, outage) is not applied", highlight=False)
     node_args = ["--watchdog", watchdog, "--ramp", ramp, "--force-limit", force_limit,
                  "--velocity-limit", velocity_limit, "--spin", spin, "--rt-priority", rt_priority]
+    fmt, style = check_figure_options(fmt, style)
     opts = LiveOptions(proxy=use_proxy, netns=netns, stalls=stalls, outage=outage, node_args=node_args,
+                       figure_format=fmt, figure_style=style,
                        # one above the nodes: it does little work, and spinning nodes must not delay it
                        proxy_args=["--rt-priority", rt_priority + 1 if rt_priority > 0 else 0])
     out = out or Path("out") / sc.name / f"{name}-live"
+    server = _view_server(view_port if view else None, sc, name, netns, opts)
     try:
         with _status_every(progress_interval(sc.simulation.duration_s), sc.simulation.duration_s):
             res = run_live(sc, name, out, opts)
     except LiveError as exc:
         raise CliError(str(exc)) from None
+    finally:
+        if server is not None:
+            server.close()
     rows = {f"{name} (live)": res.metrics}
     if compare_sim:
         from ..analysis.metrics import metrics  # lazy: Numba
@@ -413,7 +428,7 @@ def live(
     if as_json:
         print(json.dumps(res.metrics if not compare_sim else rows, indent=2))
     else:
-        _print_live(rows, sc, res, out)
+        _print_live(rows, sc, res, out, fmt)
     if res.timing.get("interrupted"):
         # Ctrl-C (or SIGTERM, which live/orchestrate maps to the same stop): what the nodes recorded
         # was merged and written above; the exit code says the run did not go its full length
@@ -421,7 +436,32 @@ def live(
         raise SystemExit(130)
 
 
-def _print_live(rows, sc, res, out):
+def _view_server(port, sc, controller, netns, opts):
+    """The live view's server (live/view.py) when --view is given; the nodes get --view-to."""
+    if port is None:
+        return None
+    if netns:
+        raise CliError("--view: not with --netns (the nodes in their namespaces cannot reach this process's loopback)")
+    if not 0 <= port <= 65535:
+        raise CliError(f"--view-port {port}: a port is 0..65535")
+    try:
+        from ..live.view import ViewServer  # lazy: foxglove-sdk (optional extra)
+
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise CliError("--view needs the optional extra: pip install 'passivelink[view]' (foxglove-sdk)") from None
+    from ..controllers import get_controller  # lazy: Numba
+
+    try:
+        server = ViewServer(get_controller(controller).columns, sc.simulation.dt_s, port=port)
+    except Exception as exc:  # the port is taken, or the server cannot start
+        raise CliError(f"--view-port {port}: cannot start the WebSocket server ({exc})") from None
+    opts.node_args += ["--view-to", server.feed_address]
+    status_line(f"live view: ws://127.0.0.1:{server.port} (open it in Foxglove or Lichtblick: Open connection, Foxglove WebSocket)")
+    return server
+
+
+def _print_live(rows, sc, res, out, fmt="png"):
     console.print(metrics_table(rows, title=f"{sc.name}: {sc.simulation.duration_s:g} s live"))
     t = res.timing
     for side in ("master", "slave"):
@@ -431,7 +471,7 @@ def _print_live(rows, sc, res, out):
         console.print(f"{side}: wake late p99 {p99}, overruns {tm['overruns']} ({tm['steps_skipped']} steps skipped), "
                       f"longest stall {tm['longest_stall_s'] * 1e3:.1f} ms, watchdog trips {t[side]['watchdog']['trips']}",
                       highlight=False)
-    console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.png", highlight=False)
+    console.print(f"wrote {out}/trace.parquet, metrics.json, timing.json, figure.{fmt}", highlight=False)
 
 
 def progress_interval(duration_s: float) -> float:
@@ -466,6 +506,8 @@ def live_merge(
     ages: str = typer.Option("steps", "--ages", help="T1/T2 from 'steps' (two machines: k - newest seq) or 'clock' (one machine)."),
     out: Path = typer.Option(..., "--out", help="Output folder (trace.parquet, metrics.json, figure.png)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+    fmt: str = format_option(),
+    style: Optional[str] = style_option(),
 ):
     """Merge node traces of a run on two machines into one live trace, with metrics and figure."""
     # lazy: Numba (metrics, orchestrate, trace), matplotlib (plots), pydantic (proxy)
@@ -477,6 +519,7 @@ def live_merge(
 
     if ages not in ("steps", "clock"):
         raise CliError(f"--ages {ages!r}: allowed: steps, clock")
+    fmt, style = check_figure_options(fmt, style)
     m, s = read_trace(master), read_trace(slave)
     if (m.source, s.source) != ("live-master", "live-slave"):
         raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
@@ -493,9 +536,9 @@ def live_merge(
     res = metrics(tr)
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", res)
-    run_figure(tr, out / "figure.png", title=f"{m.scenario.name} - {m.controller} (live)")
+    run_figure(tr, out / f"figure.{fmt}", title=f"{m.scenario.name} - {m.controller} (live)", style=style)
     if as_json:
         print(json.dumps(res, indent=2))
     else:
         console.print(metrics_table({f"{m.controller} (live)": res}, title=m.scenario.name))
-        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.png", highlight=False)
+        console.print(f"wrote {out}/trace.parquet, metrics.json, figure.{fmt}", highlight=False)
