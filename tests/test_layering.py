@@ -22,10 +22,14 @@ The floors, bottom to top, and why each sits where it does:
   6 sweep        many runs of the engine, locally or on Dask.
   6 paper        the reproduction report.
   6 live         real-time nodes, the proxy and the orchestrator.
+  6 api          the Python API for notebooks (`import passivelink as pl`): scenario, simulate,
+                 compare, Run (metrics, plot); a thin layer over engine, analysis and trace.
   7 cli          the commands: the only place that may use everything above.
   8 __main__     `python -m passivelink`.
 
-The root `passivelink/__init__.py` holds only the version: floor -1, it imports nothing.
+The root `passivelink/__init__.py` holds the version and re-exports the API lazily (module
+`__getattr__`): floor -1, it imports nothing at import time and, inside `__getattr__`, only `api`
+(ROOT_FACADE), so `import passivelink` stays free and `pl.simulate` still works.
 
 Adjusted from the issue's suggestion (analysis, trace 5 above engine 4): trace and analysis sit
 *below* engine. The engine returns a Trace (engine/simulate.py) and the batch engine computes
@@ -70,11 +74,14 @@ FLOORS = {
     "sweep": 6,
     "paper": 6,
     "live": 6,
+    "api": 6,
     "cli": 7,
     "__main__": 8,
 }
 # (importer, imported) pairs on one floor that may import each other's modules.
 SIDEWAYS: set[tuple[str, str]] = set()
+# What the root package may import (lazily, in its module __getattr__): the API it re-exports.
+ROOT_FACADE = {"api"}
 
 _DOTTED = re.compile(rf"^{PKG}(\.\w+)+$")
 
@@ -156,14 +163,15 @@ def _known(target: str, modules) -> str:
 
 
 # --- the checks ----------------------------------------------------------------------------------
-def layer_violations(graph: dict[str, list[tuple[int, str]]], floors=FLOORS, sideways=SIDEWAYS):
+def layer_violations(graph: dict[str, list[tuple[int, str]]], floors=FLOORS, sideways=SIDEWAYS,
+                     root_facade=ROOT_FACADE):
     """One line per import of a higher floor, or sideways on one floor without permission."""
     bad = []
     for mod, imports in graph.items():
         pa = package_of(mod)
         for line, target in imports:
             pb = package_of(target)
-            if pa == pb:
+            if pa == pb or (pa == ROOT and pb in root_facade):
                 continue
             fa, fb = floors[pa], floors[pb]
             if fb > fa or (fb == fa and (pa, pb) not in sideways):

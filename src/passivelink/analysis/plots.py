@@ -1,16 +1,17 @@
-"""Figures: pure functions of traces (matplotlib, Agg backend)."""
+"""Figures: pure functions of traces (matplotlib).
+
+No module of passivelink chooses a matplotlib backend (a notebook keeps its inline one); the CLI,
+which only writes files, selects Agg itself (cli/common.run_cli).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..core.io import atomic_write  # noqa: E402
+from ..core.io import atomic_write
 
 MM = 1e3
 

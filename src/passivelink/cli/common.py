@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shlex
 import signal
 import sys
@@ -182,6 +183,7 @@ def run_cli(app: typer.Typer, argv=None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     _ARGV = ["passivelink", *(str(a) for a in args)]
     previous = _install_sigterm()
+    backend = _use_agg()
     try:
         rv = app(args=args, standalone_mode=False)
     except cx.Exit as exc:
@@ -206,11 +208,32 @@ def run_cli(app: typer.Typer, argv=None) -> None:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        _restore_backend(backend)
     if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
         if rv == 130:
             status_line("interrupted")
         raise SystemExit(rv)
     sys.exit(0)
+
+
+def _use_agg():
+    """The CLI only writes figure files: matplotlib's Agg backend, whatever the environment names
+    (the library never picks a backend, so a notebook keeps its own). Through MPLBACKEND, which costs
+    no import at start-up; switched directly if matplotlib is already loaded (main() called in a
+    process that plotted). Returns the previous MPLBACKEND, for _restore_backend."""
+    previous = os.environ.get("MPLBACKEND")
+    os.environ["MPLBACKEND"] = "Agg"
+    if "matplotlib" in sys.modules:
+        sys.modules["matplotlib"].use("Agg")
+    return previous
+
+
+def _restore_backend(previous) -> None:
+    """Give the environment back its MPLBACKEND (main() called in-process, e.g. by tests)."""
+    if previous is None:
+        os.environ.pop("MPLBACKEND", None)
+    else:
+        os.environ["MPLBACKEND"] = previous
 
 
 def _click_exceptions():

@@ -147,7 +147,7 @@ def run(
         written.append("figure.png")
     for kind in exports:
         (tr.to_csv if kind == "csv" else tr.to_mat)(out / f"trace.{kind}")
-        written.append(f"trace.{kind}")
+        written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
@@ -272,6 +272,7 @@ def export(
 ):
     """Export a saved trace to CSV and/or MATLAB .mat."""
     from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
+    from ..trace.units import units_sidecar  # lazy: as read_trace
 
     kinds = _exports(to)
     tr = read_trace(trace)
@@ -279,7 +280,7 @@ def export(
     for k in kinds:
         path = out / f"{trace.stem}.{k}"
         (tr.to_csv if k == "csv" else tr.to_mat)(path)
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {path}" + (f", {units_sidecar(path)}" if k == "csv" else ""), highlight=False)
 
 
 # The live and sweep commands are defined in their own modules (which do not import this one) and

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Mapping, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ..core.layout import N_COLUMNS
+from .overrides import ScenarioError, apply_override, format_error
 
 PosFloat = Annotated[float, Field(gt=0)]
 # Fields where "no limit" is meaningful take inf; NaN still fails their comparison constraint.
@@ -317,4 +318,24 @@ class Scenario(Strict):
 
     @property
     def n_steps(self) -> int:
+        """Control periods in the run: duration_s / dt_s, rounded."""
         return int(round(self.simulation.duration_s / self.simulation.dt_s))
+
+    def with_(self, changes: Mapping[str, Any] | None = None, /, **fields: Any) -> Scenario:
+        """A copy with some fields changed, validated as a scenario file is (`model_copy(update=...)`
+        is not: it would accept a negative mass).
+
+        `changes` maps dotted keys to values, as `--set` takes them (integers index lists):
+        `sc.with_({"channel.forward.delay.value_s": 0.2, "environment.walls.0.stiffness_N_per_m": 5e3})`;
+        keyword arguments spell the dots as double underscores:
+        `sc.with_(channel__forward__delay__value_s=0.2)`. Values are Python values (a dict replaces a
+        whole table, e.g. a delay model). Applied in order, `changes` first. Raises ScenarioError
+        (a ValueError) naming the field and what is allowed.
+        """
+        data = self.model_dump(mode="python")
+        for key, value in [*(changes or {}).items(), *((k.replace("__", "."), v) for k, v in fields.items())]:
+            apply_override(data, key, value)
+        try:
+            return type(self).model_validate(data)
+        except ValidationError as exc:
+            raise ScenarioError(format_error(exc, type(self))) from None
