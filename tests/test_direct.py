@@ -71,7 +71,7 @@ def test_direct_diverges_at_a_stiff_wall_with_200ms_delay(stiff_wall_direct):
     tr = stiff_wall_direct
     m = metrics(tr)
     assert tr.diverged and m["diverged"]
-    # Measured: 9.957 s (the scenario is 15 s long).
+    # Measured: 10.76 s (the scenario is 15 s long; docs/architectures.md quotes it, tests/test_doc_numbers.py checks).
     assert 5.0 < m["diverged_at_s"] < 15.0
 
 
