@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import passivelink as pl
 from passivelink import api
@@ -298,3 +299,15 @@ def test_the_package_ships_its_type_marker():
     hints = inspect.get_annotations(api.simulate)
     assert hints["return"] == "Run" and "controller" in hints
     assert json.loads(json.dumps(conf["project"]["optional-dependencies"]["notebook"]))
+
+
+
+@settings(max_examples=40, deadline=None)
+@given(delay=st.floats(min_value=0.0, max_value=2.0, allow_nan=False), mass=st.floats(max_value=0.0, allow_nan=False,
+                                                                                      allow_infinity=False))
+def test_with_is_the_set_override_and_rejects_what_a_file_would(delay, mass):
+    sc = load_scenario("wall-contact")
+    assert sc.with_(channel__forward__delay__value_s=delay) == load_scenario(
+        "wall-contact", [f"channel.forward.delay.value_s={delay!r}"])
+    with pytest.raises(ScenarioError, match="'master.mass_kg': Input should be greater than 0"):
+        sc.with_(master__mass_kg=mass)
