@@ -299,6 +299,20 @@ passivelink show free-motion | passivelink run /dev/stdin --json   # a pipe work
 (`environment.walls.0.stiffness_N_per_m`; index = length appends a table). Overrides apply in
 order. Relative `path` fields in a scenario file are relative to that file.
 
+From Python the same overrides, validated the same way, are `Scenario.with_`:
+
+```python
+import passivelink as pl
+
+sc = pl.scenario("wall-contact")                                   # a built-in name or a TOML path
+sc.with_(channel__forward__delay__value_s=0.2).channel.forward.delay.value_s   # 0.2
+sc.with_({"environment.walls.0.stiffness_N_per_m": 5000.0}).environment.walls[0].stiffness_N_per_m   # 5000.0
+```
+
+(`__` stands for `.` in keyword arguments; a dict takes the dotted keys as they are.) A bad value
+raises `ScenarioError`, a `ValueError` with the one-line message the CLI prints;
+`sc.model_copy(update=...)`, pydantic's copy, does not validate.
+
 A minimal file (everything else at its default):
 
 ```toml

@@ -270,7 +270,7 @@ def export(
     to: str = typer.Option("csv", "--to", metavar="FORMATS", help="csv or mat (comma-separated for both)."),
     out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default: next to the trace)."),
 ):
-    """Export a saved trace to CSV and/or MATLAB .mat."""
+    """Export a saved trace to CSV (its units in <stem>.units.csv beside it) and/or MATLAB .mat."""
     from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
     from ..trace.units import units_sidecar  # lazy: as read_trace
 

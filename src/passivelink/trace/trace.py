@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,10 @@ from ..scenario.config import Scenario
 from ..scenario.loader import from_toml, to_toml
 from . import frames
 from .units import column_info, matlab_name, units_csv_text, units_sidecar
+
+if TYPE_CHECKING:  # type names only (optional packages)
+    import pandas
+    import xarray
 
 _META_KEY = b"passivelink"
 
@@ -76,11 +81,11 @@ class Trace:
         """{column: unit}: SI symbols, "-" dimensionless, "" a flag, counter or undeclared column."""
         return {c: u for c, (u, _) in self.column_info().items()}
 
-    def to_pandas(self):
+    def to_pandas(self) -> pandas.DataFrame:
         """A pandas DataFrame indexed by t [s], units in `df.attrs["units"]` (needs pandas)."""
         return frames.to_pandas(self)
 
-    def to_xarray(self):
+    def to_xarray(self) -> xarray.Dataset:
         """An xarray Dataset on dimension t, `units`/`long_name` on every variable (needs xarray)."""
         return frames.to_xarray(self)
 
