@@ -8,12 +8,18 @@
 - ```toml: a scenario file, validated as one.
 - A block preceded by `<!-- not-run: reason -->` is not run (live, network, minutes-long or
   recursive commands; keep the list short), one preceded by `<!-- excerpt: path -->` must appear
-  in that file line by line, in order. Other fences (json, text, diagrams) are output, not examples.
+  in that file line by line, in order (trailing comments aside).
+- Output shown in the docs is checked where it is marked: an untagged block preceded by
+  `<!-- output -->` holds lines of what the runnable block before it printed (stdout), in order
+  (`...` lines stand for the rest); an untagged block starting with `$ ` is a terminal transcript:
+  each `$ command` runs and prints exactly the lines under it (stdout and stderr).
+  Other fences (json, text, diagrams, unmarked output) are not examples.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import io
 import os
 import re
@@ -30,7 +36,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHELL = {"bash", "sh", "shell"}
 RUN = SHELL | {"python", "toml"}
 _FENCE = re.compile(r"^```(\w*)\s*$")
-_MARK = re.compile(r"^<!--\s*(not-run|excerpt):\s*(.+?)\s*-->$")
+_MARK = re.compile(r"^<!--\s*(not-run|excerpt|output)(?::\s*(.+?))?\s*-->$")
 # Documents whose examples take more than a few seconds are marked slow (run by `make test`, not by
 # test-fast): those that start the CLI (each command is a new process: ~1-3 s of start-up and its
 # runs), and these, whose Python examples run a batch sweep.
@@ -43,7 +49,7 @@ class Block:
     line: int  # 1-based line of the opening fence
     lang: str
     text: str
-    mark: str = ""  # "", "not-run" or "excerpt"
+    mark: str = ""  # "", "not-run", "excerpt" or "output"
     arg: str = ""
 
     @property
@@ -68,8 +74,8 @@ def blocks(doc: Path) -> list[Block]:
         while k >= 0 and not lines[k].strip():
             k -= 1
         mark = _MARK.match(lines[k].strip()) if k >= 0 else None
-        out.append(Block(doc, i + 1, m.group(1), "\n".join(lines[i + 1:j]) + "\n",
-                         *(mark.groups() if mark else ("", ""))))
+        kind, arg = mark.groups() if mark else ("", "")
+        out.append(Block(doc, i + 1, m.group(1), "\n".join(lines[i + 1:j]) + "\n", kind, arg or ""))
         i = j + 1
     return out
 
@@ -87,13 +93,50 @@ def _cli_dir(tmp: Path) -> Path:
     return bin_dir
 
 
-def run_shell(block: Block, cwd: Path) -> None:
+def _env(cwd: Path) -> dict:
     env = {**os.environ, "PATH": f"{_cli_dir(cwd)}{os.pathsep}{os.environ.get('PATH', '')}",
            "PYTHONPATH": str(ROOT / "src")}
     env.pop("MPLBACKEND", None)
-    r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block.text], cwd=cwd, env=env,
+    return env
+
+
+def run_shell(block: Block, cwd: Path) -> str:
+    """Run the block; returns its stdout."""
+    r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block.text], cwd=cwd, env=_env(cwd),
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, f"{block.where} failed (exit {r.returncode}):\n{block.text}\n{r.stderr[-3000:]}"
+    return r.stdout
+
+
+def is_transcript(block: Block) -> bool:
+    return block.lang == "" and block.text.startswith("$ ")
+
+
+def run_transcript(block: Block, cwd: Path) -> None:
+    """Each `$ command` of the block prints exactly the lines below it (stdout + stderr)."""
+    steps: list[tuple[str, list[str]]] = []
+    for line in block.text.rstrip("\n").split("\n"):
+        if line.startswith("$ "):
+            steps.append((line[2:], []))
+        else:
+            steps[-1][1].append(line)
+    for cmd, expected in steps:
+        r = subprocess.run(["bash", "-c", cmd], cwd=cwd, env=_env(cwd), stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, timeout=600)
+        got = r.stdout.rstrip("\n").split("\n")
+        assert got == expected, f"{block.where}: `{cmd}` printed\n" + "\n".join(got)
+
+
+def check_output(block: Block, printed: str, source: Block) -> None:
+    """The lines of an `output` block appear, in order, in what `source` printed."""
+    lines = printed.split("\n")
+    pos = 0
+    for want in (x for x in block.text.split("\n") if x.strip() and x.strip() != "..."):
+        while pos < len(lines) and lines[pos].rstrip() != want.rstrip():
+            pos += 1
+        assert pos < len(lines), (f"{block.where}: {want!r} is not (in order) in what {source.where} printed:\n"
+                                  + printed[-4000:])
+        pos += 1
 
 
 def _literal_comment(source_line: str):
@@ -111,8 +154,14 @@ def _literal_comment(source_line: str):
     return False, None
 
 
-def run_python(block: Block, cwd: Path, monkeypatch) -> int:
-    """Execute the block; returns how many literal comments it checked."""
+def run_python(block: Block, cwd: Path, monkeypatch) -> tuple[int, str]:
+    """Execute the block; returns how many literal comments it checked, and what it printed."""
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        checked = _exec_python(block, cwd, monkeypatch)
+    return checked, out.getvalue()
+
+
+def _exec_python(block: Block, cwd: Path, monkeypatch) -> int:
     monkeypatch.chdir(cwd)
     tree = ast.parse(block.text)
     lines = block.text.split("\n")
@@ -150,27 +199,39 @@ def check_excerpt(block: Block) -> None:
 
 
 def _doc_param(doc: Path):
-    starts_cli = any(b.lang in SHELL and b.mark != "not-run" for b in blocks(doc))
+    starts_cli = any((b.lang in SHELL or is_transcript(b)) and b.mark != "not-run" for b in blocks(doc))
     marks = [pytest.mark.slow] if starts_cli or doc.name in SLOW_PYTHON_DOCS else []
     return pytest.param(doc, id=doc.name, marks=marks)
 
 
-@pytest.mark.parametrize("doc", [_doc_param(d) for d in DOCS if any(b.lang in RUN for b in blocks(d))])
+@pytest.mark.parametrize("doc", [_doc_param(d) for d in DOCS
+                                 if any(b.lang in RUN or is_transcript(b) for b in blocks(d))])
 def test_the_examples_of_a_document_run(doc, tmp_path, monkeypatch):
     from passivelink.scenario.loader import from_toml
 
     ran = 0
+    last: tuple[Block, str] | None = None  # the last block run and what it printed
     for block in blocks(doc):
+        if block.mark == "output":
+            assert last is not None, f"{block.where}: an output block with no example run before it"
+            check_output(block, last[1], last[0])
+            continue
+        if is_transcript(block) and block.mark != "not-run":
+            run_transcript(block, tmp_path)
+            ran += 1
+            continue
         if block.lang not in RUN or block.mark == "not-run":
             continue
+        printed = ""
         if block.mark == "excerpt":
             check_excerpt(block)
         elif block.lang in SHELL:
-            run_shell(block, tmp_path)
+            printed = run_shell(block, tmp_path)
         elif block.lang == "python":
-            run_python(block, tmp_path, monkeypatch)
+            printed = run_python(block, tmp_path, monkeypatch)[1]
         else:
             from_toml(block.text)
+        last = (block, printed)
         ran += 1
     assert ran, f"{doc.name}: every example is marked not-run"
 
@@ -178,7 +239,9 @@ def test_the_examples_of_a_document_run(doc, tmp_path, monkeypatch):
 def test_blocks_not_run_are_few_marked_and_give_a_reason():
     skipped = [b for b in ALL if b.mark == "not-run"]
     assert all(b.arg for b in skipped)
-    assert all(b.lang in RUN for b in ALL if b.mark), "a marker before a block that would not run anyway"
+    assert all(b.lang in RUN or is_transcript(b) for b in ALL if b.mark in ("not-run", "excerpt")), \
+        "a marker before a block that would not run anyway"
+    assert all(b.lang == "" for b in ALL if b.mark == "output"), "an output block is an untagged fence"
     for b in ALL:
         if b.mark == "excerpt":
             assert (ROOT / b.arg).is_file(), f"{b.where}: excerpt of a missing file {b.arg}"
@@ -200,4 +263,12 @@ def test_the_runner_catches_a_wrong_comment_a_failing_command_and_a_changed_exce
         run_shell(sh, tmp_path)
     with pytest.raises(AssertionError, match="not \\(in order\\)"):
         check_excerpt(ex)
-    assert run_python(Block(py.doc, 1, "python", "x = 3\nx * 2   # 6\nx   # a number\n"), tmp_path, monkeypatch) == 1
+    assert run_python(Block(py.doc, 1, "python", "x = 3\nx * 2   # 6\nx   # a number\nprint(x)\n"), tmp_path,
+                      monkeypatch) == (1, "3\n")
+    out = Block(py.doc, 9, "", "a\n...\nc\n", "output")
+    check_output(out, "a\nb\nc\n", py)
+    with pytest.raises(AssertionError, match="not \\(in order\\)"):
+        check_output(out, "c\na\n", py)
+    run_transcript(Block(py.doc, 1, "", "$ echo hi; echo err >&2\nhi\nerr\n"), tmp_path)
+    with pytest.raises(AssertionError, match="printed"):
+        run_transcript(Block(py.doc, 1, "", "$ echo hi\nho\n"), tmp_path)

@@ -81,3 +81,27 @@ def test_architectures_doc_numbers_are_the_runs(doc, result):
     e_m, e_s = parse_sci(m.group(1)), parse_sci(m.group(2))
     assert e_m == pytest.approx(rows["tdpa"]["min_energy_master_J"], rel=0.05)  # 2 digits quoted
     assert math.floor(math.log10(-rows["tdpa"]["min_energy_slave_J"])) == math.floor(math.log10(-e_s))
+
+
+def test_writing_a_controller_quotes_the_velocity_pc_run():
+    # docs/writing-a-controller.md's prose quotes the compare table shown above it (checked as output
+    # by tests/test_doc_examples.py) and power-pc's peak instant; the same numbers from the runs.
+    import numpy as np
+
+    from passivelink.analysis.metrics import format_metric, metrics
+    from passivelink.engine.simulate import simulate
+    from passivelink.scenario.loader import load_scenario
+
+    text = (ROOT / "docs" / "writing-a-controller.md").read_text()
+    sc = load_scenario("paper-simulation")
+    pp, vpc = simulate(sc, "power-pc"), simulate(sc, "velocity-pc")
+    m_pp, m_vpc = metrics(pp), metrics(vpc)
+    peak, at = re.search(r"power-pc's peak free-motion force on\s+paper-simulation \(([\d.]+) N, t = ([\d.]+) s\)",
+                         text).groups()
+    assert peak == format_metric(m_pp["peak_free_motion_feedback_N"])
+    f = np.abs(pp["f_fb"])
+    assert float(at) == round(float(pp.t[int(np.argmax(f))]), 2)
+    assert re.search(r"velocity-pc's peak is higher,\s+([\d.]+) N", text).group(1) == format_metric(
+        m_vpc["peak_free_motion_feedback_N"])
+    assert re.search(r"gives the ([\d.]+) N/s force rate", text).group(1) == format_metric(
+        m_vpc["peak_feedback_rate_N_per_s"])
