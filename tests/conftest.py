@@ -1,5 +1,6 @@
 """Shared fixtures: small scenarios built in code."""
 
+import os
 import signal
 import warnings
 
@@ -12,6 +13,11 @@ from passivelink.scenario import config as cfg
 # on a cold cache) and the suite must pass on a loaded machine; tests judge results, not speed.
 settings.register_profile("passivelink", deadline=None)
 settings.load_profile("passivelink")
+
+# The suite draws its figures off screen. The library never picks a matplotlib backend (it must not
+# switch a notebook's; tests/test_api.py), the CLI picks Agg; tests that call the plotting functions
+# directly get Agg here unless the environment chose one.
+os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def make_scenario(delay_s=0.05, duration_s=2.0, walls=(), seed=0, fwd=None, bwd=None, **gains):

@@ -4,8 +4,8 @@ validation, runs, metrics, tables, DataFrames, plots; what importing it costs an
 from __future__ import annotations
 
 import inspect
-import json
 import os
+import re
 import subprocess
 import sys
 import tomllib
@@ -298,7 +298,10 @@ def test_the_package_ships_its_type_marker():
     assert "py.typed" in conf["tool"]["setuptools"]["package-data"]["passivelink"]
     hints = inspect.get_annotations(api.simulate)
     assert hints["return"] == "Run" and "controller" in hints
-    assert json.loads(json.dumps(conf["project"]["optional-dependencies"]["notebook"]))
+    notebook = conf["project"]["optional-dependencies"]["notebook"]
+    assert {r.split(">")[0] for r in notebook} >= {"pandas", "xarray", "ipykernel", "nbclient", "nbformat"}
+    install = next(ln for ln in (ROOT / "Makefile").read_text().splitlines() if "pip install -q -e" in ln)
+    assert "notebook" in re.search(r"\.\[([\w,]+)\]", install).group(1).split(","), "CI must install the extra"
 
 
 

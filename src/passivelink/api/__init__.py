@@ -124,7 +124,7 @@ def compare(sc: Scenario | str | Path, controllers: Iterable[str] | str | None =
         names = list(controllers)
     rows = [{"scenario": sc.name, "controller": name, **simulate(sc, name, engine).metrics()} for name in names]
     try:
-        import pandas as pd  # lazy, optional
+        import pandas as pd  # lazy: optional (the notebook extra), ~0.3 s
     except ImportError:
         return rows
     return pd.DataFrame(rows)

@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import sys
 import types
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the return type only; config (pydantic) loads when a scenario is made
+    from .config import Scenario
 
 
 class _CallablePackage(types.ModuleType):
-    def __call__(self, name_or_path, /, *overrides: str, **fields: Any):
+    def __call__(self, name_or_path: str | Path, /, *overrides: str, **fields: Any) -> Scenario:
         """A validated scenario: a built-in name or a TOML path, `--set` strings, then keyword
         overrides with "__" for "." (loader.scenario)."""
-        from .loader import scenario
+        from .loader import scenario  # lazy: pydantic, when a scenario is made
 
         return scenario(name_or_path, *overrides, **fields)
 
