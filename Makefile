@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[test,bench,mcap,view]"
+	$(BIN)/pip install -q -e ".[test,bench,mcap,view,notebook]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,10 +1,13 @@
-"""Figures: pure functions of traces (matplotlib, Agg backend).
+"""Figures: pure functions of traces (matplotlib).
 
 Every figure function takes `style=` (a Matplotlib style name or a .mplstyle file, applied with
 matplotlib.style.context while the figure is drawn) and writes the format of its path's suffix
 (.png, .svg or .pdf, FIGURE_FORMATS). Layout is constrained (no label clipped), legends sit beside
 the panels, off the data, and every axis names its unit (tests/test_figures.py checks all of this
 on every figure the project makes).
+
+No module of passivelink chooses a matplotlib backend (a notebook keeps its inline one); the CLI,
+which only writes files, selects Agg itself (cli/common.run_cli).
 """
 
 from __future__ import annotations
@@ -13,14 +16,11 @@ import contextlib
 import functools
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import matplotlib.style
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.style  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..core.io import atomic_write  # noqa: E402
+from ..core.io import atomic_write
 
 MM = 1e3
 FIGURE_FORMATS = ("png", "svg", "pdf")

@@ -173,7 +173,7 @@ def run(
         written.append(f"figure.{fmt}")
     for kind in exports:
         _export_to(tr, kind, out / f"trace.{kind}")
-        written.append(f"trace.{kind}")
+        written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
@@ -302,8 +302,10 @@ def export(
     to: str = typer.Option("csv", "--to", metavar="FORMATS", help="csv, mat or mcap (comma-separated for several)."),
     out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default: next to the trace)."),
 ):
-    """Export a saved trace to CSV, MATLAB .mat and/or MCAP (ROS 2 messages, one topic per signal group)."""
+    """Export a saved trace to CSV (its units in <stem>.units.csv beside it), MATLAB .mat and/or MCAP
+    (ROS 2 messages, one topic per signal group)."""
     from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
+    from ..trace.units import units_sidecar  # lazy: as read_trace
 
     kinds = _exports(to)
     if trace.is_dir():
@@ -314,7 +316,7 @@ def export(
     out = out or trace.parent
     for k in kinds:
         path = _export_to(tr, k, out / f"{trace.stem}.{k}")
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {path}" + (f", {units_sidecar(path)}" if k == "csv" else ""), highlight=False)
 
 
 # The live and sweep commands are defined in their own modules (which do not import this one) and
