@@ -84,7 +84,7 @@ def test_direct_diverges_at_a_stiff_wall_with_200ms_delay(stiff_wall_direct):
     tr = stiff_wall_direct
     m = metrics(tr)
     assert tr.diverged and m["diverged"]
-    # Measured: 10.76 s (the scenario is 15 s long; docs/architectures.md quotes it, tests/test_doc_numbers.py checks).
+    # Measured: 9.93 s (the scenario is 15 s long; docs/architectures.md quotes it, tests/test_doc_numbers.py checks).
     assert 5.0 < m["diverged_at_s"] < 15.0
 
 
