@@ -7,6 +7,12 @@ import os
 import tempfile
 from pathlib import Path
 
+# The process's umask, read once (os.umask can only be read by setting it): files are created with
+# the mode an ordinary open() would give them, not mkstemp's private 0600.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+FILE_MODE = 0o666 & ~_UMASK
+
 
 def atomic_write(path: str | Path, write) -> Path:
     """Call write(tmp_path) on a temporary file in the same folder, then rename it to `path`.
@@ -20,6 +26,7 @@ def atomic_write(path: str | Path, write) -> Path:
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
