@@ -171,6 +171,19 @@ def exit_error(msg: str) -> None:
     raise SystemExit(2)
 
 
+def _named_metavars(cmd):
+    """Help shows `--duration DURATION` and `SCENARIO`, argparse-style, where a parameter declares no
+    metavar (Typer's default is the Python type, `<float>`, `<str>`). Returns cmd."""
+    for param in cmd.params:
+        flag = getattr(param, "is_flag", False) or getattr(param, "count", False)
+        if param.metavar is None and not flag and param.name and param.name not in ("help", "version"):
+            param.metavar = param.name.upper()
+    if hasattr(cmd, "commands"):  # a group (Typer's own, not a click.Group subclass)
+        for sub in cmd.commands.values():
+            _named_metavars(sub)
+    return cmd
+
+
 def run_cli(app: typer.Typer, argv=None) -> None:
     """Run the Typer app; bad input becomes one line on stderr and exit code 2.
 
@@ -185,7 +198,7 @@ def run_cli(app: typer.Typer, argv=None) -> None:
     previous = _install_sigterm()
     backend = _use_agg()
     try:
-        rv = app(args=args, standalone_mode=False)
+        rv = _named_metavars(typer.main.get_command(app))(args=args, standalone_mode=False)
     except cx.Exit as exc:
         raise SystemExit(exc.exit_code) from None
     except cx.Abort:

@@ -45,18 +45,18 @@ def register(app: typer.Typer) -> None:
 
 
 def sweep(
-    scenario: str = typer.Argument(..., help="Built-in scenario name or path to a TOML file."),
+    scenario: str = typer.Argument(..., metavar="SCENARIO", help="Built-in scenario name or path to a TOML file."),
     controller: Optional[List[str]] = typer.Option(None, "--controller", "-c", metavar="NAME[,NAME...]",
                                                    help=CONTROLLER_HELP.replace("Controller:", "Controller(s), repeat or comma-separate:")),
     grid: Optional[List[str]] = typer.Option(None, "--grid", metavar="KEY=VALUES", help=GRID_HELP),
-    seeds: int = typer.Option(1, "--seeds", help="Runs per grid point; run s uses seed = scenario seed + s."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local threads (default: all cores)."),
+    seeds: int = typer.Option(1, "--seeds", metavar="N", help="Runs per grid point; run s uses seed = scenario seed + s."),
+    workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help="Local threads (default: all cores)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help="Run on a Dask cluster, e.g. tcp://HOST:PORT."),
     out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default out/<scenario>/sweep)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", metavar=SET_METAVAR, help=SET_HELP),
     trace_run: Optional[List[str]] = typer.Option(None, "--trace-run", metavar="N[,N...]",
                                                   help="Also keep the full trace of these run numbers (comma-separated)."),
-    chunk: Optional[int] = typer.Option(None, "--chunk", help="Runs per chunk (default: about 2 M steps)."),
+    chunk: Optional[int] = typer.Option(None, "--chunk", metavar="RUNS", help="Runs per chunk (default: about 2 M steps)."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures."),
     fmt: str = format_option(),
     style: Optional[str] = style_option(),
