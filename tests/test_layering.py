@@ -22,6 +22,8 @@ The floors, bottom to top, and why each sits where it does:
   6 sweep        many runs of the engine, locally or on Dask.
   6 paper        the reproduction report.
   6 live         real-time nodes, the proxy and the orchestrator.
+  6 maps         Z-width and transparency maps: many runs of explicit points, run through the
+                 sweep runner (local or Dask), hence the one sideways pair (maps -> sweep).
   7 cli          the commands: the only place that may use everything above.
   8 __main__     `python -m passivelink`.
 
@@ -34,8 +36,9 @@ engine builds on; neither trace nor analysis ever runs a simulation. With them a
 the two imports would have to go, or trace/metrics would have to move into engine.
 
 Same floor: packages on one floor are independent; a sideways import between them is an error
-unless the pair is in SIDEWAYS (none needs it today: channel/controllers/plants, trace/analysis
-and sweep/paper/live do not import each other). Inside a package any module may import any other,
+unless the pair is in SIDEWAYS (only maps -> sweep: the maps run their points through the sweep
+runner so that local and Dask maps are the same computation; channel/controllers/plants,
+trace/analysis and sweep/paper/live do not import each other). Inside a package any module may import any other,
 as long as there is no cycle.
 
 Cycles: none between packages (the floors alone forbid them; checked as well, so an allowed
@@ -70,11 +73,12 @@ FLOORS = {
     "sweep": 6,
     "paper": 6,
     "live": 6,
+    "maps": 6,
     "cli": 7,
     "__main__": 8,
 }
 # (importer, imported) pairs on one floor that may import each other's modules.
-SIDEWAYS: set[tuple[str, str]] = set()
+SIDEWAYS: set[tuple[str, str]] = {("maps", "sweep")}
 
 _DOTTED = re.compile(rf"^{PKG}(\.\w+)+$")
 

@@ -1,6 +1,7 @@
 """The local virtual wall under sampled control against its exact discrete-time closed loop.
 
-Oracle (derived here from the integrator's equations, not from the engine's code): the built-in
+Oracle (blocks/device.sampled_wall_loop, derived from the integrator's equations, not from the engine's
+period code): the built-in
 master plant advances a mass m with viscosity b by n backward-Euler sub-steps h = T/n under a force
 held over the period. One sub-step maps (x, v, F) to
     v' = (m v + h F) / (m + h b),   x' = x + h v',
@@ -16,42 +17,21 @@ import math
 import numpy as np
 import pytest
 
-from passivelink.blocks.device import zoh_damping_limit
+from passivelink.blocks.device import (sampled_wall_gain_limit, sampled_wall_loop, sampled_wall_spectral_radius,
+                                     zoh_damping_limit)
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 
 PULSE_S = 0.005  # a 5 ms push, then the response is free
 
 
-def closed_loop(m, b, T, n, K, B):
-    h = T / n
-    d = m + h * b
-    S = np.array([[1.0, h * m / d, h * h / d],
-                  [0.0, m / d, h / d],
-                  [0.0, 0.0, 1.0]])
-    M = np.linalg.matrix_power(S, n)
-    return M[:2, :2] + np.outer(M[:2, 2], [-K, -B])
-
-
-def spectral_radius(m, b, T, n, K, B):
-    """Of the closed loop; with K = 0 the position is a pure integrator (eigenvalue 1 whatever B),
-    so stability is that of the velocity loop alone, |A[1, 1]|."""
-    A = closed_loop(m, b, T, n, K, B)
-    if K == 0.0:
-        return abs(float(A[1, 1]))
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
+closed_loop = sampled_wall_loop
+spectral_radius = sampled_wall_spectral_radius
 
 
 def boundary(m, b, T, n, *, K=None, B=None):
     """The gain (K with B fixed, or B with K fixed) at which the spectral radius reaches 1."""
-    lo, hi = 0.0, 1.0
-    rho = (lambda g: spectral_radius(m, b, T, n, g, B)) if K is None else (lambda g: spectral_radius(m, b, T, n, K, g))
-    while rho(hi) < 1.0:
-        hi *= 2.0
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if rho(mid) < 1.0 else (lo, mid)
-    return 0.5 * (lo + hi)
+    return sampled_wall_gain_limit(m, b, T, n, stiffness=K, damping=B)
 
 
 def wall_scenario(m, b, T, n, K, B, rendering="sampled", duration_s=None):

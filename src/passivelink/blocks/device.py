@@ -10,6 +10,8 @@ zero-order hold over the period.
 
 import math
 
+import numpy as np
+
 from ..core.jit import jitable
 from ..core.layout import D_MASS, D_PORT_MODEL, D_VISC
 
@@ -102,3 +104,61 @@ def zoh_damping_limit(mass, viscosity, dt):
         return 2.0 * mass / dt
     a = math.exp(-viscosity * dt / mass)
     return viscosity * (1.0 + a) / (1.0 - a)
+
+
+def sampled_wall_loop(mass, viscosity, dt, substeps, stiffness, damping):
+    """Closed-loop matrix A of a sampled virtual wall on the built-in device: x_{k+1} = A x_k.
+
+    The device (mass [kg], viscosity [N s/m]) is advanced by `substeps` backward-Euler steps
+    h = dt/substeps under a force held over the period (device_step with no gains): one sub-step
+    maps (x, v, F) to v' = (m v + h F)/(m + h b), x' = x + h v', a linear map S, and a period is
+    M = S^substeps. With the wall F_k = -K x_k - B v_k from the state sampled at t_k (ideal
+    sensing, a bilateral wall at 0), A = M[:2, :2] + M[:2, 2] [-K, -B]. The exact discrete-time
+    oracle of the Z-width (maps/zwidth.py, tests/test_virtual_wall.py).
+    """
+    h = dt / substeps
+    d = mass + h * viscosity
+    S = np.array([[1.0, h * mass / d, h * h / d],
+                  [0.0, mass / d, h / d],
+                  [0.0, 0.0, 1.0]])
+    M = np.linalg.matrix_power(S, substeps)
+    return M[:2, :2] + np.outer(M[:2, 2], [-stiffness, -damping])
+
+
+def sampled_wall_spectral_radius(mass, viscosity, dt, substeps, stiffness, damping):
+    """Spectral radius of sampled_wall_loop: the wall is stable iff it is < 1. With K = 0 the
+    position is a pure integrator (eigenvalue 1 whatever B), so it is that of the velocity loop
+    alone, |A[1, 1]|."""
+    A = sampled_wall_loop(mass, viscosity, dt, substeps, stiffness, damping)
+    if stiffness == 0.0:
+        return abs(float(A[1, 1]))
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def zoh_passivity_margin(viscosity, stiffness, damping, dt):
+    """Colgate & Schenkel (1997): a virtual wall K + B (1 - z^-1)/T rendered through a zero-order
+    hold of period T on a device with physical damping b is passive iff b > K T/2 + |B|.
+    Returns b - K T/2 - |B| [N s/m] (passive iff > 0). Exact for the backward-difference velocity;
+    at B = 0 it does not depend on how velocity is sensed."""
+    return viscosity - 0.5 * stiffness * dt - abs(damping)
+
+
+def sampled_wall_gain_limit(mass, viscosity, dt, substeps, *, stiffness=None, damping=None):
+    """The wall gain at which sampled_wall_spectral_radius reaches 1: the stiffness K [N/m] for a
+    given damping B (pass `damping`), or the damping B [N s/m] for a given K (pass `stiffness`).
+    Bisection to float resolution (80 halvings), from the gain 0 (stable for these devices)."""
+    if (stiffness is None) == (damping is None):
+        raise ValueError("give exactly one of stiffness, damping")
+    if stiffness is None:
+        def rho(g):
+            return sampled_wall_spectral_radius(mass, viscosity, dt, substeps, g, damping)
+    else:
+        def rho(g):
+            return sampled_wall_spectral_radius(mass, viscosity, dt, substeps, stiffness, g)
+    lo, hi = 0.0, 1.0
+    while rho(hi) < 1.0:
+        hi *= 2.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rho(mid) < 1.0 else (lo, mid)
+    return 0.5 * (lo + hi)

@@ -5,6 +5,10 @@ towards (x_ref, v_ref), plus any scripted force. The hand is physical, so its ga
 device's end-of-period state like the other linear terms (blocks/device.py).
 """
 
+import math
+
+import numpy as np
+
 from ..core.jit import jitable
 from .device import actuated_step
 
@@ -18,3 +22,33 @@ def hand_step(x, v, mass, viscosity, k_h, b_h, f_script, x_ref, v_ref, f0, c, k,
     f_ext = f_script + k_h * x_ref + b_h * v_ref
     x1, v1, fa = actuated_step(x, v, mass, viscosity, k_h, b_h, f_ext, f0, c, k, f_max, dt)
     return x1, v1, fa, f_script + k_h * (x_ref - x1) + b_h * (v_ref - v1)
+
+
+def multisine_tones(f_min_hz, f_max_hz, period_s):
+    """Harmonic numbers k of a periodic multisine: tones at k / period_s in [f_min_hz, f_max_hz]."""
+    first = max(1, math.ceil(f_min_hz * period_s - 1e-9))
+    last = math.floor(f_max_hz * period_s + 1e-9)
+    return list(range(first, last + 1))
+
+
+def multisine_force(t, rms_N, f_min_hz, f_max_hz, period_s, start_s):
+    """A known force [N] at times t [s]: a periodic multisine of period period_s from start_s on.
+
+    f(t) = sum_k a cos(2 pi k (t - start)/P + phi_k) over the harmonics k of multisine_tones,
+    with Schroeder's phases phi_i = -pi i (i - 1)/N (i = 1..N, a low crest factor) and equal
+    amplitudes a = rms sqrt(2/N), so the RMS is rms_N. Zero before start_s. Used as the
+    operator's excitation for identifying a displayed impedance (maps/transparency.py): every
+    tone falls on a bin of a Welch segment one period long.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    ks = multisine_tones(f_min_hz, f_max_hz, period_s)
+    n = len(ks)
+    out = np.zeros_like(t)
+    if n == 0:
+        return out
+    a = rms_N * np.sqrt(2.0 / n)
+    tau = t - start_s
+    for i, k in enumerate(ks, start=1):
+        out += a * np.cos(2.0 * np.pi * k * tau / period_s - np.pi * i * (i - 1) / n)
+    out[tau < 0.0] = 0.0
+    return out

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..blocks.device import r_passivity_margin
+from ..blocks.operator import multisine_force
 from ..blocks.sensors import encoder_resolution, lowpass_alpha
 from ..channel.models import ChannelInputError, direction_delays
 from ..channel.receiver import TDOT_ESTIMATORS
@@ -163,6 +164,9 @@ def operator_inputs(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     f_script = np.zeros(n)
     for fs in op.forces:
         f_script[(t >= fs.start_s) & (t < fs.stop_s)] += fs.force_N
+    ex = op.excitation
+    if ex is not None:  # a known force, added to the scripted ones (held over each period)
+        f_script += multisine_force(t, ex.rms_N, ex.f_min_hz, ex.f_max_hz, ex.period_s, ex.start_s)
     return x_ref, v_ref, f_script
 
 

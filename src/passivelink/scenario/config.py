@@ -95,6 +95,26 @@ class ForceStep(Strict):
     force_N: float = 0.0
 
 
+class Multisine(Strict):
+    """A known periodic force (blocks/operator.multisine_force): tones at k/period_s in [f_min_hz,
+    f_max_hz], Schroeder phases, added to the scripted forces from start_s on. With kind = "force"
+    the operator is then a known force source (what `passivelink transparency` identifies with)."""
+
+    kind: Literal["multisine"] = "multisine"
+    rms_N: NonNeg = 0.1  # RMS of the summed tones
+    f_min_hz: PosFloat = 0.5  # lowest tone (rounded up to a multiple of 1/period_s)
+    f_max_hz: PosFloat = 50.0  # highest tone (below the Nyquist frequency 1/(2 dt_s))
+    period_s: PosFloat = 2.0  # period of the multisine; its tones are the multiples of 1/period_s
+    start_s: NonNeg = 0.0  # the excitation is zero before this time
+
+    @model_validator(mode="after")
+    def _has_tones(self):
+        _ordered(self, "f_min_hz", "f_max_hz")
+        if math.floor(self.f_max_hz * self.period_s + 1e-9) < max(1, math.ceil(self.f_min_hz * self.period_s - 1e-9)):
+            raise ValueError(f"no multiple of 1/period_s = {1 / self.period_s:g} Hz lies in [f_min_hz, f_max_hz]")
+        return self
+
+
 class Operator(Strict):
     """Human operator: a hand (PD spring-damper) tracking a reference, plus scripted forces."""
 
@@ -103,6 +123,8 @@ class Operator(Strict):
     damping_Ns_per_m: NonNeg = 2.0
     reference: Reference = Sinusoid()
     forces: list[ForceStep] = []
+    # optional known force excitation, added to the scripted forces (none by default)
+    excitation: Multisine | None = None
 
 
 # --- environment -------------------------------------------------------------------------------
@@ -314,6 +336,14 @@ class Scenario(Strict):
     gains: Gains = Gains()
     control: Control = Control()  # how the actuators render the commands (sampled or ideal servo)
     metrics: Metrics = Metrics()
+
+    @model_validator(mode="after")
+    def _excitation_below_nyquist(self):
+        ex = self.operator.excitation
+        if ex is not None and ex.f_max_hz >= 0.5 / self.simulation.dt_s:
+            raise ValueError(f"operator.excitation.f_max_hz = {ex.f_max_hz:g} Hz must be below the Nyquist "
+                             f"frequency 1/(2 dt_s) = {0.5 / self.simulation.dt_s:g} Hz")
+        return self
 
     @property
     def n_steps(self) -> int:

@@ -1,0 +1,219 @@
+"""Z-width and transparency maps against analytic oracles (maps/zwidth.py, maps/transparency.py).
+
+Oracles:
+- stability: the exact discrete-time closed loop of the sampled virtual wall on the sub-stepped
+  device (blocks/device.sampled_wall_loop; derived in tests/test_virtual_wall.py), whose spectral
+  radius crosses 1 at K*(B) (sampled_wall_gain_limit);
+- passivity: Colgate & Schenkel (1997), passive iff b > K T/2 + |B| (blocks/device.zoh_passivity_margin)
+  for the wall K + B (1 - z^-1)/T -- the backward-difference velocity of an encoder (here one of
+  1e12 counts, unfiltered: quantization 8e-14 m), and at B = 0 whatever the velocity;
+- wave variables at constant delay T: Z_d = Z_m + b (Z_e' + b tanh sT)/(b + Z_e' tanh sT)
+  (maps/transparency.wave_displayed_impedance; Z_e' the slave's coupling in series with slave
+  device and wall, Z_m the master device);
+- direct coupling, zero delay, coupling stiffness 40x the wall's: Z_d -> Z_e at low frequency.
+"""
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from passivelink.blocks.device import sampled_wall_gain_limit, sampled_wall_spectral_radius, zoh_passivity_margin
+from passivelink.cli.main import main
+from passivelink.maps.transparency import Excitation, result_summary, transparency
+from passivelink.maps.zwidth import MapError, runs_table, zwidth_map
+from passivelink.scenario import config as cfg
+from passivelink.scenario.loader import load_scenario
+
+PULSE_S = 0.005
+
+
+def wall_scenario(m, b, T, n, steps, *, excitation=None, encoder=False):
+    """A bilateral sampled virtual wall on a (m, b) device: a 5 ms push, or a multisine force."""
+    op = (cfg.Operator(kind="force", excitation=excitation) if excitation else
+          cfg.Operator(kind="force", forces=[cfg.ForceStep(start_s=0.0, stop_s=PULSE_S, force_N=1.0)]))
+    enc = cfg.Encoder(enabled=True, counts_per_rev=10**12, velocity_cutoff_hz=float("inf")) if encoder else cfg.Encoder()
+    return cfg.Scenario(
+        controller="virtual-wall",
+        simulation=cfg.Simulation(dt_s=T, duration_s=steps * T, physics_substeps=n,
+                                  position_bound_m=1.0, velocity_bound_m_per_s=1e3),
+        master=cfg.Device(mass_kg=m, viscosity_Ns_per_m=b, encoder=enc),
+        operator=op,
+        gains=cfg.Gains(virtual_wall_unilateral=False),
+    )
+
+
+# (m [kg], b [N s/m], T [s], physics sub-steps); runs of 20,000 periods: an instability 5 % above K*
+# grows by more than the 1 m bound / ~1 mm response within them (rho^20000 >> 1e3 for every case).
+STABILITY_CASES = [
+    (0.01, 10.0, 1e-3, 10),
+    (0.05, 2.0, 5e-4, 2),
+    (0.01, 0.5, 2e-3, 1),
+]
+
+
+@pytest.mark.parametrize("m,b,T,n", STABILITY_CASES)
+def test_stability_boundary_is_the_exact_eigenvalue_boundary_within_one_cell(m, b, T, n):
+    dampings = [0.0, 0.5 * b]
+    k_star0 = sampled_wall_gain_limit(m, b, T, n, damping=0.0)
+    k_values = list(np.linspace(0.0, 2.0 * k_star0, 17))
+    cell = k_values[1] - k_values[0]
+    zmap = zwidth_map(wall_scenario(m, b, T, n, 20000), ["virtual-wall"], [0.0], k_values, dampings, refine=6)
+    grid = zmap.grid[("virtual-wall", 0.0)]["stable"]
+    for j, B in enumerate(dampings):
+        k_star = sampled_wall_gain_limit(m, b, T, n, damping=B)
+        assert k_star < k_values[-1]
+        pts = [p for p in zmap.boundaries[("virtual-wall", 0.0)]["stable"] if p["b"] == B]
+        assert len(pts) == 1 and pts[0]["below_is"]  # one boundary: stable below, unstable above
+        assert abs(pts[0]["k"] - k_star) < cell, (B, pts[0]["k"], k_star, cell)
+        # after 6 bisections the bracket is 1/64 of a cell; the finite horizon biases it up, never down
+        assert pts[0]["k_hi"] - pts[0]["k_lo"] == pytest.approx(cell / 64)
+        assert pts[0]["k_hi"] > k_star
+        # every grid verdict agrees with the eigenvalues, but in the cell just above K*
+        for i, K in enumerate(k_values):
+            exact = sampled_wall_spectral_radius(m, b, T, n, K, B) < 1.0
+            if not (k_star < K < k_star + cell):
+                assert grid[j][i] == exact, (B, K)
+    assert zmap.max_stable_k("virtual-wall", 0.0, 0.0)[1] == "boundary"
+
+
+def test_passive_region_is_colgate_schenkel_where_that_bound_is_exact():
+    """Backward-difference velocity (encoder), B <= 0: passive iff b > K T/2 + |B|. The passive
+    region is found by the port energy under a multisine force and lies inside the stable one."""
+    m, b, T, n = 0.01, 10.0, 1e-3, 10
+    ex = cfg.Multisine(rms_N=0.1, f_min_hz=1.0, f_max_hz=50.0, period_s=1.0)
+    k_values = list(np.linspace(0.0, 30000.0, 21))
+    cell = k_values[1] - k_values[0]
+    dampings = [-2.0, 0.0]
+    zmap = zwidth_map(wall_scenario(m, b, T, n, 4000, excitation=ex, encoder=True), ["virtual-wall"], [0.0],
+                      k_values, dampings, refine=5)
+    key = ("virtual-wall", 0.0)
+    for j, B in enumerate(dampings):
+        k_pass = 2.0 * (b - abs(B)) / T  # zoh_passivity_margin = 0
+        assert zoh_passivity_margin(b, k_pass, B, T) == pytest.approx(0.0, abs=1e-12)
+        pts = [p for p in zmap.boundaries[key]["passive_port"] if p["b"] == B]
+        assert len(pts) == 1 and pts[0]["below_is"]
+        assert abs(pts[0]["k"] - k_pass) < cell, (B, pts[0]["k"], k_pass)
+        passive, stable = zmap.grid[key]["passive_port"][j], zmap.grid[key]["stable"][j]
+        assert all(s for p, s in zip(passive, stable) if p)  # passive => stable
+        assert any(s and not p for p, s in zip(passive, stable))  # stable but not passive exists
+    assert all(v is None for row in zmap.grid[key]["passive_observed"] for v in row)  # no observers
+
+
+def test_maps_are_deterministic_and_the_table_lists_every_run(tmp_path):
+    sc = wall_scenario(0.01, 10.0, 1e-3, 1, 2000)
+    args = (["virtual-wall"], [0.0], [0.0, 30000.0, 60000.0, 90000.0], [0.0, 5.0])
+    a = zwidth_map(sc, *args, refine=3, chunk_runs=3)
+    b = zwidth_map(sc, *args, refine=3, workers=1)
+    assert a.boundaries == b.boundaries and a.grid == b.grid
+    ta, tb = runs_table(a), runs_table(b)
+    assert ta.equals(tb) and ta.num_rows == sum(a.stage_runs) and a.stage_runs[0] == 8
+    assert set(ta.column("stage").to_pylist()) == {0, 1, 2, 3}
+
+
+def test_bad_map_input_is_a_map_error():
+    sc = load_scenario("free-motion")
+    with pytest.raises(MapError, match="environment.walls"):
+        zwidth_map(sc, ["direct"], [0.0], [0.0, 1.0], [0.0, 1.0])
+    sc = load_scenario("wall-contact")
+    with pytest.raises(MapError, match="--b"):
+        zwidth_map(sc, ["direct"], [0.0], [0.0, 1.0], [-1.0, 1.0])
+    with pytest.raises(MapError, match="--k"):
+        zwidth_map(sc, ["direct"], [0.0], [1.0], [0.0, 1.0])
+    with pytest.raises(MapError, match="--delay"):
+        zwidth_map(sc, ["direct"], [-0.1], [0.0, 1.0], [0.0, 1.0])
+
+
+def _identify(controllers, delays, sets, ex):
+    sc = load_scenario("wall-contact", ["simulation.dt_s=0.0002", *sets])
+    results, _ = transparency(sc, controllers, delays, ex)
+    return results
+
+
+EX = Excitation(preload_N=1.0, rms_N=0.1, f_min_hz=0.5, f_max_hz=50.0, period_s=2.0, settle_s=1.0, periods=3)
+
+
+def test_wave_displayed_impedance_is_the_constant_delay_formula():
+    """Tolerance: over the tones with coherence > 0.95, median 3 % and max 8 % (measured: 1.5 % and
+    5.2 % at 50 ms): the formula is continuous-time, the engine samples at 5 kHz with a ZOH."""
+    (r,) = _identify(["wave"], [0.05], ["environment.walls.0.stiffness_N_per_m=500"], EX)
+    assert not r.diverged and r.contact_lost_rows == 0
+    good = r.good
+    assert good.sum() >= 0.9 * good.size
+    err = np.abs(r.z_d[good] - r.z_analytic[good]) / np.abs(r.z_analytic[good])
+    assert np.median(err) < 0.03 and np.max(err) < 0.08, (np.median(err), np.max(err))
+    # the formula is not trivially met: the environment alone is far off
+    assert np.median(np.abs(r.z_d[good] - r.z_e[good]) / np.abs(r.z_e[good])) > 1.0
+
+
+def test_direct_stiff_coupling_at_zero_delay_displays_the_environment_at_low_frequency():
+    """Z_d -> Z_e as the coupling stiffens and the frequency falls: the displayed stiffness is the
+    wall in series with the coupling, K_e K_c/(K_e + K_c), within 0.1 % (measured 1e-10), so it
+    converges to K_e as K_c grows; at 0.25 Hz |Z_d - Z_e|/|Z_e| < 10 % (what is left is the
+    devices' viscosity, 2 x 10 N s/m, which the operator feels on top of the wall: B_d = 20 N s/m)."""
+    k_e = 2000.0
+    ex = Excitation(preload_N=1.0, rms_N=0.1, f_min_hz=0.25, f_max_hz=20.0, period_s=4.0, settle_s=1.0, periods=3)
+    gaps = []
+    for k_c in (20000.0, 40000.0):
+        (r,) = _identify(["direct"], [0.0], [f"environment.walls.0.stiffness_N_per_m={k_e}",
+                                             f"gains.coupling_stiffness_N_per_m={k_c}"], ex)
+        s = result_summary(r, (0.25, 1.0), 1.0)
+        assert not r.diverged and r.contact_lost_rows == 0 and s["coherent_tones"] == 4
+        assert s["analytic_error"]["max"] < 0.01  # Z_m + e^{-2sT} Z_e' (measured 0.06 %)
+        k_d = s["displayed"]["stiffness_N_per_m"]
+        assert k_d == pytest.approx(k_e * k_c / (k_e + k_c), rel=1e-3)
+        gaps.append(k_e - k_d)
+        lowest = r.good & (r.freq_hz == 0.25)
+        err = np.abs(r.z_d[lowest] - r.z_e[lowest]) / np.abs(r.z_e[lowest])
+    assert gaps[1] < 0.6 * gaps[0]  # twice the coupling stiffness, about half the stiffness deficit
+    assert err[0] < 0.10
+
+
+def test_cli_zwidth_and_transparency_write_their_files(tmp_path):
+    out = tmp_path / "zw"
+    with pytest.raises(SystemExit) as exc:
+        main(["zwidth", "virtual-wall", "-c", "virtual-wall", "--k", "0:60000:30000", "--b", "0,5", "--refine", "2",
+              "--set", "simulation.duration_s=0.5", "--out", str(out)])
+    assert exc.value.code == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["schema_version"] >= 1 and doc["rendering"] == "sampled" and doc["refine_steps"] == 2
+    assert pq.read_table(out / "results.parquet").num_rows == doc["runs"]
+    assert (out / "zwidth.png").stat().st_size > 0
+    out = tmp_path / "tr"
+    with pytest.raises(SystemExit) as exc:
+        main(["transparency", "wall-contact", "-c", "wave", "--band", "1:20", "--period", "1", "--periods", "2",
+              "--settle", "0.5", "--out", str(out)])
+    assert exc.value.code == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["results"][0]["controller"] == "wave" and (out / "bode-wave.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["zwidth", "free-motion", "-c", "direct"], "environment.walls"),
+    (["zwidth", "wall-contact", "--k", "5"], "--k"),
+    (["zwidth", "wall-contact", "--delay", "a"], "--delay"),
+    (["zwidth", "wall-contact", "--refine", "-1"], "--refine"),
+    (["transparency", "wall-contact", "--band", "10:1"], "--band"),
+    (["transparency", "wall-contact", "--band", "1:600"], "Nyquist"),
+    (["transparency", "wall-contact", "-c", "nope"], "nope"),
+])
+def test_cli_bad_input_is_one_line_exit_2(args, needle, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_dask_map_equals_the_local_map():
+    distributed = pytest.importorskip("distributed")
+    sc = load_scenario("contact-probe", ["simulation.duration_s=0.6"])
+    args = (["direct", "wave"], [0.0, 0.05], [0.0, 5000.0, 50000.0], [0.0, 10.0])
+    local = zwidth_map(sc, *args, refine=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                                  scheduler_port=0, dashboard_address=":0") as cluster:
+        remote = zwidth_map(sc, *args, refine=2, scheduler=cluster.scheduler_address, chunk_runs=5)
+    assert runs_table(local).equals(runs_table(remote))
+    assert local.boundaries == remote.boundaries and local.grid == remote.grid
