@@ -215,5 +215,109 @@ def test_dask_map_equals_the_local_map():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
                                   scheduler_port=0, dashboard_address=":0") as cluster:
         remote = zwidth_map(sc, *args, refine=2, scheduler=cluster.scheduler_address, chunk_runs=5)
+        ex = Excitation(settle_s=0.5, period_s=1.0, periods=2, f_min_hz=1.0, f_max_hz=20.0)
+        tr_local, _ = transparency(sc, ["wave", "proposed"], [0.05], ex)
+        tr_remote, _ = transparency(sc, ["wave", "proposed"], [0.05], ex, scheduler=cluster.scheduler_address)
     assert runs_table(local).equals(runs_table(remote))
     assert local.boundaries == remote.boundaries and local.grid == remote.grid
+    for a, b in zip(tr_local, tr_remote, strict=True):
+        assert (a.controller, a.delay_s) == (b.controller, b.delay_s)
+        assert np.array_equal(a.z_d, b.z_d, equal_nan=True) and np.array_equal(a.coherence, b.coherence)
+
+
+@pytest.mark.parametrize("K,B", [(20000.0, 0.0), (5000.0, -2.0)])
+def test_sampled_virtual_wall_displays_the_zoh_negative_damping(K, B):
+    """The wall rendered through a zero-order hold feels like K and b + B - K T/2 at low frequency:
+    the ZOH's half-period lag turns the spring into a negative damping K T/2 (the origin of Colgate
+    & Schenkel's bound). Identified K_d to 1e-6, B_d to 0.1 % (measured 1e-5), M_d = m to 10 %."""
+    m, b, T = 0.01, 10.0, 2e-4
+    sc = load_scenario("contact-probe", [f"gains.virtual_wall_stiffness_N_per_m={K}",
+                                         f"gains.virtual_wall_damping_Ns_per_m={B}"])
+    (r,), _ = transparency(sc, ["virtual-wall"], [0.0], Excitation(settle_s=1.0, periods=3))
+    d = result_summary(r, (0.5, 50.0), 5.0)["displayed"]
+    assert d["stiffness_N_per_m"] == pytest.approx(K, rel=1e-6)
+    assert d["damping_Ns_per_m"] == pytest.approx(b + B - K * T / 2, rel=1e-3)
+    assert d["mass_kg"] == pytest.approx(m, rel=0.1)
+
+
+def _doc_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "make_maps_doc.py"
+    spec = importlib.util.spec_from_file_location("make_maps_doc", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_transparency_doc_is_rendered_from_the_committed_maps():
+    """docs/transparency.md and the map-cost section of docs/benchmarks.md are what
+    scripts/make_maps_doc.py renders from docs/maps/*.json; the maps cover every controller at
+    0/50/100/200 ms on sampled control, and every figure the page shows exists."""
+    import re
+
+    from passivelink.controllers import controller_names
+
+    mod = _doc_script()
+    z, t = mod.load()
+    doc, bench = mod.render_all(z, t)
+    assert mod.DOC.read_text() == doc, "run: .venv/bin/python scripts/make_maps_doc.py --render"
+    assert mod.BENCH.read_text() == bench, "run: .venv/bin/python scripts/make_maps_doc.py --render"
+    assert mod.BENCH.read_text().rstrip().endswith(mod.BENCH_END)  # the section closes the file
+    delays = [0.0, 0.05, 0.1, 0.2]
+    assert z["rendering"] == "sampled" and z["delays_s"] == delays and set(z["controllers"]) == set(controller_names())
+    assert {(r["controller"], r["delay_s"]) for r in t["results"]} == {(c, d) for c in controller_names() for d in delays}
+    figures = re.findall(r"\]\((figures/[^)]+\.png)\)", mod.DOC.read_text())
+    assert len(figures) == 1 + len(controller_names())
+    for f in figures:
+        assert (mod.DOC.parent / f).stat().st_size > 0, f
+
+
+def test_what_the_transparency_doc_says_holds_for_the_committed_maps():
+    """Each statement of docs/transparency.md's "What the maps say", against docs/maps/*.json."""
+    from passivelink.controllers import get_controller
+
+    z, t = _doc_script().load()
+    delays = ["0", "0.05", "0.1", "0.2"]
+
+    def entry(c, d):
+        return z["controllers"][c]["delays"][d]
+
+    def kmax(c, d):
+        e = entry(c, d)
+        return e["max_stable_K_at_B0_N_per_m"], e["max_stable_K_at_B0_how"]
+
+    def frac(c, d, crit="stable"):
+        return entry(c, d)["grid_fraction"][crit]
+
+    for c in ("direct", "r-passivity"):
+        assert kmax(c, "0")[1] == "beyond-grid" and kmax(c, "0")[0] == 500000
+        assert 100 < kmax(c, "0.05")[0] < 1000 and kmax(c, "0.1")[0] < kmax(c, "0.05")[0]
+        assert kmax(c, "0.2")[1] == "none"
+    for c in ("wave", "power-pc", "proposed"):
+        assert all(frac(c, d) == 1.0 for d in delays)
+    assert all(frac("tdpa", d) >= 0.98 for d in delays)
+    for c in ("tdpa", "proposed"):
+        assert all(entry(c, d)["stable_but_contact_lost"] > 0.5 for d in delays[1:])
+    for c in ("wave", "tdpa", "power-pc"):
+        assert all(frac(c, d, "passive_port") == frac(c, d) for d in delays)
+    assert 0.25 < frac("proposed", "0.2", "passive_port") < 0.4
+    assert all(1000 < p["k"] < 2000 for p in entry("proposed", "0.2")["boundaries"]["passive_port"])
+    for c in ("r-passivity", "proposed"):
+        assert all(frac(c, d, "passive_observed") == 0.0 for d in delays)
+    assert all(frac("velocity-pc", d) == 0.0 for d in delays)
+    vw = {kmax("virtual-wall", d)[0] for d in delays}
+    exact = sampled_wall_gain_limit(0.01, 10.0, 2e-4, z["physics_substeps"], damping=0.0)
+    assert len(vw) == 1 and abs(vw.pop() - exact) < 6250 and z["physics_substeps"] == 4
+    res = {(r["controller"], r["delay_s"]): r for r in t["results"]}
+    kd = [res[("wave", d)]["displayed"]["stiffness_N_per_m"] for d in (0.0, 0.05, 0.1, 0.2)]
+    assert kd == sorted(kd, reverse=True) and 200 < kd[0] < 240 and kd[-1] < 30
+    assert all(res[("wave", d)]["analytic_error"]["median"] < 0.015 for d in (0.0, 0.05, 0.1, 0.2))
+    assert all(55 < res[("power-pc", d)]["displayed"]["damping_Ns_per_m"] < 70 for d in (0.0, 0.05, 0.1, 0.2))
+    for c in ("direct", "r-passivity"):
+        assert all(res[(c, d)]["diverged"] for d in (0.05, 0.1, 0.2))
+    for c in ("tdpa", "proposed"):
+        assert all(res[(c, d)]["displayed"]["stiffness_N_per_m"] is None for d in (0.05, 0.1, 0.2))
+    teleop = [r for r in t["results"] if not get_controller(r["controller"]).local]
+    assert all(r["displayed"]["stiffness_N_per_m"] <= 230 for r in teleop if r["displayed"]["stiffness_N_per_m"])

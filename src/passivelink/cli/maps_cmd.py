@@ -6,14 +6,20 @@ inside the commands.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
+from rich.table import Table
 
+from ..core.io import atomic_write, write_json
 from .common import (CONTROLLER_HELP, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console,
                      err_console, provenance)
+from .sweep_cmd import _check_scheduler
 
 DELAY_HELP = "Constant one-way delays [s], comma-separated (each way), e.g. 0,0.05,0.1,0.2."
 RANGE_HELP = "start:stop:step (stop included) or v1,v2,..."
@@ -58,8 +64,7 @@ def _range(text: str, option: str) -> list[float]:
 
 
 def _progress_bar(label: str):
-    # lazy: rich.progress, needed only while a map runs
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn  # lazy: only while a map runs
 
     return Progress(TextColumn(f"[bold]{label}[/] {{task.description}}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), console=err_console, transient=False)
@@ -71,8 +76,6 @@ def _check_common(workers, scheduler):
     if workers is not None and scheduler:
         raise CliError("--workers applies to local runs; with --scheduler the cluster's workers decide")
     if scheduler:
-        from .sweep_cmd import _check_scheduler
-
         if "://" not in scheduler:
             raise CliError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
         _check_scheduler(scheduler)
@@ -122,12 +125,9 @@ def zwidth(
 
 
 def _write_zwidth(zmap, out: Path, no_plots: bool, json_out: bool, prov: dict):
-    import json
-
     import pyarrow.parquet as pq  # lazy: pyarrow
 
-    from ..core.io import atomic_write, write_json
-    from ..maps.zwidth import runs_table, summary
+    from ..maps.zwidth import runs_table, summary  # lazy: Numba
 
     doc = {"schema_version": SCHEMA_VERSION, "provenance": prov, **summary(zmap)}
     table = runs_table(zmap)
@@ -148,9 +148,6 @@ def _write_zwidth(zmap, out: Path, no_plots: bool, json_out: bool, prov: dict):
 
 
 def _zwidth_table(doc):
-    from rich.markup import escape
-    from rich.table import Table
-
     t = Table(title=escape(f"Z-width of {doc['scenario']} at {doc['control_rate_hz']:g} Hz sampled control"))
     for col in ("controller", "delay [ms]", "max stable K at B=0 [N/m]", "stable [% of grid]",
                 "passive, port [% of grid]", "passive, observed [% of grid]"):
@@ -204,7 +201,7 @@ def transparency(
     base = load_scenario(scenario, set_)
     delays = _numbers(delay, "--delay")
     from ..maps.transparency import Excitation, identification_scenario  # lazy: Numba
-    from ..maps.transparency import transparency as run_transparency
+    from ..maps.transparency import transparency as run_transparency  # lazy: Numba
 
     ex = Excitation(preload_N=preload, rms_N=rms, f_min_hz=lo, f_max_hz=hi, period_s=period, settle_s=settle,
                     periods=periods)
@@ -223,15 +220,11 @@ def transparency(
 
 
 def _write_transparency(results, wall, band, fit_max, ex, base, out, no_plots, json_out, prov):
-    import dataclasses
-    import json
+    import numpy as np  # lazy: with pyarrow, only when writing
+    import pyarrow as pa  # lazy: pyarrow
+    import pyarrow.parquet as pq
 
-    import numpy as np
-    import pyarrow as pa
-    import pyarrow.parquet as pq  # lazy: pyarrow
-
-    from ..core.io import atomic_write, write_json
-    from ..maps.transparency import COHERENCE_MIN, result_summary
+    from ..maps.transparency import COHERENCE_MIN, result_summary  # lazy: Numba
 
     doc = {"schema_version": SCHEMA_VERSION, "provenance": prov, "scenario": base.name,
            "control_rate_hz": 1.0 / base.simulation.dt_s, "rendering": "sampled",
@@ -277,9 +270,6 @@ def _json_safe(x):
 
 
 def _transparency_table(doc):
-    from rich.markup import escape
-    from rich.table import Table
-
     t = Table(title=escape(f"Displayed impedance on {doc['scenario']} ({doc['control_rate_hz']:g} Hz sampled)"))
     for col in ("controller", "delay [ms]", "coherent tones", "median |Zd-Ze|/|Ze|", "K_d [N/m]", "B_d [N s/m]",
                 "M_d [kg]", "median |Zd-analytic|/|analytic|", "contact lost [rows]"):

@@ -26,8 +26,8 @@ def _panels(n: int):
 
 def zwidth_figure(zmap, path: Path, dpi: int = 110) -> Path:
     """One panel per controller: K [N/m] against B [N s/m]; per delay, the stable boundary (solid)
-    and the port-energy passive boundary (dashed) as refined points; grid cells where the lowest
-    verdict holds are shaded per delay for the stable region."""
+    and the port-energy passive boundary (dashed) as refined points; the stable region of the
+    grid at the largest delay is shaded."""
     fig, axes = _panels(len(zmap.controllers))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, c in zip(axes, zmap.controllers):
@@ -41,13 +41,16 @@ def zwidth_figure(zmap, path: Path, dpi: int = 110) -> Path:
                     k = np.array([p["k"] for p in pts])
                     ax.plot(b, k, ls=ls, marker=mk, ms=3, color=col, label=f"{1e3 * d:g} ms, {label}")
             stable = np.array(zmap.grid[(c, d)]["stable"], dtype=float)  # [b, k]
-            if di == 0:
+            if di == len(zmap.delays_s) - 1:  # the largest delay: usually the smallest region
                 ax.contourf(zmap.b_values, zmap.k_values, stable.T, levels=[0.5, 1.5], colors=[col], alpha=0.12)
         ax.set_title(c)
         ax.set_xlabel("environment damping B [N s/m]")
         ax.set_ylabel("environment stiffness K [N/m]")
         ax.set_xlim(zmap.b_values[0], zmap.b_values[-1])
         ax.set_ylim(zmap.k_values[0], zmap.k_values[-1])
+        positive = [k for k in zmap.k_values if k > 0]
+        if positive and zmap.k_values[-1] / positive[0] > 100:  # a grid over decades: log K
+            ax.set_yscale("symlog", linthresh=positive[0]) if zmap.k_values[0] == 0 else ax.set_yscale("log")
         ax.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     for ax in axes[1:]:
@@ -59,7 +62,7 @@ def zwidth_figure(zmap, path: Path, dpi: int = 110) -> Path:
         fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
     sc = zmap.scenario
     fig.suptitle(f"Z-width, {sc.name}: {1 / sc.simulation.dt_s:g} Hz sampled control, {sc.simulation.duration_s:g} s runs\n"
-                 f"(shaded: stable grid cells at {1e3 * zmap.delays_s[0]:g} ms)", fontsize=9)
+                 f"(shaded: stable grid region at {1e3 * zmap.delays_s[-1]:g} ms)", fontsize=9)
     fig.tight_layout(rect=(0, 0.14 if len(labels) > 4 else 0.1, 1, 0.92))
     return save_figure(fig, path, dpi)
 

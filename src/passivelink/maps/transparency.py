@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..blocks.operator import multisine_tones
@@ -211,18 +212,27 @@ def transparency(base: Scenario, controllers: list[str], delays_s: list[float], 
         raise MapError("--delay: give at least one delay")
     keys = [(c, float(d)) for c in controllers for d in delays_s]
     pts = [identification_scenario(base, c, d, ex) for c, d in keys]
-    plan = SweepPlan(scenario=base.name, axes=[GridAxis("point", ("point",), tuple(range(len(pts))))],
-                     points=[((i,), sc) for i, sc in enumerate(pts)], controllers=list(dict.fromkeys(controllers)),
-                     seeds=1, runs=[(i, c, sc.simulation.seed) for i, ((c, _), sc) in enumerate(zip(keys, pts))],
-                     trace_runs=tuple(range(len(pts))))
-    cb = (lambda done, steps: progress(done, plan.n_runs)) if progress else None
-    res = run_sweep(plan, scheduler=scheduler, workers=workers, chunk_runs=1, progress=cb, stop=stop)
-    out = []
-    for i, ((c, d), sc) in enumerate(zip(keys, pts)):
-        if i not in res.traces:
-            continue
-        out.append(analyse(res.traces[i], sc, c, d, ex, diverged=bool(res.metrics[i][M_DIV] > 0.5)))
-    return out, res.wall_s
+    out: list[TransparencyResult] = []
+    wall = 0.0
+    # A few runs per batch: each keeps its full trace until analysed (~30 MB for 16 s at 5 kHz),
+    # so a batch is as wide as the cores, not as the whole list.
+    width = max(2, numba.get_num_threads())
+    for a in range(0, len(pts), width):
+        sub = list(range(a, min(a + width, len(pts))))
+        plan = SweepPlan(scenario=base.name, axes=[GridAxis("point", ("point",), tuple(sub))],
+                         points=[((i,), pts[i]) for i in sub], controllers=list(dict.fromkeys(keys[i][0] for i in sub)),
+                         seeds=1, runs=[(j, keys[i][0], pts[i].simulation.seed) for j, i in enumerate(sub)],
+                         trace_runs=tuple(range(len(sub))))
+        cb = (lambda done, steps, a=a: progress(a + done, len(pts))) if progress else None
+        res = run_sweep(plan, scheduler=scheduler, workers=workers, chunk_runs=1, progress=cb, stop=stop)
+        wall += res.wall_s
+        for j, i in enumerate(sub):
+            if j in res.traces:
+                c, d = keys[i]
+                out.append(analyse(res.traces.pop(j), pts[i], c, d, ex, diverged=bool(res.metrics[j][M_DIV] > 0.5)))
+        if res.interrupted:
+            break
+    return out, wall
 
 
 def analyse(arr: np.ndarray, sc: Scenario, controller: str, delay_s: float, ex: Excitation,

@@ -32,6 +32,7 @@ Refinement runs along K only: a boundary that is vertical in (B, K) is resolved 
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -51,7 +52,8 @@ M_DIV = METRIC_NAMES.index("diverged")
 M_EOP = METRIC_NAMES.index("operator_energy_min_J")
 M_VIOL = METRIC_NAMES.index("passivity_violations")
 KEPT_METRICS = ("operator_energy_min_J", "passivity_violations", "min_energy_master_J", "min_energy_slave_J",
-                "channel_energy_min_J", "diverged_at_s", "max_position_error_m")
+                "channel_energy_min_J", "diverged_at_s", "max_position_error_m", "contact_onsets")
+M_ONSETS = METRIC_NAMES.index("contact_onsets")
 
 
 class MapError(ScenarioError):
@@ -298,7 +300,7 @@ def runs_table(zmap: ZWidthMap):
     for name in KEPT_METRICS:
         col = m[:, METRIC_NAMES.index(name)]
         if name == "passivity_violations":
-            col = np.where(col < 0, np.nan, col)
+            col = np.where(col < 0, np.nan, col)  # -1: the controller observes nothing
         cols[name] = pa.array(col, pa.float64(), from_pandas=True)
     return pa.table(cols)
 
@@ -320,6 +322,7 @@ def summary(zmap: ZWidthMap) -> dict:
         "runs": sum(zmap.stage_runs),
         "scenario_steps": int(sum(zmap.runs.steps)),
         "wall_s": zmap.wall_s,
+        "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},  # how busy it was
         "interrupted": zmap.interrupted,
         "criteria": {"stable": "did not leave the position/velocity bounds over the run",
                      "passive_port": "stable and operator_energy_min_J >= -metrics.energy_eps_J",
@@ -332,7 +335,8 @@ def summary(zmap: ZWidthMap) -> dict:
         for d in zmap.delays_s:
             g = zmap.grid[(c, d)]
             entry = {"boundaries": zmap.boundaries[(c, d)],
-                     "grid_fraction": {crit: _fraction(g[crit]) for crit in CRITERIA}}
+                     "grid_fraction": {crit: _fraction(g[crit]) for crit in CRITERIA},
+                     "stable_but_contact_lost": _contact_lost(zmap, c, d)}
             ms = zmap.max_stable_k(c, d, 0.0)
             if ms is not None:
                 entry["max_stable_K_at_B0_N_per_m"] = ms[0]
@@ -340,6 +344,19 @@ def summary(zmap: ZWidthMap) -> dict:
             per["delays"][f"{d:g}"] = entry
         out["controllers"][c] = per
     return out
+
+
+def _contact_lost(zmap: ZWidthMap, controller: str, delay_s: float) -> float | None:
+    """Share of the stable grid runs in which the slave lost and regained contact with the wall
+    (contact_onsets > 1): bounded, but not rendering the wall steadily. None for local controllers
+    (no slave-side wall) or when no grid run is stable."""
+    if get_controller(controller).local:
+        return None
+    r = zmap.runs
+    eps = zmap.scenario.metrics.energy_eps_J
+    flags = [m[M_ONSETS] > 1 for st, c, d, m in zip(r.stage, r.controller, r.delay_s, r.metrics)
+             if st == 0 and c == controller and d == delay_s and verdicts(m, eps)["stable"]]
+    return None if not flags else sum(flags) / len(flags)
 
 
 def _fraction(rows) -> float | None:
