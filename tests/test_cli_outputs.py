@@ -98,8 +98,17 @@ def test_compare_takes_dash_c_like_run(tmp_path, capsys):
 def test_top_level_help_does_not_cut_reproduces_summary():
     res = proc(["--help"], env={**os.environ, "COLUMNS": "80"})
     assert res.returncode == 0
-    line = next(x for x in res.stdout.splitlines() if x.strip().startswith("reproduce"))
-    assert line.split(None, 1)[1] == "Regenerate the paper's figures, results table and claim checks."
+    lines = res.stdout.splitlines()
+    i = next(i for i, x in enumerate(lines) if x.strip().startswith("reproduce"))
+    # the entry may wrap onto indented continuation lines (a long command name widens the name
+    # column), but it must not be cut
+    entry = [lines[i].split(None, 1)[1]]
+    indent = len(lines[i]) - len(entry[0])
+    for x in lines[i + 1:]:
+        if not x.strip() or len(x) - len(x.lstrip()) != indent:
+            break
+        entry.append(x.strip())
+    assert " ".join(entry) == "Regenerate the paper's figures, results table and claim checks."
 
 
 # --- exit codes: Ctrl-C 130, SIGTERM 143, nothing half-written ----------------------------------
