@@ -87,13 +87,20 @@ def _g(x, digits=3) -> str:
     return "–" if x is None else f"{x:.{digits}g}"
 
 
+def max_k_table(z) -> str:
+    delays = z["delays_s"]
+    rows = ["| controller | " + " | ".join(f"{1e3 * d:g} ms" for d in delays) + " |",
+            "|---|" + "---:|" * len(delays)]
+    for c, per in z["controllers"].items():
+        rows.append(f"| {c} | " + " | ".join(_k(per["delays"][f"{d:g}"]) for d in delays) + " |")
+    return "\n".join(rows)
+
+
 def zwidth_tables(z) -> str:
     delays = z["delays_s"]
     head = "| controller | " + " | ".join(f"{1e3 * d:g} ms" for d in delays) + " |"
     sep = "|---|" + "---:|" * len(delays)
-    rows = [head, sep]
-    for c, per in z["controllers"].items():
-        rows.append(f"| {c} | " + " | ".join(_k(per["delays"][f"{d:g}"]) for d in delays) + " |")
+    rows = [max_k_table(z)]
     frac = [head, sep]
     for c, per in z["controllers"].items():
         cells = []
@@ -179,6 +186,12 @@ the wall times are upper bounds), local runner, all cores, {z['physics_substeps'
 
 A map's cost is (grid points + brackets × refinement steps) × controllers × delays runs of
 `simulation.duration_s`; refinement adds one run per boundary crossing per step, run as one batch.
+
+Largest wall stiffness K [N/m] each controller renders stably at B = 0 on `contact-probe`
+({z['control_rate_hz']:g} Hz sampled; ≥: stable over the whole grid; none: unstable already at
+{z['k_values_N_per_m'][0]:,.0f} N/m; what it means: [transparency.md](transparency.md)):
+
+{max_k_table(z)}
 {BENCH_END}
 """
 

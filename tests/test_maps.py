@@ -18,6 +18,8 @@ import json
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from passivelink.blocks.device import sampled_wall_gain_limit, sampled_wall_spectral_radius, zoh_passivity_margin
 from passivelink.cli.main import main
@@ -321,3 +323,22 @@ def test_what_the_transparency_doc_says_holds_for_the_committed_maps():
         assert all(res[(c, d)]["displayed"]["stiffness_N_per_m"] is None for d in (0.05, 0.1, 0.2))
     teleop = [r for r in t["results"] if not get_controller(r["controller"]).local]
     assert all(r["displayed"]["stiffness_N_per_m"] <= 230 for r in teleop if r["displayed"]["stiffness_N_per_m"])
+
+
+@settings(max_examples=40, deadline=None)
+@given(rms=st.floats(0.01, 10.0), period=st.sampled_from([0.5, 1.0, 2.0, 4.0]),
+       f_lo=st.floats(0.1, 20.0), span=st.floats(0.0, 100.0), start=st.floats(0.0, 1.0))
+def test_multisine_has_its_rms_and_period_and_is_zero_before_start(rms, period, f_lo, span, start):
+    """Over one whole period, sampled 4x faster than its highest tone, the tones are orthogonal:
+    the RMS is exactly rms_N (to rounding); the signal repeats with the period; nothing before start."""
+    from passivelink.blocks.operator import multisine_force, multisine_tones
+
+    f_hi = f_lo + span
+    if not multisine_tones(f_lo, f_hi, period):
+        return
+    n = 4 * max(multisine_tones(f_lo, f_hi, period)) + 4
+    t = start + np.arange(n) * (period / n)
+    f = multisine_force(t, rms, f_lo, f_hi, period, start)
+    assert np.sqrt(np.mean(f * f)) == pytest.approx(rms, rel=1e-9)
+    assert np.allclose(multisine_force(t + period, rms, f_lo, f_hi, period, start), f, atol=1e-9 * rms)
+    assert not np.any(multisine_force(start - 0.01 - t[:5] + t[0], rms, f_lo, f_hi, period, start))
