@@ -66,12 +66,12 @@ def test_stability_boundary_is_the_exact_eigenvalue_boundary_within_one_cell(m, 
     for j, B in enumerate(dampings):
         k_star = sampled_wall_gain_limit(m, b, T, n, damping=B)
         assert k_star < k_values[-1]
-        pts = [p for p in zmap.boundaries[("virtual-wall", 0.0)]["stable"] if p["b"] == B]
+        pts = [p for p in zmap.boundaries[("virtual-wall", 0.0)]["stable"] if p["x"] == B]
         assert len(pts) == 1 and pts[0]["below_is"]  # one boundary: stable below, unstable above
-        assert abs(pts[0]["k"] - k_star) < cell, (B, pts[0]["k"], k_star, cell)
+        assert abs(pts[0]["y"] - k_star) < cell, (B, pts[0]["y"], k_star, cell)
         # after 6 bisections the bracket is 1/64 of a cell; the finite horizon biases it up, never down
-        assert pts[0]["k_hi"] - pts[0]["k_lo"] == pytest.approx(cell / 64)
-        assert pts[0]["k_hi"] > k_star
+        assert pts[0]["y_hi"] - pts[0]["y_lo"] == pytest.approx(cell / 64)
+        assert pts[0]["y_hi"] > k_star
         # every grid verdict agrees with the eigenvalues, but in the cell just above K*
         for i, K in enumerate(k_values):
             exact = sampled_wall_spectral_radius(m, b, T, n, K, B) < 1.0
@@ -94,9 +94,9 @@ def test_passive_region_is_colgate_schenkel_where_that_bound_is_exact():
     for j, B in enumerate(dampings):
         k_pass = 2.0 * (b - abs(B)) / T  # zoh_passivity_margin = 0
         assert zoh_passivity_margin(b, k_pass, B, T) == pytest.approx(0.0, abs=1e-12)
-        pts = [p for p in zmap.boundaries[key]["passive_port"] if p["b"] == B]
+        pts = [p for p in zmap.boundaries[key]["passive_port"] if p["x"] == B]
         assert len(pts) == 1 and pts[0]["below_is"]
-        assert abs(pts[0]["k"] - k_pass) < cell, (B, pts[0]["k"], k_pass)
+        assert abs(pts[0]["y"] - k_pass) < cell, (B, pts[0]["y"], k_pass)
         passive, stable = zmap.grid[key]["passive_port"][j], zmap.grid[key]["stable"][j]
         assert all(s for p, s in zip(passive, stable) if p)  # passive => stable
         assert any(s and not p for p, s in zip(passive, stable))  # stable but not passive exists
@@ -196,6 +196,9 @@ def test_cli_zwidth_and_transparency_write_their_files(tmp_path):
     (["zwidth", "wall-contact", "--k", "5"], "--k"),
     (["zwidth", "wall-contact", "--delay", "a"], "--delay"),
     (["zwidth", "wall-contact", "--refine", "-1"], "--refine"),
+    (["zwidth", "wall-contact", "--device", "--k", "1,2"], "--device"),
+    (["zwidth", "wall-contact", "--mass", "1,2"], "--device"),
+    (["zwidth", "wall-contact", "--device", "--mass", "0,1"], "--mass"),
     (["transparency", "wall-contact", "--band", "10:1"], "--band"),
     (["transparency", "wall-contact", "--band", "1:600"], "Nyquist"),
     (["transparency", "wall-contact", "-c", "nope"], "nope"),
@@ -305,7 +308,7 @@ def test_what_the_transparency_doc_says_holds_for_the_committed_maps():
     for c in ("wave", "tdpa", "power-pc"):
         assert all(frac(c, d, "passive_port") == frac(c, d) for d in delays)
     assert 0.25 < frac("proposed", "0.2", "passive_port") < 0.4
-    assert all(1000 < p["k"] < 2000 for p in entry("proposed", "0.2")["boundaries"]["passive_port"])
+    assert all(1000 < p["y"] < 2000 for p in entry("proposed", "0.2")["boundaries"]["passive_port"])
     for c in ("r-passivity", "proposed"):
         assert all(frac(c, d, "passive_observed") == 0.0 for d in delays)
     assert all(frac("velocity-pc", d) == 0.0 for d in delays)
@@ -342,3 +345,28 @@ def test_multisine_has_its_rms_and_period_and_is_zero_before_start(rms, period, 
     assert np.sqrt(np.mean(f * f)) == pytest.approx(rms, rel=1e-9)
     assert np.allclose(multisine_force(t + period, rms, f_lo, f_hi, period, start), f, atol=1e-9 * rms)
     assert not np.any(multisine_force(start - 0.01 - t[:5] + t[0], rms, f_lo, f_hi, period, start))
+
+
+def test_device_map_finds_the_viscosity_a_wall_needs_from_the_eigenvalues():
+    """--device: at a fixed virtual wall (30 kN/m, B = 0, 1 kHz, 10 sub-steps) the master's
+    viscosity must exceed b*(m) for stability, b* from the spectral radius of the exact loop;
+    the refined boundary is within one grid cell (2 N s/m) of it (measured 0.1-0.25 N s/m)."""
+    T, n, K = 1e-3, 10, 30000.0
+
+    def b_star(m):
+        lo, hi = 0.0, 40.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if sampled_wall_spectral_radius(m, mid, T, n, K, 0.0) < 1.0 else (mid, hi)
+        return 0.5 * (lo + hi)
+
+    sc = wall_scenario(0.01, 10.0, T, n, 4000).model_copy(
+        update={"gains": cfg.Gains(virtual_wall_stiffness_N_per_m=K, virtual_wall_unilateral=False)})
+    masses = [0.01, 0.05]
+    zmap = zwidth_map(sc, ["virtual-wall"], [0.0], list(np.arange(0.0, 21.0, 2.0)), masses, refine=3, axes="device")
+    pts = zmap.boundaries[("virtual-wall", 0.0)]["stable"]
+    assert [p["x"] for p in pts] == masses and not any(p["below_is"] for p in pts)  # unstable below
+    for p in pts:
+        assert abs(p["y"] - b_star(p["x"])) < 2.0, (p, b_star(p["x"]))
+    assert runs_table(zmap).column_names[3:5] == ["master_viscosity_Ns_per_m", "master_mass_kg"]
+    assert zmap.max_stable_k("virtual-wall", 0.0, 0.0) is None

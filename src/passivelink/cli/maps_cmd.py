@@ -86,8 +86,16 @@ def zwidth(
     controller: Optional[List[str]] = typer.Option(None, "--controller", "-c", metavar="NAME[,NAME...]",
                                                    help=CONTROLLER_HELP.replace("Controller:", "Controller(s), comma-separated:")),
     delay: str = typer.Option("0", "--delay", metavar="S[,S...]", help=DELAY_HELP),
-    k: str = typer.Option("0:20000:1000", "--k", metavar="RANGE", help="Environment stiffness K [N/m]: " + RANGE_HELP),
-    b: str = typer.Option("0:20:2", "--b", metavar="RANGE", help="Environment damping B [N s/m]: " + RANGE_HELP),
+    k: Optional[str] = typer.Option(None, "--k", metavar="RANGE",
+                                    help="Environment stiffness K [N/m]: " + RANGE_HELP + " (default 0:20000:1000)."),
+    b: Optional[str] = typer.Option(None, "--b", metavar="RANGE",
+                                    help="Environment damping B [N s/m]: " + RANGE_HELP + " (default 0:20:2)."),
+    device: bool = typer.Option(False, "--device", help="Map the master device instead: its viscosity "
+                                "(--viscosity) and mass (--mass) at the scenario's environment."),
+    viscosity: Optional[str] = typer.Option(None, "--viscosity", metavar="RANGE",
+                                            help="With --device: master viscosity b [N s/m]: " + RANGE_HELP + " (default 0:20:1)."),
+    mass: Optional[str] = typer.Option(None, "--mass", metavar="RANGE",
+                                       help="With --device: master mass m [kg]: " + RANGE_HELP + " (default 0.005,0.01,0.02,0.05)."),
     refine: int = typer.Option(6, "--refine", help="Bisection steps on K at every change of verdict along a grid column."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local threads (default: all cores)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS", help="Run on a Dask cluster, e.g. tcp://HOST:PORT."),
@@ -97,19 +105,28 @@ def zwidth(
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figure."),
 ):
     """Z-width: the environments (K, B) each controller renders stably and passively at each delay,
-    under sampled control (grid + bisection): zwidth.png, results.parquet, summary.json."""
+    under sampled control (grid + bisection): zwidth.png, results.parquet, summary.json.
+    With --device: the master devices (viscosity, mass) that render the scenario's environment."""
     from ..scenario.loader import load_scenario  # lazy: pydantic
 
     if refine < 0:
         raise CliError(f"--refine {refine}: must be >= 0")
     _check_common(workers, scheduler)
+    if device and (k is not None or b is not None):
+        raise CliError("--k/--b vary the environment; with --device give --viscosity and --mass")
+    if not device and (viscosity is not None or mass is not None):
+        raise CliError("--viscosity/--mass vary the device: add --device")
     base = load_scenario(scenario, set_)
     delays = _numbers(delay, "--delay")
-    k_values, b_values = _range(k, "--k"), _range(b, "--b")
+    if device:
+        k_values, b_values = _range(viscosity or "0:20:1", "--viscosity"), _range(mass or "0.005,0.01,0.02,0.05", "--mass")
+    else:
+        k_values, b_values = _range(k or "0:20000:1000", "--k"), _range(b or "0:20:2", "--b")
+    axes = "device" if device else "environment"
     from ..maps.zwidth import check_ranges, zwidth_map  # lazy: Numba
 
     names = _names(controller, base.controller)
-    check_ranges(base, names, delays, k_values, b_values)  # every input error before the bar
+    check_ranges(base, names, delays, k_values, b_values, axes)  # every input error before the bar
     out = out or Path("out") / base.name / "zwidth"
     with _progress_bar("zwidth") as bar:
         tasks = {}
@@ -120,7 +137,7 @@ def zwidth(
             bar.update(tasks[label], completed=done)
 
         zmap = zwidth_map(base, names, delays, k_values, b_values, refine=refine, scheduler=scheduler,
-                          workers=workers, progress=progress)
+                          workers=workers, progress=progress, axes=axes)
     _write_zwidth(zmap, out, no_plots, json_out, provenance([base]))
 
 
@@ -148,7 +165,8 @@ def _write_zwidth(zmap, out: Path, no_plots: bool, json_out: bool, prov: dict):
 
 
 def _zwidth_table(doc):
-    t = Table(title=escape(f"Z-width of {doc['scenario']} at {doc['control_rate_hz']:g} Hz sampled control"))
+    t = Table(title=escape(f"Z-width of {doc['scenario']} at {doc['control_rate_hz']:g} Hz sampled control"
+                           + ("" if doc["axes"] == "environment" else f" ({doc['y_axis']} x {doc['x_axis']})")))
     for col in ("controller", "delay [ms]", "max stable K at B=0 [N/m]", "stable [% of grid]",
                 "passive, port [% of grid]", "passive, observed [% of grid]"):
         t.add_column(escape(col), justify="right", overflow="fold")

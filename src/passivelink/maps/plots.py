@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.plots import plt, save_figure  # matplotlib, Agg back-end
+from .zwidth import AXES
 
 STYLES = {"stable": ("-", "o", "stable"), "passive_port": ("--", "s", "passive (port energy)"),
           "passive_observed": (":", "^", "passive (observed energies)")}
@@ -25,7 +26,8 @@ def _panels(n: int):
 
 
 def zwidth_figure(zmap, path: Path, dpi: int = 110) -> Path:
-    """One panel per controller: K [N/m] against B [N s/m]; per delay, the stable boundary (solid)
+    """One panel per controller: K [N/m] against B [N s/m] (device maps: master viscosity against
+    mass); per delay, the stable boundary (solid)
     and the port-energy passive boundary (dashed) as refined points; the stable region of the
     grid at the largest delay is shaded."""
     fig, axes = _panels(len(zmap.controllers))
@@ -37,15 +39,15 @@ def zwidth_figure(zmap, path: Path, dpi: int = 110) -> Path:
                 ls, mk, label = STYLES[crit]
                 pts = zmap.boundaries[(c, d)][crit]
                 if pts:
-                    b = np.array([p["b"] for p in pts])
-                    k = np.array([p["k"] for p in pts])
+                    b = np.array([p["x"] for p in pts])
+                    k = np.array([p["y"] for p in pts])
                     ax.plot(b, k, ls=ls, marker=mk, ms=3, color=col, label=f"{1e3 * d:g} ms, {label}")
             stable = np.array(zmap.grid[(c, d)]["stable"], dtype=float)  # [b, k]
             if di == len(zmap.delays_s) - 1:  # the largest delay: usually the smallest region
                 ax.contourf(zmap.b_values, zmap.k_values, stable.T, levels=[0.5, 1.5], colors=[col], alpha=0.12)
         ax.set_title(c)
-        ax.set_xlabel("environment damping B [N s/m]")
-        ax.set_ylabel("environment stiffness K [N/m]")
+        ax.set_xlabel(AXES[zmap.axes].x_label)
+        ax.set_ylabel(AXES[zmap.axes].y_label)
         ax.set_xlim(zmap.b_values[0], zmap.b_values[-1])
         ax.set_ylim(zmap.k_values[0], zmap.k_values[-1])
         positive = [k for k in zmap.k_values if k > 0]
@@ -61,7 +63,8 @@ def zwidth_figure(zmap, path: Path, dpi: int = 110) -> Path:
     if handles:
         fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
     sc = zmap.scenario
-    fig.suptitle(f"Z-width, {sc.name}: {1 / sc.simulation.dt_s:g} Hz sampled control, {sc.simulation.duration_s:g} s runs\n"
+    what = "Z-width" if zmap.axes == "environment" else "Devices that render the environment"
+    fig.suptitle(f"{what}, {sc.name}: {1 / sc.simulation.dt_s:g} Hz sampled control, {sc.simulation.duration_s:g} s runs\n"
                  f"(shaded: stable grid region at {1e3 * zmap.delays_s[-1]:g} ms)", fontsize=9)
     fig.tight_layout(rect=(0, 0.14 if len(labels) > 4 else 0.1, 1, 0.92))
     return save_figure(fig, path, dpi)

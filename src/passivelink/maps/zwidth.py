@@ -60,6 +60,31 @@ class MapError(ScenarioError):
     """Bad map input (a ScenarioError: the CLI prints it as one line and exits with 2)."""
 
 
+@dataclass(frozen=True)
+class Axes:
+    """What a map varies: the refined (vertical) quantity and the grid-column one.
+
+    "environment": the wall stiffness K [N/m] (refined) and damping B [N s/m] (environment_keys);
+    "device": the master device's viscosity b [N s/m] (refined) and mass m [kg], at the scenario's
+    environment -- which devices render the scenario's wall stably (and passively)."""
+
+    name: str
+    y_label: str
+    x_label: str
+    y_column: str  # results.parquet column
+    x_column: str
+    y_option: str  # the CLI option that gives the values
+    x_option: str
+
+
+AXES = {
+    "environment": Axes("environment", "environment stiffness K [N/m]", "environment damping B [N s/m]",
+                        "K_N_per_m", "B_Ns_per_m", "--k", "--b"),
+    "device": Axes("device", "master viscosity b [N s/m]", "master mass m [kg]",
+                   "master_viscosity_Ns_per_m", "master_mass_kg", "--viscosity", "--mass"),
+}
+
+
 def environment_keys(controller: str) -> tuple[str, str]:
     """The scenario keys (K [N/m], B [N s/m]) a map varies for this controller."""
     if get_controller(controller).local:
@@ -95,7 +120,16 @@ def with_environment(sc: Scenario, controller: str, k: float, b: float) -> Scena
     return sc.model_copy(update={"environment": sc.environment.model_copy(update={"walls": walls})})
 
 
-def check_ranges(sc: Scenario, controllers, delays, k_values, b_values) -> None:
+def with_point(sc: Scenario, controller: str, y: float, x: float, axes: str = "environment") -> Scenario:
+    """The scenario at map point (y, x) of `axes` (Axes): the environment's (K, B), or the master
+    device's (viscosity, mass)."""
+    if axes == "device":
+        return sc.model_copy(update={"master": sc.master.model_copy(update={
+            "viscosity_Ns_per_m": float(y), "mass_kg": float(x)})})
+    return with_environment(sc, controller, y, x)
+
+
+def check_ranges(sc: Scenario, controllers, delays, k_values, b_values, axes: str = "environment") -> None:
     """One-line MapErrors for input the maps cannot run (before anything runs)."""
     if not controllers:
         raise MapError("--controller: give at least one")
@@ -108,11 +142,22 @@ def check_ranges(sc: Scenario, controllers, delays, k_values, b_values) -> None:
     for d in delays:
         if not (math.isfinite(d) and d >= 0):
             raise MapError(f"--delay {d!r}: must be a finite number of seconds >= 0")
-    for name, vals in (("--k", k_values), ("--b", b_values)):
+    if axes not in AXES:
+        raise MapError(f"axes {axes!r}: allowed are {', '.join(AXES)}")
+    ax = AXES[axes]
+    for name, vals in ((ax.y_option, k_values), (ax.x_option, b_values)):
         if len(vals) < 2:
             raise MapError(f"{name}: needs at least two values (a grid), got {len(vals)}")
         if any(not math.isfinite(v) for v in vals) or list(vals) != sorted(set(vals)):
             raise MapError(f"{name}: values must be finite, distinct and increasing")
+    if axes == "device":
+        if k_values[0] < 0:
+            raise MapError(f"--viscosity: must be >= 0 N s/m, got {k_values[0]:g}")
+        if b_values[0] <= 0:
+            raise MapError(f"--mass: must be > 0 kg, got {b_values[0]:g}")
+        if any(not get_controller(c).local for c in controllers) and not sc.environment.walls:
+            raise MapError("environment.walls: the scenario has no wall for the device map to render")
+        return
     if k_values[0] < 0:
         raise MapError(f"--k: stiffness must be >= 0 N/m, got {k_values[0]:g}")
     if any(not get_controller(c).local for c in controllers):
@@ -168,16 +213,20 @@ class ZWidthMap:
     refine: int
     runs: MapRuns
     grid: dict  # (controller, delay) -> {criterion: bool/None array [len(b), len(k)]}
-    boundaries: dict  # (controller, delay) -> {criterion: [ {b, k, k_lo, k_hi, rising} ]}
+    # (controller, delay) -> {criterion: [{x: grid column (B or mass), y: boundary (K or viscosity),
+    # y_lo, y_hi: its last bracket, below_is: the verdict below it}]}
+    boundaries: dict
     wall_s: float
     stage_runs: list[int]
     interrupted: bool = False
+    axes: str = "environment"  # AXES: what k_values (refined) and b_values (columns) are
 
     def max_stable_k(self, controller: str, delay_s: float, b: float = 0.0):
         """Largest K of the first stable stretch from the lowest K at damping b (a grid column), as
         (value [N/m], how): 'boundary' (refined), 'beyond-grid' (all stable: >= the last K) or
-        'none' (the lowest K is already unstable). None if b is not a grid column."""
-        if b not in self.b_values:
+        'none' (the lowest K is already unstable). None if b is not a grid column or the map
+        varies the device."""
+        if self.axes != "environment" or b not in self.b_values:
             return None
         j = self.b_values.index(b)
         col = self.grid[(controller, delay_s)]["stable"][j]
@@ -187,8 +236,8 @@ class ZWidthMap:
         if first_bad is None:
             return self.k_values[-1], "beyond-grid"
         for p in self.boundaries[(controller, delay_s)]["stable"]:
-            if p["b"] == b and p["k_lo"] >= self.k_values[first_bad - 1] and p["k_hi"] <= self.k_values[first_bad]:
-                return p["k"], "boundary"
+            if p["x"] == b and p["y_lo"] >= self.k_values[first_bad - 1] and p["y_hi"] <= self.k_values[first_bad]:
+                return p["y"], "boundary"
         return 0.5 * (self.k_values[first_bad - 1] + self.k_values[first_bad]), "grid"
 
 
@@ -203,9 +252,9 @@ def _plan(points: list[Scenario], controllers: list[str], name: str) -> SweepPla
                      runs=[(i, c, sc.simulation.seed) for i, (sc, c) in enumerate(zip(points, controllers))])
 
 
-def _run_points(keys, bases, label, scheduler, workers, chunk_runs, progress, stop):
-    """Run (controller, delay, K, B) keys through the sweep runner; bases: (c, d) -> scenario."""
-    pts = [with_environment(bases[(c, d)], c, k, b) for c, d, k, b in keys]
+def _run_points(keys, bases, label, scheduler, workers, chunk_runs, progress, stop, axes):
+    """Run (controller, delay, y, x) keys through the sweep runner; bases: (c, d) -> scenario."""
+    pts = [with_point(bases[(c, d)], c, k, b, axes) for c, d, k, b in keys]
     plan = _plan(pts, [c for c, _, _, _ in keys], label)
     cb = (lambda done, steps: progress(label, done, plan.n_runs)) if progress else None
     if progress:
@@ -215,21 +264,23 @@ def _run_points(keys, bases, label, scheduler, workers, chunk_runs, progress, st
 
 def zwidth_map(base: Scenario, controllers: list[str], delays_s: list[float], k_values: list[float],
                b_values: list[float], refine: int = 6, scheduler: str | None = None, workers: int | None = None,
-               chunk_runs: int | None = None, progress: Progress | None = None, stop=None) -> ZWidthMap:
+               chunk_runs: int | None = None, progress: Progress | None = None, stop=None,
+               axes: str = "environment") -> ZWidthMap:
     """The Z-width of every controller at every delay over the grid k_values x b_values, with
-    `refine` bisection steps on K at every change of verdict along a grid column (module doc)."""
+    `refine` bisection steps on K at every change of verdict along a grid column (module doc).
+    axes = "device": k_values are master viscosities [N s/m], b_values master masses [kg] (Axes)."""
     if refine < 0:
         raise MapError(f"--refine {refine}: must be >= 0")
     k_values, b_values = [float(k) for k in k_values], [float(b) for b in b_values]
     delays_s = [float(d) for d in delays_s]
-    check_ranges(base, controllers, delays_s, k_values, b_values)
+    check_ranges(base, controllers, delays_s, k_values, b_values, axes)
     base = sampled(base)
     eps = base.metrics.energy_eps_J
     bases = {(c, d): with_delay(base, d) for c in controllers for d in delays_s}
     t0 = time.perf_counter()
     runs = MapRuns()
     keys = [(c, d, k, b) for c in controllers for d in delays_s for b in b_values for k in k_values]
-    res = _run_points(keys, bases, "grid", scheduler, workers, chunk_runs, progress, stop)
+    res = _run_points(keys, bases, "grid", scheduler, workers, chunk_runs, progress, stop, axes)
     stage_runs = [len(keys)]
     runs.extend(0, keys, res)
     interrupted = res.interrupted
@@ -254,7 +305,8 @@ def zwidth_map(base: Scenario, controllers: list[str], delays_s: list[float], k_
             break
         # one run per distinct midpoint: the three criteria of one run share it
         mids = list(dict.fromkeys((br[0], br[1], 0.5 * (br[4] + br[5]), br[3]) for br in brackets))
-        res = _run_points(mids, bases, f"refine {step}/{refine}", scheduler, workers, chunk_runs, progress, stop)
+        res = _run_points(mids, bases, f"refine {step}/{refine}", scheduler, workers, chunk_runs, progress, stop,
+                          axes)
         stage_runs.append(len(mids))
         runs.extend(step, mids, res)
         interrupted = res.interrupted
@@ -268,19 +320,20 @@ def zwidth_map(base: Scenario, controllers: list[str], delays_s: list[float], k_
                 br[5] = mid
     boundaries = {key: {crit: [] for crit in CRITERIA} for key in grid}
     for c, d, crit, b, lo, hi, low_ok in brackets:
-        boundaries[(c, d)][crit].append({"b": b, "k": 0.5 * (lo + hi), "k_lo": lo, "k_hi": hi,
+        boundaries[(c, d)][crit].append({"x": b, "y": 0.5 * (lo + hi), "y_lo": lo, "y_hi": hi,
                                          "below_is": bool(low_ok)})
     for key in boundaries:
         for crit in CRITERIA:
-            boundaries[key][crit].sort(key=lambda p: (p["b"], p["k"]))
+            boundaries[key][crit].sort(key=lambda p: (p["x"], p["y"]))
     return ZWidthMap(scenario=base, controllers=list(controllers), delays_s=list(delays_s),
                      k_values=list(k_values), b_values=list(b_values), refine=refine, runs=runs, grid=grid,
                      boundaries=boundaries, wall_s=time.perf_counter() - t0, stage_runs=stage_runs,
-                     interrupted=interrupted)
+                     interrupted=interrupted, axes=axes)
 
 
 def runs_table(zmap: ZWidthMap):
-    """The runs as a pyarrow table: stage, controller, delay_s, K_N_per_m, B_Ns_per_m, steps, the
+    """The runs as a pyarrow table: stage, controller, delay_s, K_N_per_m, B_Ns_per_m (device maps:
+    master_viscosity_Ns_per_m, master_mass_kg), steps, the
     verdicts, then the metrics that decide them (SI; null where a metric does not apply)."""
     import pyarrow as pa  # lazy: pyarrow only when writing
 
@@ -291,8 +344,8 @@ def runs_table(zmap: ZWidthMap):
         "stage": pa.array(r.stage, pa.int64()),
         "controller": pa.array(r.controller),
         "delay_s": pa.array(r.delay_s, pa.float64()),
-        "K_N_per_m": pa.array(r.k, pa.float64()),
-        "B_Ns_per_m": pa.array(r.b, pa.float64()),
+        AXES[zmap.axes].y_column: pa.array(r.k, pa.float64()),
+        AXES[zmap.axes].x_column: pa.array(r.b, pa.float64()),
         "steps": pa.array(r.steps, pa.int64()),
     }
     for crit in CRITERIA:
@@ -314,8 +367,11 @@ def summary(zmap: ZWidthMap) -> dict:
         "physics_substeps": zmap.scenario.simulation.physics_substeps,
         "rendering": zmap.scenario.control.rendering,
         "duration_s": zmap.scenario.simulation.duration_s,
-        "k_values_N_per_m": zmap.k_values,
-        "b_values_Ns_per_m": zmap.b_values,
+        "axes": zmap.axes,
+        "y_axis": AXES[zmap.axes].y_label,
+        "x_axis": AXES[zmap.axes].x_label,
+        "k_values_N_per_m" if zmap.axes == "environment" else "viscosity_values_Ns_per_m": zmap.k_values,
+        "b_values_Ns_per_m" if zmap.axes == "environment" else "mass_values_kg": zmap.b_values,
         "delays_s": zmap.delays_s,
         "refine_steps": zmap.refine,
         "stage_runs": zmap.stage_runs,
@@ -330,8 +386,8 @@ def summary(zmap: ZWidthMap) -> dict:
         "controllers": {},
     }
     for c in zmap.controllers:
-        keys = environment_keys(c)
-        per = {"K_key": keys[0], "B_key": keys[1], "delays": {}}
+        keys = environment_keys(c) if zmap.axes == "environment" else ("master.viscosity_Ns_per_m", "master.mass_kg")
+        per = {"y_key": keys[0], "x_key": keys[1], "delays": {}}
         for d in zmap.delays_s:
             g = zmap.grid[(c, d)]
             entry = {"boundaries": zmap.boundaries[(c, d)],
