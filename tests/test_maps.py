@@ -370,3 +370,16 @@ def test_device_map_finds_the_viscosity_a_wall_needs_from_the_eigenvalues():
         assert abs(p["y"] - b_star(p["x"])) < 2.0, (p, b_star(p["x"]))
     assert runs_table(zmap).column_names[3:5] == ["master_viscosity_Ns_per_m", "master_mass_kg"]
     assert zmap.max_stable_k("virtual-wall", 0.0, 0.0) is None
+
+
+def test_an_interrupted_map_judges_only_the_runs_that_finished():
+    import threading
+
+    stop = threading.Event()
+    stop.set()  # checked between chunks: the first chunk runs, the rest do not
+    sc = wall_scenario(0.01, 10.0, 1e-3, 1, 500)
+    zmap = zwidth_map(sc, ["virtual-wall"], [0.0], [0.0, 1e4, 2e4, 3e4, 4e4, 5e4], [0.0, 5.0], chunk_runs=2, stop=stop)
+    flat = [v for row in zmap.grid[("virtual-wall", 0.0)]["stable"] for v in row]
+    assert zmap.interrupted and flat[:2] == [True, True] and all(v is None for v in flat[2:])
+    assert zmap.stage_runs == [12]  # no refinement after an interrupt
+    assert zmap.max_stable_k("virtual-wall", 0.0, 0.0) is None

@@ -192,7 +192,10 @@ class MapRuns:
 
 
 def verdicts(m: np.ndarray, energy_eps_J: float) -> dict[str, bool | None]:
-    """stable / passive_port / passive_observed of one run's metric vector (see module doc)."""
+    """stable / passive_port / passive_observed of one run's metric vector (see module doc);
+    all None for a run that did not finish (an interrupted map: NaN metrics)."""
+    if m[M_DIV] != m[M_DIV]:
+        return {crit: None for crit in CRITERIA}
     stable = not m[M_DIV] > 0.5
     e_op = m[M_EOP]
     viol = m[M_VIOL]
@@ -230,6 +233,8 @@ class ZWidthMap:
             return None
         j = self.b_values.index(b)
         col = self.grid[(controller, delay_s)]["stable"][j]
+        if any(v is None for v in col):  # an interrupted map: not every run of the column finished
+            return None
         if not col[0]:
             return None, "none"
         first_bad = next((i for i, s in enumerate(col) if not s), None)
