@@ -383,3 +383,12 @@ def test_an_interrupted_map_judges_only_the_runs_that_finished():
     assert zmap.interrupted and flat[:2] == [True, True] and all(v is None for v in flat[2:])
     assert zmap.stage_runs == [12]  # no refinement after an interrupt
     assert zmap.max_stable_k("virtual-wall", 0.0, 0.0) is None
+
+
+def test_cli_json_prints_the_summary_on_stdout(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["zwidth", "virtual-wall", "-c", "virtual-wall", "--k", "0,60000", "--b", "0,5", "--refine", "1",
+              "--set", "simulation.duration_s=0.2", "--no-plots", "--json", "--out", str(tmp_path)])
+    assert exc.value.code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc == json.loads((tmp_path / "summary.json").read_text()) and not (tmp_path / "zwidth.png").exists()
