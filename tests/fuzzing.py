@@ -189,7 +189,9 @@ def node_expectation(items) -> tuple[dict, int]:
 
 def proxy_expectation(items) -> tuple[dict, int]:
     """(rejected {reason: count}, packets it must log and schedule) for a proxy leg."""
-    want = {r: 0 for r in pk.DROP_REASONS if r != "stale"}
+    from passivelink.live.proxy import REJECT_REASONS
+
+    want = {r: 0 for r in REJECT_REASONS}
     taken = 0
     for _, why in items:
         if why in (FRESH, REPLAY, OTHER_WIDTH, FAR_SEQ):

@@ -26,9 +26,13 @@ from passivelink.live.clock import clock
 from passivelink.live.keys import read_key_file, write_key_file
 from passivelink.live.node import Node, NodeConfig
 from passivelink.live.proxy import make_leg, Proxy
+from passivelink.live.session import CONFIRM, Handshake, derive_keys
 from passivelink.scenario import config as cfg
 
 KEY = bytes(range(32))
+# The session the receivers are given (as their handshake would: live/session.py). The corpus signs
+# with its direction key, so "authenticated" below means: under this session's key.
+SESSION = derive_keys(KEY, 0x5E55, b"m" * 16, b"s" * 16)
 N_IN_PROCESS = 100_000
 N_PROCESS = 20_000
 SLICE = 400  # datagrams per slice: below the node's max_drain (512), so one period reads a slice
@@ -50,7 +54,8 @@ def widths():
 @pytest.mark.parametrize("side", ["master", "slave"])
 def test_a_node_survives_and_counts_100k_hostile_datagrams(side):
     ptype, width = widths()[side]
-    items = corpus(KEY, N_IN_PROCESS, ptype, width, seed=11 if side == "slave" else 12)
+    rx_key = SESSION.forward if side == "slave" else SESSION.backward
+    items = corpus(rx_key, N_IN_PROCESS, ptype, width, seed=11 if side == "slave" else 12)
     want, fresh = node_expectation(items)
     out = sink()
     sc = cfg.Scenario(simulation=cfg.Simulation(duration_s=5.0))  # 5000 periods: more than the slices need
@@ -59,6 +64,7 @@ def test_a_node_survives_and_counts_100k_hostile_datagrams(side):
     dest = node.address()
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     node.begin(clock())
+    node.session.install(SESSION, peer_t0=float("nan"))  # no clock sample: no sequence window (not judged here)
 
     def counted():
         return sum(node.counts[r] for r in pk.DROP_REASONS) + node.counts["accepted"] + node.counts["superseded"]
@@ -90,7 +96,7 @@ def test_a_node_survives_and_counts_100k_hostile_datagrams(side):
 
 def test_a_proxy_leg_survives_and_counts_100k_hostile_datagrams():
     ptype, width = widths()["slave"]
-    items = corpus(KEY, N_IN_PROCESS, ptype, width, seed=13, far_seq=True)
+    items = corpus(SESSION.forward, N_IN_PROCESS, ptype, width, seed=13, far_seq=True)
     want, taken = proxy_expectation(items)
     out = sink()
     sc = cfg.Scenario(simulation=cfg.Simulation(duration_s=5.0))
@@ -99,6 +105,7 @@ def test_a_proxy_leg_survives_and_counts_100k_hostile_datagrams():
     lsock.setblocking(False)
     lsock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     leg = make_leg("forward", "forward", lsock, out.getsockname(), sc, KEY)
+    leg.book.add(SESSION)
     px = Proxy([leg])
     px.t0 = clock()
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -136,9 +143,13 @@ def test_a_running_proxy_process_survives_and_counts_hostile_datagrams(tmp_path)
         host, port = json.loads(line[len("ready"):])["proxy"][0].rsplit(":", 1)
         dest = (host, int(port))
         ptype, width = widths()["slave"]
-        items = corpus(key, N_PROCESS, ptype, width, seed=14, far_seq=True)
-        want, taken = proxy_expectation(items)
+        # the session, as the proxy learns it: from a CONFIRM it relays (tagged with the long-term key)
+        session = derive_keys(key, 0x5E55, b"m" * 16, b"s" * 16)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        tx.sendto(Handshake(key).encode(CONFIRM, session.sid, session.nonce_m, session.nonce_s, 0.0, 0.0, 0.0, 0.0), dest)
+        assert len(out.recv(65536)) == 116  # relayed at once
+        items = corpus(session.forward, N_PROCESS, ptype, width, seed=14, far_seq=True)
+        want, taken = proxy_expectation(items)
         for part in batches(items, SLICE, SLICE_BYTES // 2):
             # Flow control from the kernel's view of the proxy's socket: send the next slice once
             # the proxy has read most of the last one (a loaded machine stalls it now and then).
@@ -161,7 +172,7 @@ def test_a_running_proxy_process_survives_and_counts_hostile_datagrams(tmp_path)
                 break
         out.settimeout(10.0)
         probe_seq = 10**9  # above every fresh sequence number of the corpus
-        probe = pk.Codec(key).encode(ptype, probe_seq, 0.0, (0.0,) * width)
+        probe = pk.Codec(session.forward).encode(ptype, probe_seq, 0.0, (0.0,) * width)
         tx.sendto(probe, dest)
         seen = None
         while seen != probe:
@@ -171,15 +182,17 @@ def test_a_running_proxy_process_survives_and_counts_hostile_datagrams(tmp_path)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == 143, stderr  # stopped by SIGTERM, its report and log written first
     assert "Traceback" not in stderr
     rep = json.loads(stdout[stdout.index("{"):stdout.rindex("}") + 1])
     assert rep["stopped_by"] == "SIGTERM"
     leg = rep["legs"]["forward"]
     drops = state[1] if state is not None else 0
-    # every datagram the kernel handed over is counted: rejected by reason, or logged (+ the probe)
-    assert leg["received"] == N_PROCESS + 1 - drops
-    assert leg["received"] == sum(leg["rejected"].values()) + leg["datagrams"]
+    # every datagram the kernel handed over is counted: rejected by reason, or logged (+ the probe),
+    # or relayed as a handshake (the CONFIRM)
+    assert leg["handshakes"] == 1
+    assert leg["received"] == N_PROCESS + 2 - drops
+    assert leg["received"] == sum(leg["rejected"].values()) + leg["datagrams"] + leg["handshakes"]
     if drops == 0:  # none lost in the kernel (the flow control above makes this the normal case)
         assert leg["rejected"] == want
         assert leg["datagrams"] == taken + 1

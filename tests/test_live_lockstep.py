@@ -52,6 +52,7 @@ def drive_lockstep(sc, controller):
         nodes[side] = Node(c, sock=socks[side])
         nodes[side].clock = lambda: now[0]
         nodes[side].begin(0.0)
+    handshake(nodes, socks)
     arrive = {"master": arrival_steps(inp.delay_bwd, dt, inp.ring_n),  # backward packets reach the master
               "slave": arrival_steps(inp.delay_fwd, dt, inp.ring_n)}
     due = {"master": {}, "slave": {}}
@@ -67,6 +68,16 @@ def drive_lockstep(sc, controller):
                 due[other].setdefault(int(a), []).append(pkt)
             nodes[side].rows_valid = k + 1
     return merge_traces(nodes["master"].trace(), nodes["slave"].trace(), None, sc, controller)
+
+
+def handshake(nodes, socks, now=0.0):
+    """The session handshake before step 0 (live/session.py), each message delivered at once."""
+    for _ in range(3):
+        for side, other in (("master", "slave"), ("slave", "master")):
+            nodes[side].poll_handshake(now)
+            socks[other].inbox.extend(socks[side].sent)
+            socks[side].sent.clear()
+    assert nodes["master"].session.keys is not None and nodes["master"].session.keys == nodes["slave"].session.keys
 
 
 LINK = cfg.Link(delay=cfg.UniformDelay(low_s=0.02, high_s=0.08), loss=cfg.BernoulliLoss(probability=0.1))

@@ -104,7 +104,7 @@ def accepted_rows(rx_seq):
 def assert_watchdog_follows_the_node_clock(t, ran, late, rx_seq, watchdog, gain):
     """The watchdog as the node's own record shows it, on every step the node ran: tripped exactly
     when no packet was accepted for more than WATCHDOG_S of its clock (since step 0 before the
-    first packet), and the gain moved towards 0 (tripped) or 1 by the elapsed time / RAMP_S, so a
+    first packet) or its own loop had not run for more than WATCHDOG_S (a stall), and the gain moved towards 0 (tripped) or 1 by the elapsed time / RAMP_S, so a
     stall counts as time. Returns the number of trips (rising edges)."""
     clk = node_clock(t, ran, late)
     got = np.zeros(len(t), dtype=bool)
@@ -114,8 +114,9 @@ def assert_watchdog_follows_the_node_clock(t, ran, late, rx_seq, watchdog, gain)
         if got[k]:
             last_valid = clk[k]
         age = clk[k] - last_valid
-        if abs(age - WATCHDOG_S) > 1e-9:  # exactly at the timeout rounding decides
-            assert bool(watchdog[k]) == (age > WATCHDOG_S), (t[k], age)
+        gap = clk[k] - clk[prev] if prev is not None else 0.0
+        if abs(age - WATCHDOG_S) > 1e-9 and abs(gap - WATCHDOG_S) > 1e-9:  # exactly at the timeout rounding decides
+            assert bool(watchdog[k]) == (age > WATCHDOG_S or gap > WATCHDOG_S), (t[k], age, gap)
         tripped = bool(watchdog[k])
         if prev is not None:
             step = (clk[k] - clk[prev]) / RAMP_S
@@ -323,7 +324,6 @@ def _ready(proc):
 def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(tmp_path):
     """The test plays the master against a real slave node process and attacks its socket."""
     key_file = write_key_file(tmp_path / "key")
-    codec = pk.Codec(read_key_file(key_file))
     sc = live_scenario(duration_s=2.0)
     (tmp_path / "sc.toml").write_text(to_toml(sc))
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -335,6 +335,8 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
         host, port = _ready(proc)["listen"].rsplit(":", 1)
         dest = (host, int(port))
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sess = handshake_as_master(tx, sink, dest, read_key_file(key_file), sc.simulation.dt_s)
+        codec = sess.tx  # the session's forward key
         rng = np.random.default_rng(0)
         sent = {"forged": 0, "replayed": 0, "truncated": 0, "random": 0, "version": 0, "oversized": 0}
         captured = []
@@ -391,6 +393,31 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
         assert all(g <= w for g, w in zip(got, want))  # nothing counted that was not sent
 
 
+def handshake_as_master(tx, sink, dest, key, dt, timeout_s=20.0):
+    """Play the master's side of the session handshake (live/session.py) against a node at `dest`
+    whose packets come to `sink`; returns the established Session (its t0: now, step 0)."""
+    from passivelink.live.session import HS_SIZE, Session
+
+    sess = Session("master", key, t0=time.monotonic(), dt=dt)
+    sink.settimeout(0.05)
+    end = time.monotonic() + timeout_s
+    while sess.keys is None:
+        assert time.monotonic() < end, "no ACCEPT from the node"
+        tx.sendto(sess.hello(time.monotonic()), dest)
+        try:
+            while True:
+                data = sink.recv(65536)
+                if len(data) == HS_SIZE:
+                    outcome, reply = sess.on_handshake(data, time.monotonic(), time.monotonic)
+                    if reply is not None:
+                        tx.sendto(reply, dest)
+                        break
+        except (socket.timeout, BlockingIOError):
+            pass
+    sess.t0 = time.monotonic()  # the sequence numbers count from here
+    return sess
+
+
 def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
     key_file = write_key_file(tmp_path / "key")
     proc = subprocess.Popen([str(BIN / "passivelink"), "node", "master", "free-motion", "--listen", "127.0.0.1:0",
@@ -400,7 +427,7 @@ def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):
     time.sleep(1.0)
     proc.terminate()
     out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
+    assert proc.returncode == 143, err  # 128 + SIGTERM, after writing what it recorded
     rep = json.loads((tmp_path / "master-timing.json").read_text())
     assert rep["stopped_by"] == "SIGTERM"
     tr = read_trace(tmp_path / "master.parquet")
@@ -527,7 +554,7 @@ def test_live_merge_rebuilds_the_trace_from_node_files_without_a_shared_clock(lo
     nodes = out / "nodes"
     with pytest.raises(SystemExit) as exc:
         cli_main(["live-merge", "--master", str(nodes / "master.parquet"), "--slave", str(nodes / "slave.parquet"),
-                  "--proxy-log", str(nodes / "proxy.parquet"), "--out", str(tmp_path), "--json"])
+                  "--proxy-log", str(nodes / "proxy.parquet"), "--ages", "steps", "--out", str(tmp_path), "--json"])
     assert exc.value.code == 0
     merged, ref = read_trace(tmp_path / "trace.parquet"), read_trace(out / "trace.parquet")
     for c in ("x_m", "x_s", "f_fb", "f_s", "delay_fwd"):

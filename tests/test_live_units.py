@@ -17,6 +17,7 @@ from passivelink.controllers import get_controller
 from passivelink.live.node import node_columns
 from passivelink.live.proxy import FATE_LOST, FATE_RELAYED, LOG_ROWS_DEFAULT, DelaySchedule, Leg, LogRing, Proxy, make_leg
 from passivelink.live.safety import Watchdog, blend, hold_command
+from passivelink.live.session import SessionBook, derive_keys
 from passivelink.live.signals import stop_on_signals
 from passivelink.scenario import config as cfg
 
@@ -72,8 +73,11 @@ def test_proxy_relays_with_the_models_delays_and_losses():
     sink.bind(("127.0.0.1", 0))
     sink.settimeout(2.0)
     lsock = open_socket(("127.0.0.1", 0))
-    codec = pk.Codec(b"z" * 32)
-    leg = Leg("forward", lsock, sink.getsockname(), DelaySchedule(link, 5, 1, 0.001, n, 2.0), codec)
+    keys = derive_keys(b"z" * 32, 7, b"m" * 16, b"s" * 16)  # a session the proxy knows (as from its handshake)
+    codec = pk.Codec(keys.forward)
+    book = SessionBook(b"z" * 32)
+    book.add(keys)
+    leg = Leg("forward", lsock, sink.getsockname(), DelaySchedule(link, 5, 1, 0.001, n, 2.0), book)
     px = Proxy([leg], duration_s=None)
     th = threading.Thread(target=px.run, daemon=True)
     th.start()
@@ -172,7 +176,7 @@ def test_live_commands_reject_bad_input_in_one_line(tmp_path, monkeypatch, capsy
 
 def test_log_ring_keeps_the_newest_rows_and_counts_the_rest():
     ring = LogRing(3)
-    nums = [ring.append((0, k, k, 0.0, 0.0, np.nan, 4)) for k in range(5)]
+    nums = [ring.append((0, k, k, 0.0, 0.0, np.nan, 4, 0)) for k in range(5)]
     assert nums == [0, 1, 2, 3, 4] and len(ring) == 3 and ring.dropped == 2
     ring.update(0, 9.0, FATE_RELAYED)  # overwritten long ago: nothing happens
     ring.update(4, 1.5, FATE_RELAYED)
@@ -196,13 +200,15 @@ def test_proxy_memory_stays_bounded_once_its_log_is_full():
     # the CLI spells the default out (it must not import the proxy at start-up): keep them equal
     assert inspect.signature(proxy_command).parameters["log_rows"].default.default == LOG_ROWS_DEFAULT
     key = b"m" * 32
-    codec = pk.Codec(key)
+    keys = derive_keys(key, 7, b"m" * 16, b"s" * 16)
+    codec = pk.Codec(keys.forward)
     out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     out.bind(("127.0.0.1", 0))
     lsock = open_socket(("127.0.0.1", 0))
     # 1 s scenario: delay chunks of 1000 packets, so the schedule's chunk cache (4 chunks) is full early
     sc = cfg.Scenario(simulation=cfg.Simulation(duration_s=1.0))
     leg = make_leg("forward", "forward", lsock, out.getsockname(), sc, key, log_rows=1000)
+    leg.book.add(keys)
     px = Proxy([leg])
     px.t0 = clock()
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

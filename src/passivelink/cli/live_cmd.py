@@ -159,11 +159,13 @@ def _device_args(items: list[str] | None) -> dict:
 
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
-              inject_stall, rt_priority, as_json):
+              inject_stall, rt_priority, as_json, inject_clock_offset=0.0):
     # Numbers first: a bad one is refused in milliseconds, before Numba loads or a socket opens.
     _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
                         hold_stiffness=hold_stiffness, hold_damping=hold_damping)
     _check_int("--listen-fd", listen_fd, 0)
+    if not (math.isfinite(inject_clock_offset) and abs(inject_clock_offset) <= 1e6):
+        raise CliError(f"--inject-clock-offset {inject_clock_offset!r}: must be a finite number of seconds, |x| <= 1e6")
     _start_at(start_at, stdin=False)
     # lazy: device and node load Numba, keys (in _read_key) hashlib, net socket (see the module docstring)
     from ..live.device import DeviceSpecError
@@ -185,7 +187,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
                      listen=_addr(listen, "--listen"), listen_fd=listen_fd, out=out, spin_s=spin,
                      watchdog_s=watchdog, ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness,
                      hold_damping_Ns_per_m=hold_damping, limits=Limits(force_limit, velocity_limit),
-                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority)
+                     stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority,
+                     clock_offset_s=inject_clock_offset)
     try:
         node = Node(cfg)
     except DeviceSpecError as exc:
@@ -205,6 +208,14 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     else:
         print(format_report(rep))
         print(f"wrote {paths[0]}, {paths[1]}")
+    _exit_for_signal(rep["stopped_by"])
+
+
+def _exit_for_signal(stopped_by) -> None:
+    """After a stop by SIGINT / SIGTERM (what was recorded is written): exit 130 / 143."""
+    code = {"SIGINT": 130, "SIGTERM": 143}.get(stopped_by)
+    if code is not None:
+        raise SystemExit(code)
 
 
 def _node_command(side: str):
@@ -231,10 +242,11 @@ def _node_command(side: str):
         inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", metavar="AT_S:DURATION_S", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
         rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
         as_json: bool = typer.Option(False, "--json", help="Print the timing report as JSON."),
+        inject_clock_offset: float = typer.Option(0.0, "--inject-clock-offset", metavar="SECONDS", help="Shift this node's clock by SECONDS (testing: a second machine's clock)."),
     ):
         _run_node(side, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
                   watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device,
-                  device_arg, inject_stall, rt_priority, as_json)
+                  device_arg, inject_stall, rt_priority, as_json, inject_clock_offset)
 
     command.__doc__ = (f"Run the {side} half in real time (1 kHz by default) against the {side} device; "
                        f"writes {side}.parquet and {side}-timing.json.")
@@ -271,7 +283,7 @@ def proxy(
     start_at: str = typer.Option("now", "--start-at", help="Clock origin (for --outage and the log): " + START_HELP),
     log: Optional[Path] = typer.Option(None, "--log", help="Write the per-datagram log (Parquet) here when stopping."),
     # the default is live/proxy.LOG_ROWS_DEFAULT, spelled out: importing proxy here loads numpy (tested equal)
-    log_rows: int = typer.Option(1_000_000, "--log-rows", help="Keep the newest N log rows per leg (56 B each; older rows are counted, not kept)."),
+    log_rows: int = typer.Option(1_000_000, "--log-rows", help="Keep the newest N log rows per leg (64 B each; older rows are counted, not kept)."),
     rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):
@@ -330,6 +342,7 @@ def proxy(
                   f"release late p99 {p99}; rejected: {rejected}")
         if log is not None:
             print(f"wrote {log}")
+    _exit_for_signal(rep["stopped_by"])
 
 
 def keygen(
@@ -395,11 +408,16 @@ def live(
                        # one above the nodes: it does little work, and spinning nodes must not delay it
                        proxy_args=["--rt-priority", rt_priority + 1 if rt_priority > 0 else 0])
     out = out or Path("out") / sc.name / f"{name}-live"
+    from ..live.orchestrate import _STOP_SIGNAL
+
     try:
         with _status_every(progress_interval(sc.simulation.duration_s), sc.simulation.duration_s):
             res = run_live(sc, name, out, opts)
     except LiveError as exc:
         raise CliError(str(exc)) from None
+    except KeyboardInterrupt:  # before the nodes were up: nothing recorded
+        status_line("terminated" if _STOP_SIGNAL[0] == "SIGTERM" else "interrupted")
+        raise SystemExit(143 if _STOP_SIGNAL[0] == "SIGTERM" else 130) from None
     rows = {f"{name} (live)": res.metrics}
     if compare_sim:
         from ..analysis.metrics import metrics  # lazy: Numba
@@ -418,7 +436,7 @@ def live(
         # Ctrl-C (or SIGTERM, which live/orchestrate maps to the same stop): what the nodes recorded
         # was merged and written above; the exit code says the run did not go its full length
         status_line("interrupted: kept what the nodes recorded (trace.parquet, metrics.json, timing.json)")
-        raise SystemExit(130)
+        raise SystemExit(143 if res.timing.get("signal") == "SIGTERM" else 130)
 
 
 def _print_live(rows, sc, res, out):
@@ -463,7 +481,7 @@ def live_merge(
     master: Path = typer.Option(..., "--master", help="master.parquet written by 'passivelink node master'."),
     slave: Path = typer.Option(..., "--slave", help="slave.parquet written by 'passivelink node slave'."),
     proxy_log: Optional[Path] = typer.Option(None, "--proxy-log", help="The proxy's --log file (fills delay_fwd/delay_bwd)."),
-    ages: str = typer.Option("steps", "--ages", help="T1/T2 from 'steps' (two machines: k - newest seq) or 'clock' (one machine)."),
+    ages: str = typer.Option("auto", "--ages", help="T1/T2 from 'offset' (two machines: clock ages corrected by the nodes' clock-offset estimates), 'steps' (k - newest seq), 'clock' (one machine), or 'auto' (offset if both nodes recorded an estimate, else steps)."),
     out: Path = typer.Option(..., "--out", help="Output folder (trace.parquet, metrics.json, figure.png)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
 ):
@@ -474,22 +492,30 @@ def live_merge(
     from ..live.orchestrate import merge_traces
     from ..live.proxy import read_proxy_log
     from ..trace.trace import read_trace
+    import numpy as np
 
-    if ages not in ("steps", "clock"):
-        raise CliError(f"--ages {ages!r}: allowed: steps, clock")
+    if ages not in ("auto", "offset", "steps", "clock"):
+        raise CliError(f"--ages {ages!r}: allowed: auto, offset, steps, clock")
     m, s = read_trace(master), read_trace(slave)
     if (m.source, s.source) != ("live-master", "live-slave"):
         raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
     if m.controller != s.controller:
         raise CliError(f"the nodes ran different controllers ({m.controller!r}, {s.controller!r})")
-    plog = None
+    plog, sessions = None, None
     if proxy_log is not None:
         try:
-            plog, _ = read_proxy_log(proxy_log)
+            plog, pmeta = read_proxy_log(proxy_log)
         except Exception as exc:  # pyarrow raises its own types for non-Parquet input
             raise CliError(f"--proxy-log {str(proxy_log)!r}: cannot read ({type(exc).__name__})") from None
-    tr = merge_traces(m, s, plog, m.scenario, m.controller, info={"live": {"master": m.info, "slave": s.info}},
-                      ages=ages)
+        sessions = (pmeta.get("report") or {}).get("sessions")
+    if ages == "auto":
+        has = all("clock_offset" in tr.columns and bool(np.any(np.isfinite(tr["clock_offset"]))) for tr in (m, s))
+        ages = "offset" if has else "steps"
+    if ages == "offset" and not all("clock_offset" in tr.columns for tr in (m, s)):
+        raise CliError("--ages offset: the node traces have no clock-offset estimate (written by an older passivelink)")
+    tr = merge_traces(m, s, plog, m.scenario, m.controller, info={"live": {"master": m.info, "slave": s.info},
+                                                                    "ages": ages},
+                      ages=ages, proxy_sessions=sessions)
     res = metrics(tr)
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", res)

@@ -9,6 +9,7 @@ sleep overshoot from ~60 us to ~10 us here; nothing depends on it.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import sys
 import time
@@ -83,22 +84,76 @@ def summary(values_s: np.ndarray) -> dict:
     return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
 
 
-class TimingLog:
-    """Per-step timing of one node, preallocated (no allocation inside the loop).
+class Quantiles:
+    """p50 / p99 / max of a stream of non-negative durations [s] in constant memory.
 
-    For every step that ran: wake lateness (woke - deadline), compute time (work done - woke).
-    Per stall: an overrun is a wake more than one period after its deadline; the steps whose
-    deadlines passed meanwhile are skipped (see node.py for the policy).
+    A histogram on log-spaced bins from 100 ns to 1000 s (1.2 % wide); a quantile is reported as the
+    upper edge of the bin it falls in (never below the exact value, at most 1.2 % above it, or
+    100 ns for values below that); the maximum is exact. A node logs ~3.6 million periods an hour:
+    keeping every value (what this replaced) grew 24 bytes a period."""
+
+    EDGES = np.geomspace(1e-7, 1e3, 2001)
+
+    def __init__(self):
+        self.counts = np.zeros(self.EDGES.size + 1, dtype=np.int64)
+        self.n = 0
+        self.max = -math.inf
+
+    def add(self, v: float) -> None:
+        if v != v:
+            return
+        # the bin i with EDGES[i - 1] < v <= EDGES[i] (EDGES[i] = 10^(-7 + i / 200)), without numpy per call
+        i = 0 if v <= 1e-7 else min(self.EDGES.size, math.ceil((math.log10(v) + 7.0) * 200.0 - 1e-9))
+        self.counts[i] += 1
+        self.n += 1
+        if v > self.max:
+            self.max = v
+
+    def summary(self) -> dict:
+        if self.n == 0:
+            return {"p50": None, "p99": None, "max": None}
+        cum = np.cumsum(self.counts)
+
+        def q(p):
+            i = int(np.searchsorted(cum, p * self.n, side="left"))
+            return float(min(self.EDGES[min(i, self.EDGES.size - 1)], self.max))
+
+        return {"p50": q(0.5), "p99": q(0.99), "max": float(self.max)}
+
+
+class TimingLog:
+    """Per-step timing of one node in constant memory (Quantiles), whatever the run's length.
+
+    For every step that ran: wake lateness (woke - deadline), compute time (work done - woke), and
+    the period error between consecutive executed steps. Per stall: an overrun is a wake more than
+    one period after its deadline; the steps whose deadlines passed meanwhile are skipped (see
+    node.py for the policy).
     """
 
     def __init__(self, n_steps: int, dt: float):
         self.dt = dt
-        self.late = np.full(n_steps, np.nan)
-        self.compute = np.full(n_steps, np.nan)
-        self.wake = np.full(n_steps, np.nan)
+        self.late = Quantiles()
+        self.compute = Quantiles()
+        self.period_err = Quantiles()
+        self.steps_run = 0
+        self.late_over_half = 0
+        self._prev = None  # (step, wake) of the previous executed step
         self.overruns = 0
         self.skipped = 0
         self.longest_stall_s = 0.0
+
+    def ran(self, n: int, wake: float, late_s: float) -> None:
+        self.steps_run += 1
+        self.late.add(late_s)
+        if late_s > 0.5 * self.dt:
+            self.late_over_half += 1
+        if self._prev is not None:
+            k, w = self._prev
+            self.period_err.add(abs((wake - w) - (n - k) * self.dt))
+        self._prev = (n, wake)
+
+    def computed(self, seconds: float) -> None:
+        self.compute.add(seconds)
 
     def stall(self, late_s: float, skipped: int) -> None:
         self.overruns += 1
@@ -106,21 +161,16 @@ class TimingLog:
         self.longest_stall_s = max(self.longest_stall_s, late_s)
 
     def report(self, rows: int) -> dict:
-        ran = np.isfinite(self.wake[:rows])
-        steps = np.nonzero(ran)[0]
-        wake = self.wake[:rows][ran]
-        # Period error: interval between consecutive executed steps minus its nominal length.
-        period_err = np.diff(wake) - np.diff(steps) * self.dt if wake.size > 1 else np.zeros(0)
-        late = self.late[:rows]
+        late = self.late.summary()
         return {
             "period_s": self.dt,
             "steps": int(rows),
-            "steps_run": int(ran.sum()),
+            "steps_run": int(self.steps_run),
             "steps_skipped": int(self.skipped),
             "overruns": int(self.overruns),
-            "longest_stall_s": float(max(self.longest_stall_s, np.nanmax(late) if ran.any() else 0.0)),
-            "wake_late_s": summary(late),
-            "period_error_abs_s": summary(np.abs(period_err)),
-            "compute_s": summary(self.compute[:rows]),
-            "late_over_half_period": int(np.sum(late[ran] > 0.5 * self.dt)),
+            "longest_stall_s": float(max(self.longest_stall_s, late["max"] or 0.0)),
+            "wake_late_s": late,
+            "period_error_abs_s": self.period_err.summary(),
+            "compute_s": self.compute.summary(),
+            "late_over_half_period": int(self.late_over_half),
         }

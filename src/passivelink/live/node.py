@@ -30,7 +30,9 @@ timing report saved, and the process exits 0.
 from __future__ import annotations
 
 import gc
+import json
 import math
+import select
 import socket
 import time
 import warnings
@@ -53,11 +55,16 @@ from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_
 from .device import Device, make_device
 from .net import open_socket, resolve
 from .safety import Limits, Watchdog, blend, brake_command, hold_command
+from .session import HS_SIZE, WINDOW_S, Session
+from .stream import STREAM_SUFFIX, MemoryRows, RowStream, StreamRows, remove_quietly, stream_to_parquet
 from .signals import stop_on_signals
 
 SIDES = ("master", "slave")
 # Columns every node logs after the trace's own columns: its bookkeeping and the command it sent.
-NODE_COLUMNS = ("ran", "late", "rx_seq", "watchdog", "gain", "peer_hold", "limited", "f0", "c", "k", "f_act")
+# clock_offset / clock_unc: this node's estimate of (peer clock - own clock) and its uncertainty [s]
+# at the step (live/session.py; NaN before the first sample).
+NODE_COLUMNS = ("ran", "late", "rx_seq", "watchdog", "gain", "peer_hold", "limited", "f0", "c", "k", "f_act",
+                "clock_offset", "clock_unc")
 LIMIT_FORCE = 1  # bits of the "limited" column
 LIMIT_VELOCITY = 2
 
@@ -107,6 +114,9 @@ class NodeConfig:
     device_args: dict = field(default_factory=dict)
     rt_priority: int = 0
     max_drain: int = 512  # datagrams read per period at most: bounds a period's work under a flood
+    seq_window_s: float = WINDOW_S  # a data packet may be at most this far ahead of the sender's step (session.py)
+    clock_offset_s: float = 0.0  # testing: this node's clock reads this much ahead (a second machine)
+    flush_s: float = 1.0  # rows go to disk (<out>/<side>.arrows) about this often [s]
 
 
 class Node:
@@ -149,7 +159,6 @@ class Node:
         self.n_steps = sc.n_steps
         self.half = half_jit(ctrl.name, cfg.side)
         self.f_limit = float(p[d + L.D_FMAX])
-        self.codec = pk.Codec(cfg.key)
         self.sock = sock if sock is not None else open_socket(cfg.listen, cfg.listen_fd)
         self.clock = clock  # send-time clock; a test may drive the node on simulated time
         self.peer = resolve(cfg.peer)
@@ -160,7 +169,8 @@ class Node:
         # the force the slave sends back fades with the watchdog hold (if its payload has one)
         self.tx_force = ctrl.backward.offset("f") if (not self.master and "f" in ctrl.backward) else -1
         self.counts = pk.new_counters()
-        self.counts.update(send_errors=0, socket_errors=0)
+        self.counts.update(send_errors=0, socket_errors=0, handshake=0, before_start=0, unsent_no_session=0)
+        self.session: Session | None = None  # made in begin(): it needs the step-0 instant
         self.peer_flags = 0
         self.local_b, self.local_k = float(p[d + L.D_LOC_B]), float(p[d + L.D_LOC_K])
         g = sc.gains
@@ -186,7 +196,14 @@ class Node:
         channel = ("T2", "Tdot2") if self.master else ("T1", "Tdot1")
         self.held_cols = np.array([i for i, c in enumerate(ctrl.columns) if c in own or c in channel],
                                   dtype=np.int64)
-        self.rows = np.full((self.n_steps, len(self.columns)), np.nan)
+        # the rows: streamed to <out>/<side>.arrows when the node writes files, else kept in memory
+        if cfg.out is not None:
+            meta = Trace(array=np.zeros((0, len(self.columns))), scenario=sc, controller=cfg.controller,
+                         source=f"live-{cfg.side}", columns=self.columns).meta()
+            stream = RowStream(self.stream_path, self.columns, meta)
+            self.store = StreamRows(stream, len(self.columns), max(1, round(cfg.flush_s / self.dt)))
+        else:
+            self.store = MemoryRows(self.n_steps, len(self.columns))
         self.limit_counts = {"force": 0, "velocity": 0}
         self.stop_reason = None
         self.diverged = False
@@ -201,11 +218,27 @@ class Node:
         return self.sock.getsockname()
 
     # --- one period ------------------------------------------------------------------------------
-    def _drain(self, now: float) -> int:
-        """Read every queued datagram; the newest valid one goes into self.offered. Its seq, or -1."""
+    def local(self) -> float:
+        """This node's clock [s] (the monotonic clock, shifted by an injected offset in tests)."""
+        return self.clock() + self.cfg.clock_offset_s
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:
+            self.counts["send_errors"] += 1
+
+    def _drain(self, now: float, offer: bool = True) -> int:
+        """Read every queued datagram; the newest valid one goes into self.offered. Its seq, or -1.
+
+        Handshake-sized datagrams go to the session (session.py: they are tagged with the long-term
+        key, data packets with the session's direction key); its replies go out at once."""
         counts = self.counts
+        sess = self.session
+        sess.new_period()
         newest = self.rx[L.RX_SEQ]
         best = None
+        limit = None
         for _ in range(self.cfg.max_drain):
             try:
                 data = self.sock.recv(pk.MAX_DATAGRAM + 1)
@@ -214,9 +247,26 @@ class Node:
             except OSError:
                 counts["socket_errors"] += 1
                 break
-            pkt = self.codec.decode(data, self.rx_type, self.rx_width)
+            if len(data) == HS_SIZE:
+                had = sess.keys
+                outcome, reply = sess.on_handshake(data, self.local(), self.local)
+                counts[outcome] += 1
+                if reply is not None:
+                    self._send(reply)
+                if had is not None and sess.keys is not had:
+                    # a new session (the peer restarted): its sequence numbers start again
+                    self.rx[L.RX_SEQ] = newest = -1.0
+                    best = None
+                continue
+            rx = sess.rx
+            pkt = (pk.size_reason(data) or "nosession") if rx is None else rx.decode(data, self.rx_type, self.rx_width)
             if pkt.__class__ is str:
                 counts[pkt] += 1
+                continue
+            if limit is None:
+                limit = sess.step_limit(now + self.cfg.clock_offset_s)
+            if pkt.seq > limit:
+                counts["ahead"] += 1
             elif pkt.seq <= newest or (best is not None and pkt.seq <= best.seq):
                 counts["stale"] += 1
             else:
@@ -225,11 +275,24 @@ class Node:
                 best = pkt
         if best is None:
             return -1
+        if self.master:
+            sess.peer_confirmed = True
+        if not offer:
+            counts["before_start"] += 1
+            return -1
         self.offered[:] = best.payload
         self.best_send_t = best.send_t
         self.peer_flags = best.flags
         counts["accepted"] += 1
         return best.seq
+
+    def poll_handshake(self, now: float) -> None:
+        """Before step 0: answer and send handshake messages (the master HELLOs until answered)."""
+        self._drain(now, offer=False)
+        sess = self.session
+        t = self.local()
+        if sess.hello_due(t):
+            self._send(sess.hello(t))
 
     def _step(self, n: int, now: float) -> None:
         seq = self._drain(now)
@@ -238,14 +301,14 @@ class Node:
         dev = self.dev
         x, v = dev.read(n)
         io = self.io
-        io[IO_T] = now
+        io[IO_T] = now + self.cfg.clock_offset_s
         io[IO_SEQ] = seq
         io[IO_SEND_T] = self.best_send_t if seq >= 0 else 0.0
         io[IO_X] = x
         io[IO_V] = v
         if not self.master:
             io[IO_E0], io[IO_EC], io[IO_EK] = dev.contact(n)
-        self.half(self.ws, self.rows[n])
+        self.half(self.ws, self.store.row(n))
         cmd = (float(io[IO_F0]), float(io[IO_C]), float(io[IO_K]))
         if self.master:
             safe = (0.0, self.local_b, self.local_k)
@@ -262,10 +325,14 @@ class Node:
             limited |= LIMIT_VELOCITY
             self.limit_counts["velocity"] += 1
         flags = pk.FLAG_HOLD if wd.tripped else 0
-        try:
-            self.sock.sendto(self.codec.encode(self.tx_type, n, self.clock(), self.tx, flags), self.peer)
-        except OSError:
-            self.counts["send_errors"] += 1
+        sess = self.session
+        t_local = self.local()
+        if sess.hello_due(t_local):
+            self._send(sess.hello(t_local))
+        if sess.tx is not None:  # the data packet last (the lockstep test takes each step's last datagram)
+            self._send(sess.tx.encode(self.tx_type, n, self.local(), self.tx, flags))
+        else:
+            self.counts["unsent_no_session"] += 1
         self.cmd = cmd
         f_act = dev.command(n, *cmd)
         if abs(f_act) >= self.f_limit * (1.0 - 1e-12):
@@ -276,7 +343,7 @@ class Node:
     def _log(self, n, ran, late, limited, f_act):
         """The row's plant and node columns (the half wrote its own signals)."""
         rx = self.rx
-        row = self.rows[n]
+        row = self.store.row(n)
         row[L.C_T] = n * self.dt
         for name, value in zip(self.dev.log_columns, self.dev.log_values()):
             row[self.dev_cols[name]] = value
@@ -286,7 +353,7 @@ class Node:
         row[c:c + len(NODE_COLUMNS)] = (
             ran, late, rx[L.RX_SEQ] if rx[L.RX_N_ACCEPTED] > 0.0 else math.nan,
             1.0 if wd.tripped else 0.0, wd.gain, 1.0 if self.peer_flags & pk.FLAG_HOLD else 0.0, limited,
-            self.cmd[0], self.cmd[1], self.cmd[2], f_act)
+            self.cmd[0], self.cmd[1], self.cmd[2], f_act, self.session.clock.offset, self.session.clock.uncertainty)
         row[self.c_state:self.c_state + self.st.shape[0]] = self.st
 
     def _coast(self, n: int) -> None:
@@ -294,7 +361,7 @@ class Node:
         half's signals hold what it last computed."""
         f_act = self.dev.coast(n)
         if n > 0:
-            self.rows[n, self.held_cols] = self.rows[n - 1, self.held_cols]
+            self.store.row(n)[self.held_cols] = self.store.row(n - 1)[self.held_cols]
         self._log(n, 0.0, math.nan, 0, f_act)
 
     def _check_bounds(self) -> bool:
@@ -310,6 +377,9 @@ class Node:
         """Set the time of step 0 (local monotonic clock) and arm the watchdog from it."""
         self.t0 = t0
         self.watchdog = Watchdog(self.cfg.watchdog_s, self.cfg.ramp_s, last_valid=t0)
+        if self.session is None:
+            self.session = Session(self.cfg.side, self.cfg.key, t0 + self.cfg.clock_offset_s, self.dt,
+                                   self.cfg.seq_window_s)
 
     def run(self, start_at_unix: float | None = None) -> dict:
         """Run until the duration is over, a signal arrives or the device leaves its bounds."""
@@ -322,8 +392,16 @@ class Node:
         gc.collect()
         gc.disable()  # a collection can take milliseconds; the loop creates no reference cycles
         self.begin(start_time_from_unix(start_at_unix))
-        while self.t0 - clock() > 0.1 and self.stop_reason is None:
-            time.sleep(0.05)  # a far start instant: stay responsive to SIGINT/SIGTERM meanwhile
+        # Until step 0: the handshake (session keys, clock samples), staying responsive to signals.
+        while self.stop_reason is None:
+            now = clock()
+            if now >= self.t0 - 0.002:
+                break
+            try:
+                select.select([self.sock], [], [], min(0.005, self.t0 - 0.002 - now))
+            except (InterruptedError, OSError, ValueError):
+                pass
+            self.poll_handshake(clock())
         n = 0
         try:
             while n < n_steps and self.stop_reason is None:
@@ -344,10 +422,9 @@ class Node:
                     if self.diverged or n >= n_steps:
                         break
                     late = now - (self.t0 + n * dt)
-                timing.wake[n] = now
-                timing.late[n] = late
+                timing.ran(n, now, late)
                 self._step(n, now)
-                timing.compute[n] = clock() - now
+                timing.computed(clock() - now)
                 n += 1
                 if self._check_bounds():
                     self.diverged = True
@@ -357,6 +434,7 @@ class Node:
         finally:
             gc.enable()
             self.rows_valid = n
+            self.store.finish(n)
             try:
                 self.dev.close()
             except Exception:  # a driver's close must not lose the trace
@@ -380,20 +458,34 @@ class Node:
                        "force_limited_periods": self.limit_counts["force"],
                        "velocity_limited_periods": self.limit_counts["velocity"]},
             "scheduling": {"spin_s": self.cfg.spin_s, "timer_slack_1ns": slack, "policy": sched},
-            "t0_monotonic": self.t0,
+            "t0_monotonic": self.t0 + self.cfg.clock_offset_s,
+            "session": self.session.report(),
+            "clock_offset_injected_s": self.cfg.clock_offset_s,
         }
 
+    @property
+    def stream_path(self) -> Path:
+        return Path(self.cfg.out or ".") / f"{self.cfg.side}{STREAM_SUFFIX}"
+
     def trace(self):
-        return Trace(array=self.rows[:self.rows_valid], scenario=self.cfg.scenario, controller=self.cfg.controller,
+        return Trace(array=self.store.rows(self.rows_valid), scenario=self.cfg.scenario, controller=self.cfg.controller,
                      diverged=self.diverged, source=f"live-{self.cfg.side}", columns=self.columns)
 
     def save(self, report: dict) -> tuple[Path, Path]:
-        """<out>/<side>.parquet (the node's own columns) and <out>/<side>-timing.json."""
+        """<out>/<side>.parquet (the node's own columns) and <out>/<side>-timing.json. A streamed
+        node converts its row stream batch by batch (memory: one batch), then removes the stream."""
         out = Path(self.cfg.out or ".")
-        tr = self.trace()
-        tr.info = report
-        p = tr.to_parquet(out / f"{self.cfg.side}.parquet")
         j = write_json(out / f"{self.cfg.side}-timing.json", report, default=_json_default)
+        if isinstance(self.store, StreamRows):
+            meta = Trace(array=np.zeros((0, len(self.columns))), scenario=self.cfg.scenario,
+                         controller=self.cfg.controller, diverged=self.diverged, source=f"live-{self.cfg.side}",
+                         columns=self.columns, info=json.loads(json.dumps(report, default=_json_default))).meta()
+            p = stream_to_parquet(self.stream_path, out / f"{self.cfg.side}.parquet", meta)
+            remove_quietly(self.stream_path)
+        else:
+            tr = self.trace()
+            tr.info = report
+            p = tr.to_parquet(out / f"{self.cfg.side}.parquet")
         return p, j
 
 

@@ -45,14 +45,17 @@ from ..controllers import get_controller
 from ..core import layout as L
 from ..core.io import write_json, write_text
 from ..scenario import config as cfg
-from ..scenario.loader import to_toml
+from ..scenario.loader import from_toml, to_toml
 from ..trace.trace import Trace, read_trace
 from .keys import write_key_file
 from .proxy import FATE_RELAYED, read_proxy_log
+from .stream import STREAM_SUFFIX, read_stream
 
 EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
-                 "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s")
-_EXTRA_NODE = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq")
+                 "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s",
+                 "clock_offset_m", "clock_offset_s", "clock_unc_m", "clock_unc_s")
+_EXTRA_NODE = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq", "clock_offset", "clock_unc")
+AGES = ("clock", "steps", "offset")
 
 NETNS_ADDR = ("10.201.0.1", "10.201.0.2")  # master / slave end of the veth pair (/30)
 
@@ -72,6 +75,8 @@ class LiveOptions:
     ready_timeout_s: float = 90.0
     start_delay_s: float = 0.5  # between the last 'ready' and step 0
     python: str = sys.executable
+    side_args: dict = field(default_factory=dict)  # side -> extra `passivelink node` options for that node only
+    ages: str = "clock"  # how the merge computes T1/T2 (merge_traces): one host shares one clock
 
 
 @dataclass
@@ -84,7 +89,7 @@ class LiveResult:
 
 # --- merge ---------------------------------------------------------------------------------------
 def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, controller: str, info: dict | None = None,
-                 ages: str = "clock"):
+                 ages: str = "clock", proxy_sessions: list | None = None):
     """One live Trace from the two node traces and the proxy log.
 
     Node traces carry the trace's own columns (engine/period.py writes them under those names), so
@@ -93,7 +98,13 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
     (EXTRA_COLUMNS). ages="clock": T1/T2 = receiver time - send time in the packet (one machine:
     one monotonic clock). ages="steps": T = (k - newest accepted seq) dt, for nodes on two machines
     whose monotonic clocks are unrelated (valid when both started together, e.g. --start-at with NTP).
+    ages="offset": the clock ages corrected by the receiver's clock-offset estimate on that row
+    (live/session.py: T1 = t_s - send_t_m + (clock_m - clock_s)), for two machines; its error is
+    within the row's clock_unc. proxy_sessions: the proxy's learned session ids (its report), so
+    the delays come from the packets of the session the nodes used.
     """
+    if ages not in AGES:
+        raise ValueError(f"ages {ages!r}: expected one of {', '.join(AGES)}")
     columns = get_controller(controller).columns + EXTRA_COLUMNS
     n = min(master.array.shape[0], slave.array.shape[0])
     arr = np.full((n, len(columns)), np.nan)
@@ -109,23 +120,38 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
         dt = sc.simulation.dt_s
         arr[:, L.C_T2] = (np.arange(n) - take(master, "rx_seq")) * dt
         arr[:, L.C_T1] = (np.arange(n) - take(slave, "rx_seq")) * dt
-    elif ages != "clock":
-        raise ValueError(f"ages {ages!r}: expected clock or steps")
+    elif ages == "offset":
+        arr[:, L.C_T2] += take(master, "clock_offset")
+        arr[:, L.C_T1] += take(slave, "clock_offset")
     for name in _EXTRA_NODE:
         arr[:, col[name + "_m"]] = take(master, name)
         arr[:, col[name + "_s"]] = take(slave, name)
     if proxy_log is not None and proxy_log.size:
-        arr[:, L.C_DELAY_FWD] = applied_delays(proxy_log, 0, n)
-        arr[:, L.C_DELAY_BWD] = applied_delays(proxy_log, 1, n)
+        session = session_index(proxy_sessions, master.info)
+        arr[:, L.C_DELAY_FWD] = applied_delays(proxy_log, 0, n, session)
+        arr[:, L.C_DELAY_BWD] = applied_delays(proxy_log, 1, n, session)
     diverged = bool(master.diverged or slave.diverged)
     return Trace(array=arr, scenario=sc, controller=controller, diverged=diverged, source="live",
                  columns=columns, info=info or {})
 
 
-def applied_delays(log: np.ndarray, leg: int, n: int) -> np.ndarray:
-    """Delay the proxy applied to packet k of a leg (send - receive), NaN if not relayed."""
+def session_index(proxy_sessions: list | None, node_info: dict) -> int | None:
+    """Index of the node's session among the proxy's learned ones, or None (count every row)."""
+    sid = ((node_info or {}).get("session") or {}).get("session_id")
+    if not proxy_sessions or sid not in proxy_sessions:
+        return None
+    return len(proxy_sessions) - 1 - proxy_sessions[::-1].index(sid)  # the last time it was learned
+
+
+def applied_delays(log: np.ndarray, leg: int, n: int, session: int | None = None) -> np.ndarray:
+    """Delay the proxy applied to packet k of a leg (send - receive), NaN if not relayed. With
+    `session` (an index into the proxy's sessions), only that session's packets count: a replayed
+    packet of another session is relayed by the proxy, rejected by the node, and not this run's."""
     out = np.full(n, np.nan)
-    rows = log[(log[:, 0] == leg) & (log[:, 2] >= 0) & (log[:, 2] < n)]
+    keep = (log[:, 0] == leg) & (log[:, 2] >= 0) & (log[:, 2] < n)
+    if session is not None:
+        keep &= log[:, 7] == session
+    rows = log[keep]
     seq = rows[:, 2].astype(np.int64)
     _, first = np.unique(seq, return_index=True)  # a replayed seq: keep its first datagram
     rows, seq = rows[first], seq[first]
@@ -189,6 +215,35 @@ def netns_pair():
             subprocess.run([ip, "netns", "del", n], capture_output=True)
 
 
+def _die_with_parent(parent_pid: int):
+    """preexec_fn: the child gets SIGTERM when `live` dies, however it dies (kill -9 included), so it
+    stops, writes what it recorded and exits (Linux prctl(PR_SET_PDEATHSIG); elsewhere nothing).
+    The children run in their own session (no terminal signals), so this is their link to us."""
+    if _LIBC is None:
+        return None
+
+    def preexec():
+        _LIBC.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        if os.getppid() != parent_pid:  # the parent died before the prctl: nobody will signal us
+            os._exit(1)
+
+    return preexec
+
+
+def _load_libc():
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True)  # loaded here, not in the forked child (no dlopen there)
+    except OSError:
+        return None
+
+
+_LIBC = _load_libc()
+
+
 class _Child:
     """A child process whose stdout is read by a thread (no pipe can fill up and block it)."""
 
@@ -197,7 +252,8 @@ class _Child:
         self.log_path = log_path
         self._err = open(log_path, "w")
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._err,
-                                     pass_fds=tuple(pass_fds), text=True, start_new_session=True)
+                                     pass_fds=tuple(pass_fds), text=True, start_new_session=True,
+                                     preexec_fn=_die_with_parent(os.getpid()))
         self.lines: queue.Queue = queue.Queue()
         self.output: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
@@ -289,21 +345,76 @@ def run_live(sc: cfg.Scenario, controller: str, out: Path, opts: LiveOptions | N
         return _run_live(sc, controller, out, opts)
 
 
+_STOP_SIGNAL = [None]  # the signal that interrupted the current run_live ("SIGINT" / "SIGTERM")
+
+
 @contextmanager
 def _sigterm_as_interrupt():
-    """SIGTERM to the orchestrator stops the run like Ctrl-C does: nodes stop, traces are merged."""
+    """SIGTERM to the orchestrator stops the run like Ctrl-C does: nodes stop, traces are merged
+    (the command then exits 143 instead of 130)."""
+    _STOP_SIGNAL[0] = None
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):
+        _STOP_SIGNAL[0] = signal.Signals(signum).name
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, handler)
+    old_int = signal.signal(signal.SIGINT, handler)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGINT, old_int)
+
+
+def stop_children(children, timeout_s: float = 30.0) -> None:
+    """SIGTERM to each child still running (nodes first, as given), then wait; SIGKILL what does not
+    stop in timeout_s (its stream on disk is what survives). Ctrl-C meanwhile does not cut this short."""
+    for c in children:
+        c.terminate()
+    deadline = time.monotonic() + timeout_s
+    for c in children:
+        while True:
+            try:
+                c.proc.wait(timeout=max(0.01, deadline - time.monotonic()))
+                break
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+            except KeyboardInterrupt:
+                continue  # a second Ctrl-C: keep waiting for the traces to be written
+
+
+def recover_trace(nodes_dir: Path, side: str):
+    """The node's trace: <side>.parquet if it wrote one, else what its row stream holds up to its
+    last flush (a node that was killed), saved as <side>.parquet with "recovered" in its info; None
+    if neither exists."""
+    path = nodes_dir / f"{side}.parquet"
+    if path.exists():
+        try:
+            return read_trace(path)
+        except Exception:
+            pass
+    stream = nodes_dir / f"{side}{STREAM_SUFFIX}"
+    if not stream.exists():
+        return None
+    try:
+        rows, meta, complete = read_stream(stream)
+    except Exception:
+        return None
+    info = {"recovered": {"from": stream.name, "rows": int(rows.shape[0]), "ended_in_a_cut_batch": not complete}}
+    tr = Trace(array=rows, scenario=from_toml(meta["scenario_toml"]), controller=meta["controller"],
+               source=meta.get("source", f"live-{side}"), columns=tuple(meta["columns"]), info=info)
+    tr.to_parquet(path)
+    return tr
+
+
+def _fault_message(faults, nodes_dir) -> str:
+    f = faults[0]
+    code = f" (exit {f['exit']})" if f["exit"] is not None else ""
+    return f"{f['process']} {f['what']}{code}: {f['log']}" if f["process"] != "live" else f"{f['what']}; see {f['log']}"
 
 
 def _run_live(sc, controller, out, opts) -> LiveResult:
@@ -313,7 +424,7 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
 
     nodes_dir = out / "nodes"
     nodes_dir.mkdir(parents=True, exist_ok=True)
-    for stale in ("master.parquet", "slave.parquet", "proxy.parquet"):
+    for stale in ("master.parquet", "slave.parquet", "proxy.parquet", f"master{STREAM_SUFFIX}", f"slave{STREAM_SUFFIX}"):
         (nodes_dir / stale).unlink(missing_ok=True)
     scen = write_scenario_file(sc, nodes_dir / "scenario.toml")
     cli = [opts.python, "-m", "passivelink"]  # the `passivelink` command of this interpreter (__main__.py)
@@ -358,6 +469,7 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         for side, args in (("slave", s_args), ("master", m_args)):
             stall = [a for s in opts.stalls.get(side, []) for a in ("--inject-stall", s)]
             specs.append((side, pre[side] + cli + ["node", side, str(scen), *node_common, *args, *stall,
+                                                   *map(str, opts.side_args.get(side, [])),
                                                    "--out", str(nodes_dir)], fds[side]))
         if opts.proxy:
             outage = ["--outage", opts.outage] if opts.outage else []
@@ -381,52 +493,66 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         for c in children:
             c.start(start_at)
         nodes = [c for c in children if c.name != "proxy"]
-        interrupted = False
+        interrupted = None
+        faults = []
+        t_started = time.monotonic()
+
+        def fault(c, what):
+            faults.append({"process": c.name, "exit": c.proc.returncode, "what": what,
+                           "at_s": round(time.monotonic() - t_started, 3), "log": c.stderr_tail()})
+
         try:
             limit = time.monotonic() + opts.start_delay_s + sc.simulation.duration_s + 60.0
             while any(c.proc.poll() is None for c in nodes):
                 failed = [c for c in children if c.proc.poll() not in (None, 0)]
-                if failed:  # one process died: stop the others instead of waiting for their end
-                    c = failed[0]
-                    raise LiveError(f"{c.name} failed (exit {c.proc.returncode}): {c.stderr_tail()}")
+                if failed:  # one process died: stop the others, keep what everyone recorded
+                    for c in failed:
+                        fault(c, "died")
+                    break
                 if time.monotonic() > limit:
-                    raise LiveError(f"the nodes did not finish in time; see the logs in {nodes_dir}")
+                    faults.append({"process": "live", "exit": None, "what": "the nodes did not finish in time",
+                                   "at_s": round(time.monotonic() - t_started, 3), "log": str(nodes_dir)})
+                    break
                 time.sleep(0.05)
         except KeyboardInterrupt:
-            interrupted = True  # stop everyone cleanly and keep what was recorded
-            for c in nodes:
-                c.terminate()
-            for c in nodes:
-                c.proc.wait(timeout=30)
+            interrupted = _STOP_SIGNAL[0] or "SIGINT"  # stop everyone cleanly and keep what was recorded
+        stop_children(nodes + [c for c in children if c.name == "proxy"])
         for c in children:
-            if c.name == "proxy":
-                c.terminate()
-                try:
-                    c.proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    raise LiveError(f"proxy did not stop; see {c.log_path}") from None
-        for c in children:
-            if c.proc.returncode != 0:
-                raise LiveError(f"{c.name} failed (exit {c.proc.returncode}): {c.stderr_tail()}")
+            # 143/130: stopped by the signal sent above (or by the parent-death signal)
+            if c.proc.returncode not in (0, 130, 143) and not any(f["process"] == c.name for f in faults):
+                fault(c, "failed")
         outputs = {c.name: c.output for c in children}
-    master = read_trace(nodes_dir / "master.parquet")
-    slave = read_trace(nodes_dir / "slave.parquet")
-    plog = None
-    proxy_rep = None
-    if opts.proxy:
+    write_json(nodes_dir / "output.json", outputs, indent=1)
+    master = recover_trace(nodes_dir, "master")
+    slave = recover_trace(nodes_dir, "slave")
+    plog, proxy_rep, sessions = None, None, None
+    if opts.proxy and (nodes_dir / "proxy.parquet").exists():
         plog, pmeta = read_proxy_log(nodes_dir / "proxy.parquet")
         proxy_rep = pmeta.get("report")
+        sessions = (proxy_rep or {}).get("sessions")
     timing = {
-        "master": master.info, "slave": slave.info, "proxy": proxy_rep,
-        "start_skew_s": abs(master.info.get("t0_monotonic", 0.0) - slave.info.get("t0_monotonic", 0.0)),
+        "master": master.info if master else None, "slave": slave.info if slave else None, "proxy": proxy_rep,
+        "start_skew_s": (abs(master.info.get("t0_monotonic", 0.0) - slave.info.get("t0_monotonic", 0.0))
+                         if master and slave else None),
         "mode": ("netns" if opts.netns else "loopback") + ("+proxy" if opts.proxy else ""),
-        "interrupted": interrupted,
+        "interrupted": interrupted is not None,
+        "signal": interrupted,
+        "faults": faults,
+        "ages": opts.ages,
     }
-    tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing})
+    if master is None or slave is None or min(master.array.shape[0], slave.array.shape[0]) == 0:
+        write_json(out / "timing.json", timing)
+        missing = [side for side, tr in (("master", master), ("slave", slave)) if tr is None or not tr.array.shape[0]]
+        raise LiveError(_fault_message(faults, nodes_dir) + f"; no rows from {', '.join(missing)}: nothing to merge "
+                        f"(kept {out / 'timing.json'})")
+    tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing}, ages=opts.ages,
+                      proxy_sessions=sessions)
     m = metrics(tr)
     tr.to_parquet(out / "trace.parquet")
     write_json(out / "metrics.json", m)
     write_json(out / "timing.json", timing)
     run_figure(tr, out / "figure.png", title=f"{sc.name} - {controller} (live)")
-    write_json(nodes_dir / "output.json", outputs, indent=1)
+    if faults:
+        raise LiveError(_fault_message(faults, nodes_dir) + f"; kept and merged what was recorded ({tr.array.shape[0]} "
+                        f"rows) in {out}")
     return LiveResult(trace=tr, metrics=m, timing=timing, out=out)

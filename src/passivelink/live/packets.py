@@ -62,7 +62,14 @@ MAX_DATAGRAM = HEADER_LEN + 8 * MAX_PAYLOAD_FLOATS + TAG_LEN
 # thousand years of steps at 1 kHz). A larger one in an authenticated packet is dropped.
 MAX_SEQ = 2**53 - 1
 
-DROP_REASONS = ("truncated", "oversized", "malformed", "version", "auth", "sequence", "stale")
+DROP_REASONS = ("truncated", "oversized", "malformed", "version", "auth", "sequence", "stale", "ahead", "session",
+                "nosession")
+# The reasons added by the session layer (live/session.py):
+#   ahead      (node level, authenticated) a sequence number more than the window ahead of the
+#              sender's step now, by the receiver's clock and its offset estimate
+#   session    (authenticated under the long-term key) a handshake message that belongs to no
+#              session of this receiver: a replayed or foreign HELLO/ACCEPT/CONFIRM
+#   nosession  a data datagram while no session key is known yet (nothing to authenticate it with)
 
 
 class Packet(NamedTuple):
@@ -98,21 +105,24 @@ class Codec:
     def decode(self, data: bytes, expect_type: int | None = None, width: int | None = None):
         """A Packet, or the drop reason (one of DROP_REASONS) as a string. Never raises."""
         try:
-            return self._decode(data, expect_type, width)
+            reason = size_reason(data)
+            if reason is not None:
+                return reason
+            if not self.tag_ok(data):
+                return _diagnose(data)
+            return self._parse(data, expect_type, width)
         except Exception:  # belt and braces: a bug here must not take a node down
             return "malformed"
 
-    def _decode(self, data, expect_type, width):
+    def tag_ok(self, data) -> bool:
+        """True if the last TAG_LEN bytes are the tag of the rest under this codec's key (the
+        caller has checked the size with size_reason)."""
+        end = len(data) - TAG_LEN
+        return hmac.compare_digest(self._tag(memoryview(data)[:end]), data[end:])
+
+    def _parse(self, data, expect_type, width):
         size = len(data)
-        # The size is a property of the datagram, not a header field: it bounds the work (no HMAC
-        # over a 64 kB flood datagram) and locates the tag.
-        if size < MIN_DATAGRAM:
-            return "truncated"
-        if size > MAX_DATAGRAM:
-            return "oversized"
         end = size - TAG_LEN
-        if not hmac.compare_digest(self._tag(memoryview(data)[:end]), data[end:]):
-            return _diagnose(data)
         # Authenticated: only now are the header's fields read.
         magic, version, ptype, flags, reserved, length, seq, send_t = HEADER.unpack_from(data, 0)
         reason = _header_reason(magic, version, flags, reserved, length)
@@ -135,6 +145,34 @@ class Codec:
         if not math.isfinite(send_t) or not all(math.isfinite(x) for x in payload):
             return "malformed"
         return Packet(ptype, flags, seq, send_t, payload)
+
+
+def size_reason(data) -> str | None:
+    """"truncated" / "oversized" from the datagram's size alone, or None. The size is a property of
+    the datagram, not a header field: it bounds the work (no HMAC over a 64 kB flood datagram) and
+    locates the tag."""
+    size = len(data)
+    if size < MIN_DATAGRAM:
+        return "truncated"
+    if size > MAX_DATAGRAM:
+        return "oversized"
+    return None
+
+
+def decode_any(codecs, data, expect_type: int | None = None, width: int | None = None):
+    """(index of the codec whose key authenticates `data`, Packet or reason), or (-1, reason) if
+    none does. For a receiver that knows several session keys (the proxy): one HMAC per key tried,
+    at most len(codecs). Never raises."""
+    try:
+        reason = size_reason(data)
+        if reason is not None:
+            return -1, reason
+        for i, c in enumerate(codecs):
+            if c.tag_ok(data):
+                return i, c._parse(data, expect_type, width)
+        return -1, (_diagnose(data) if codecs else "nosession")
+    except Exception:
+        return -1, "malformed"
 
 
 # The checks the diagnosis makes on the fixed-width header (each byte/short compared with constants).

@@ -16,13 +16,21 @@ delay schedule, the log or the next hop. Delays are sampled in chunks of `chunk`
 is exactly link_delays(...) for the scenario's duration, later chunks (runs longer than the scenario) come from independent
 streams [seed, stream, 0|1, chunk] with the same models (a Gilbert-Elliott chain restarts good).
 
+Sessions. The data packets are tagged with per-session keys (live/session.py). The proxy holds the
+long-term key: it authenticates the handshake messages, learns each session's keys from the ACCEPT
+(backward leg) or CONFIRM (forward leg) it relays, and relays every handshake message at once,
+outside the channel model, so the nodes' clock-offset samples measure the network, not the
+emulated delay. A data packet is scheduled if it authenticates under a session it learned (the
+few most recently used, SessionBook); its log row names the session, and the merge keeps the rows
+of the session the nodes used.
+
 An outage window (`outage`: start, duration, on the proxy's clock from its start instant) drops
 every datagram that arrives during it, as if the cable were pulled there (datagrams already in
 flight are still delivered): the watchdog test uses it.
 
 The proxy logs every authenticated datagram (leg, seq, receive time, target delay, send time,
 fate) and writes the log as Parquet when it stops (SIGINT/SIGTERM or `duration`). The log is
-bounded: each leg keeps its newest `log_rows` rows (LogRing, 56 bytes a row in one float64 array;
+bounded: each leg keeps its newest `log_rows` rows (LogRing, 64 bytes a row in one float64 array;
 default LOG_ROWS_DEFAULT) and counts the older ones it dropped; the report's fate counts are
 counters over every datagram, whatever the log kept.
 """
@@ -44,6 +52,7 @@ from ..core.io import atomic_write
 from ..scenario import config as cfg
 from . import packets as pk
 from .clock import clock, set_timer_slack, start_time_from_unix, summary, try_realtime
+from .session import ACCEPT, CONFIRM, HELLO, HS_SIZE, SessionBook
 from .signals import stop_on_signals
 
 FATE_RELAYED = 0
@@ -54,8 +63,11 @@ FATE_PENDING = 4  # still held when the proxy stopped
 FATE_NAMES = ("relayed", "lost", "too_late", "outage", "pending")
 # Why the proxy drops a datagram before it gets a fate: the receivers' reasons (packets.py), except
 # "stale" -- reordering and duplicates are the receiving node's business, the proxy relays them.
-REJECT_REASONS = tuple(r for r in pk.DROP_REASONS if r != "stale")
-LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate")
+# "ahead" and "session" are judged by the nodes, which know the sender's step clock and the
+# session they chose (live/session.py).
+REJECT_REASONS = tuple(r for r in pk.DROP_REASONS if r not in ("stale", "ahead", "session"))
+# session: index into the report's "sessions" (the session ids the proxy learned, in order)
+LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate", "session")
 # Rows each leg keeps: 1e6 rows are ~17 min of packets at 1 kHz and at most 56 MB. Before the
 # bound the log was a list of Python lists, ~220 B per datagram and unbounded: a long run, or a
 # flood of (authenticated) datagrams, grew the proxy without limit.
@@ -143,17 +155,26 @@ class Leg:
     sock: socket.socket
     to: tuple
     schedule: DelaySchedule
-    codec: pk.Codec
+    book: SessionBook  # the session keys (shared by the legs of one proxy)
     ptype: int = pk.TYPE_FORWARD
     received: int = 0  # datagrams read from the socket, rejected ones included
     rejected: dict = field(default_factory=lambda: {r: 0 for r in REJECT_REASONS})
     log: LogRing = field(default_factory=LogRing)  # the newest rows [leg, index, seq, t_recv, delay, t_sent, fate]
     fates: list = field(default_factory=lambda: [0] * len(FATE_NAMES))  # every datagram's fate, counted
+    handshakes: int = 0  # handshake messages relayed (at once: no channel model, see the module docstring)
+    handshakes_outage: int = 0  # ... and dropped in the outage window
+
+    @property
+    def handshake_types(self) -> tuple:
+        return (HELLO, CONFIRM) if self.ptype == pk.TYPE_FORWARD else (ACCEPT,)
 
 
 class Proxy:
     def __init__(self, legs: list[Leg], outage: tuple[float, float] | None = None, duration_s: float | None = None):
         self.legs = legs
+        self.book = legs[0].book
+        for leg in legs:  # one view of the sessions: the forward leg sees CONFIRM, the backward ACCEPT
+            leg.book = self.book
         self.outage = outage
         self.duration_s = duration_s
         self.stop_reason = None
@@ -174,7 +195,10 @@ class Proxy:
             except OSError:
                 return
             leg.received += 1
-            pkt = leg.codec.decode(data, leg.ptype)
+            if len(data) == HS_SIZE:
+                self._handshake(leg, data, in_outage)
+                continue
+            session, pkt = self.book.decode(data, leg.ptype)
             if pkt.__class__ is str:
                 leg.rejected[pkt] += 1
                 continue
@@ -188,11 +212,33 @@ class Proxy:
                 fate = FATE_TOO_LATE
             else:
                 fate = FATE_PENDING
-            row = leg.log.append((li, index, seq, now - self.t0, d, math.nan, fate))
+            row = leg.log.append((li, index, seq, now - self.t0, d, math.nan, fate, session))
             leg.fates[fate] += 1
             if fate == FATE_PENDING:
                 self._n += 1
                 heapq.heappush(self._heap, (now + d, self._n, li, data, row))
+
+    def _handshake(self, leg: Leg, data: bytes, in_outage: bool) -> None:
+        """A handshake message (tagged with the long-term key): learn the session it names and relay it
+        at once, unless the cable is 'pulled' (outage)."""
+        msg = self.book.hs.decode(data)
+        if msg.__class__ is str:
+            leg.rejected[msg] += 1
+            return
+        mtype, sid, nonce_m, nonce_s = msg[:4]
+        if mtype not in leg.handshake_types:
+            leg.rejected["malformed"] += 1  # wrong direction (a reflected handshake)
+            return
+        if mtype != HELLO:
+            self.book.learn(sid, nonce_m, nonce_s)
+        if in_outage:
+            leg.handshakes_outage += 1
+            return
+        try:
+            leg.sock.sendto(data, leg.to)
+        except OSError:
+            pass
+        leg.handshakes += 1
 
     def _release(self, now: float) -> None:
         heap = self._heap
@@ -245,8 +291,9 @@ class Proxy:
             sent = a[a[:, 6] == FATE_RELAYED]
             lateness = sent[:, 5] - (sent[:, 3] + sent[:, 4])
             legs[leg.name] = {"received": leg.received, "rejected": dict(leg.rejected), "datagrams": leg.log.written,
-                              **fates, "log_rows_dropped": leg.log.dropped, "release_late_s": summary(lateness)}
-        return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs,
+                              **fates, "log_rows_dropped": leg.log.dropped, "release_late_s": summary(lateness),
+                              "handshakes": leg.handshakes, "handshakes_outage": leg.handshakes_outage}
+        return {"stopped_by": self.stop_reason, "outage": self.outage, "legs": legs, "sessions": list(self.book.sids),
                 "scheduling": getattr(self, "scheduling", "normal scheduling")}
 
     def save(self, path: str | Path, report: dict | None = None) -> Path:
@@ -268,7 +315,9 @@ def read_proxy_log(path: str | Path) -> tuple[np.ndarray, dict]:
 
     table = pq.read_table(path)
     meta = json.loads((table.schema.metadata or {}).get(b"passivelink-proxy", b"{}"))
-    arr = np.column_stack([table.column(c).to_numpy() for c in LOG_COLUMNS]) if table.num_rows else np.zeros((0, len(LOG_COLUMNS)))
+    n = table.num_rows
+    arr = (np.column_stack([table.column(c).to_numpy() if c in table.column_names else np.zeros(n) for c in LOG_COLUMNS])
+           if n else np.zeros((0, len(LOG_COLUMNS))))
     return arr, meta
 
 
@@ -281,4 +330,4 @@ def make_leg(name: str, direction: str, sock: socket.socket, to: tuple, sc: cfg.
     sched = DelaySchedule(link, sc.simulation.seed if seed is None else seed, STREAMS[direction],
                           sc.simulation.dt_s, sc.n_steps, sc.channel.max_delay_s)
     ptype = pk.TYPE_FORWARD if direction == "forward" else pk.TYPE_BACKWARD
-    return Leg(name=name, sock=sock, to=to, schedule=sched, codec=pk.Codec(key), ptype=ptype, log=LogRing(log_rows))
+    return Leg(name=name, sock=sock, to=to, schedule=sched, book=SessionBook(key), ptype=ptype, log=LogRing(log_rows))

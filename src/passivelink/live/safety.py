@@ -5,7 +5,8 @@ blends its actuator command with a safe one. Impedance commands (f0, c, k) are l
 three numbers, so the blend g * controller + (1 - g) * safe is again an impedance command that
 the device renders as usual (implicitly in simulation).
 
-Watchdog. When no valid packet has been accepted for `timeout_s`, the watchdog trips and the gain
+Watchdog. When no valid packet has been accepted for `timeout_s` (or the node's own loop did not
+run for that long), the watchdog trips and the gain
 g falls linearly from 1 to 0 over `ramp_s` (real time, so a stall counts); when packets return it
 rises back to 1 over `ramp_s`, so neither the hold nor the resumption is a force step.
   master: safe command = the device's local loop only (eq 24 B_m, K_m): the felt force goes to 0;
@@ -40,13 +41,18 @@ class Watchdog:
     _prev: float = math.nan
 
     def update(self, now: float, got_packet: bool) -> bool:
-        """Advance to local time `now`; returns True the moment the watchdog trips."""
+        """Advance to local time `now`; returns True the moment the watchdog trips.
+
+        Tripped: no packet accepted for more than timeout_s, or this node's own loop did not run
+        for more than timeout_s (a stall: SIGSTOP, a blocked process). After such a stall the
+        packets queued meanwhile would look fresh, yet the command was not updated for that long:
+        the node resumes through the same ramp as after a cut link, not with a force step."""
         if got_packet:
             self.last_valid = now
         elapsed = 0.0 if self._prev != self._prev else max(0.0, now - self._prev)
         self._prev = now
         was = self.tripped
-        self.tripped = now - self.last_valid > self.timeout_s
+        self.tripped = now - self.last_valid > self.timeout_s or elapsed > self.timeout_s
         if self.tripped:
             self.tripped_time_s += elapsed
         step = elapsed / self.ramp_s if self.ramp_s > 0.0 else math.inf
