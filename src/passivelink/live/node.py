@@ -22,9 +22,14 @@ advances by dt per period and device time stays equal to wall time; their rows a
 ran = 0, and the node resumes with the step whose deadline is the latest one passed. Skipped
 steps send no packet (the peer sees them as lost packets). Overruns, skipped steps and the
 longest stall are counted; after a stall the velocity estimate divides by the real interval.
+A stall longer than the watchdog timeout trips the watchdog at the resuming step (however fresh
+the packets queued meanwhile look), and the command goes from the one rendered through the stall
+over the watchdog ramp to the tripped watchdog's, then back up to the controller's: no force step.
 
 SIGINT/SIGTERM stop the loop at the next period; the rows so far are written (Parquet) and the
-timing report saved, and the process exits 0.
+timing report saved, and the process exits 130 / 143. Rows go to <out>/<side>.arrows as the run
+goes (stream.py, flushed every `flush_s`), so a node killed outright leaves its rows up to the last
+flush; a node that stops normally turns them into <side>.parquet and removes the stream.
 """
 
 from __future__ import annotations
@@ -297,7 +302,17 @@ class Node:
     def _step(self, n: int, now: float) -> None:
         seq = self._drain(now)
         wd = self.watchdog
+        gap = now - self._prev_now
+        self._prev_now = now
         just_tripped = wd.update(now, seq >= 0)
+        if gap > wd.timeout_s:
+            # Our own loop did not run for longer than the timeout (safety.Watchdog.update trips on
+            # that). The device rendered the last command meanwhile: start from it and ramp over
+            # ramp_s to what the tripped watchdog commands (hold, then back to the controller).
+            self.freeze = 1.0
+            self.frozen_cmd = self.cmd
+        elif self.freeze > 0.0:
+            self.freeze = max(0.0, self.freeze - gap / wd.ramp_s) if wd.ramp_s > 0.0 else 0.0
         dev = self.dev
         x, v = dev.read(n)
         io = self.io
@@ -319,6 +334,8 @@ class Node:
             if wd.gain < 1.0 and self.tx_force >= 0:
                 self.tx[self.tx_force] *= wd.gain  # the master feels the slave's force fade with the hold
         cmd = blend(wd.gain, cmd, safe)
+        if self.freeze > 0.0:
+            cmd = blend(self.freeze, self.frozen_cmd, cmd)
         limited = 0
         if abs(v) > self.cfg.limits.velocity_m_per_s:
             cmd = brake_command(self.brake_b, self.local_b, self.local_k)
@@ -377,6 +394,9 @@ class Node:
         """Set the time of step 0 (local monotonic clock) and arm the watchdog from it."""
         self.t0 = t0
         self.watchdog = Watchdog(self.cfg.watchdog_s, self.cfg.ramp_s, last_valid=t0)
+        self._prev_now = t0  # the previous executed step (a stall: a gap longer than the watchdog timeout)
+        self.freeze = 0.0  # weight of the command rendered through a stall, ramping to 0 after it
+        self.frozen_cmd = self.cmd
         if self.session is None:
             self.session = Session(self.cfg.side, self.cfg.key, t0 + self.cfg.clock_offset_s, self.dt,
                                    self.cfg.seq_window_s)

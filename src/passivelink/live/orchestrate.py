@@ -411,7 +411,13 @@ def recover_trace(nodes_dir: Path, side: str):
     return tr
 
 
+def _host_t0(info: dict) -> float:
+    return info.get("t0_monotonic", 0.0) - info.get("clock_offset_injected_s", 0.0)
+
+
 def _fault_message(faults, nodes_dir) -> str:
+    if not faults:
+        return f"a node wrote no trace; see the logs in {nodes_dir}"
     f = faults[0]
     code = f" (exit {f['exit']})" if f["exit"] is not None else ""
     return f"{f['process']} {f['what']}{code}: {f['log']}" if f["process"] != "live" else f"{f['what']}; see {f['log']}"
@@ -532,18 +538,18 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         sessions = (proxy_rep or {}).get("sessions")
     timing = {
         "master": master.info if master else None, "slave": slave.info if slave else None, "proxy": proxy_rep,
-        "start_skew_s": (abs(master.info.get("t0_monotonic", 0.0) - slave.info.get("t0_monotonic", 0.0))
-                         if master and slave else None),
+        # on this host's one clock: each node reports t0 on its own (possibly shifted) clock
+        "start_skew_s": (abs(_host_t0(master.info) - _host_t0(slave.info)) if master and slave else None),
         "mode": ("netns" if opts.netns else "loopback") + ("+proxy" if opts.proxy else ""),
         "interrupted": interrupted is not None,
         "signal": interrupted,
         "faults": faults,
         "ages": opts.ages,
     }
-    if master is None or slave is None or min(master.array.shape[0], slave.array.shape[0]) == 0:
+    if master is None or slave is None:
         write_json(out / "timing.json", timing)
-        missing = [side for side, tr in (("master", master), ("slave", slave)) if tr is None or not tr.array.shape[0]]
-        raise LiveError(_fault_message(faults, nodes_dir) + f"; no rows from {', '.join(missing)}: nothing to merge "
+        missing = [side for side, tr in (("master", master), ("slave", slave)) if tr is None]
+        raise LiveError(_fault_message(faults, nodes_dir) + f"; no trace from {', '.join(missing)}: nothing to merge "
                         f"(kept {out / 'timing.json'})")
     tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing}, ages=opts.ages,
                       proxy_sessions=sessions)

@@ -129,6 +129,9 @@ class Handshake:
             if len(data) != HS_SIZE:
                 return pk.size_reason(data) or "malformed"
             if not self.codec.tag_ok(data):
+                # named for the counters only: a handshake header with a bad tag is "auth"
+                if data[:3] == pk.MAGIC + bytes([pk.VERSION]) and data[3] in (HELLO, ACCEPT, CONFIRM) and not any(data[4:8]):
+                    return "auth"
                 return pk._diagnose(data)
             magic, version, mtype, reserved, sid, nm, ns, ta, tb, tc, t0 = HS_BODY.unpack_from(data, 0)
             if version != pk.VERSION:
