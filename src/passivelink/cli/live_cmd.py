@@ -322,7 +322,8 @@ def proxy(
             legs.append(make_leg("backward", "backward", bsock, resolve(_addr(back_to, "--back-to")), sc, key, seed, log_rows))
     except OSError as exc:
         raise CliError(f"proxy: cannot open a socket ({exc.strerror or exc})") from None
-    px = Proxy(legs, outage=out_outage, duration_s=duration)
+    # the log streams to LOG's name with .arrows as it settles, and becomes LOG when the proxy stops
+    px = Proxy(legs, outage=out_outage, duration_s=duration, stream_path=log.with_suffix(".arrows") if log else None)
     listening = [f"{h}:{p}" for h, p in (leg.sock.getsockname()[:2] for leg in legs)]
     px.install_signal_handlers()  # before 'ready', as the node does
     print(f"ready {json.dumps({'proxy': listening})}", flush=True)

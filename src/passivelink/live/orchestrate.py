@@ -430,7 +430,8 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
 
     nodes_dir = out / "nodes"
     nodes_dir.mkdir(parents=True, exist_ok=True)
-    for stale in ("master.parquet", "slave.parquet", "proxy.parquet", f"master{STREAM_SUFFIX}", f"slave{STREAM_SUFFIX}"):
+    for stale in ("master.parquet", "slave.parquet", "proxy.parquet", f"master{STREAM_SUFFIX}", f"slave{STREAM_SUFFIX}",
+                  f"proxy{STREAM_SUFFIX}"):
         (nodes_dir / stale).unlink(missing_ok=True)
     scen = write_scenario_file(sc, nodes_dir / "scenario.toml")
     cli = [opts.python, "-m", "passivelink"]  # the `passivelink` command of this interpreter (__main__.py)
@@ -536,6 +537,11 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         plog, pmeta = read_proxy_log(nodes_dir / "proxy.parquet")
         proxy_rep = pmeta.get("report")
         sessions = (proxy_rep or {}).get("sessions")
+    elif opts.proxy and (nodes_dir / f"proxy{STREAM_SUFFIX}").exists():  # a killed proxy: its log to the last flush
+        try:
+            plog = read_stream(nodes_dir / f"proxy{STREAM_SUFFIX}")[0]
+        except Exception:
+            plog = None
     timing = {
         "master": master.info if master else None, "slave": slave.info if slave else None, "proxy": proxy_rep,
         # on this host's one clock: each node reports t0 on its own (possibly shifted) clock

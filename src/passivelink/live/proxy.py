@@ -110,6 +110,23 @@ class LogRing:
     def dropped(self) -> int:
         return max(0, self.written - self.capacity)
 
+    def settled_until(self, start: int) -> int:
+        """The first row number >= start whose fate is still pending (or `written`): rows before
+        it are final and can go to disk. Rows already overwritten count as settled."""
+        i = max(start, self.written - self.capacity)
+        if i >= self.written:
+            return self.written
+        pending = np.flatnonzero(self._a[np.arange(i, self.written) % self.capacity, 6] == FATE_PENDING)
+        return i + int(pending[0]) if pending.size else self.written
+
+    def rows(self, start: int, stop: int) -> np.ndarray:
+        """Rows number start..stop-1 that are still kept (oldest first, a copy)."""
+        start = max(start, self.written - self.capacity)
+        if stop <= start:
+            return np.zeros((0, self._a.shape[1]))
+        idx = np.arange(start, stop) % self.capacity
+        return self._a[idx]
+
     def __len__(self) -> int:
         return min(self.written, self.capacity)
 
@@ -170,8 +187,18 @@ class Leg:
 
 
 class Proxy:
-    def __init__(self, legs: list[Leg], outage: tuple[float, float] | None = None, duration_s: float | None = None):
+    def __init__(self, legs: list[Leg], outage: tuple[float, float] | None = None, duration_s: float | None = None,
+                 stream_path: str | Path | None = None, flush_s: float = 1.0):
         self.legs = legs
+        # the log goes to disk as it settles (stream.py), about every flush_s: a proxy killed outright
+        # leaves its log up to the last flush; `save` turns the stream into the Parquet log
+        self.stream = None
+        if stream_path is not None:
+            from .stream import RowStream  # lazy: pyarrow, once, before 'ready'
+
+            self.stream = RowStream(stream_path, LOG_COLUMNS, {"legs": [leg.name for leg in legs], "fates": FATE_NAMES})
+        self.flush_s = flush_s
+        self._streamed = [0] * len(legs)  # per leg: rows before this number are on disk
         self.book = legs[0].book
         for leg in legs:  # one view of the sessions: the forward leg sees CONFIRM, the backward ACCEPT
             leg.book = self.book
@@ -258,6 +285,7 @@ class Proxy:
         set_timer_slack(1)
         self.scheduling = try_realtime(rt_priority)
         self.t0 = start_time_from_unix(start_at_unix)
+        self._last_flush = clock()
         socks = [leg.sock for leg in self.legs]
         index = {s.fileno(): i for i, s in enumerate(socks)}
         while self.stop_reason is None:
@@ -274,7 +302,22 @@ class Proxy:
             for s in ready:
                 self._receive(index[s.fileno()], now)
             self._release(clock())
+            if self.stream is not None and clock() - self._last_flush >= self.flush_s:
+                self._flush(final=False)
+        if self.stream is not None:
+            self._flush(final=True)
+            self.stream.close()
         return self.report()
+
+    def _flush(self, final: bool) -> None:
+        """Settled log rows of every leg to the stream (at the end: every row, pending ones included)."""
+        self._last_flush = clock()
+        for li, leg in enumerate(self.legs):
+            start = self._streamed[li]
+            stop = leg.log.written if final else leg.log.settled_until(start)
+            if stop > start:
+                self.stream.append(leg.log.rows(start, stop))
+                self._streamed[li] = stop
 
     def log_array(self) -> np.ndarray:
         """The kept log rows of every leg (LOG_COLUMNS), leg by leg, each oldest first."""
@@ -302,9 +345,15 @@ class Proxy:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        meta = {"legs": [leg.name for leg in self.legs], "fates": FATE_NAMES, "report": report or self.report()}
+        if self.stream is not None:  # every row the run logged, from disk (memory: one batch)
+            from .stream import remove_quietly, stream_to_parquet
+
+            p = stream_to_parquet(self.stream.path, path, meta, key=b"passivelink-proxy")
+            remove_quietly(self.stream.path)
+            return p
         arr = self.log_array()
         table = pa.table({c: arr[:, i] for i, c in enumerate(LOG_COLUMNS)})
-        meta = {"legs": [leg.name for leg in self.legs], "fates": FATE_NAMES, "report": report or self.report()}
         table = table.replace_schema_metadata({b"passivelink-proxy": json.dumps(meta).encode()})
         return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 

@@ -31,14 +31,14 @@ _META_KEY = b"passivelink"  # the key trace/trace.py embeds its metadata under
 class RowStream:
     """Appends float64 row chunks to an Arrow IPC stream file on a writer thread."""
 
-    def __init__(self, path: str | Path, columns: tuple[str, ...], meta: dict):
+    def __init__(self, path: str | Path, columns: tuple[str, ...], meta: dict, key: bytes = _META_KEY):
         import pyarrow as pa  # lazy: ~0.2 s, paid when the node opens its output, before step 0
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.columns = tuple(columns)
         self.schema = pa.schema([(c, pa.float64()) for c in self.columns],
-                                metadata={_META_KEY: json.dumps(meta).encode()})
+                                metadata={key: json.dumps(meta).encode()})
         self._file = open(self.path, "wb")
         self._writer = pa.ipc.new_stream(self._file, self.schema)
         self._file.flush()
@@ -80,14 +80,14 @@ class RowStream:
             raise OSError(f"{self.path}: writing the row stream failed ({self.error})")
 
 
-def read_stream(path: str | Path) -> tuple[np.ndarray, dict, bool]:
+def read_stream(path: str | Path, key: bytes = _META_KEY) -> tuple[np.ndarray, dict, bool]:
     """(rows, metadata, complete) of a row stream; `complete` is False if it ends in a cut batch
     (the writer was killed): the rows are those of every whole batch."""
     import pyarrow as pa
 
     with open(path, "rb") as fh:
         reader = pa.ipc.open_stream(fh)
-        meta = json.loads((reader.schema.metadata or {}).get(_META_KEY, b"{}"))
+        meta = json.loads((reader.schema.metadata or {}).get(key, b"{}"))
         ncol = len(reader.schema.names)
         parts, complete = [], True
         while True:
@@ -105,7 +105,7 @@ def read_stream(path: str | Path) -> tuple[np.ndarray, dict, bool]:
     return rows, meta, complete
 
 
-def stream_to_parquet(stream_path: str | Path, parquet_path: str | Path, meta: dict) -> Path:
+def stream_to_parquet(stream_path: str | Path, parquet_path: str | Path, meta: dict, key: bytes = _META_KEY) -> Path:
     """Write the stream's rows as a Parquet file (metadata `meta`, the trace's), batch by batch,
     to a temporary name and rename it into place."""
     import pyarrow as pa
@@ -116,7 +116,7 @@ def stream_to_parquet(stream_path: str | Path, parquet_path: str | Path, meta: d
     def write(tmp):
         with open(stream_path, "rb") as fh:
             reader = pa.ipc.open_stream(fh)
-            schema = reader.schema.with_metadata({_META_KEY: json.dumps(meta).encode()})
+            schema = reader.schema.with_metadata({key: json.dumps(meta).encode()})
             with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as w:
                 wrote = False
                 while True:
