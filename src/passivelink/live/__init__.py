@@ -3,6 +3,8 @@
 Modules, one concept each:
   packets    -- versioned, authenticated binary packet format; decoding never raises
   keys       -- shared HMAC key files (`passivelink keygen`, `--key-file`)
+  session    -- handshake, per-session direction keys (HKDF), sequence window, clock-offset estimate
+  stream     -- rows to disk as they are produced (Arrow IPC stream), readable after a crash
   device     -- the Device interface a node drives, and the simulated master/slave devices
   clock      -- absolute-deadline scheduler (sleep then spin) and timing statistics
   safety     -- watchdog (hold / force ramp) and command limits

@@ -49,7 +49,7 @@ from ..scenario.loader import from_toml, to_toml
 from ..trace.trace import Trace, read_trace
 from .keys import write_key_file
 from .proxy import FATE_RELAYED, read_proxy_log
-from .stream import STREAM_SUFFIX, read_stream
+from .stream import STREAM_SUFFIX, read_stream, stream_to_parquet
 
 EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
                  "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s",
@@ -539,7 +539,11 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         sessions = (proxy_rep or {}).get("sessions")
     elif opts.proxy and (nodes_dir / f"proxy{STREAM_SUFFIX}").exists():  # a killed proxy: its log to the last flush
         try:
-            plog = read_stream(nodes_dir / f"proxy{STREAM_SUFFIX}")[0]
+            stream = nodes_dir / f"proxy{STREAM_SUFFIX}"
+            plog, pmeta, complete = read_stream(stream)
+            pmeta = {k: v for k, v in pmeta.items() if k != "columns"}
+            pmeta["recovered"] = {"from": stream.name, "rows": int(plog.shape[0]), "ended_in_a_cut_batch": not complete}
+            stream_to_parquet(stream, nodes_dir / "proxy.parquet", pmeta, key=b"passivelink-proxy")
         except Exception:
             plog = None
     timing = {
