@@ -169,16 +169,19 @@ def bench_live_node(cfg, out):
     calls them, and a whole node period (socket drain, device, safety, packet, log) in Python."""
     from passivelink.engine.period import IO_SEQ, IO_T
     from passivelink.live.node import Node, NodeConfig
+    from passivelink.live.session import derive_keys
 
     sc = workload(2.0)
     nodes = {}
+    keys = derive_keys(bytes(32), 1, bytes(16), bytes(16))
     for side in ("master", "slave"):
         c = NodeConfig(side=side, scenario=sc, controller="proposed", key=bytes(32), peer=("127.0.0.1", 9))
         nodes[side] = Node(c, sock=_Socket())
         nodes[side].begin(0.0)
+        nodes[side].session.install(keys, peer_t0=float("nan"))  # a session: each period tags and sends
     m, s = nodes["master"], nodes["slave"]
     n = sc.n_steps
-    row_m, row_s = m.rows[0], s.rows[0]
+    row_m, row_s = m.store.row(0), s.store.row(0)
     m.half(m.ws, row_m)  # compile (or load from the cache) before timing
     s.half(s.ws, row_s)
 
@@ -194,7 +197,7 @@ def bench_live_node(cfg, out):
 
     def periods():
         for node in (m, s):
-            node.rows[:] = np.nan
+            node.store.array[:] = np.nan
         for k in range(n):
             m._step(k, k * 0.001)
             s._step(k, k * 0.001)

@@ -1,7 +1,9 @@
 """Faults a live run survives, measured: kill -9 of each process, SIGSTOP of a node, a proxy blackout,
 a garbage flood. Rewrites the generated section of docs/live.md with what this machine recorded.
 
-    PYTHONPATH=src python scripts/live_faults.py [--quick] [--json out.json]
+    PYTHONPATH=src python scripts/live_faults.py [--quick] [--json out.json] [--from-json out.json]
+
+(--json also saves the measurements; --from-json re-renders the section from such a file.)
 
 Each case is a real `passivelink live` run (three processes on loopback, the proposed controller,
 50-150 ms uniform delay, 5 % loss, a wall at 6 mm, 8 s); the fault is applied ~2 s into the run
@@ -262,14 +264,15 @@ def median_change(results):
     return f"{np.median(v):.4f} N" if v else "-"
 
 
-def section(results, load) -> str:
+def section(results, load, date) -> str:
     rows = ["| case | `live` exit | faults recorded | merged rows / steps | master: rows, stopped by, trips, longest gap, ΔF at resume | "
             "slave: rows, stopped by, trips, longest gap, ΔF at resume | max \\|x_m - x_s\\| |",
             "|---|---|---|---|---|---|---|"]
     for r in results:
         def side(s):
             d = r.get(s)
-            return "-" if d is None else (f"{d['rows']}, {d['stopped_by']}, {d['trips']}, {d['longest_gap_s'] * 1e3:.0f} ms, "
+            trips = "-" if d is None or d["trips"] is None else d["trips"]
+            return "-" if d is None else (f"{d['rows']}, {d['stopped_by']}, {trips}, {d['longest_gap_s'] * 1e3:.0f} ms, "
                                           f"{d['resume_jump_N']:.3f} N")
         rows.append(f"| {r['case']} | {r['exit']} | {'; '.join(r['faults']) or '-'} | {r['merged_rows']} / {r['steps']} | "
                     f"{side('master')} | {side('slave')} | {r.get('max_sync_error_mm', '-')} mm |")
@@ -285,7 +288,7 @@ def section(results, load) -> str:
                          f"{fmt_stats(r.get('before'))} / {fmt_stats(r.get('during'))}; the slave dropped, by reason: "
                          f"{(r.get('slave') or {}).get('dropped')} (datagrams the kernel dropped from a full socket "
                          "buffer are not counted).")
-    return (BEGIN + f"Measured by `scripts/live_faults.py` on {time.strftime('%Y-%m-%d')} (load average "
+    return (BEGIN + f"Measured by `scripts/live_faults.py` on {date} (load average "
             f"{load:.1f} on {os.cpu_count()} cores. Longest gap: the longest time between two steps the node ran "
             "(a stall, injected or from the load); ΔF at resume: the change of its rendered force from the row before "
             "to the step after that gap (median change between consecutive steps: "
@@ -296,6 +299,10 @@ def section(results, load) -> str:
 def main(argv):
     quick = "--quick" in argv
     cases = CASES[:3] if quick else CASES
+    if "--from-json" in argv:  # re-render the section from a saved run (--json), without running
+        saved = json.loads(Path(argv[argv.index("--from-json") + 1]).read_text())
+        text = render(DOC, BEGIN, END, section(saved["results"], saved["load"], saved["date"]))
+        return section_main([], DOC, text, "live_faults.py")
     load = os.getloadavg()[0]
     results = []
     with tempfile.TemporaryDirectory(prefix="passivelink-faults-") as tmp:
@@ -309,11 +316,12 @@ def main(argv):
                 r["during"] = late_stats(tr, "slave", a, a + FLOOD_S)
             results.append(r)
             print(json.dumps(r), flush=True)
+    date = time.strftime("%Y-%m-%d")
     if "--json" in argv:
-        Path(argv[argv.index("--json") + 1]).write_text(json.dumps(results, indent=1))
+        Path(argv[argv.index("--json") + 1]).write_text(json.dumps({"date": date, "load": load, "results": results}, indent=1))
     if quick:
         return 0
-    text = render(DOC, BEGIN, END, section(results, load))
+    text = render(DOC, BEGIN, END, section(results, load, date))
     return section_main([], DOC, text, "live_faults.py")
 
 

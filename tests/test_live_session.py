@@ -242,3 +242,103 @@ def test_the_window_bounds_what_an_authentic_high_sequence_can_lock_out(scenario
     resumed = at + 1 + fresh[0]
     assert (resumed - at) * sc.simulation.dt_s <= nodes["slave"].session.window_s + 0.01 + 0.002  # ... within window + delay
     assert np.all(tr["watchdog_s"] == 0)
+
+
+def _play_master(sc, key_file, out, earlier=None):  # noqa: C901 (one scripted exchange)
+    """The test plays the master against a real `passivelink node slave` process: the handshake, then
+    a genuine stream for ~1.5 s. With `earlier` (datagrams captured from an earlier session), each
+    period also sends the next of those and reflects every data packet the slave sent back at it.
+    Returns (what the master sent, attack counts, the slave's report, its trace, whether the slave
+    read its socket after the last datagram)."""
+    import json
+    import socket
+    import subprocess
+    import time
+
+    from passivelink.live.keys import read_key_file
+    from passivelink.trace.trace import read_trace
+    from test_live_run import BIN, _ready, handshake_as_master, node_clock
+
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    proc = subprocess.Popen([str(BIN / "passivelink"), "node", "slave", str(out.parent / "sc.toml"), "--listen", "127.0.0.1:0",
+                             "--peer", f"127.0.0.1:{sink.getsockname()[1]}", "--key-file", str(key_file),
+                             "--out", str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent, attack = [], {"data": 0, "confirm": 0, "hello": 0, "reflected": 0}
+    try:
+        host, port = _ready(proc)["listen"].rsplit(":", 1)
+        dest = (host, int(port))
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sess = handshake_as_master(tx, sink, dest, read_key_file(key_file), sc.simulation.dt_s)
+        sent += [sess.hello(time.monotonic())]  # (what a capture of the handshake holds: HELLO ...)
+        sent += [sess.hs.encode(CONFIRM, sess.sid, sess.nonce_m, sess.keys.nonce_s, 0.0, 0.0, 0.0, sess.t0)]  # ... CONFIRM
+        tx.sendto(sent[0], dest)  # a probe: the slave answers it like any HELLO of its session
+        attack["own_hello"] = 1
+        sink.setblocking(False)
+        width = get_controller(sc.controller).forward.width
+        t_end, k = time.monotonic() + 1.5, 0
+        while k < 1500 and time.monotonic() < t_end and proc.poll() is None:
+            d = sess.tx.encode(pk.TYPE_FORWARD, k, time.monotonic(), (0.0,) * width)
+            tx.sendto(d, dest)
+            sent.append(d)
+            if earlier is not None:
+                if k < len(earlier):
+                    old = earlier[k]
+                    tx.sendto(old, dest)
+                    if len(old) == HS_SIZE:
+                        attack["hello" if Handshake(read_key_file(key_file)).decode(old)[0] == HELLO else "confirm"] += 1
+                    else:
+                        attack["data"] += 1
+                while True:
+                    try:
+                        back = sink.recv(65536)
+                    except BlockingIOError:
+                        break
+                    if len(back) != HS_SIZE:
+                        tx.sendto(back, dest)  # the slave's own packet, reflected
+                        attack["reflected"] += 1
+            k += 1
+            time.sleep(0.001)
+        t_last = time.monotonic()
+        stdout, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sink.close()
+    assert proc.returncode == 0, err
+    rep = json.loads(stdout[stdout.index("{"):stdout.rindex("}") + 1])
+    tr = read_trace(out / "slave.parquet")
+    read_all = rep["t0_monotonic"] + np.nanmax(node_clock(tr.t, tr["ran"], tr["late"])) > t_last
+    return sent, k, attack, rep, tr, read_all
+
+
+@pytest.mark.live
+def test_a_running_slave_takes_nothing_from_an_earlier_session_or_its_own_reflected_stream(tmp_path):
+    """Two runs of a real slave process with the same key file; the second gets, interleaved with
+    its genuine stream, every datagram the master sent in the first (its HELLO and CONFIRM and
+    1500 data packets, with the same sequence numbers) and each of its own packets reflected back.
+    Exact when the slave read its socket to the end (it says so by its clock): none of them is
+    accepted, each counted by its reason, and the genuine stream is taken as in a quiet run."""
+    from passivelink.live.keys import write_key_file
+    from passivelink.scenario.loader import to_toml
+    from test_live_run import live_scenario
+
+    key_file = write_key_file(tmp_path / "key")
+    sc = live_scenario(duration_s=2.5)
+    (tmp_path / "sc.toml").write_text(to_toml(sc))
+    earlier, _, _, _, _, _ = _play_master(sc, key_file, tmp_path / "a")
+    sent, genuine, attack, rep, tr, read_all = _play_master(sc, key_file, tmp_path / "b", earlier=earlier)
+    p = rep["packets"]
+    assert rep["stopped_by"] == "duration" and attack["data"] >= 100 and attack["reflected"] >= 100
+    assert attack["hello"] == attack["confirm"] == 1
+    got = (p["accepted"] + p["superseded"], p["auth"], p["session"])
+    want = (genuine, attack["data"] + attack["reflected"], attack["confirm"])
+    if read_all:
+        assert got == want
+        assert p["stale"] == 0 and p["ahead"] == 0  # nothing of session A got past its tag
+    else:
+        assert all(g <= w for g, w in zip(got, want))
+    # the slave kept the session of its own master: no re-sync, and rx_seq only ever the genuine ones
+    assert rep["session"]["resyncs"] == 0 and rep["session"]["established"]
+    rx = tr["rx_seq"][np.isfinite(tr["rx_seq"])]
+    assert np.all(np.diff(rx) >= 0) and (rx.size == 0 or rx.max() < genuine)
