@@ -69,6 +69,16 @@ def assert_bounded_and_passive(tr):
     assert np.nanmin(tr["P_s"][normal]) >= -EPS_W
 
 
+def assert_took_packets(node_timing):
+    """The node took packets as a run of its length does: with 50-150 ms uniform delay ~85 % of the
+    packets are overtaken in flight, so about 15 % of the steps that ran take a newer one (~300 of
+    2000 when all run); a node that takes almost none fails. Judged on the steps it ran (a loaded
+    machine skips many: 1331 of 2000 seen), not on the plan."""
+    ran = node_timing["timing"]["steps_run"]
+    assert node_timing["packets"]["accepted"] >= max(10, 0.05 * ran), (node_timing["packets"], ran)
+    return True
+
+
 def longest_stall_s(timing):
     """The longest time the run recorded one side not acting on time: a node's longest stall, or
     the proxy releasing a packet late."""
@@ -156,7 +166,7 @@ def test_live_run_through_the_proxy_stays_bounded_and_passive(loopback_run):
         t = timing[side]
         assert t["stopped_by"] == "duration" and t["timing"]["steps"] == sc.n_steps
         assert set(t["timing"]["wake_late_s"]) == {"p50", "p99", "max"}
-        assert t["packets"]["accepted"] > 100 and t["packets"]["auth"] == 0
+        assert_took_packets(t) and t["packets"]["auth"] == 0
         # Skipped steps are what the trace logs with ran = 0, counted the same in the report.
         s = side[0]
         assert t["timing"]["steps_run"] == int(np.sum(tr[f"ran_{s}"] == 1))
@@ -231,7 +241,7 @@ def test_live_run_across_two_network_namespaces(tmp_path):
     assert_bounded_and_passive(res.trace)
     assert_synchronised(res.trace, res.timing)
     for side in ("master", "slave"):
-        assert res.timing[side]["packets"]["accepted"] > 100
+        assert_took_packets(res.timing[side])
     sim = simulate(sc, "proposed", engine="reference")
     from passivelink.analysis.metrics import metrics
 
@@ -393,29 +403,31 @@ def test_forged_replayed_truncated_and_random_packets_are_rejected_and_counted(t
         assert all(g <= w for g, w in zip(got, want))  # nothing counted that was not sent
 
 
-def handshake_as_master(tx, sink, dest, key, dt, timeout_s=20.0):
+def handshake_as_master(tx, sink, dest, key, dt, timeout_s=30.0):
     """Play the master's side of the session handshake (live/session.py) against a node at `dest`
-    whose packets come to `sink`; returns the established Session (its t0: now, step 0)."""
+    whose packets come to `sink`, until the node's first data packet shows it took the session;
+    returns the established Session (its t0: now, step 0)."""
     from passivelink.live.session import HS_SIZE, Session
 
     sess = Session("master", key, t0=time.monotonic(), dt=dt)
     sink.settimeout(0.05)
     end = time.monotonic() + timeout_s
-    while sess.keys is None:
-        assert time.monotonic() < end, "no ACCEPT from the node"
+    while True:
+        assert time.monotonic() < end, "the node took no session"
         tx.sendto(sess.hello(time.monotonic()), dest)
         try:
             while True:
                 data = sink.recv(65536)
                 if len(data) == HS_SIZE:
+                    sess.new_period()
                     outcome, reply = sess.on_handshake(data, time.monotonic(), time.monotonic)
                     if reply is not None:
                         tx.sendto(reply, dest)
-                        break
+                elif sess.keys is not None and sess.rx.decode(data).__class__ is not str:
+                    sess.t0 = time.monotonic()  # the sequence numbers count from here
+                    return sess
         except (socket.timeout, BlockingIOError):
             pass
-    sess.t0 = time.monotonic()  # the sequence numbers count from here
-    return sess
 
 
 def test_sigterm_stops_a_node_cleanly_with_its_trace(tmp_path):

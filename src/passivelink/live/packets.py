@@ -68,7 +68,8 @@ DROP_REASONS = ("truncated", "oversized", "malformed", "version", "auth", "seque
 #   ahead      (node level, authenticated) a sequence number more than the window ahead of the
 #              sender's step now, by the receiver's clock and its offset estimate
 #   session    (authenticated under the long-term key) a handshake message that belongs to no
-#              session of this receiver: a replayed or foreign HELLO/ACCEPT/CONFIRM
+#              session of this receiver: a replayed or foreign HELLO/ACCEPT/CONFIRM (or a HELLO
+#              beyond the slave's answers per period)
 #   nosession  a data datagram while no session key is known yet (nothing to authenticate it with)
 
 

@@ -238,8 +238,7 @@ class Session:
         if msg.__class__ is str:
             return msg, None
         mtype, sid, nm, ns, ta, tb, tc, t0 = msg
-        if self.replies >= REPLIES_PER_DRAIN:
-            return "session", None  # a flood of (replayed) handshakes: answered up to the per-period budget
+        budget = self.replies < REPLIES_PER_DRAIN  # a flood of (replayed) handshakes: answered up to a per-period budget
         if self.master:
             if mtype != ACCEPT:
                 return "malformed", None  # the master's own messages reflected, or a slave's wrong type
@@ -249,9 +248,13 @@ class Session:
                 # the first answer, or a slave that lost its state (restarted) answering our sid
                 self.install(derive_keys(self.ltk, sid, nm, ns), t0)
             self.clock.add(ta, tb, tc, t_recv)
+            if not budget:
+                return "handshake", None  # no CONFIRM now: the next HELLO's answer gets one
             self.replies += 1
             return "handshake", self.hs.encode(CONFIRM, sid, nm, ns, tc, t_recv, clock(), self.t0)
         if mtype == HELLO:
+            if not budget:
+                return "session", None  # beyond this period's answers (the master asks again)
             k = self.keys
             if k is not None and sid == k.sid and nm == k.nonce_m:
                 ns = k.nonce_s  # a probe of the current session
