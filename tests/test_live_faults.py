@@ -206,6 +206,17 @@ def test_an_injected_clock_offset_is_recovered_within_its_uncertainty(tmp_path):
     unc = tr["clock_unc_s"][ok]
     assert np.all(diff <= tr["late_s"][ok] + skew + unc + 1e-9)
     assert np.all(diff >= -tr["late_m"][j] - send_max - skew - unc - 1e-9)
+    # live-merge of the node files, as on two machines: its default (auto) takes the offset ages
+    from passivelink.cli.main import main as cli_main
+
+    nodes = res.out / "nodes"
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["live-merge", "--master", str(nodes / "master.parquet"), "--slave", str(nodes / "slave.parquet"),
+                  "--proxy-log", str(nodes / "proxy.parquet"), "--out", str(tmp_path / "merged"), "--json"])
+    assert exc.value.code == 0
+    merged = read_trace(tmp_path / "merged" / "trace.parquet")
+    for c in ("T1", "T2", "x_s", "delay_fwd"):
+        assert np.array_equal(merged[c], tr[c], equal_nan=True), c
 
 
 def test_a_long_node_run_streams_its_rows_and_its_memory_stays_flat(tmp_path):
