@@ -104,6 +104,8 @@ class Quantiles:
             return
         # the bin i with EDGES[i - 1] < v <= EDGES[i] (EDGES[i] = 10^(-7 + i / 200)), without numpy per call
         i = 0 if v <= 1e-7 else min(self.EDGES.size, math.ceil((math.log10(v) + 7.0) * 200.0 - 1e-9))
+        if i < self.EDGES.size and self.EDGES[i] < v:  # rounding of log10 / geomspace: never report below v
+            i += 1
         self.counts[i] += 1
         self.n += 1
         if v > self.max:
@@ -116,7 +118,9 @@ class Quantiles:
 
         def q(p):
             i = int(np.searchsorted(cum, p * self.n, side="left"))
-            return float(min(self.EDGES[min(i, self.EDGES.size - 1)], self.max))
+            if i >= self.EDGES.size:  # beyond the last edge (a stall over 1000 s): the maximum bounds it
+                return float(self.max)
+            return float(min(self.EDGES[i], self.max))
 
         return {"p50": q(0.5), "p99": q(0.99), "max": float(self.max)}
 

@@ -404,6 +404,8 @@ def recover_trace(nodes_dir: Path, side: str):
         rows, meta, complete = read_stream(stream)
     except Exception:
         return None
+    if "scenario_toml" not in meta:  # killed before its stream's first message was whole
+        return None
     info = {"recovered": {"from": stream.name, "rows": int(rows.shape[0]), "ended_in_a_cut_batch": not complete}}
     tr = Trace(array=rows, scenario=from_toml(meta["scenario_toml"]), controller=meta["controller"],
                source=meta.get("source", f"live-{side}"), columns=tuple(meta["columns"]), info=info)

@@ -86,7 +86,10 @@ def read_stream(path: str | Path, key: bytes = _META_KEY) -> tuple[np.ndarray, d
     import pyarrow as pa
 
     with open(path, "rb") as fh:
-        reader = pa.ipc.open_stream(fh)
+        try:
+            reader = pa.ipc.open_stream(fh)
+        except (pa.ArrowInvalid, OSError, EOFError):  # cut inside the schema message: nothing to read
+            return np.zeros((0, 0)), {"columns": []}, False
         meta = json.loads((reader.schema.metadata or {}).get(key, b"{}"))
         ncol = len(reader.schema.names)
         parts, complete = [], True
