@@ -68,7 +68,7 @@ FATE_NAMES = ("relayed", "lost", "too_late", "outage", "pending")
 REJECT_REASONS = tuple(r for r in pk.DROP_REASONS if r not in ("stale", "ahead", "session"))
 # session: index into the report's "sessions" (the session ids the proxy learned, in order)
 LOG_COLUMNS = ("leg", "index", "seq", "t_recv", "delay_target", "t_sent", "fate", "session")
-# Rows each leg keeps: 1e6 rows are ~17 min of packets at 1 kHz and at most 56 MB. Before the
+# Rows each leg keeps: 1e6 rows are ~17 min of packets at 1 kHz and at most 64 MB. Before the
 # bound the log was a list of Python lists, ~220 B per datagram and unbounded: a long run, or a
 # flood of (authenticated) datagrams, grew the proxy without limit.
 LOG_ROWS_DEFAULT = 1_000_000
