@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from passivelink.analysis.metrics import METRIC_NAMES, metrics, metrics_from_vector
 from passivelink.core import layout as L
 from passivelink.controllers import CONTROLLERS
-from passivelink.channel.batch import seeded_channel
+from passivelink.channel.batch import kernel_channel, kernel_run_channel, seeded_channel
 from passivelink.channel.schedule import held_sequence
-from passivelink.engine.batch import ChunkSpec, ensure_schedules, prepare_chunk, run_chunk, simulate_batch
+from passivelink.engine.batch import ChunkSpec, ensure_schedules, prepare_chunk, run_channel, run_chunk, simulate_batch
 from passivelink.engine.compiled import run_loop_jit
 from passivelink.engine.prepare import prepare
 from passivelink.engine.simulate import simulate
@@ -94,27 +94,78 @@ def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory, channe
     const = scenario_factory(duration_s=0.4)
     rand = scenario_factory(duration_s=0.5, fwd=link, bwd=channels["exponential"])
     stiffer = scenario_factory(duration_s=0.4, walls=[cfg.Wall(stiffness_N_per_m=5e4)], k_pr_Ns_per_m=50.0)
-    spec = ChunkSpec(points=(const, rand, stiffer),
+    # drawn in the kernel: uniform + Bernoulli, and a seed-independent delay under Bernoulli loss
+    drawn = scenario_factory(duration_s=0.45, fwd=channels["uniform+bernoulli"],
+                             bwd=cfg.Link(delay=cfg.SinusoidalDelay(mean_s=0.1, amplitude_s=0.05, frequency_hz=1.0),
+                                          loss=cfg.BernoulliLoss(probability=0.3)))
+    spec = ChunkSpec(points=(const, rand, stiffer, drawn),
                      runs=((0, "wave", 3), (1, "proposed", 0), (1, "tdpa", 5), (0, "direct", 9),
-                           (1, "proposed", 5), (2, "power-pc", 4)))
+                           (1, "proposed", 5), (2, "power-pc", 4), (3, "proposed", 2), (3, "tdpa", 2**40 + 3)))
     inp = prepare_chunk(spec)
     ensure_schedules(inp)
     for i, (p, c, seed) in enumerate(spec.runs):
         ref = prepare(with_seed(spec.points[p], seed), c)
-        j, k, n = inp.pidx[i], inp.cidx[i], ref.n_steps
+        j, n = inp.pidx[i], ref.n_steps
         o = inp.oidx[j]
         assert inp.controllers[i] == ref.controller.name and inp.n_steps[j] == n and inp.ring_n[j] == ref.ring_n
         assert np.array_equal(inp.params[j], ref.params)
         assert np.array_equal(inp.pcs[c][j], ref.controller_params)
         for name in ("x_ref", "v_ref", "f_script"):
             assert np.array_equal(getattr(inp, name)[o, :n], getattr(ref, name))
-        for name in ("held_fwd", "held_bwd", "delay_fwd", "delay_bwd"):
-            assert np.array_equal(getattr(inp, name)[k, :n], getattr(ref, name), equal_nan=True), name
-    # a deterministic channel is stored once per point, a random one once per seed
+        got = run_channel(inp, spec, i)
+        for name, arr in zip(("held_fwd", "held_bwd", "delay_fwd", "delay_bwd"), got):
+            assert np.array_equal(arr, getattr(ref, name), equal_nan=True), (i, name)
+    # a deterministic channel is stored once per point, a random one once per seed, a drawn one not at all
     assert inp.cidx[0] == inp.cidx[3]
     assert inp.cidx[2] == inp.cidx[4] != inp.cidx[1]
+    assert inp.cidx[6] == inp.cidx[7] == -1 and inp.held_fwd.shape[0] == 4
     # points that differ only outside the operator share the operator arrays
     assert inp.oidx[inp.pidx[0]] == inp.oidx[inp.pidx[5]] != inp.oidx[inp.pidx[1]]
+
+
+def test_batch_with_channels_drawn_in_the_kernel_equals_single_runs(scenario_factory, channels):
+    """The kernel's own channel draws (uniform / fixed delay, Bernoulli loss, seeds past 2^32) give
+    simulate()'s traces and metrics."""
+    fixed_lossy = cfg.Link(delay=cfg.ConstantDelay(value_s=0.04), loss=cfg.BernoulliLoss(probability=0.25))
+    a = scenario_factory(duration_s=0.4, walls=[cfg.Wall(position_m=0.004)], fwd=channels["uniform+bernoulli"],
+                         bwd=fixed_lossy)
+    b = scenario_factory(duration_s=0.3, fwd=cfg.Link(delay=cfg.UniformDelay(low_s=0.01, high_s=0.2)),
+                         bwd=channels["uniform+bernoulli"])
+    b = b.model_copy(update={"channel": b.channel.model_copy(update={"max_delay_s": 0.12})})  # some dropped
+    assert kernel_channel(a) is not None and kernel_channel(b) is not None
+    scs = [with_seed(a, 3), with_seed(a, 2**33 + 1), with_seed(b, 0), with_seed(b, 12345)]
+    ctrls = ["proposed", "tdpa", "wave", "proposed"]
+    res = simulate_batch(scs, ctrls, keep=tuple(range(len(scs))))
+    for i, (sc, c) in enumerate(zip(scs, ctrls)):
+        tr = simulate(sc, c, engine="compiled")
+        assert np.array_equal(res.traces[i], tr.array, equal_nan=True), i
+        assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
+
+
+_DELAY = st.one_of(
+    st.tuples(st.floats(0.0, 0.2), st.floats(0.0, 0.3)).map(
+        lambda lh: cfg.UniformDelay(low_s=min(lh), high_s=max(lh))),
+    st.floats(0.0, 0.3).map(lambda v: cfg.ConstantDelay(value_s=v)),
+    st.floats(0.0, 0.1).map(lambda a: cfg.SinusoidalDelay(mean_s=0.15, amplitude_s=a, frequency_hz=2.0)))
+_LOSS = st.one_of(st.just(cfg.NoLoss()), st.floats(0.0, 1.0).map(lambda p: cfg.BernoulliLoss(probability=p)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(_DELAY, _LOSS, _DELAY, _LOSS, st.integers(0, 2**63 - 1), st.sampled_from([0.001, 0.0005]),
+       st.floats(0.05, 0.5))
+def test_kernel_channel_draws_are_prepares_for_any_seed_and_link(df, lf, db, lb, seed, dt, max_delay):
+    from conftest import make_scenario
+
+    sc = make_scenario(duration_s=0.05, fwd=cfg.Link(delay=df, loss=lf), bwd=cfg.Link(delay=db, loss=lb), seed=seed)
+    sc = sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"dt_s": dt}),
+                               "channel": sc.channel.model_copy(update={"max_delay_s": max_delay})})
+    if kernel_channel(sc) is None:  # nothing random: a deterministic channel is shared per point instead
+        assert isinstance(lf, cfg.NoLoss) and isinstance(lb, cfg.NoLoss)
+        return
+    ref = prepare(sc, "proposed")
+    got = kernel_run_channel(sc, seed, ref.ring_n, ref.n_steps)
+    for name, arr in zip(("held_fwd", "held_bwd", "delay_fwd", "delay_bwd"), got):
+        assert np.array_equal(arr, getattr(ref, name), equal_nan=True), name
 
 
 @settings(max_examples=60, deadline=None)

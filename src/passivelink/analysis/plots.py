@@ -1,16 +1,37 @@
-"""Figures: pure functions of traces (matplotlib, Agg backend)."""
+"""Figures: pure functions of traces (matplotlib, Agg backend).
+
+`run` and `compare` figures are built on matplotlib.figure.Figure directly, without pyplot: pyplot
+(its figure manager, colormaps registry and backend selection) is ~0.1 s more to import than
+the figure itself and `passivelink run` does not need it. `plt` is still importable from here for
+the modules that use pyplot (paper/figures.py, sweep/plots.py); it is loaded on first access.
+"""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from ..core.io import atomic_write  # noqa: E402
+
+
+def __getattr__(name):
+    if name == "plt":
+        import matplotlib.pyplot as plt  # lazy: pyplot only for the modules that use it
+
+        return plt
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def new_figure(nrows: int, figsize: tuple[float, float], sharex: bool = True):
+    """(figure, axes) without pyplot (the figure is not registered anywhere; nothing to close)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, 1, sharex=sharex)
 
 MM = 1e3
 
@@ -33,13 +54,14 @@ def save_figure(fig, path, dpi) -> Path:
     try:
         return atomic_write(path, lambda p: fig.savefig(p, dpi=dpi, format=Path(path).suffix.lstrip(".") or None))
     finally:
-        plt.close(fig)
+        if "matplotlib.pyplot" in sys.modules:  # a pyplot figure is kept by pyplot until closed
+            sys.modules["matplotlib.pyplot"].close(fig)
 
 
 def run_figure(trace, path, title=None):
     """Position tracking, force tracking, energies/controller activity of one run."""
     t = trace.t
-    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    fig, ax = new_figure(4, (9, 10))
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
     if np.isfinite(trace["x_ref"]).any():
@@ -74,7 +96,7 @@ def run_figure(trace, path, title=None):
 
 def compare_figure(traces, path, title=None):
     """Overlay of several controllers on one scenario: position error, felt force, slave position."""
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, ax = new_figure(3, (9, 8))
     for i, tr in enumerate(traces):
         c = f"C{i}"
         lab = tr.controller + (" (diverged)" if tr.diverged else "")

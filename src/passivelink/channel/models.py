@@ -19,6 +19,9 @@ class ChannelInputError(ValueError):
     """A channel input (e.g. a delay trace file) cannot be used; the message names it."""
 
 
+RANDOM_DELAYS = (cfg.UniformDelay, cfg.NormalDelay, cfg.ExponentialDelay)  # models that use the generator
+
+
 def sample_delays(delay: cfg.Delay, rng: np.random.Generator, send_times_s: np.ndarray) -> np.ndarray:
     """Delay [s] of each packet sent at `send_times_s` (no loss applied)."""
     n = send_times_s.shape[0]
@@ -120,6 +123,11 @@ def gilbert_elliott_states(rng, n, p_gb, p_bg):
 STREAMS = {"forward": 1, "backward": 2}  # RNG stream of each direction
 
 
+def send_times(n: int, dt: float, chunk: int = 0) -> np.ndarray:
+    """Send instants [s] of packets chunk*n .. (chunk+1)*n - 1 (packet k leaves at k dt)."""
+    return (chunk * n + np.arange(n)) * dt
+
+
 def link_delays(link: cfg.Link, seed: int, stream: int, n: int, dt: float, chunk: int = 0) -> np.ndarray:
     """Per-packet delay [s] of one direction, NaN where the packet is lost.
 
@@ -130,8 +138,7 @@ def link_delays(link: cfg.Link, seed: int, stream: int, n: int, dt: float, chunk
     key = [seed, stream]
     rng_delay = np.random.default_rng(key + [0] + ([chunk] if chunk else []))
     rng_loss = np.random.default_rng(key + [1] + ([chunk] if chunk else []))
-    send_t = (chunk * n + np.arange(n)) * dt
-    d = sample_delays(link.delay, rng_delay, send_t)
+    d = sample_delays(link.delay, rng_delay, send_times(n, dt, chunk))
     lost = sample_losses(link.loss, rng_loss, n)
     d = d.astype(np.float64, copy=True)
     d[lost] = np.nan
@@ -147,6 +154,21 @@ def direction_delays(sc: cfg.Scenario, direction: str, seed: int, n: int) -> np.
     link = getattr(sc.channel, direction)
     try:
         d = link_delays(link, seed, STREAMS[direction], n, sc.simulation.dt_s)
+    except ChannelInputError as exc:
+        raise ChannelInputError(f"channel.{direction}.delay.path: {exc}") from None
+    d[d > sc.channel.max_delay_s] = np.nan
+    return d
+
+
+def fixed_direction_delays(sc: cfg.Scenario, direction: str, n: int) -> np.ndarray:
+    """Per-packet delays [s] of a direction whose delay model does not depend on the seed
+    (constant, sinusoidal, trace), before loss, with the max_delay_s cut: direction_delays
+    without the loss. The batch engine draws a run's losses on top (channel/batch.py)."""
+    delay = getattr(sc.channel, direction).delay
+    if isinstance(delay, RANDOM_DELAYS):
+        raise TypeError(f"channel.{direction}.delay: {type(delay).__name__} depends on the seed")
+    try:
+        d = sample_delays(delay, None, send_times(n, sc.simulation.dt_s)).astype(np.float64, copy=True)
     except ChannelInputError as exc:
         raise ChannelInputError(f"channel.{direction}.delay.path: {exc}") from None
     d[d > sc.channel.max_delay_s] = np.nan

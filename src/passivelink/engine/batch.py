@@ -3,15 +3,18 @@
 `batch_kernel(controller)` is `njit(parallel=True, cache=True)`, one per controller (the runs of a
 chunk are grouped by controller, one launch each). Each run calls the very same loop
 (engine/loop.py, the controller's period of engine/period.py) and `analysis.metrics.metric_vector`
-as the reference engine -- through the compiled dispatchers `run_loop_jit(controller)`
-(engine/compiled.py, shared with the single-run compiled engine) and `metric_vector_jit`, so there
-is no second copy of the maths and the loop is compiled (and cached) once for both engines.
+as the reference engine -- `make_run_loop(controller)` (the function engine/compiled.py compiles
+for single runs) inlined into the kernel and the compiled `metric_vector_jit` -- so there is no
+second copy of the maths.
 
 Memory stays bounded: a run's trace buffer (n_steps x columns) lives only while the run does (at
 most one per thread); only the metric vector of a run is kept, plus the full trace of the few runs
-asked for (`keep`). Inputs are shared where runs share them: the
-parameter vector and operator arrays once per scenario ("point"), the channel arrays once per
-distinct (point, seed) of a random channel and once per point of a deterministic one.
+asked for (`keep`). Inputs are shared where runs share them: the parameter vector and operator
+arrays once per scenario ("point"), the channel arrays once per point of a deterministic channel.
+A random channel is drawn inside the kernel, run by run, from the run's seed (channel/batch.py:
+the same generators and draws as channel/models, compiled) where its models allow, else its
+arrays are prepared once per distinct (point, seed) in NumPy. So the per-run work in Python is a
+few list entries, and a chunk's memory does not grow with its random channels.
 
 A chunk of runs is described by plain picklable data (`ChunkSpec`), prepared into arrays
 (`prepare_chunk`), and run (`run_chunk`); the local sweep runner and a Dask worker call the same
@@ -21,7 +24,6 @@ functions, which is why their results are identical.
 from __future__ import annotations
 
 import threading
-import warnings
 from dataclasses import dataclass, field
 
 import numba
@@ -29,15 +31,16 @@ import numpy as np
 from numba import njit, prange
 
 from ..analysis.metrics import N_METRICS, metric_vector
-from ..channel.batch import channel_is_random, empty_rows, fill_schedules, seeded_delays
+from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, SEED_WORDS_MAX, channel_is_random, empty_rows, fill_schedules, fixed_rows,
+                             kernel_channel, kernel_run_channel, kernel_seed_ok, sample_run_channel, seeded_delays)
 from ..channel.schedule import ring_size
 from ..controllers import get_controller, pack_controller_params
 from ..core import layout as L
 from ..core.jit import specialise
 from ..core.jitcache import configure_cache
 from ..scenario.config import Scenario
-from .compiled import run_loop_jit
-from .prepare import pack_params, prepare
+from .loop import make_run_loop
+from .prepare import operator_inputs, pack_params
 
 configure_cache()
 metric_vector_jit = njit(cache=True, nogil=True)(metric_vector)
@@ -58,25 +61,48 @@ def batch_kernel(controller: str):
     if controller in _KERNELS:
         return _KERNELS[controller]
     ctrl = get_controller(controller)
-    loop = run_loop_jit(controller)
+    # The plain loop (register_jitable), not its dispatcher run_loop_jit(controller): Numba keys a
+    # cached closure by the pickled values of its free variables, and a dispatcher pickles with a
+    # per-process id, so a kernel closing over one missed the on-disk cache in every new process
+    # (one more index entry and a full compile, 20-40 s, per sweep process).
+    loop = make_run_loop(ctrl)
     check = ctrl.passivity_code
     width = len(ctrl.columns)
 
     @njit(parallel=True, cache=True, nogil=True)
     @specialise(controller)
     def kernel(pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
-               held_fwd, held_bwd, delay_fwd, delay_bwd, keep, metrics_out, rows_out, traces_out):
+               held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd, base_bwd,
+               keep, metrics_out, rows_out, traces_out):
         """Run every run i; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
 
         Run i uses the rows of point p = pidx[i] (params, pcs, n_steps, ring_n, mconf), operator
-        row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i]. Runs are independent; the
-        caller schedules them dynamically one at a time (runs that diverge early or are shorter do
-        not leave a core idle). Each run allocates its own trace buffer: at most one per thread.
+        row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i] -- or, if cidx[i] < 0, draws
+        its channel here from seeds[i] and the point's link description chan[p] (with base row
+        bidx[p] of seed-independent delays), as channel/batch.sample_run_channel. Runs are
+        independent; the caller schedules them dynamically one at a time (runs that diverge
+        early or are shorter do not leave a core idle). Each run allocates its own buffers
+        (trace, and a drawn channel): at most one set per thread.
         """
         n_runs = pidx.shape[0]
         for i in prange(n_runs):
             p = pidx[i]
             c = cidx[i]
+            if c >= 0:
+                hf = held_fwd[c]
+                hb = held_bwd[c]
+                df = delay_fwd[c]
+                db = delay_bwd[c]
+            else:
+                n = n_steps[p]
+                df = np.empty(n)
+                db = np.empty(n)
+                hf = np.empty(n, dtype=np.int64)
+                hb = np.empty(n, dtype=np.int64)
+                b = bidx[p]
+                sample_run_channel(seeds[i], chan[p], base_fwd[b], base_bwd[b], params[p, L.P_DT], ring_n[p],
+                                   df, db, hf, hb, np.zeros((2, 4), dtype=np.uint64), np.zeros(8, dtype=np.uint64),
+                                   np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
             # Private copies: the compiled blocks take a reference on their array arguments at every
             # call; on the parameter array shared by all threads those atomic counts would bounce
             # one cache line between the cores and halve the throughput.
@@ -84,8 +110,7 @@ def batch_kernel(controller: str):
             pc = pcs[p].copy()
             buf = np.empty((n_steps[p], width))
             o = oidx[p]
-            rows, diverged = loop(pr, pc, x_ref[o], v_ref[o], f_script[o], held_fwd[c], held_bwd[c],
-                                  delay_fwd[c], delay_bwd[c], ring_n[p], buf)
+            rows, diverged = loop(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], buf)
             tr = buf[:rows]
             metrics_out[i, :] = metric_vector_jit(tr, diverged, check, pr[L.P_DT], mconf[p, 0],
                                                   mconf[p, 1], mconf[p, 2], mconf[p, 3], mconf[p, 4],
@@ -116,8 +141,8 @@ class ChunkSpec:
 @dataclass
 class ChunkInputs:
     controllers: tuple[str, ...]  # per run
-    pidx: np.ndarray  # per run: point row (params, n_steps, ring_n, mconf)
-    cidx: np.ndarray  # per run: channel row
+    pidx: np.ndarray  # per run: point row (params, n_steps, ring_n, mconf, chan, bidx)
+    cidx: np.ndarray  # per run: channel row, or -1: the kernel draws the run's channel (seeds, chan)
     oidx: np.ndarray  # per point: operator row (x_ref, v_ref, f_script)
     crow: np.ndarray  # per channel row: its point
     params: np.ndarray
@@ -132,6 +157,11 @@ class ChunkInputs:
     held_bwd: np.ndarray
     delay_fwd: np.ndarray
     delay_bwd: np.ndarray
+    seeds: np.ndarray  # per run: its seed (used where cidx < 0)
+    chan: np.ndarray  # per point: (2, CH_WIDTH) link rows of the kernel's sampler (channel/batch.kernel_channel)
+    bidx: np.ndarray  # per point: row of base_fwd/base_bwd (seed-independent delays under drawn loss)
+    base_fwd: np.ndarray
+    base_bwd: np.ndarray
     keep: np.ndarray
     n_keep: int
     scheduled: bool = False  # held_fwd/held_bwd filled (ensure_schedules)
@@ -157,11 +187,13 @@ def _operator_key(sc: Scenario) -> tuple:
 def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     """Arrays of a chunk. Equal, run by run, to what engine.prepare.prepare gives (tested).
 
-    Work is shared where the inputs are: `prepare` runs once per distinct operator (reference
-    trajectory, scripted forces and length), the parameter vector is prepare's `pack_params` per
-    point (it depends on neither the controller nor the seed), and the per-packet delays come from
-    channel/models.link_delays once per point of a deterministic channel and once per (point,
-    seed) of a random one. The held sequences are left for `ensure_schedules` (all cores).
+    Work is shared where the inputs are: the operator arrays (prepare's `operator_inputs`) once
+    per distinct operator, the parameter vector (prepare's `pack_params`) once per point (it
+    depends on neither the controller nor the seed). A random channel the kernel can draw
+    (channel/batch.kernel_channel: uniform or seed-independent delay, no or Bernoulli loss) costs
+    nothing here: the run's seed is passed and the kernel draws it. Any other random channel gets
+    its per-packet delays from channel/models.direction_delays once per (point, seed), a
+    deterministic one once per point; their held sequences are left for `ensure_schedules`.
     """
     used = sorted({p for p, _, _ in spec.runs})
     local = {p: j for j, p in enumerate(used)}
@@ -175,21 +207,16 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     oidx = np.zeros(n_pts, dtype=np.int64)
     ops: dict[tuple, int] = {}
     op_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    with warnings.catch_warnings():
-        # r-passivity warnings are the caller's to report (once per sweep, not once per point)
-        warnings.simplefilter("ignore")
-        for j, sc in enumerate(pts):
-            key = _operator_key(sc)
-            if key not in ops:
-                first = next(c for p, c, _ in spec.runs if local[p] == j)
-                inp = prepare(sc, first)
-                ops[key] = len(op_rows)
-                op_rows.append((inp.x_ref, inp.v_ref, inp.f_script))
-            oidx[j] = ops[key]
-            params[j] = pack_params(sc)
-            m = sc.metrics
-            mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
-                        m.chatter_threshold_N, m.hf_cutoff_hz)
+    for j, sc in enumerate(pts):
+        key = _operator_key(sc)
+        if key not in ops:
+            ops[key] = len(op_rows)
+            op_rows.append(operator_inputs(sc))
+        oidx[j] = ops[key]
+        params[j] = pack_params(sc)
+        m = sc.metrics
+        mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
+                    m.chatter_threshold_N, m.hf_cutoff_hz)
     x_ref = np.zeros((len(op_rows), n_max))
     v_ref = np.zeros((len(op_rows), n_max))
     f_script = np.zeros((len(op_rows), n_max))
@@ -198,31 +225,66 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
         v_ref[o, :vr.shape[0]] = vr
         f_script[o, :fs.shape[0]] = fs
     random = [channel_is_random(sc) for sc in pts]
-    # channel rows: one per point (deterministic channel) or per (point, seed) (random channel)
+    # the kernel's sampler: per point its link rows, and a base row if a direction's delay is fixed
+    chan = np.zeros((n_pts, 2, CH_WIDTH))
+    drawn = [False] * n_pts
+    bidx = np.zeros(n_pts, dtype=np.int64)
+    base_points = []
+    for j, sc in enumerate(pts):
+        rows = kernel_channel(sc)
+        if rows is not None:
+            chan[j] = rows
+            drawn[j] = True
+            if (rows[:, CH_DELAY_KIND] == DELAY_FIXED).any():
+                bidx[j] = len(base_points)
+                base_points.append(j)
+    base_fwd = np.full((max(1, len(base_points)), n_max if base_points else 0), np.nan)
+    base_bwd = np.full_like(base_fwd, np.nan)
+    for r, j in enumerate(base_points):
+        fixed_rows(pts[j], int(n_steps[j]), base_fwd[r], base_bwd[r])
+    # channel rows (the rest): one per point (deterministic channel) or per (point, seed) (random)
     keys: dict[tuple[int, int], int] = {}
-    for p, _, seed in spec.runs:
+    n_runs = len(spec.runs)
+    cidx = np.empty(n_runs, dtype=np.int64)
+    seeds = np.zeros(n_runs, dtype=np.int64)
+    for i, (p, _, seed) in enumerate(spec.runs):
         j = local[p]
-        keys.setdefault((j, seed if random[j] else -1), len(keys))
+        if drawn[j] and kernel_seed_ok(seed):
+            cidx[i] = -1
+            seeds[i] = seed
+        else:
+            cidx[i] = keys.setdefault((j, seed if random[j] else -1), len(keys))
     held_fwd, held_bwd, delay_fwd, delay_bwd = empty_rows(len(keys), n_max)
     crow = np.zeros(len(keys), dtype=np.int64)  # point of each channel row
     for (j, seed), r in keys.items():
         crow[r] = j
         seeded_delays(pts[j], seed if seed >= 0 else pts[j].simulation.seed, int(n_steps[j]),
                       delay_fwd[r], delay_bwd[r])
-    n_runs = len(spec.runs)
     names = tuple(c for _, c, _ in spec.runs)
     pcs = {}
     for c in dict.fromkeys(names):
         ctrl = get_controller(c)
         pcs[c] = np.array([pack_controller_params(ctrl, sc) for sc in pts]).reshape(n_pts, ctrl.params.width)
     pidx = np.array([local[p] for p, _, _ in spec.runs], dtype=np.int64)
-    cidx = np.array([keys[(local[p], s if random[local[p]] else -1)] for p, _, s in spec.runs],
-                    dtype=np.int64)
     keep = np.full(n_runs, -1, dtype=np.int64)
     for slot, i in enumerate(spec.keep):
         keep[i] = slot
     return ChunkInputs(names, pidx, cidx, oidx, crow, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n,
-                       mconf, held_fwd, held_bwd, delay_fwd, delay_bwd, keep, len(spec.keep))
+                       mconf, held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd, base_bwd,
+                       keep, len(spec.keep))
+
+
+def run_channel(inp: ChunkInputs, spec: ChunkSpec, i: int):
+    """(held_fwd, held_bwd, delay_fwd, delay_bwd) of run i of the chunk, as its kernel uses them:
+    its stored row, or the channel the kernel draws (drawn again here by the same function)."""
+    ensure_schedules(inp)
+    j = inp.pidx[i]
+    n = int(inp.n_steps[j])
+    c = inp.cidx[i]
+    if c >= 0:
+        return inp.held_fwd[c, :n], inp.held_bwd[c, :n], inp.delay_fwd[c, :n], inp.delay_bwd[c, :n]
+    p = spec.runs[i][0]
+    return kernel_run_channel(spec.points[p], int(inp.seeds[i]), int(inp.ring_n[j]), n)
 
 
 def ensure_schedules(inp: ChunkInputs) -> None:
@@ -259,7 +321,8 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
         with _LAUNCH, numba.parallel_chunksize(1):
             kernel(inp.pidx[sel], inp.cidx[sel], inp.oidx, inp.params, inp.pcs[c], inp.x_ref, inp.v_ref,
                    inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
-                   inp.delay_fwd, inp.delay_bwd, slots, m, r, traces)
+                   inp.delay_fwd, inp.delay_bwd, inp.seeds[sel], inp.chan, inp.bidx, inp.base_fwd, inp.base_bwd,
+                   slots, m, r, traces)
         metrics[sel] = m
         rows[sel] = r
         for j in kept_here:

@@ -69,7 +69,12 @@ class Trace:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pa.table({c: self.array[:, i] for i, c in enumerate(self.columns)})
+        # Arrays built from their buffers: pa.table of NumPy columns asks pyarrow's pandas shim
+        # whether each is a Series, which imports pandas (~0.4 s, more than the rest of `run`'s
+        # writing). Same table (float64, no nulls: NaN stays NaN), same file.
+        n = self.array.shape[0]
+        table = pa.table({c: pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(
+            np.ascontiguousarray(self.array[:, i], dtype=np.float64))]) for i, c in enumerate(self.columns)})
         table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
         return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 
