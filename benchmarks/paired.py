@@ -47,8 +47,9 @@ def extract_base(rev: str, dest: Path) -> Path:
     return dest
 
 
-def make_runner(pkg: str, runs: int):
-    """Prepared batch inputs of the workload in package `pkg`; returns a callable running them."""
+def make_runner(pkg: str, runs: int, end_to_end: bool = False):
+    """Prepared batch inputs of the workload in package `pkg`; returns a callable running them
+    (end_to_end: a callable preparing and running them, what a sweep chunk costs)."""
     loader = __import__(f"{pkg}.scenario.loader", fromlist=["load_scenario"])
     batch = __import__(f"{pkg}.engine.batch", fromlist=["ChunkSpec"])
     sc = loader.load_scenario("random-delay-loss", ["simulation.duration_s=20"])
@@ -59,6 +60,9 @@ def make_runner(pkg: str, runs: int):
     batch.run_inputs(batch.prepare_chunk(spec(2)))  # compile or load from the cache
     inputs = batch.prepare_chunk(spec(runs))
     batch.run_inputs(inputs)
+    if end_to_end:
+        chunk = spec(runs)
+        return lambda: batch.run_inputs(batch.prepare_chunk(chunk))
     return lambda: batch.run_inputs(inputs)
 
 
@@ -68,6 +72,8 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=100, help="runs per batch call")
     ap.add_argument("--rounds", type=int, default=20, help="alternations")
     ap.add_argument("--threads", type=int, default=0, help="Numba threads (0: all)")
+    ap.add_argument("--end-to-end", action="store_true",
+                    help="time preparing the inputs too (prepare_chunk + run_inputs), not the kernel alone")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--_compile-base", dest="compile_base", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -89,8 +95,8 @@ def main(argv=None) -> int:
 
         if args.threads:
             numba.set_num_threads(args.threads)
-        base = make_runner(BASE_NAME, args.runs)
-        this = make_runner("passivelink", args.runs)
+        base = make_runner(BASE_NAME, args.runs, args.end_to_end)
+        this = make_runner("passivelink", args.runs, args.end_to_end)
         rates = {"base": [], "this": []}
         for i in range(args.rounds):
             order = (("base", base), ("this", this)) if i % 2 == 0 else (("this", this), ("base", base))
@@ -99,14 +105,15 @@ def main(argv=None) -> int:
                 res = fn()
                 rates[name].append(res.steps / (time.perf_counter() - t0))
     b, t = np.array(rates["base"]), np.array(rates["this"])
-    out = {"base": args.base, "runs": args.runs, "rounds": args.rounds, "threads": numba.get_num_threads(),
+    out = {"base": args.base, "end_to_end": args.end_to_end, "runs": args.runs, "rounds": args.rounds, "threads": numba.get_num_threads(),
            "base_best_steps_per_s": float(b.max()), "base_median_steps_per_s": float(np.median(b)),
            "this_best_steps_per_s": float(t.max()), "this_median_steps_per_s": float(np.median(t)),
            "ratio_median": float(np.median(t / b)), "ratio_of_best": float(t.max() / b.max())}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"batch, {out['threads']} threads, {args.runs} runs x {args.rounds} rounds: base {args.base} best "
+        what = "batch incl. input preparation" if args.end_to_end else "batch kernel"
+        print(f"{what}, {out['threads']} threads, {args.runs} runs x {args.rounds} rounds: base {args.base} best "
               f"{b.max() / 1e6:.2f} M steps/s (median {np.median(b) / 1e6:.2f}); this tree best {t.max() / 1e6:.2f} "
               f"(median {np.median(t) / 1e6:.2f}); paired ratio this/base median {out['ratio_median']:.3f}")
     return 0

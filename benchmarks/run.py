@@ -1,14 +1,19 @@
 """passivelink benchmarks: engine throughput, Monte Carlo wall time, start-up, sweep memory.
 
-    python benchmarks/run.py [--json] [--quick]
+    python benchmarks/run.py [--json] [--quick] [--no-100k] [--write-docs]
 
-Workload (issue 4): the `proposed` controller on the built-in `random-delay-loss` scenario
-(uniform 50-150 ms delay and 10 % Bernoulli loss each way) lengthened to 20 s at 1 kHz.
+Workload (issues 4 and 14): the `proposed` controller on the built-in `random-delay-loss` scenario
+(uniform 50-150 ms delay and 10 % Bernoulli loss each way) lengthened to 20 s, control at 1 kHz
+(set explicitly; the scenario's rendering and physics sub-steps are stated as workload_*).
+--write-docs rewrites the generated section of docs/benchmarks.md (between its marker comments)
+with this run's numbers, machine, load and date.
 Measured, side by side in one process:
   reference_steps_per_s        the reference engine (engine/loop.py interpreted), one run
   compiled_single_steps_per_s  the compiled loop on one run (engine/compiled.py), trace kept
   compiled_batch_steps_per_s   the batch kernel over 1,000 runs (seeds) on all cores, metrics
-                               computed in place; inputs prepared beforehand (timed separately)
+                               computed in place; inputs prepared beforehand (timed separately:
+                               batch_prepare_s_per_run). This workload's channel is drawn inside
+                               the kernel (channel/batch.py), so that cost is in the kernel's time
   compiled_batch_substeps_control_steps_per_s / _physics_steps_per_s
                                the batch with sampled control at 5 kHz and 10 physics sub-steps
                                per control period (4 s runs: the same 20,000 control steps),
@@ -17,7 +22,8 @@ Measured, side by side in one process:
                                (benchmarks/pycontrol_model.py; checked equal to the reference)
 In fresh processes:
   monte_carlo_10k_wall_s       `run_sweep` of 10,000 seeds of the workload, inputs included
-  sweep_peak_memory_mb         peak RSS of that process; also of a 1,000-run sweep (flatness)
+  sweep_peak_memory_mb         peak RSS of that process; also of a 1,000-run sweep and (full
+                               run, unless --no-100k) a 100,000-run one (flatness: _small, _big)
   startup_cold_s / _warm_s     wall time of `passivelink run free-motion --set
                                simulation.duration_s=1` (trace, metrics and figure written).
                                Cold: empty Numba cache (fresh NUMBA_CACHE_DIR), so the loop is
@@ -70,10 +76,31 @@ def best_of(fn, reps, name=None):
     return best[0], out
 
 
+# The workload is pinned here, not left to the preset: 1 kHz control (issue 14: "10k x 20 s at
+# 1 kHz"), whatever the built-in scenario's own rate. Its rendering and physics sub-steps are the
+# scenario's and are stated in the output (workload_*).
+WORKLOAD_SCENARIO = "random-delay-loss"
+WORKLOAD_DT_S = 0.001
+
+
+def workload_overrides(duration_s, overrides=()):
+    return [f"simulation.duration_s={duration_s:g}", f"simulation.dt_s={WORKLOAD_DT_S:g}", *overrides]
+
+
 def workload(duration_s, overrides=()):
     from passivelink.scenario.loader import load_scenario
 
-    return load_scenario("random-delay-loss", [f"simulation.duration_s={duration_s:g}", *overrides])
+    return load_scenario(WORKLOAD_SCENARIO, workload_overrides(duration_s, overrides))
+
+
+def describe_workload(out):
+    sc = workload(20.0)
+    out["workload"] = (f"{WORKLOAD_SCENARIO}, proposed, {sc.simulation.duration_s:g} s at "
+                       f"{1 / sc.simulation.dt_s:g} Hz = {sc.n_steps} control steps per run")
+    out["workload_rendering"] = sc.control.rendering
+    out["workload_physics_substeps"] = sc.simulation.physics_substeps
+    out["workload_channel"] = (f"forward {sc.channel.forward.delay.kind} delay + {sc.channel.forward.loss.kind} loss, "
+                               f"backward {sc.channel.backward.delay.kind} delay + {sc.channel.backward.loss.kind} loss")
 
 
 def bench_engines(cfg, out):
@@ -124,6 +151,15 @@ def bench_engines(cfg, out):
     out["batch_prepare_s_per_run"] = t_prep / runs
     out["batch_end_to_end_steps_per_s"] = res.steps / (t + t_prep)
     out["batch_over_reference"] = out["compiled_batch_steps_per_s"] / out["reference_steps_per_s"]
+    # the same kernel on channels prepared in NumPy beforehand (what the kernel alone cost before
+    # the channel draws moved into it; the draws are then in batch_numpy_prepare_s_per_run)
+    spec_np = ChunkSpec(points=(sc,), runs=spec.runs, draw_in_kernel=False)
+    t_prep_np, inputs_np = best_of(lambda: prepare_chunk(spec_np), 1)
+    t, res_np = best_of(lambda: run_inputs(inputs_np), cfg["reps"], "batch_predrawn")
+    out["compiled_batch_predrawn_channel_steps_per_s"] = res_np.steps / t
+    out["batch_numpy_prepare_s_per_run"] = t_prep_np / runs
+    out["batch_predrawn_matches_drawn"] = bool(np.array_equal(res_np.metrics, res.metrics, equal_nan=True))
+    del inputs_np
 
     # (d) the batch under sampled control at 5 kHz (where Table I's gains are stable, results.md
     # "Sampled control") with 10 physics sub-steps per control period, 4 s = the same 20,000 control
@@ -205,15 +241,27 @@ def bench_live_node(cfg, out):
 
 def sweep_child(runs, duration_s):
     with tempfile.TemporaryDirectory() as d:
-        proc = subprocess.run([sys.executable, str(HERE / "sweep_child.py"), str(runs), str(duration_s), d],
-                              capture_output=True, text=True, check=True)
+        proc = subprocess.run([sys.executable, str(HERE / "sweep_child.py"), str(runs), str(duration_s),
+                               str(WORKLOAD_DT_S), d], capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def bench_sweeps(cfg, out):
-    small = sweep_child(cfg["mem_small_runs"], cfg["duration_s"])
+    from passivelink.channel.batch import kernel_channel
+
+    out["monte_carlo_channel_drawn_in_kernel"] = kernel_channel(workload(cfg["duration_s"])) is not None
+    mem_duration = cfg.get("mem_duration_s") or cfg["duration_s"]
+    out["sweep_memory_run_duration_s"] = mem_duration  # of the 1k and 100k memory sweeps
+    small = sweep_child(cfg["mem_small_runs"], mem_duration)
     big = sweep_child(cfg["mc_runs"], cfg["duration_s"])
+    if cfg.get("mem_big_runs"):
+        huge = sweep_child(cfg["mem_big_runs"], mem_duration)
+        out["sweep_peak_memory_big_mb"] = huge["sweep_peak_rss_mb"]
+        out["sweep_peak_memory_big_runs"] = huge["runs"]
+        out["sweep_big_wall_s"] = huge["sweep_wall_s"]
+        out["sweep_big_steps_per_s"] = huge["steps"] / huge["sweep_wall_s"]
     out["monte_carlo_runs"] = big["runs"]
+    out["monte_carlo_diverged_runs"] = big["diverged"]
     out["monte_carlo_10k_wall_s"] = big["sweep_wall_s"]
     out["monte_carlo_steps_per_s"] = big["steps"] / big["sweep_wall_s"]
     out["monte_carlo_cpu_s"] = big["sweep_cpu_s"]
@@ -256,19 +304,150 @@ def bench_startup(out):
 
 
 FULL = dict(duration_s=20.0, ref_duration_s=20.0, pc_duration_s=2.0, batch_runs=1000, reps=3,
-            mc_runs=10_000, mem_small_runs=1000)
+            mc_runs=10_000, mem_small_runs=1000, mem_big_runs=100_000)
 QUICK = dict(duration_s=20.0, ref_duration_s=2.0, pc_duration_s=0.5, batch_runs=100, reps=1,
-             mc_runs=1000, mem_small_runs=100)
+             mc_runs=1000, mem_small_runs=100, mem_big_runs=0)
+
+
+DOC = HERE.parent / "docs" / "benchmarks.md"
+DOC_BEGIN = "<!-- benchmarks/run.py --write-docs: begin (generated; do not edit by hand) -->"
+DOC_END = "<!-- benchmarks/run.py --write-docs: end -->"
+
+
+def _mega(v):
+    return f"{v / 1e6:.2f} M"
+
+
+def _rate(v):
+    return f"{v / 1e6:.2f} M" if v >= 1e6 else f"{v:,.0f}"
+
+
+def _ms(v):
+    return f"{v * 1e3:.3f} ms"
+
+
+def _s(v):
+    return f"{v:.2f} s"
+
+
+def _mb(v):
+    return f"{v:.0f} MB" if v is not None else "n/a"
+
+
+def _us(v):
+    return f"{v:.2f} µs"
+
+
+# (key, what, goal as text, goal test or None, format): the table of issue 14
+GOALS = [
+    ("compiled_batch_steps_per_s", "batch kernel, 1,000 runs, all threads (channel draws included)", "≥ 30 M",
+     lambda o: o["compiled_batch_steps_per_s"] >= 30e6, _mega),
+    ("compiled_batch_predrawn_channel_steps_per_s", "the same kernel, channels prepared in NumPy beforehand",
+     "", None, _mega),
+    ("batch_numpy_prepare_s_per_run", "that NumPy preparation, per run", "", None, _ms),
+    ("batch_end_to_end_steps_per_s", "batch including its input preparation", "≥ 0.9 × kernel",
+     lambda o: o["batch_end_to_end_steps_per_s"] >= 0.9 * o["compiled_batch_steps_per_s"], _mega),
+    ("batch_prepare_s_per_run", "input preparation in Python, per run", "≤ 0.1 ms",
+     lambda o: o["batch_prepare_s_per_run"] <= 1e-4, _ms),
+    ("monte_carlo_10k_wall_s", "`run_sweep` of 10,000 seeds, fresh process", "≤ 8 s",
+     lambda o: o["monte_carlo_10k_wall_s"] <= 8.0, _s),
+    ("monte_carlo_steps_per_s", "the same, steps per second", "", None, _mega),
+    ("sweep_peak_memory_small_mb", "peak RSS of a 1,000-run sweep (runs of sweep_memory_run_duration_s)", "flat",
+     None, _mb),
+    ("sweep_peak_memory_big_mb", "peak RSS of a 100,000-run sweep (the same runs)", "flat",
+     lambda o: o["sweep_peak_memory_big_mb"] <= 1.1 * o["sweep_peak_memory_small_mb"], _mb),
+    ("sweep_peak_memory_mb", "peak RSS of the 10,000-run Monte Carlo (20 s runs)", "", None, _mb),
+    ("startup_warm_s", "`run` (trace, metrics, figure), warm cache", "≤ 1.0 s",
+     lambda o: o["startup_warm_s"] <= 1.0, _s),
+    ("startup_warm_no_figure_s", "`run --no-figure`, warm cache", "≤ 0.6 s",
+     lambda o: o["startup_warm_no_figure_s"] <= 0.6, _s),
+    ("startup_cold_s", "`run`, empty Numba cache (compiles the loop)", "≤ 3 s",
+     lambda o: o["startup_cold_s"] <= 3.0, _s),
+    ("cli_help_s", "`passivelink --help`", "", None, _s),
+    ("python_control_steps_per_s", "the peer: python-control `nlsys`, same model", "(reported)", None, _rate),
+    ("reference_steps_per_s", "reference engine (interpreted), one run", "", None, _rate),
+    ("compiled_single_steps_per_s", "compiled loop, one run, trace kept", "", None, _mega),
+    ("compiled_batch_substeps_control_steps_per_s", "batch, sampled 5 kHz, 10 physics sub-steps: control steps",
+     "", None, _mega),
+    ("compiled_batch_substeps_physics_steps_per_s", "the same: physics steps", "", None, _mega),
+    ("live_node_halves_compiled_us_per_period", "live: both halves compiled, per period", "", None, _us),
+    ("live_node_period_python_us", "live: one node's whole period", "", None, _us),
+]
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+
+    return (f"{model}, {os.cpu_count()} cores visible; Python {platform.python_version()}, "
+            f"NumPy {np.__version__}, Numba {numba.__version__}")
+
+
+def render_doc(out: dict) -> str:
+    """The generated part of docs/benchmarks.md from one run's output."""
+    lines = [DOC_BEGIN, "",
+             f"## Latest run: {out['date_utc']}" + (" (--quick: NOT the full sizes)" if out["quick"] else ""), "",
+             f"Machine: {out['machine']}. Load average {out['load_average_before']:.2f} before, "
+             f"{out['load_average_after']:.2f} after (a shared machine: read throughputs with the load in mind).", "",
+             f"Workload: {out['workload']}; rendering `{out['workload_rendering']}`, "
+             f"{out['workload_physics_substeps']} physics sub-step(s) per control period; {out['workload_channel']}"
+             f" (drawn in the batch kernel: {'yes' if out.get('monte_carlo_channel_drawn_in_kernel') else 'no'}). "
+             f"Batch on {out['batch_threads']} threads; Monte Carlo: {out['monte_carlo_runs']:,} runs, "
+             f"{out['monte_carlo_diverged_runs']} diverged. Memory sweeps: runs of "
+             f"{out['sweep_memory_run_duration_s']:g} s. Command: `{out['command']}`.", "",
+             "| key | what | goal | measured | met |", "| --- | --- | --- | ---: | --- |"]
+    for key, what, goal, test, fmt in GOALS:
+        if key not in out:
+            lines.append(f"| `{key}` | {what} | {goal} | not measured | |")
+            continue
+        met = "" if test is None else ("yes" if test(out) else "**no**")
+        lines.append(f"| `{key}` | {what} | {goal} | {fmt(out[key])} | {met} |")
+    lines += ["", f"`batch_end_to_end_steps_per_s` / kernel = "
+                  f"{out['batch_end_to_end_steps_per_s'] / out['compiled_batch_steps_per_s']:.3f}; "
+                  f"per CPU-second: kernel {_mega(out['compiled_batch_steps_per_cpu_s'])}; "
+                  f"Monte Carlo {out['monte_carlo_cpu_s']:.1f} CPU-s. Bit-for-bit checks in this run: "
+                  f"compiled = reference {out['compiled_matches_reference']}, python-control = reference "
+                  f"{out['python_control_matches_reference']}, kernel-drawn = NumPy-prepared channels "
+                  f"{out['batch_predrawn_matches_drawn']}.", "", DOC_END]
+    return "\n".join(lines)
+
+
+def write_doc(out: dict) -> None:
+    text = DOC.read_text()
+    if DOC_BEGIN not in text or DOC_END not in text:
+        raise SystemExit(f"{DOC}: markers {DOC_BEGIN!r} ... {DOC_END!r} not found")
+    head, rest = text.split(DOC_BEGIN, 1)
+    _, tail = rest.split(DOC_END, 1)
+    DOC.write_text(head + render_doc(out) + tail)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--quick", action="store_true", help="smaller sizes (monte_carlo_10k_wall_s is then NOT 10k runs)")
+    ap.add_argument("--no-100k", action="store_true", help="skip the 100,000-run memory sweep (~2 min)")
+    ap.add_argument("--mem-duration", type=float, default=0.0, metavar="S",
+                    help="run length of the 1k and 100k memory sweeps (default: the workload's 20 s)")
+    ap.add_argument("--write-docs", action="store_true",
+                    help="rewrite the generated section of docs/benchmarks.md with this run")
     args = ap.parse_args(argv)
-    cfg = QUICK if args.quick else FULL
+    cfg = dict(QUICK if args.quick else FULL)
+    if args.no_100k:
+        cfg["mem_big_runs"] = 0
+    if args.mem_duration:
+        cfg["mem_duration_s"] = args.mem_duration
     out: dict = {"quick": args.quick, "sizes": cfg, "cpus": os.cpu_count(), "python": platform.python_version(),
-                 "load_average_before": os.getloadavg()[0]}
+                 "machine": machine(), "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                 "load_average_before": os.getloadavg()[0],
+                 "command": " ".join(["python benchmarks/run.py", *(argv if argv is not None else sys.argv[1:])])}
+    describe_workload(out)
     if args.quick:
         out["note"] = (f"--quick: batch over {cfg['batch_runs']} runs, Monte Carlo of {cfg['mc_runs']} runs "
                        "(not 10,000), shorter reference and python-control runs")
@@ -277,6 +456,8 @@ def main(argv=None) -> int:
     bench_sweeps(cfg, out)
     bench_startup(out)
     out["load_average_after"] = os.getloadavg()[0]
+    if args.write_docs:
+        write_doc(out)
     if args.json:
         print(json.dumps(out, indent=2))
     else:

@@ -3,8 +3,9 @@
 Run by benchmarks/run.py so that the peak resident memory belongs to this sweep alone (after a
 warm-up that loads the compiled kernel, the peak mark VmHWM is reset; ru_maxrss, which includes
 imports and any compilation, is reported too):
-`python benchmarks/sweep_child.py RUNS DURATION_S OUT_DIR`. The sweep is the `proposed` controller
-on the built-in `random-delay-loss` scenario, seeds 1..RUNS, results written to OUT_DIR.
+`python benchmarks/sweep_child.py RUNS DURATION_S DT_S OUT_DIR`. The sweep is the `proposed`
+controller on the built-in `random-delay-loss` scenario at control period DT_S, seeds 1..RUNS,
+results written to OUT_DIR.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def _reset_peak() -> bool:
 
 
 def main() -> None:
-    runs, duration, out = int(sys.argv[1]), float(sys.argv[2]), Path(sys.argv[3])
+    runs, duration, dt, out = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), Path(sys.argv[4])
     t_start = time.perf_counter()
     from passivelink.analysis.metrics import M_DIVERGED
     from passivelink.scenario.loader import load_raw
@@ -43,6 +44,7 @@ def main() -> None:
 
     raw = load_raw("random-delay-loss")
     # Warm-up: load (or, if the sources changed, compile) the kernel before anything is timed.
+    raw["simulation"] = dict(raw["simulation"], dt_s=dt)
     warm = dict(raw, simulation=dict(raw["simulation"], duration_s=0.01))
     run_sweep(plan_sweep(warm, [], ["proposed"], 2))
     rss_warm = _vm("VmRSS")

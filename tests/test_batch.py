@@ -142,6 +142,20 @@ def test_batch_with_channels_drawn_in_the_kernel_equals_single_runs(scenario_fac
         assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
 
 
+def test_channels_drawn_in_the_kernel_or_prepared_in_numpy_give_the_same_runs(channels):
+    from conftest import make_scenario
+
+    link = channels["uniform+bernoulli"]
+    sc = make_scenario(duration_s=0.3, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link)
+    runs = tuple((0, c, s) for c in ("proposed", "tdpa") for s in (0, 1, 2**35))
+    drawn = run_chunk(ChunkSpec(points=(sc,), runs=runs, keep=(1, 5)))
+    numpy_ = run_chunk(ChunkSpec(points=(sc,), runs=runs, keep=(1, 5), draw_in_kernel=False))
+    assert np.array_equal(drawn.metrics, numpy_.metrics, equal_nan=True)
+    assert np.array_equal(drawn.rows, numpy_.rows)
+    for k in (1, 5):
+        assert np.array_equal(drawn.traces[k], numpy_.traces[k], equal_nan=True)
+
+
 _DELAY = st.one_of(
     st.tuples(st.floats(0.0, 0.2), st.floats(0.0, 0.3)).map(
         lambda lh: cfg.UniformDelay(low_s=min(lh), high_s=max(lh))),

@@ -130,12 +130,14 @@ class ChunkSpec:
 
     points: the validated scenarios the runs use (their seed field is ignored: each run names its
     seed). runs: (point index, controller name, seed) per run. keep: positions in `runs` whose full
-    trace is returned.
+    trace is returned. draw_in_kernel: let the kernel draw the random channels it can (default);
+    False prepares every channel in NumPy (the same packets; for the benchmark and the tests).
     """
 
     points: tuple[Scenario, ...]
     runs: tuple[tuple[int, str, int], ...]
     keep: tuple[int, ...] = ()
+    draw_in_kernel: bool = True
 
 
 @dataclass
@@ -231,7 +233,7 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     bidx = np.zeros(n_pts, dtype=np.int64)
     base_points = []
     for j, sc in enumerate(pts):
-        rows = kernel_channel(sc)
+        rows = kernel_channel(sc) if spec.draw_in_kernel else None
         if rows is not None:
             chan[j] = rows
             drawn[j] = True
