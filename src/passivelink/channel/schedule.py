@@ -49,7 +49,9 @@ def fill_held(delays_s, dt, ring_n, out):
         out[i] = -1
     for k in range(n):
         a = arrival_step(k, delays_s[k], dt, ring_n)
-        if 0 <= a < n and k > out[a]:
+        # k ascends, so the last packet written to a step is the newest arriving there: no need
+        # to read out[a] first (that load, waiting on the previous store, was half the pass's cost)
+        if 0 <= a < n:
             out[a] = k
     newest = -1
     for i in range(n):

@@ -1,0 +1,49 @@
+"""Start-up: each command imports only what it needs (the `# lazy:` imports stay lazy).
+
+Judged on what a fresh interpreter has loaded (sys.modules) after the command, never on time.
+"""
+
+import subprocess
+import sys
+
+HEAVY = ("numba", "pydantic", "matplotlib", "matplotlib.pyplot", "pyarrow", "pandas", "scipy", "scipy.io",
+         "distributed", "dask")
+
+PROBE = r"""
+import sys
+argv = sys.argv[1:]
+if argv:
+    from passivelink.cli.main import main
+    try:
+        main(argv)
+    except SystemExit as exc:
+        assert exc.code in (0, None), exc.code
+else:
+    import passivelink.cli.main  # noqa: F401  (what every invocation, --help included, imports)
+print("LOADED " + ",".join(m for m in %r if m in sys.modules))
+""" % (HEAVY,)
+
+
+def loaded_after(*argv):
+    res = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    line = next(x for x in res.stdout.splitlines() if x.startswith("LOADED "))
+    return set(filter(None, line[len("LOADED "):].split(",")))
+
+
+def test_the_cli_module_imports_none_of_the_heavy_libraries():
+    assert loaded_after() == set()
+
+
+def test_run_without_figure_loads_no_plotting_pandas_scipy_io_or_dask(tmp_path):
+    got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
+                       "--no-figure", "--json")
+    assert {"numba", "pydantic", "pyarrow"} <= got  # the engine, the scenario, the trace
+    assert not got & {"matplotlib", "pandas", "scipy.io", "distributed", "dask"}, got
+
+
+def test_run_with_figure_draws_without_pyplot_or_pandas(tmp_path):
+    got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
+                       "--json")
+    assert "matplotlib" in got and (tmp_path / "figure.png").stat().st_size > 0
+    assert not got & {"matplotlib.pyplot", "pandas", "scipy.io", "distributed", "dask"}, got
