@@ -19,6 +19,7 @@ from rich.table import Table
 
 from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
 from ..core.io import atomic_write, write_json
+from ..trace.arrow import column_array, numeric_array
 from .runner import SweepResult
 
 # Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
@@ -62,16 +63,17 @@ def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
 
 
 def to_arrow(res: SweepResult):
+    # Arrays from their buffers (trace/arrow.py): pa.array would import pandas (~55 MB, 0.25 s)
     cols = result_columns(res)
     arrays = {}
     for k, v in cols.items():
         if k == "passivity_violations":
             v = np.asarray(v)
-            arrays[k] = pa.array(np.nan_to_num(v, nan=-2).astype(np.int64), mask=np.isnan(v))
+            arrays[k] = numeric_array(pa, np.nan_to_num(v, nan=-2).astype(np.int64), null=np.isnan(v))
         elif isinstance(v, np.ndarray) and v.dtype == np.float64:
-            arrays[k] = pa.array(v, from_pandas=True)  # NaN -> null: "does not apply"
+            arrays[k] = numeric_array(pa, v, null=np.isnan(v))  # NaN -> null: "does not apply"
         else:
-            arrays[k] = pa.array(v)
+            arrays[k] = column_array(pa, v)
     return pa.table(arrays)
 
 

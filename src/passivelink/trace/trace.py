@@ -18,6 +18,7 @@ from ..core import layout as L
 from ..core.io import atomic_write
 from ..scenario.config import Scenario
 from ..scenario.loader import from_toml, to_toml
+from .arrow import numeric_array
 
 _META_KEY = b"passivelink"
 
@@ -69,12 +70,10 @@ class Trace:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        # Arrays built from their buffers: pa.table of NumPy columns asks pyarrow's pandas shim
-        # whether each is a Series, which imports pandas (~0.4 s, more than the rest of `run`'s
-        # writing). Same table (float64, no nulls: NaN stays NaN), same file.
-        n = self.array.shape[0]
-        table = pa.table({c: pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(
-            np.ascontiguousarray(self.array[:, i], dtype=np.float64))]) for i, c in enumerate(self.columns)})
+        # Arrays built from their buffers (trace/arrow.py: pa.array would import pandas, more than
+        # the rest of `run`'s writing). Same table (float64, no nulls: NaN stays NaN), same file.
+        table = pa.table({c: numeric_array(pa, self.array[:, i].astype(np.float64))
+                          for i, c in enumerate(self.columns)})
         table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
         return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 

@@ -1,0 +1,31 @@
+"""docs/benchmarks.md's generated section is benchmarks/run.py's output, complete and delimited.
+
+The numbers cannot be re-measured in a test (no test times anything); what is checked is that the
+section exists once between its markers (another section may follow it in the file), that it was
+written by the script (every key of the script's table is in it), and which run it records.
+"""
+
+import importlib.util
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run_module():
+    spec = importlib.util.spec_from_file_location("bench_run", ROOT / "benchmarks" / "run.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_generated_section_is_delimited_and_lists_every_key():
+    run = _run_module()
+    text = run.DOC.read_text()
+    assert text.count(run.DOC_BEGIN) == 1 and text.count(run.DOC_END) == 1
+    block = text.split(run.DOC_BEGIN, 1)[1].split(run.DOC_END, 1)[0]
+    assert "## Latest run:" in block, "run: .venv/bin/python benchmarks/run.py --json --write-docs"
+    for key, *_ in run.GOALS:
+        assert f"`{key}`" in block, key
+    assert re.search(r"Load average [\d.]+ before, [\d.]+ after", block)
+    assert "Machine: " in block and "python-control" in block
