@@ -35,7 +35,7 @@ CH_DELAY_KIND, CH_LOW, CH_RANGE, CH_LOSS_KIND, CH_LOSS_P, CH_MAX_DELAY, CH_STREA
 DELAY_FIXED, DELAY_UNIFORM = 0.0, 1.0  # fixed: the point's seed-independent delays (a base row)
 LOSS_NONE, LOSS_BERNOULLI = 0.0, 1.0
 SEED_WORDS_MAX = 4  # a seed below 2^64 is at most two SeedSequence words, + stream + part
-_RNG_WORK = 8  # scratch of pcg_seed
+RNG_WORK = 8  # uint64 scratch words of pcg_seed
 
 
 def link_is_random(link: cfg.Link) -> bool:
@@ -193,7 +193,7 @@ def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, de
 @njit(cache=True, nogil=True)
 def _sample_run_channel_jit(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd):
     sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
-                       np.zeros((2, 4), dtype=np.uint64), np.zeros(_RNG_WORK, dtype=np.uint64),
+                       np.zeros((2, 4), dtype=np.uint64), np.zeros(RNG_WORK, dtype=np.uint64),
                        np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
 
 

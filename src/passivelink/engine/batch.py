@@ -31,8 +31,9 @@ import numpy as np
 from numba import njit, prange
 
 from ..analysis.metrics import N_METRICS, metric_vector
-from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, SEED_WORDS_MAX, channel_is_random, empty_rows, fill_schedules, fixed_rows,
-                             kernel_channel, kernel_run_channel, kernel_seed_ok, sample_run_channel, seeded_delays)
+from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, RNG_WORK, SEED_WORDS_MAX, channel_is_random,
+                             empty_rows, fill_schedules, fixed_rows, kernel_channel, kernel_run_channel,
+                             kernel_seed_ok, sample_run_channel, seeded_delays)
 from ..channel.schedule import ring_size
 from ..controllers import get_controller, pack_controller_params
 from ..core import layout as L
@@ -64,7 +65,7 @@ def batch_kernel(controller: str):
     # The plain loop (register_jitable), not its dispatcher run_loop_jit(controller): Numba keys a
     # cached closure by the pickled values of its free variables, and a dispatcher pickles with a
     # per-process id, so a kernel closing over one missed the on-disk cache in every new process
-    # (one more index entry and a full compile, 20-40 s, per sweep process).
+    # (one more index entry and a full compile, tens of seconds, per sweep process).
     loop = make_run_loop(ctrl)
     check = ctrl.passivity_code
     width = len(ctrl.columns)
@@ -101,8 +102,8 @@ def batch_kernel(controller: str):
                 hb = np.empty(n, dtype=np.int64)
                 b = bidx[p]
                 sample_run_channel(seeds[i], chan[p], base_fwd[b], base_bwd[b], params[p, L.P_DT], ring_n[p],
-                                   df, db, hf, hb, np.zeros((2, 4), dtype=np.uint64), np.zeros(8, dtype=np.uint64),
-                                   np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
+                                   df, db, hf, hb, np.zeros((2, 4), dtype=np.uint64),
+                                   np.zeros(RNG_WORK, dtype=np.uint64), np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
             # Private copies: the compiled blocks take a reference on their array arguments at every
             # call; on the parameter array shared by all threads those atomic counts would bounce
             # one cache line between the cores and halve the throughput.
