@@ -28,8 +28,9 @@ def warmup(
 ):
     """Compile every controller's engines into the Numba cache now, so the first run does not.
 
-    With an empty cache the first `run` of a controller compiles its loop (several seconds); all
-    controllers and parts take about a minute or two. What is cached already is only loaded.
+    With an empty cache the first `run` of a controller compiles its loop (several seconds) and its
+    first sweep the batch kernel (tens of seconds); every controller and part takes minutes once.
+    What is cached already is only loaded.
     """
     from ..controllers import controller_names, get_controller  # lazy: Numba
     from ..core.jitcache import configure_cache
