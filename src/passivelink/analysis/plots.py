@@ -22,6 +22,7 @@ import numpy as np
 
 from ..core.io import atomic_write
 
+
 MM = 1e3
 FIGURE_FORMATS = ("png", "svg", "pdf")
 
@@ -80,7 +81,8 @@ def save_figure(fig, path, dpi) -> Path:
     try:
         return atomic_write(path, lambda p: fig.savefig(p, dpi=dpi, format=Path(path).suffix.lstrip(".") or None))
     finally:
-        plt.close(fig)
+        if "matplotlib.pyplot" in sys.modules:  # a pyplot figure is kept by pyplot until closed
+            sys.modules["matplotlib.pyplot"].close(fig)
 
 
 def outside_legend(ax, **kw):

@@ -18,7 +18,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from . import live_cmd, maps_cmd, sweep_cmd
+from . import live_cmd, maps_cmd, sweep_cmd, warmup_cmd
 from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
                      console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
@@ -324,6 +324,7 @@ def export(
 live_cmd.register(app)
 sweep_cmd.register(app)
 maps_cmd.register(app)
+warmup_cmd.register(app)
 
 
 def main(argv=None):

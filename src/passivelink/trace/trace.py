@@ -22,6 +22,7 @@ from ..core.io import atomic_write
 from ..scenario.config import Scenario
 from ..scenario.loader import from_toml, to_toml
 from . import frames
+from .arrow import numeric_array
 from .units import column_info, matlab_name, units_csv_text, units_sidecar
 
 if TYPE_CHECKING:  # type names only (optional packages)
@@ -104,11 +105,14 @@ class Trace:
         import pyarrow.parquet as pq
 
         info = self.column_info()
-        # each column's unit and description as Parquet field metadata (read by pyarrow, pandas, polars...)
+        # each column's unit and description as Parquet field metadata (read by pyarrow, pandas, polars...);
+        # arrays built from their buffers (trace/arrow.py: pa.array would import pandas, more than the
+        # rest of `run`'s writing). float64, no nulls: NaN stays NaN.
         schema = pa.schema([pa.field(c, pa.float64(), metadata={b"unit": info[c][0].encode(),
                                                                   b"description": info[c][1].encode()})
                             for c in self.columns])
-        table = pa.table({c: self.array[:, i] for i, c in enumerate(self.columns)}, schema=schema)
+        table = pa.table({c: numeric_array(pa, self.array[:, i].astype(np.float64)) for i, c in enumerate(self.columns)},
+                         schema=schema)
         table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
         return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 
