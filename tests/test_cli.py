@@ -264,7 +264,7 @@ def test_export_of_a_file_that_is_not_a_trace_is_a_clean_error(tmp_path, capsys)
 
 @pytest.mark.parametrize("argv, must", [
     (["run", "free-motion", "--bogus"], ["--bogus"]),
-    (["run"], ["scenario"]),
+    (["run"], ["SCENARIO"]),
     (["frobnicate"], ["frobnicate"]),
 ], ids=["unknown option", "missing argument", "unknown command"])
 def test_usage_errors_are_one_line_exit_2(argv, must, capsys, tmp_path, monkeypatch):

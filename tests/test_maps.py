@@ -200,7 +200,7 @@ def test_cli_zwidth_and_transparency_write_their_files(tmp_path):
     (["zwidth", "wall-contact", "--mass", "1,2"], "--device"),
     (["zwidth", "wall-contact", "--device", "--mass", "0,1"], "--mass"),
     (["transparency", "wall-contact", "--band", "10:1"], "--band"),
-    (["transparency", "wall-contact", "--band", "1:600"], "Nyquist"),
+    (["transparency", "wall-contact", "--band", "1:3000"], "Nyquist"),  # 5 kHz: Nyquist 2.5 kHz
     (["transparency", "wall-contact", "-c", "nope"], "nope"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(args, needle, tmp_path, capsys):

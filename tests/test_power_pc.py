@@ -82,11 +82,11 @@ def test_master_step_on_r_is_the_fig5_reading_with_a_spring():
 
 def test_sampled_rendering_caps_the_total_damping_below_the_zoh_limit():
     """alpha = 77.8 N s/m is asked for; a 10 g, 10 N s/m master at 1 kHz renders at most 21.64 N s/m
-    through a ZOH, so B + alpha = 0.9 x 21.64 N s/m and the rest of the deficit is booked."""
+    through a ZOH, so B + alpha = 0.5 x 21.64 N s/m and the rest of the deficit is booked."""
     f_m, x, v = 1.0, 0.01, 0.03
     (f0, c, k), s, _ = master_once(f_m, x, v, rendering="sampled")
-    cap = 0.9 * zoh_damping_limit(0.01, 10.0, 1e-3)
-    assert cap == pytest.approx(19.48, abs=0.01)
+    cap = 0.5 * zoh_damping_limit(0.01, 10.0, 1e-3)
+    assert cap == pytest.approx(10.82, abs=0.01)
     assert c == pytest.approx(cap, rel=1e-15) and s["alpha"] == pytest.approx(cap - LOCAL_B, rel=1e-15)
     assert s["p"] == pytest.approx(-0.07 + s["alpha"] * v ** 2, rel=1e-12)
 
@@ -158,9 +158,9 @@ def test_free_motion_felt_force_has_no_position_proportional_part():
     """paper-simulation (the Fig. 5 scenario: sampled at 5 kHz), measured on this branch:
 
     port r:        peak free-motion f_fb 1.198 N; alpha lambda x_m (the spring towards the origin)
-                   reaches 1.18 N over free motion;
-    port velocity: peak free-motion f_fb 1.076 N, all of it f_m + alpha v_m, with alpha capped at
-                   0.9 x the master's ZOH damping limit (without the cap it diverges).
+                   reaches 1.02 N over free motion;
+    port velocity: peak free-motion f_fb 0.702 N, all of it f_m + alpha v_m, with alpha capped at
+                   0.5 x the master's ZOH damping limit (without the cap it diverges).
 
     Both facts are asserted, the peaks pinned so that a change that moves them is noticed.
     """
@@ -177,11 +177,11 @@ def test_free_motion_felt_force_has_no_position_proportional_part():
     n, res = felt_force_residual(pow_)
     spring = pow_["alpha"][n] * lam * pow_["x_m"][n]
     assert np.max(np.abs(res - spring)[free_p[n]]) <= 1e-12  # power-pc: the rest is alpha lambda x_m'
-    assert np.max(np.abs(spring[free_p[n]])) > 1.0  # measured 1.18 N
+    assert np.max(np.abs(spring[free_p[n]])) > 0.9  # measured 1.02 N
 
     peak_v = np.max(np.abs(vel["f_fb"][free_v]))
     peak_p = np.max(np.abs(pow_["f_fb"][free_p]))
-    assert peak_v == pytest.approx(1.076, abs=0.01) and peak_p == pytest.approx(1.198, abs=0.01)
+    assert peak_v == pytest.approx(0.702, abs=0.01) and peak_p == pytest.approx(1.198, abs=0.01)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])

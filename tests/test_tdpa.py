@@ -69,7 +69,7 @@ def test_tdpa_stays_bounded_at_a_stiff_wall_with_200ms_delay(stiff_wall_tdpa):
     tr = stiff_wall_tdpa
     assert not tr.diverged
     assert np.max(np.abs(tr["x_s"])) < 0.0085  # held at the 8 mm wall, < 0.5 mm penetration
-    assert np.max(np.abs(tr["f_e"])) < 5.0  # measured 2.1 N (sampled, 5 kHz); direct diverges
+    assert np.max(np.abs(tr["f_e"])) < 5.0  # measured 1.8 N (sampled, 5 kHz); direct diverges
 
 
 def master_pc_cap(sc):
@@ -91,7 +91,7 @@ def assert_master_energy_falls_only_while_the_pc_is_capped(tr):
 def test_tdpa_observed_energies_stay_nonnegative_after_the_pc(stiff_wall_tdpa):
     tr = stiff_wall_tdpa
     m = metrics(tr)
-    # Measured: min E_s = 0 (rounding of the energy bookkeeping); min E_m = -0.64 mJ (sampled,
+    # Measured: min E_s = 0 (rounding of the energy bookkeeping); min E_m = -1.0 mJ (sampled,
     # 5 kHz) from rows where the capped PC could not absorb the deficit.
     assert m["min_energy_slave_J"] >= -EPS_J
     assert_master_energy_falls_only_while_the_pc_is_capped(tr)

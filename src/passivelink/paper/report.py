@@ -239,7 +239,7 @@ def render_power_pc_port(ports) -> list[str]:
     L.append("The benchmark's master impedance PC acts on the measured velocity v_m (the textbook PC, "
              "`gains.power_pc_port = \"velocity\"`, the default since this release) or on r_m = v_m + λ x_m "
              "(`\"r\"`, how 0.1.0 read Fig. 5), which also renders α λ x_m, a spring towards the origin. "
-             "Both cap α so that the master's damping stays below 0.9 × its ZOH limit "
+             "Both cap α so that the master's damping stays below 0.5 × its ZOH limit "
              "(`gains.alpha_zoh_fraction`; without the cap the velocity PC diverges under sampled control, "
              "α = −P/v² growing without bound as v_m → 0):\n")
     labels = {k: (lab, sc) for k, lab, sc in METRIC_LABELS}

@@ -265,8 +265,10 @@ class Gains(Strict):
     power_pc_port: Literal["velocity", "r"] = "velocity"
     # Under sampled rendering the master PC gain alpha is capped so that the master's total
     # damping B + alpha stays below this fraction of the device's zero-order-hold damping limit
-    # (blocks/device.zoh_damping_limit): a digital rig cannot render more (0.9 as Sai2's POPC).
-    alpha_zoh_fraction: Annotated[float, Field(ge=0, le=1)] = 0.9
+    # (blocks/device.zoh_damping_limit): a digital rig cannot render more. 0.5 puts the pole of the
+    # sampled velocity loop v' = (a - f (1 + a)) v at (a - 1)/2, near deadbeat (f = a/(1 + a)); at
+    # 0.9 it sits at -0.81, a slowly decaying period-2 ring that the other loops can destabilise.
+    alpha_zoh_fraction: Annotated[float, Field(ge=0, le=1)] = 0.5
     tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
     # delay-rate estimator of the power observers (channel/receiver.py): the derivative of the
     # low-passed packet delay (unbiased), the first per-packet rate filter (biased), or Tdot = 0

@@ -50,8 +50,11 @@ def _units(trace) -> dict[str, str]:
 
 def write_mcap(trace, path: str | Path) -> Path:
     """Write `trace` to `path` (atomically). Returns the path."""
-    from .. import __version__
+    from importlib.metadata import version  # not `from .. import __version__`: the root package imports the API
+
     from ..scenario.loader import to_toml
+
+    __version__ = version("passivelink")
 
     Writer = _writer_class()
     t = trace.t
