@@ -13,6 +13,7 @@ which only writes files, selects Agg itself (cli/common.run_cli).
 from __future__ import annotations
 
 import contextlib
+import sys
 import functools
 from pathlib import Path
 
