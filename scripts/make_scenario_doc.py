@@ -203,6 +203,9 @@ def type_text(tp) -> str:
 def bounds_text(info: FieldInfo) -> str:
     parts = []
     for m in info.metadata:
+        if isinstance(m, cfg.Range):  # config.bounded: the range its errors state
+            parts.append(m.text())
+            continue
         for attr, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="), ("min_length", "length >="),
                           ("max_length", "length <=")):
             v = getattr(m, attr, None)

@@ -72,7 +72,7 @@ def test_the_same_key_in_two_grids_is_rejected():
 
 @pytest.mark.parametrize("grid, needle", [
     ("channel.forward.delay.valu_s=0.1,0.2", "unknown key"),
-    ("channel.forward.delay.value_s=-0.1,0.1", "greater than or equal to 0"),
+    ("channel.forward.delay.value_s=-0.1,0.1", "must be in [0, 3600] s"),
     ("simulation.duration_s.x=1,2", "not a table"),
     ("environment.walls.0.stiffness_N_per_m=1000,\"stiff\"", "stiffness_N_per_m"),
 ])

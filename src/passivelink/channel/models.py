@@ -53,21 +53,57 @@ def _truncated_normal(rng, mean, std, low, high, n):
     return np.clip(out, low, high)
 
 
+MAX_CSV_BYTES = 1 << 30  # 1 GiB of text: ~50 M rows, more than any run's packets
+
+
+def read_csv_columns(path: Path, what: str, required: tuple[str, ...], optional: tuple[str, ...] = ()
+                     ) -> dict[str, np.ndarray]:
+    """Numeric columns of a CSV file with a header row (UTF-8); `what` names the input in errors.
+
+    Every way a file can be unusable is one ChannelInputError line: unreadable, too big, binary or
+    not UTF-8, no such column, a short row, a non-numeric or non-finite value (NaN, inf).
+    """
+    where = f"{what} {str(path)!r}"
+    try:
+        if Path(path).stat().st_size > MAX_CSV_BYTES:
+            raise ChannelInputError(f"{where}: larger than {MAX_CSV_BYTES >> 30} GiB")
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            rows = list(reader)
+    except ChannelInputError:
+        raise
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise ChannelInputError(f"{where}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    except UnicodeDecodeError:
+        raise ChannelInputError(f"{where}: not UTF-8 text (a CSV file with a header row is expected)") from None
+    except csv.Error as exc:  # NUL bytes, unterminated quotes
+        raise ChannelInputError(f"{where}: not a CSV file ({exc})") from None
+    need = " and ".join(repr(c) for c in required) + (f" (and optionally {', '.join(map(repr, optional))})"
+                                                   if optional else "")
+    if any(c not in header for c in required) or not rows:
+        raise ChannelInputError(f"{where}: needs a header with column{'s' if len(required) > 1 else ''} {need} "
+                                f"and at least one row")
+    out = {}
+    for c in required + tuple(c for c in optional if c in header):
+        i = header.index(c)
+        try:
+            col = np.array([float(r[i]) for r in rows if r], dtype=np.float64)
+        except IndexError:
+            raise ChannelInputError(f"{where}: a row has fewer fields than the header") from None
+        except ValueError:
+            raise ChannelInputError(f"{where}: non-numeric value in column {c!r}") from None
+        if not np.all(np.isfinite(col)):
+            raise ChannelInputError(f"{where}: column {c!r} has a non-finite value (NaN or inf)")
+        out[c] = col
+    return out
+
+
 def read_delay_trace(path: Path) -> tuple[np.ndarray | None, np.ndarray]:
     """Read a delay trace CSV: column `delay_s` and optional `t`. Raises ChannelInputError."""
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise ChannelInputError(f"channel delay trace {str(path)!r}: cannot read ({exc.strerror})") from None
-    if not rows or "delay_s" not in rows[0]:
-        raise ChannelInputError(f"channel delay trace {str(path)!r}: needs a header with column 'delay_s' (and optionally 't')")
-    try:
-        d = np.array([float(r["delay_s"]) for r in rows])
-        t = np.array([float(r["t"]) for r in rows]) if "t" in rows[0] else None
-    except (TypeError, ValueError):
-        raise ChannelInputError(f"channel delay trace {str(path)!r}: non-numeric value") from None
-    if not np.all(np.isfinite(d)) or np.any(d < 0):
+    cols = read_csv_columns(path, "channel delay trace", ("delay_s",), ("t",))
+    d, t = cols["delay_s"], cols.get("t")
+    if np.any(d < 0):
         raise ChannelInputError(f"channel delay trace {str(path)!r}: delay_s must be finite and >= 0")
     if t is not None and np.any(np.diff(t) <= 0):
         raise ChannelInputError(f"channel delay trace {str(path)!r}: column t must increase")
@@ -109,6 +145,9 @@ def gilbert_elliott_states(rng, n, p_gb, p_bg):
     while total < n:
         p_leave = p_bg if bad else p_gb
         run = n if p_leave <= 0.0 else int(rng.geometric(p_leave))
+        # only the first n states are kept: a run longer than what is left is cut (the same states,
+        # but a probability of 1e-300 no longer asks np.repeat for ~1e300 elements)
+        run = min(run, n - total)
         lengths.append(run)
         kinds.append(bad)
         total += run

@@ -17,11 +17,7 @@ from numba import njit
 
 from ..core.jit import jitable
 from ..core.jitcache import configure_cache
-
-
-def ring_size(max_delay_s: float, dt: float) -> int:
-    """Packets stored in flight per direction: enough for the largest admitted delay."""
-    return int(math.ceil(max_delay_s / dt)) + 2
+from ..scenario.config import ring_size  # noqa: F401  (defined with the scenario's buffer bound)
 
 
 @jitable

@@ -87,8 +87,9 @@ def input_errors():
     from ..channel.models import ChannelInputError
     from ..scenario.loader import ScenarioError
     from ..trace.trace import TraceError
+    from ..core.io import OutputPathError
 
-    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError)
+    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError, OutputPathError)
 
 
 def warn_lines(caught):

@@ -474,9 +474,11 @@ def live_merge(
     from ..live.orchestrate import merge_traces
     from ..live.proxy import read_proxy_log
     from ..trace.trace import read_trace
+    from ..core.io import check_output_dir, stage_outputs
 
     if ages not in ("steps", "clock"):
         raise CliError(f"--ages {ages!r}: allowed: steps, clock")
+    check_output_dir(out)
     m, s = read_trace(master), read_trace(slave)
     if (m.source, s.source) != ("live-master", "live-slave"):
         raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
@@ -491,9 +493,10 @@ def live_merge(
     tr = merge_traces(m, s, plog, m.scenario, m.controller, info={"live": {"master": m.info, "slave": s.info}},
                       ages=ages)
     res = metrics(tr)
-    tr.to_parquet(out / "trace.parquet")
-    write_json(out / "metrics.json", res)
-    run_figure(tr, out / "figure.png", title=f"{m.scenario.name} - {m.controller} (live)")
+    with stage_outputs(out) as tmp:  # made first, then renamed into `out`: an error leaves nothing
+        tr.to_parquet(tmp / "trace.parquet")
+        write_json(tmp / "metrics.json", res)
+        run_figure(tr, tmp / "figure.png", title=f"{m.scenario.name} - {m.controller} (live)")
     if as_json:
         print(json.dumps(res, indent=2))
     else:

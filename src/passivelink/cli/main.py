@@ -19,6 +19,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from . import live_cmd, sweep_cmd
+from ..core.io import check_output_dir, stage_outputs
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
                      console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
                      write_json)
@@ -134,20 +135,22 @@ def run(
     name = controller or sc.controller
     engine = _engine(engine)
     exports = _exports(export)
-    (tr,) = _simulate_checked(sc, [name], engine)
     out = out or Path("out") / sc.name / name
+    check_output_dir(out)  # a folder that cannot be made fails before the run, not after
+    (tr,) = _simulate_checked(sc, [name], engine)
     doc = document(provenance([sc]), "metrics", metrics(tr))
     written = ["trace.parquet", "metrics.json"]
-    tr.to_parquet(out / "trace.parquet")
-    write_json(out / "metrics.json", doc)
-    if figure:
-        from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
+    with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
+        tr.to_parquet(tmp / "trace.parquet")
+        write_json(tmp / "metrics.json", doc)
+        if figure:
+            from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
-        run_figure(tr, out / "figure.png")
-        written.append("figure.png")
-    for kind in exports:
-        (tr.to_csv if kind == "csv" else tr.to_mat)(out / f"trace.{kind}")
-        written.append(f"trace.{kind}")
+            run_figure(tr, tmp / "figure.png")
+            written.append("figure.png")
+        for kind in exports:
+            (tr.to_csv if kind == "csv" else tr.to_mat)(tmp / f"trace.{kind}")
+            written.append(f"trace.{kind}")
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
@@ -185,21 +188,23 @@ def compare(
     names = split_names(controllers) if controllers else controller_list()
     engine = _engine(engine)
     extra = [read_trace(p) for p in trace or []]
+    out = out or Path("out") / sc.name / "compare"
+    check_output_dir(out)
     traces = _simulate_checked(sc, names, engine)
     labels = list(names)
     for p, tr in zip(trace or [], extra):
         labels.append(f"{tr.controller} ({tr.source}: {p.stem})")
         traces.append(tr)
-    out = out or Path("out") / sc.name / "compare"
     rows = {lab: metrics(tr) for lab, tr in zip(labels, traces)}
     prov = provenance([sc])
     if trace:
         prov["traces"] = [str(p) for p in trace]
     doc = document(prov, "metrics", rows)
-    for name, tr in zip(names, traces):  # only what this command simulated
-        tr.to_parquet(out / f"{name}.parquet")
-    write_json(out / "metrics.json", doc)
-    compare_figure(traces, out / "compare.png", title=f"{sc.name}: {', '.join(labels)}")
+    with stage_outputs(out) as tmp:
+        for name, tr in zip(names, traces):  # only what this command simulated
+            tr.to_parquet(tmp / f"{name}.parquet")
+        write_json(tmp / "metrics.json", doc)
+        compare_figure(traces, tmp / "compare.png", title=f"{sc.name}: {', '.join(labels)}")
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
@@ -219,9 +224,10 @@ def reproduce(
 
     # the report runs built-in scenarios (with the overrides results.md states): all of them, by name
     prov = provenance([load_scenario(n) for n in builtin_names()])
-    path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick,
-                            provenance=prov, schema_version=SCHEMA_VERSION)
-    console.print(f"wrote {path} and {out}/figures/", highlight=False)
+    with stage_outputs(out) as tmp:
+        path = run_reproduction(tmp, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick,
+                                provenance=prov, schema_version=SCHEMA_VERSION)
+    console.print(f"wrote {out / path.name} and {out}/figures/", highlight=False)
 
 
 @app.command()
@@ -276,10 +282,11 @@ def export(
     kinds = _exports(to)
     tr = read_trace(trace)
     out = out or trace.parent
+    with stage_outputs(out) as tmp:
+        for k in kinds:
+            (tr.to_csv if k == "csv" else tr.to_mat)(tmp / f"{trace.stem}.{k}")
     for k in kinds:
-        path = out / f"{trace.stem}.{k}"
-        (tr.to_csv if k == "csv" else tr.to_mat)(path)
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {out / f'{trace.stem}.{k}'}", highlight=False)
 
 
 # The live and sweep commands are defined in their own modules (which do not import this one) and

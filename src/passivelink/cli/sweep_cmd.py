@@ -12,6 +12,7 @@ from typing import List, Optional
 
 import typer
 
+from ..core.io import check_output_dir, stage_outputs
 from .common import (CONTROLLER_HELP, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console,
                      err_console, provenance)
 
@@ -80,6 +81,7 @@ def sweep(
     for msg in plan.warnings:
         err_console.print(f"warning: {msg}", highlight=False, markup=False)
     out = out or Path("out") / base.name / "sweep"
+    check_output_dir(out)  # before the sweep runs: its results must have somewhere to go
     if scheduler:
         _check_scheduler(scheduler)  # before the progress bar: a refused address fails now, not in 30 s
     res = _run_with_progress(plan, scheduler, workers, chunk)
@@ -151,16 +153,18 @@ def _write(res, out: Path, no_plots: bool, prov: dict):
     from ..sweep.results import summary_table, write_results  # lazy: pyarrow
     from ..trace.trace import Trace  # lazy: Numba
 
-    paths = write_results(res, out, head={"schema_version": SCHEMA_VERSION, "provenance": prov})
-    for i, arr in sorted(res.traces.items()):
-        _, ctrl, _ = res.plan.runs[i]
-        tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
-                   diverged=bool(res.metrics[i][M_DIVERGED] > 0.5))
-        paths.append(tr.to_parquet(out / "traces" / f"run-{i}.parquet"))
-    if not no_plots:
-        from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots
+    with stage_outputs(out) as tmp:  # results, traces and figures are made first, then renamed into `out`
+        paths = write_results(res, tmp, head={"schema_version": SCHEMA_VERSION, "provenance": prov})
+        for i, arr in sorted(res.traces.items()):
+            _, ctrl, _ = res.plan.runs[i]
+            tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
+                       diverged=bool(res.metrics[i][M_DIVERGED] > 0.5))
+            paths.append(tr.to_parquet(tmp / "traces" / f"run-{i}.parquet"))
+        if not no_plots:
+            from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots
 
-        paths += write_figures(res, out)
+            paths += write_figures(res, tmp)
+        paths = [out / p.relative_to(tmp) for p in paths]
     console.print(summary_table(res))
     rate = res.steps / res.wall_s / 1e6 if res.wall_s > 0 else float("nan")
     console.print(f"{res.n_done}/{res.plan.n_runs} runs in {res.wall_s:.2f} s ({rate:.1f} M scenario-steps/s); "

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -42,3 +44,108 @@ def write_json(path: str | Path, data, default=None, *, indent: int = 2, allow_n
 def write_text(path: str | Path, text: str) -> Path:
     """A text file, written atomically."""
     return atomic_write(path, lambda p: Path(p).write_text(text))
+
+
+class OutputPathError(ValueError):
+    """An output folder cannot be used (the CLI prints it as one line and exits with 2)."""
+
+
+NAME_MAX_BYTES = 255  # longest file name of the usual file systems (ext4, xfs, btrfs, tmpfs, APFS)
+PATH_MAX_BYTES = 4096
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
+def check_output_dir(out: str | Path, what: str = "--out") -> Path:
+    """Refuse an output folder that cannot be created: a NUL byte, a name or path too long, an
+    existing file in the way, an ancestor that is not a folder. Creates nothing. Returns the
+    nearest existing ancestor (where stage_outputs puts its temporary folder)."""
+    out = Path(out)
+    text = str(out)
+    shown = repr(text if len(text) <= 120 else text[:117] + "...")
+    if "\x00" in text:
+        raise OutputPathError(f"{what} {shown}: a path cannot contain a NUL byte")
+    try:
+        encoded = os.fsencode(text)
+    except UnicodeError:
+        raise OutputPathError(f"{what} {shown}: not a valid file name on this system") from None
+    if len(encoded) > PATH_MAX_BYTES - 300 or any(len(os.fsencode(p)) > NAME_MAX_BYTES - 40 for p in out.parts):
+        raise OutputPathError(f"{what} {shown}: path too long (a folder name is at most {NAME_MAX_BYTES - 40} "
+                              f"bytes here, the path at most {PATH_MAX_BYTES - 300})")
+    anc = out
+    try:
+        while not anc.exists():
+            if anc.is_symlink():
+                raise OutputPathError(f"{what} {shown}: {str(anc)!r} is a broken symbolic link")
+            anc = anc.parent
+        if not anc.is_dir():
+            where = "" if anc == out else f" ({str(anc)!r} is a file)"
+            raise OutputPathError(f"{what} {shown}: exists and is not a folder{where}")
+    except OSError as exc:
+        raise OutputPathError(f"{what} {shown}: cannot use ({_os_reason(exc)})") from None
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{what} {shown}: cannot write in {str(anc)!r} (permission denied or read-only)")
+    return anc
+
+
+@contextmanager
+def stage_outputs(out: str | Path, what: str = "--out"):
+    """Yield a temporary folder in which a command writes all its outputs; when the block ends
+    without an error, every file is moved into `out` (created), each by an atomic rename; on any
+    error or interrupt the temporary folder is removed and `out` is untouched.
+
+    The temporary folder is made next to `out` (in its nearest existing ancestor), so the renames
+    stay on one file system. Errors of the folder itself are one-line OutputPathErrors.
+    """
+    out = Path(out)
+    anc = check_output_dir(out, what)
+    shown = repr(str(out) if len(str(out)) <= 120 else str(out)[:117] + "...")
+    try:
+        tmp = Path(tempfile.mkdtemp(dir=anc, prefix=f".{out.name[:40] or 'out'}.partial-"))
+    except OSError as exc:
+        raise OutputPathError(f"{what} {shown}: cannot create a folder in {str(anc)!r} ({_os_reason(exc)})") from None
+    try:
+        try:
+            yield tmp
+        except OSError as exc:  # writing the outputs failed (no space left, quota): one line, nothing kept
+            raise OutputPathError(f"{what} {shown}: cannot write ({_os_reason(exc)})") from None
+        _move_into(tmp, out, what, shown)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _move_into(tmp: Path, out: Path, what: str, shown: str) -> None:
+    files = sorted(p for p in tmp.rglob("*") if not p.is_dir())
+    targets = [out / p.relative_to(tmp) for p in files]
+    for t in targets:  # checked before anything moves: a folder in the way fails now, not half-way
+        if t.is_dir() and not t.is_symlink():
+            raise OutputPathError(f"{what} {shown}: {str(t)!r} is a folder in the way of an output file")
+    try:
+        for src, dst in zip(files, targets):
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, dst)
+    except OSError as exc:
+        raise OutputPathError(f"{what} {shown}: cannot write ({_os_reason(exc)})") from None
+
+
+def write_parquet(path: str | Path, table) -> Path:
+    """A pyarrow Table as Parquet, atomically, with a CRC-32 checksum in every data page header so
+    that a flipped bit is an error when read back (read_parquet), not silently different numbers."""
+    import pyarrow.parquet as pq  # lazy: pyarrow (~0.1-0.3 s) only when a Parquet file is written
+
+    return atomic_write(Path(path), lambda p: pq.write_table(table, p, write_page_checksum=True))
+
+
+def read_parquet(path: str | Path):
+    """A Parquet file as a pyarrow Table, verifying the page checksums written by write_parquet.
+
+    Raises OSError / pyarrow's errors as pyarrow does (callers turn them into their one-line error);
+    a folder is refused (pyarrow would read it as a dataset of every file inside).
+    """
+    import pyarrow.parquet as pq  # lazy: see write_parquet
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(2, "not a file", str(path))
+    return pq.read_table(path, page_checksum_verification=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import warnings
 from dataclasses import dataclass
 
@@ -10,7 +9,7 @@ import numpy as np
 
 from ..blocks.device import r_passivity_margin
 from ..blocks.sensors import encoder_resolution, lowpass_alpha
-from ..channel.models import ChannelInputError, direction_delays
+from ..channel.models import ChannelInputError, direction_delays, read_csv_columns
 from ..channel.receiver import TDOT_ESTIMATORS
 from ..controllers import Controller, get_controller, pack_controller_params
 from ..core import layout as L
@@ -114,19 +113,10 @@ def reference_trajectory(ref: cfg.Reference, t: np.ndarray) -> np.ndarray:
 
 
 def read_reference_csv(path):
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise ChannelInputError(f"operator.reference.path {str(path)!r}: cannot read ({exc.strerror})") from None
-    if not rows or "t" not in rows[0] or "x" not in rows[0]:
-        raise ChannelInputError(f"operator.reference.path {str(path)!r}: needs a header with columns 't' and 'x'")
-    try:
-        t = np.array([float(r["t"]) for r in rows])
-        x = np.array([float(r["x"]) for r in rows])
-    except (TypeError, ValueError):
-        raise ChannelInputError(f"operator.reference.path {str(path)!r}: non-numeric value") from None
-    if np.any(np.diff(t) <= 0) or not np.all(np.isfinite(x)):
+    """Columns t [s] and x [m] of a reference CSV; t must increase (ChannelInputError otherwise)."""
+    cols = read_csv_columns(path, "operator.reference.path", ("t", "x"))
+    t, x = cols["t"], cols["x"]
+    if np.any(np.diff(t) <= 0):
         raise ChannelInputError(f"operator.reference.path {str(path)!r}: t must increase and x be finite")
     return t, x
 

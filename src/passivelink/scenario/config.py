@@ -10,16 +10,97 @@ import math
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from dataclasses import dataclass
 
-from ..core.layout import N_COLUMNS
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
-PosFloat = Annotated[float, Field(gt=0)]
-# Fields where "no limit" is meaningful take inf; NaN still fails their comparison constraint.
-PosOrInf = Annotated[float, Field(gt=0, allow_inf_nan=True)]
-NonNegOrInf = Annotated[float, Field(ge=0, allow_inf_nan=True)]
-NonNeg = Annotated[float, Field(ge=0)]
-Prob = Annotated[float, Field(ge=0, le=1)]
+
+
+@dataclass(frozen=True)
+class Range:
+    """The physically meaningful range of a numeric field, stated in its validation errors.
+
+    `low`/`high` are inclusive unless `low_open`/`high_open`; `inf_ok` also admits +inf ("no
+    limit"). NaN never passes. The bounds are generous (a device of 1 ug to 1,000 t, a wall up to
+    1e15 N/m) and exist so that no accepted value overflows a float product or sizes an allocation.
+    """
+
+    low: float | int
+    high: float | int
+    unit: str = ""
+    low_open: bool = False
+    high_open: bool = False
+    inf_ok: bool = False
+
+    def text(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        lo, hi = ("(" if self.low_open else "["), (")" if self.high_open else "]")
+        return f"{lo}{_num(self.low)}, {_num(self.high)}{hi}{unit}" + (" or inf" if self.inf_ok else "")
+
+    def check(self, v):
+        if self.inf_ok and v == math.inf:
+            return v
+        if not (self.low < v if self.low_open else self.low <= v) or \
+                not (v < self.high if self.high_open else v <= self.high):
+            raise ValueError(f"must be in {self.text()}")
+        return v
+
+
+def _num(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def bounded(low, high, unit: str = "", *, low_open=False, high_open=False, inf_ok=False, kind=float):
+    """A float (or int) field restricted to a Range; the Range is kept in the field's metadata so
+    the loader can state it in every error about that field (a type error included)."""
+    r = Range(low, high, unit, low_open, high_open, inf_ok)
+    extra = {"allow_inf_nan": True} if inf_ok else {}
+    return Annotated[kind, Field(**extra), AfterValidator(r.check), r]
+
+
+def field_range(model, name: str) -> Range | None:
+    """The Range of field `name` of `model` (None if it has none)."""
+    field = getattr(model, "model_fields", {}).get(name)
+    for m in getattr(field, "metadata", ()):
+        if isinstance(m, Range):
+            return m
+    return None
+
+
+# The bounds every field of a kind shares (SI).
+LENGTH_MAX_M = 1e3  # positions, amplitudes, bounds: beyond a kilometre nothing is a teleoperator
+TIME_MAX_S = 1e7  # durations and instants (~116 days)
+DELAY_MAX_S = 3600.0  # a delay of an hour
+FREQ_MAX_HZ = 1e6
+STIFF_MAX = 1e15  # N/m
+DAMP_MAX = 1e9  # N s/m
+FORCE_MAX_N = 1e9
+Length = bounded(-LENGTH_MAX_M, LENGTH_MAX_M, "m")
+Stiffness = bounded(0, STIFF_MAX, "N/m")
+Damping = bounded(0, DAMP_MAX, "N s/m")
+DelayS = bounded(0, DELAY_MAX_S, "s")
+FreqHz = bounded(0, FREQ_MAX_HZ, "Hz")
+Prob = bounded(0, 1)
+NAME_MAX = 128
+FilePath = Annotated[Path, AfterValidator(lambda p: _check_path(p))]
+
+
+def _check_name(name: str) -> str:
+    """A scenario name is the folder of its outputs (out/<name>/...): printable, without a path
+    separator, not '.' or '..', at most NAME_MAX characters."""
+    if not 1 <= len(name) <= NAME_MAX or name in (".", "..") or "/" in name or "\\" in name or \
+            any(ord(c) < 32 or ord(c) == 127 for c in name):
+        raise ValueError(f"must be 1 to {NAME_MAX} printable characters without '/' or '\\', not '.' or '..'")
+    return name
+
+
+def _check_path(p: Path) -> Path:
+    text = str(p)
+    if "\x00" in text:
+        raise ValueError("must not contain a NUL byte")
+    if not text or len(text) > 4096:
+        raise ValueError("must be a file path of 1 to 4096 characters")
+    return p
 
 
 def _ordered(model, low: str, high: str):
@@ -38,50 +119,50 @@ class Encoder(Strict):
     """Optional incremental encoder on a pulley; velocity then comes from filtered differences."""
 
     enabled: bool = False
-    counts_per_rev: Annotated[int, Field(gt=0)] = 32000  # the paper's rig: 32,000 PPR
-    pulley_radius_m: PosFloat = 0.013  # the paper's rig: R = 13 mm
-    velocity_cutoff_hz: PosOrInf = 100.0  # first-order low-pass on the backward difference (inf: none)
+    counts_per_rev: bounded(1, 10**9, kind=int) = 32000  # the paper's rig: 32,000 PPR
+    pulley_radius_m: bounded(0, 10, "m", low_open=True) = 0.013  # the paper's rig: R = 13 mm
+    velocity_cutoff_hz: bounded(0, FREQ_MAX_HZ, "Hz", low_open=True, inf_ok=True) = 100.0  # first-order low-pass on the backward difference (inf: none)
 
 
 class Device(Strict):
     """A 1-DOF device, eq 22-24."""
 
-    mass_kg: PosFloat = 0.01
-    viscosity_Ns_per_m: NonNeg = 10.0  # physical b_i of eq 22
-    local_damping_Ns_per_m: NonNeg = 0.0  # B_i of eq 24 (local feedback)
-    local_stiffness_N_per_m: NonNeg = 0.0  # K_i of eq 24 (local feedback)
-    force_limit_N: PosOrInf = math.inf  # actuator saturation
+    mass_kg: bounded(1e-9, 1e6, "kg") = 0.01
+    viscosity_Ns_per_m: Damping = 10.0  # physical b_i of eq 22
+    local_damping_Ns_per_m: Damping = 0.0  # B_i of eq 24 (local feedback)
+    local_stiffness_N_per_m: Stiffness = 0.0  # K_i of eq 24 (local feedback)
+    force_limit_N: bounded(0, FORCE_MAX_N, "N", low_open=True, inf_ok=True) = math.inf  # actuator saturation
     encoder: Encoder = Encoder()
 
 
 # --- operator ----------------------------------------------------------------------------------
 class Sinusoid(Strict):
     kind: Literal["sinusoid"] = "sinusoid"
-    amplitude_m: float = 0.01
-    frequency_hz: NonNeg = 0.5
-    offset_m: float = 0.0
-    phase_rad: float = 0.0
+    amplitude_m: Length = 0.01
+    frequency_hz: FreqHz = 0.5
+    offset_m: Length = 0.0
+    phase_rad: bounded(-1e6, 1e6, "rad") = 0.0
 
 
 class Move(Strict):
     """One segment: go to `to_m` in `duration_s` (smooth min-jerk), or hold if `to_m` is omitted."""
 
-    duration_s: PosFloat
-    to_m: float | None = None
+    duration_s: bounded(0, TIME_MAX_S, "s", low_open=True)
+    to_m: Length | None = None
 
 
 class Moves(Strict):
     """A sequence of reach-hold-return segments, starting at x = 0."""
 
     kind: Literal["moves"] = "moves"
-    segments: list[Move] = Field(min_length=1)
+    segments: list[Move] = Field(min_length=1, max_length=100_000)
 
 
 class CsvReference(Strict):
     """Reference from a CSV file with columns `t` [s] and `x` [m] (linear interpolation)."""
 
     kind: Literal["csv"] = "csv"
-    path: Path
+    path: FilePath
 
 
 Reference = Annotated[Union[Sinusoid, Moves, CsvReference], Field(discriminator="kind")]
@@ -90,31 +171,31 @@ Reference = Annotated[Union[Sinusoid, Moves, CsvReference], Field(discriminator=
 class ForceStep(Strict):
     """Scripted operator force: `force_N` applied from `start_s` to `stop_s`."""
 
-    start_s: NonNeg = 0.0
-    stop_s: NonNegOrInf = math.inf
-    force_N: float = 0.0
+    start_s: bounded(0, TIME_MAX_S, "s") = 0.0
+    stop_s: bounded(0, TIME_MAX_S, "s", inf_ok=True) = math.inf
+    force_N: bounded(-FORCE_MAX_N, FORCE_MAX_N, "N") = 0.0
 
 
 class Operator(Strict):
     """Human operator: a hand (PD spring-damper) tracking a reference, plus scripted forces."""
 
     kind: Literal["hand", "force"] = "hand"
-    stiffness_N_per_m: NonNeg = 300.0
-    damping_Ns_per_m: NonNeg = 2.0
+    stiffness_N_per_m: Stiffness = 300.0
+    damping_Ns_per_m: Damping = 2.0
     reference: Reference = Sinusoid()
-    forces: list[ForceStep] = []
+    forces: list[ForceStep] = Field(default=[], max_length=10_000)
 
 
 # --- environment -------------------------------------------------------------------------------
 class Wall(Strict):
     """A unilateral wall at `position_m`; side +1 occupies x > position, -1 x < position."""
 
-    position_m: float = 0.01
+    position_m: Length = 0.01
     side: Literal[1, -1] = 1
-    stiffness_N_per_m: NonNeg = 2000.0
-    damping_Ns_per_m: NonNeg = 2.0
+    stiffness_N_per_m: Stiffness = 2000.0
+    damping_Ns_per_m: Damping = 2.0
     model: Literal["kelvin-voigt", "hunt-crossley"] = "kelvin-voigt"
-    exponent: PosFloat = 1.5  # Hunt-Crossley exponent n
+    exponent: bounded(0, 10, low_open=True) = 1.5  # Hunt-Crossley exponent n
 
 
 class Environment(Strict):
@@ -124,14 +205,14 @@ class Environment(Strict):
 # --- channel -----------------------------------------------------------------------------------
 class ConstantDelay(Strict):
     kind: Literal["constant"] = "constant"
-    value_s: NonNeg = 0.0
+    value_s: DelayS = 0.0
 
 
 class SinusoidalDelay(Strict):
     kind: Literal["sinusoidal"] = "sinusoidal"
-    mean_s: NonNeg = 0.1
-    amplitude_s: NonNeg = 0.02
-    frequency_hz: NonNeg = 0.5
+    mean_s: DelayS = 0.1
+    amplitude_s: DelayS = 0.02
+    frequency_hz: FreqHz = 0.5
 
     @model_validator(mode="after")
     def _nonneg(self):
@@ -140,8 +221,8 @@ class SinusoidalDelay(Strict):
 
 class UniformDelay(Strict):
     kind: Literal["uniform"] = "uniform"
-    low_s: NonNeg = 0.05
-    high_s: NonNeg = 0.1
+    low_s: DelayS = 0.05
+    high_s: DelayS = 0.1
 
     @model_validator(mode="after")
     def _order(self):
@@ -152,10 +233,10 @@ class NormalDelay(Strict):
     """Normal distribution truncated to [low_s, high_s]."""
 
     kind: Literal["normal"] = "normal"
-    mean_s: NonNeg = 0.1
-    std_s: NonNeg = 0.02
-    low_s: NonNeg = 0.0
-    high_s: NonNeg = 1.0
+    mean_s: DelayS = 0.1
+    std_s: DelayS = 0.02
+    low_s: DelayS = 0.0
+    high_s: DelayS = 1.0
 
     @model_validator(mode="after")
     def _order(self):
@@ -166,9 +247,9 @@ class ExponentialDelay(Strict):
     """shift_s + Exp(scale_s), truncated at max_s."""
 
     kind: Literal["exponential"] = "exponential"
-    shift_s: NonNeg = 0.05
-    scale_s: PosFloat = 0.02
-    max_s: PosFloat = 1.0
+    shift_s: DelayS = 0.05
+    scale_s: bounded(0, DELAY_MAX_S, "s", low_open=True) = 0.02
+    max_s: bounded(0, DELAY_MAX_S, "s", low_open=True) = 1.0
 
     @model_validator(mode="after")
     def _order(self):
@@ -179,7 +260,7 @@ class TraceDelay(Strict):
     """Replay of recorded delays from CSV: column `delay_s`, optional `t` [s] (else one per packet)."""
 
     kind: Literal["trace"] = "trace"
-    path: Path
+    path: FilePath
 
 
 Delay = Annotated[
@@ -220,61 +301,84 @@ class Link(Strict):
 class Channel(Strict):
     forward: Link = Link()  # master -> slave (T1)
     backward: Link = Link()  # slave -> master (T2)
-    max_delay_s: PosFloat = 2.0  # packets delayed beyond this are dropped (sizes the buffers)
+    max_delay_s: bounded(0, DELAY_MAX_S, "s", low_open=True) = 2.0  # packets delayed beyond this are dropped (sizes the buffers)
 
 
 # --- controller --------------------------------------------------------------------------------
 class Gains(Strict):
     """Controller parameters of all architectures (each uses the ones it needs)."""
 
-    coupling_stiffness_N_per_m: NonNeg = 250.0  # slave PD K for direct/wave/tdpa (Table I K_s)
-    coupling_damping_Ns_per_m: NonNeg = 31.0  # slave PD B for direct/wave/tdpa (Table I, 0.031 N s/mm)
-    k_pr_Ns_per_m: PosFloat = 32.0  # eq 25 K_pr (Table I, 0.032 N s/mm)
-    lambda_per_s: PosFloat = 2.0  # eq 21 lambda
-    wave_impedance_Ns_per_m: PosFloat = 10.0  # b of the wave channel (rendered from sampled velocity)
-    observer_impedance_Ns_per_m: PosFloat = 100.0  # b of the power observers, eq 27-28
-    zeta_m2_per_s2: PosFloat = 0.01  # eq 30: B_act = -P_m/zeta
-    b_act_const_Ns_per_m: NonNeg = 0.0  # eq 30 constant branch
-    b_act_max_Ns_per_m: NonNeg = 20.0  # largest damping the master actuator can render
-    alpha_max_Ns_per_m: NonNegOrInf = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
-    tdot_filter_s: NonNeg = 0.05  # time constant of the delay-rate estimate
+    coupling_stiffness_N_per_m: Stiffness = 250.0  # slave PD K for direct/wave/tdpa (Table I K_s)
+    coupling_damping_Ns_per_m: Damping = 31.0  # slave PD B for direct/wave/tdpa (Table I, 0.031 N s/mm)
+    k_pr_Ns_per_m: bounded(0, DAMP_MAX, "N s/m", low_open=True) = 32.0  # eq 25 K_pr (Table I, 0.032 N s/mm)
+    lambda_per_s: bounded(0, 1e6, "1/s", low_open=True) = 2.0  # eq 21 lambda
+    wave_impedance_Ns_per_m: bounded(0, DAMP_MAX, "N s/m", low_open=True) = 10.0  # b of the wave channel (rendered from sampled velocity)
+    observer_impedance_Ns_per_m: bounded(0, DAMP_MAX, "N s/m", low_open=True) = 100.0  # b of the power observers, eq 27-28
+    zeta_m2_per_s2: bounded(0, 1e6, "m^2/s^2", low_open=True) = 0.01  # eq 30: B_act = -P_m/zeta
+    b_act_const_Ns_per_m: Damping = 0.0  # eq 30 constant branch
+    b_act_max_Ns_per_m: Damping = 20.0  # largest damping the master actuator can render
+    alpha_max_Ns_per_m: bounded(0, DAMP_MAX, "N s/m", inf_ok=True) = math.inf  # bound of the master PC gain; |alpha v| <= |f_m| anyway
+    tdot_filter_s: bounded(0, TIME_MAX_S, "s") = 0.05  # time constant of the delay-rate estimate
     # delay-rate estimator of the power observers (channel/receiver.py): the derivative of the
     # low-passed packet delay (unbiased), the first per-packet rate filter (biased), or Tdot = 0
     tdot_estimator: Literal["delay-derivative", "rate-filter", "zero"] = "delay-derivative"
-    tdot_bound: Annotated[float, Field(ge=0, lt=1)] = 0.5  # |Tdot| bound
+    tdot_bound: bounded(0, 1, high_open=True) = 0.5  # |Tdot| bound
     # E_i of eq 1, credited to each TDPA observer at the start (the standard TDPA starts from 0).
-    tdpa_initial_energy_J: NonNeg = 0.0
-    force_eps_N: PosFloat = 1e-9  # PCs do not divide by |f| below this
-    velocity_eps_m_per_s: PosFloat = 1e-9  # PCs do not divide by |r| or |v| below this
+    tdpa_initial_energy_J: bounded(0, 1e6, "J") = 0.0
+    force_eps_N: bounded(0, 1, "N", low_open=True) = 1e-9  # PCs do not divide by |f| below this
+    velocity_eps_m_per_s: bounded(0, 1, "m/s", low_open=True) = 1e-9  # PCs do not divide by |r| or |v| below this
     # The local virtual wall (controller virtual-wall): the master renders it itself, no channel.
-    virtual_wall_stiffness_N_per_m: NonNeg = 1000.0  # virtual wall stiffness K
-    virtual_wall_damping_Ns_per_m: float = 0.0  # virtual wall damping B (negative: active)
-    virtual_wall_position_m: float = 0.0  # surface; the wall occupies x > position
+    virtual_wall_stiffness_N_per_m: Stiffness = 1000.0  # virtual wall stiffness K
+    virtual_wall_damping_Ns_per_m: bounded(-DAMP_MAX, DAMP_MAX, "N s/m") = 0.0  # virtual wall damping B (negative: active)
+    virtual_wall_position_m: Length = 0.0  # surface; the wall occupies x > position
     # false: the spring-damper acts on both sides (a bilateral virtual coupling to the position)
     virtual_wall_unilateral: bool = True
 
 
 MAX_STEPS = 10_000_000
+SEED_MAX = 2**63 - 1  # seeds are stored as int64 (traces, sweep results)
+MAX_RING = 10_000_000  # packets buffered per direction (channel.max_delay_s / simulation.dt_s)
+# Peak memory of one `passivelink run` (figure included): a fixed part (interpreter, Numba, pyarrow,
+# matplotlib) plus a part per control period (the operator and channel inputs, the 36-column trace,
+# its Parquet copy, the metrics' temporaries, the figure's lines). Fitted to the peak RSS of
+# free-motion runs of 1, 2 and 10 M steps (1.38, 2.43, 9.87 GB; estimate 1.56, 2.49, 9.93 GB);
+# tests/test_budgets.py re-measures a run against it.
+RUN_BASE_BYTES = 600 * 2**20
+RUN_BYTES_PER_STEP = 930
+
+
+def run_memory_bytes(n_steps: int) -> int:
+    """Estimated peak memory [bytes] of a run of n_steps control periods (see RUN_BYTES_PER_STEP)."""
+    return RUN_BASE_BYTES + RUN_BYTES_PER_STEP * n_steps
+
+
+def ring_size(max_delay_s: float, dt: float) -> int:
+    """Packets stored in flight per direction: enough for the largest admitted delay."""
+    return int(math.ceil(max_delay_s / dt)) + 2
 
 
 class Simulation(Strict):
-    dt_s: PosFloat = 0.001  # control period (1 kHz)
-    duration_s: PosFloat = 10.0
-    seed: Annotated[int, Field(ge=0)] = 0
-    position_bound_m: PosFloat = 1.0  # |x| beyond this = diverged
-    velocity_bound_m_per_s: PosFloat = 50.0  # |v| beyond this = diverged
+    dt_s: bounded(1e-7, 10, "s") = 0.001  # control period (1 kHz)
+    duration_s: bounded(0, TIME_MAX_S, "s", low_open=True) = 10.0
+    seed: bounded(0, SEED_MAX, kind=int) = 0
+    position_bound_m: bounded(0, 1e6, "m", low_open=True) = 1.0  # |x| beyond this = diverged
+    velocity_bound_m_per_s: bounded(0, 1e9, "m/s", low_open=True) = 50.0  # |v| beyond this = diverged
     # physics integration steps per control period (the command is held over the period)
-    physics_substeps: Annotated[int, Field(ge=1, le=1000)] = 1
+    physics_substeps: bounded(1, 1000, kind=int) = 1
 
     @field_validator("duration_s")
     @classmethod
     def _at_least_one_step(cls, v, info):
         dt = info.data.get("dt_s")
-        if dt is not None and round(v / dt) < 1:
+        if dt is None:
+            return v
+        n = round(v / dt)  # both bounded: at most 1e14, no overflow
+        if n < 1:
             raise ValueError(f"must be at least one control period (dt_s = {dt:g} s)")
-        if dt is not None and round(v / dt) > MAX_STEPS:
-            raise ValueError(f"must be at most {MAX_STEPS:,} control periods (a trace of that length "
-                             f"takes {MAX_STEPS * N_COLUMNS * 8 / 2**30:.1f} GiB)")
+        if n > MAX_STEPS:
+            raise ValueError(f"is {n:,} control periods of dt_s = {dt:g} s; at most {MAX_STEPS:,} allowed "
+                             f"(a run of {n:,} periods would need about {run_memory_bytes(n) / 2**30:,.1f} GiB "
+                             f"of memory)")
         return v
 
 
@@ -289,22 +393,22 @@ class Control(Strict):
 
 
 class Metrics(Strict):
-    contact_threshold_N: PosFloat = 1e-3  # |f_e| above this counts as contact
-    free_motion_guard_s: NonNeg = 0.3  # free motion = no contact within +- this
-    energy_eps_J: PosFloat = 1e-9  # tolerance of the energy passivity checks
-    power_eps_W: PosFloat = 1e-9  # tolerance of the power passivity checks
+    contact_threshold_N: bounded(0, FORCE_MAX_N, "N", low_open=True) = 1e-3  # |f_e| above this counts as contact
+    free_motion_guard_s: bounded(0, TIME_MAX_S, "s") = 0.3  # free motion = no contact within +- this
+    energy_eps_J: bounded(0, 1e6, "J", low_open=True) = 1e-9  # tolerance of the energy passivity checks
+    power_eps_W: bounded(0, 1e9, "W", low_open=True) = 1e-9  # tolerance of the power passivity checks
     # a felt-force step larger than this, reversed by the next step, counts as chatter
-    chatter_threshold_N: PosFloat = 0.01
+    chatter_threshold_N: bounded(0, FORCE_MAX_N, "N", low_open=True) = 0.01
     # cutoff of the one-pole high-pass of free_motion_feedback_hf_rms_N
-    hf_cutoff_hz: PosFloat = 50.0
+    hf_cutoff_hz: bounded(0, FREQ_MAX_HZ, "Hz", low_open=True) = 50.0
 
 
 class Scenario(Strict):
     """A complete, reproducible teleoperation experiment."""
 
-    name: str = "custom"
-    description: str = ""
-    controller: str = "proposed"
+    name: Annotated[str, AfterValidator(_check_name)] = "custom"
+    description: Annotated[str, Field(max_length=10_000)] = ""
+    controller: Annotated[str, Field(min_length=1, max_length=128)] = "proposed"
     simulation: Simulation = Simulation()
     master: Device = Device()
     slave: Device = Device()
@@ -314,6 +418,16 @@ class Scenario(Strict):
     gains: Gains = Gains()
     control: Control = Control()  # how the actuators render the commands (sampled or ideal servo)
     metrics: Metrics = Metrics()
+
+    @model_validator(mode="after")
+    def _buffers(self):
+        """The channel's ring buffers hold max_delay_s / dt_s packets each; sized before allocation."""
+        ring = ring_size(self.channel.max_delay_s, self.simulation.dt_s)
+        if ring > MAX_RING:
+            raise ValueError(
+                f"channel.max_delay_s / simulation.dt_s = {self.channel.max_delay_s:g} s / {self.simulation.dt_s:g} s "
+                f"buffers {ring:,} packets per direction; at most {MAX_RING:,} allowed (lower channel.max_delay_s)")
+        return self
 
     @property
     def n_steps(self) -> int:

@@ -12,7 +12,7 @@ from typing import Any
 import tomli_w
 from pydantic import BaseModel, ValidationError
 
-from .config import Scenario
+from .config import Scenario, field_range
 
 
 class ScenarioError(ValueError):
@@ -47,10 +47,7 @@ def _read_raw(name_or_path: str) -> dict:
     if name_or_path in builtin_names():
         text, where = _builtin_text(name_or_path), f"built-in scenario {name_or_path!r}"
     elif path.suffix == ".toml" or path.exists():
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ScenarioError(f"scenario file {name_or_path!r}: cannot read ({exc.strerror})") from None
+        text = _read_text(path, name_or_path)
         where = f"scenario file {name_or_path!r}"
     else:
         allowed = ", ".join(builtin_names())
@@ -58,10 +55,43 @@ def _read_raw(name_or_path: str) -> dict:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where}: invalid TOML ({exc})") from None
+        raise ScenarioError(f"{where}: invalid TOML ({_one_line(str(exc))})") from None
+    except RecursionError:  # e.g. thousands of nested arrays
+        raise ScenarioError(f"{where}: invalid TOML (nested too deeply)") from None
     if path.exists() and name_or_path not in builtin_names():
         _resolve_paths(data, path.parent)
     return data
+
+
+MAX_SCENARIO_BYTES = 16 * 2**20  # a scenario file is a few kB; a bigger one is not a scenario
+
+
+def _read_text(path: Path, shown: str) -> str:
+    """A scenario file's text: UTF-8 (a BOM is allowed), at most MAX_SCENARIO_BYTES; every way of
+    failing is a one-line ScenarioError (unreadable, a folder, binary, UTF-16, another encoding)."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_SCENARIO_BYTES + 1)
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise ScenarioError(f"scenario file {shown!r}: cannot read ({_reason(exc)})") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"scenario file {shown!r}: larger than {MAX_SCENARIO_BYTES // 2**20} MiB; not a scenario")
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")) or b"\x00" in raw:
+        raise ScenarioError(f"scenario file {shown!r}: binary or UTF-16 data; a scenario is UTF-8 TOML text")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario file {shown!r}: not UTF-8 text (byte {exc.start}); a scenario is UTF-8 TOML") from None
+
+
+def _reason(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or _one_line(str(exc)) or type(exc).__name__
+
+
+def _one_line(text: str, limit: int = 200) -> str:
+    """`text` on one line (line breaks as spaces), cut to `limit` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
 def _resolve_paths(data: Any, base: Path) -> None:
@@ -79,24 +109,34 @@ def _resolve_paths(data: Any, base: Path) -> None:
 
 def parse_value(text: str) -> Any:
     """A --set value: TOML syntax (numbers, booleans, strings, arrays, inline tables), else a string."""
+    if any(c in text for c in "\r\n\x00"):
+        # TOML would read "1\nx = 2" as a document and silently drop the second line
+        raise ScenarioError(f"value {_one_line(repr(text), 80)}: a line break or NUL byte is not allowed in a value")
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ScenarioError(f"value {_one_line(repr(text), 80)}: nested too deeply") from None
 
 
 def apply_override(data: dict, dotted: str, value: Any) -> None:
     """Set data[a][b][c] = value for dotted 'a.b.c' (integers index lists)."""
     keys = dotted.split(".")
+    if any(not k for k in keys):
+        raise ScenarioError(f"--set {dotted}: empty part in the key (expected dotted.key=value)")
     node: Any = data
     for i, key in enumerate(keys[:-1]):
         nxt = keys[i + 1]
         if isinstance(node, list):
             node = _list_item(node, key, dotted)
-            continue
-        if key not in node:
-            node[key] = [] if nxt.isdigit() else {}
-        node = node[key]
+        elif isinstance(node, dict):
+            if key not in node:
+                node[key] = [] if nxt.isdigit() else {}
+            node = node[key]
+        else:
+            raise ScenarioError(f"--set {dotted}: {'.'.join(keys[:i])!r} is a value ({_one_line(repr(node), 40)}), "
+                                f"not a table")
     last = keys[-1]
     if isinstance(node, list):
         idx = _index(last, dotted)
@@ -109,12 +149,13 @@ def apply_override(data: dict, dotted: str, value: Any) -> None:
     elif isinstance(node, dict):
         node[last] = value
     else:
-        raise ScenarioError(f"--set {dotted}: {'.'.join(keys[:-1])!r} is not a table")
+        raise ScenarioError(f"--set {dotted}: {'.'.join(keys[:-1])!r} is a value ({_one_line(repr(node), 40)}), "
+                            f"not a table")
 
 
 def _index(key, dotted):
-    if not key.isdigit():
-        raise ScenarioError(f"--set {dotted}: {key!r} must be a list index")
+    if not (key.isascii() and key.isdigit()) or len(key) > 9:
+        raise ScenarioError(f"--set {dotted}: {key!r} must be a list index (0, 1, ...)")
     return int(key)
 
 
@@ -131,12 +172,17 @@ def _list_item(node, key, dotted):
 
 def parse_set(item: str) -> tuple[str, Any]:
     if "=" not in item:
-        raise ScenarioError(f"--set {item!r}: expected dotted.key=value")
+        raise ScenarioError(f"--set {_one_line(repr(item), 80)}: expected dotted.key=value")
     key, _, val = item.partition("=")
     key = key.strip()
     if not key:
-        raise ScenarioError(f"--set {item!r}: empty key")
-    return key, parse_value(val.strip())
+        raise ScenarioError(f"--set {_one_line(repr(item), 80)}: empty key")
+    if any(ord(c) < 32 or ord(c) == 127 for c in key):
+        raise ScenarioError(f"--set {_one_line(repr(key), 80)}: a key is dotted names, without control characters")
+    try:
+        return key, parse_value(val.strip())
+    except ScenarioError as exc:
+        raise ScenarioError(f"--set {key}: {exc}") from None
 
 
 def _model_at(loc):
@@ -203,15 +249,31 @@ def _allowed_keys(loc) -> str:
     return "; allowed: " + ", ".join(model.model_fields)
 
 
+def _range_at(loc):
+    """The config.Range of the field at an error location (None if it has none)."""
+    if not loc or not isinstance(loc[-1], str):
+        return None
+    try:
+        return field_range(_model_at(loc), loc[-1])
+    except Exception:  # an odd location (a union member's name, a list index): no range to state
+        return None
+
+
 def _format_error(exc: ValidationError) -> str:
     err = exc.errors()[0]
     loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in _UNION_TAGS))
-    msg = err["msg"]
+    msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key" + _allowed_keys(err["loc"])
+    else:
+        rng = _range_at(err["loc"])
+        if rng is not None and err["type"] != "value_error":
+            msg += f"; allowed: {rng.text()}"
     inp = err.get("input")
-    got = "" if isinstance(inp, (dict, list)) or err["type"] == "extra_forbidden" else f" (got {inp!r})"
+    got = "" if isinstance(inp, (dict, list)) or err["type"] == "extra_forbidden" else f" (got {_one_line(repr(inp), 80)})"
     more = f" [+{len(exc.errors()) - 1} more]" if len(exc.errors()) > 1 else ""
+    if not loc:  # a check of the whole scenario (sizes derived from several fields): the message names them
+        return f"scenario: {msg}{more}"
     return f"scenario field {loc!r}: {msg}{got}{more}"
 
 

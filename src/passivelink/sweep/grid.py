@@ -56,6 +56,8 @@ def _range(text: str, spec: str) -> tuple[float, ...]:
     if step == 0.0:
         raise GridError(f"--grid {spec!r}: step must be non-zero")
     span = (stop - start) / step
+    if not math.isfinite(span) or span > MAX_POINTS:  # (1e308 - -1e308) / 1e-300 overflows to inf
+        raise GridError(f"--grid {spec!r}: more than {MAX_POINTS} values; at most {MAX_POINTS} allowed")
     if span < -1e-9:
         raise GridError(f"--grid {spec!r}: step {step:g} does not lead from start {start:g} to stop {stop:g}")
     count = int(math.floor(span + 1e-9)) + 1

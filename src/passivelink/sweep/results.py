@@ -13,12 +13,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 from rich.markup import escape
 from rich.table import Table
 
 from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
-from ..core.io import atomic_write, write_json
+from ..core.io import atomic_write, write_json, write_parquet
 from .runner import SweepResult
 
 # Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
@@ -118,7 +117,7 @@ def write_results(res: SweepResult, out: Path, head: dict | None = None) -> list
     out.mkdir(parents=True, exist_ok=True)
     table = to_arrow(res)
     return [
-        atomic_write(out / "results.parquet", lambda p: pq.write_table(table, p)),
+        write_parquet(out / "results.parquet", table),  # with page checksums
         atomic_write(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
         write_json(out / "summary.json", _json_safe({**(head or {}), **summary(res)})),
     ]

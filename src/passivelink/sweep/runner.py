@@ -26,6 +26,7 @@ import numpy as np
 
 from ..analysis.metrics import N_METRICS
 from ..controllers import get_controller
+from ..core import layout as L
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
 from ..engine.prepare import check_r_passivity, prepare
 from ..scenario import config as cfg
@@ -36,6 +37,12 @@ from .grid import GridAxis, GridError, expand
 # takes about a second (Ctrl-C latency, progress updates) and its inputs stay tens of MB.
 CHUNK_STEPS = 2_000_000
 MAX_CHUNK_RUNS = 512
+# Budgets of one sweep, checked before anything is built: runs (each holds a metrics row and a plan
+# entry) and scenario-steps in total (1e11 is ~3 h at the batch engine's ~10 M steps/s on one core).
+MAX_RUNS = 1_000_000
+MAX_SWEEP_STEPS = 1e11
+SWEEP_STEPS_PER_S = 10e6  # only to state the size of a refused sweep in hours
+TRACE_BYTES_PER_STEP = L.N_COLUMNS * 8  # a kept trace: float64 columns of core/layout
 
 
 @dataclass
@@ -78,13 +85,31 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
         get_controller(c)  # raises UnknownController with the allowed names
     if len(set(controllers)) != len(controllers):
         raise GridError("--controller: a controller is repeated")
+    n_points = math.prod(len(a.values) for a in axes)
+    n_runs = len(controllers) * n_points * seeds
+    if n_runs > MAX_RUNS:  # before a single grid point is built: the cap is on runs, not points
+        raise GridError(f"--seeds {seeds:,} x {n_points:,} grid point(s) x {len(controllers)} controller(s) = "
+                        f"{n_runs:,} runs; at most {MAX_RUNS:,} allowed")
     points = expand(raw, axes)
+    top_seed = max(sc.simulation.seed for _, sc in points) + seeds - 1
+    if top_seed > cfg.SEED_MAX:
+        raise GridError(f"--seeds {seeds:,}: run seeds would reach {top_seed}, beyond the largest seed "
+                        f"{cfg.SEED_MAX} (int64); lower simulation.seed or --seeds")
+    total = len(controllers) * seeds * sum(sc.n_steps for _, sc in points)
+    if total > MAX_SWEEP_STEPS:
+        raise GridError(f"the sweep is {n_runs:,} runs of {total / n_runs:,.0f} steps on average = {total:.3g} "
+                        f"scenario-steps; at most {MAX_SWEEP_STEPS:.0g} allowed (about "
+                        f"{total / SWEEP_STEPS_PER_S / 3600:,.0f} h at {SWEEP_STEPS_PER_S / 1e6:g} M steps/s)")
     _check_file_inputs(points, controllers[0])
     runs = [(p, c, sc.simulation.seed + s) for c in controllers
             for p, (_, sc) in enumerate(points) for s in range(seeds)]
     for i in trace_runs:
         if not 0 <= i < len(runs):
             raise GridError(f"--trace-run {i}: the sweep has runs 0..{len(runs) - 1}")
+    kept = sum(points[runs[i][0]][1].n_steps for i in set(trace_runs))
+    if kept > cfg.MAX_STEPS:
+        raise GridError(f"--trace-run: the kept traces hold {kept:,} steps ({kept * TRACE_BYTES_PER_STEP / 2**30:.1f} GiB "
+                        f"in memory); at most {cfg.MAX_STEPS:,} allowed")
     notes = []
     for c in controllers:
         for msg in sorted({m for _, sc in points for m in check_r_passivity(sc, c)}):

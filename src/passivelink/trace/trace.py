@@ -15,9 +15,9 @@ import numpy as np
 
 from ..controllers import Controller, get_controller
 from ..core import layout as L
-from ..core.io import atomic_write
+from ..core.io import atomic_write, read_parquet, write_parquet
 from ..scenario.config import Scenario
-from ..scenario.loader import from_toml, to_toml
+from ..scenario.loader import ScenarioError, from_toml, to_toml
 
 _META_KEY = b"passivelink"
 
@@ -67,11 +67,10 @@ class Trace:
         # lazy: pyarrow (~0.1-0.3 s) is paid when a trace is written or read, not by every import
         # of this module (each simulation, each live node's start-up)
         import pyarrow as pa
-        import pyarrow.parquet as pq
 
         table = pa.table({c: self.array[:, i] for i, c in enumerate(self.columns)})
         table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
-        return atomic_write(Path(path), lambda p: pq.write_table(table, p))
+        return write_parquet(path, table)  # with page checksums, verified by read_trace
 
     def to_csv(self, path: str | Path) -> Path:
         header = ",".join(self.columns)
@@ -92,19 +91,56 @@ class TraceError(ValueError):
 
 
 def read_trace(path: str | Path) -> Trace:
-    """Read a Parquet trace written by passivelink (simulated or live)."""
-    import pyarrow.parquet as pq  # lazy: see Trace.to_parquet
+    """Read a Parquet trace written by passivelink (simulated or live).
 
+    Anything else -- not Parquet, corrupt (a page checksum fails), another program's Parquet, our
+    layout with a field changed -- is a one-line TraceError naming the file and what is wrong.
+    """
+    import pyarrow as pa  # lazy: see Trace.to_parquet
+
+    where = f"trace {str(path)!r}"
     try:
-        table = pq.read_table(path)
-    except (OSError, Exception) as exc:  # pyarrow raises ArrowInvalid for non-Parquet files
-        raise TraceError(f"trace {str(path)!r}: cannot read as Parquet ({type(exc).__name__})") from None
+        table = read_parquet(path)
+    except OSError as exc:
+        reason = exc.strerror if exc.strerror and not str(exc).startswith(("Couldn't", "Invalid")) else None
+        raise TraceError(f"{where}: cannot read as Parquet ({reason or _short(exc)})") from None
+    except Exception as exc:  # pyarrow raises ArrowInvalid & co. for a corrupt or non-Parquet file
+        raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
     md = table.schema.metadata or {}
     if _META_KEY not in md:
-        raise TraceError(f"trace {str(path)!r}: not a passivelink trace (no embedded scenario)")
-    meta = json.loads(md[_META_KEY])
+        raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
+    try:
+        meta = json.loads(md[_META_KEY])
+    except ValueError:  # UnicodeDecodeError is a ValueError too
+        raise TraceError(f"{where}: corrupt passivelink metadata (not JSON)") from None
+    kinds = {"controller": str, "diverged": bool, "scenario_toml": str, "source": str, "info": dict}
+    if not isinstance(meta, dict) or any(not isinstance(meta.get(k, kinds[k]()), kinds[k]) for k in kinds) \
+            or "controller" not in meta or "scenario_toml" not in meta or "diverged" not in meta:
+        raise TraceError(f"{where}: corrupt passivelink metadata (needs controller, diverged, scenario_toml "
+                         f"of the right types)")
+    try:
+        get_controller(meta["controller"])
+    except Exception as exc:  # UnknownController
+        raise TraceError(f"{where}: {_short(exc, 200)}") from None
     cols = tuple(table.column_names)
-    arr = np.column_stack([table.column(c).to_numpy() for c in cols]) if cols else np.zeros((0, 0))
-    return Trace(array=arr, scenario=from_toml(meta["scenario_toml"]), controller=meta["controller"],
+    if len(set(cols)) != len(cols) or "t" not in cols:
+        raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
+    for c in cols:
+        tp = table.schema.field(c).type
+        if not (pa.types.is_floating(tp) or pa.types.is_integer(tp)):
+            raise TraceError(f"{where}: column {c!r} is {tp}, not numeric")
+    try:
+        scenario = from_toml(meta["scenario_toml"])
+    except ScenarioError as exc:
+        raise TraceError(f"{where}: the embedded scenario is invalid ({exc})") from None
+    except Exception as exc:  # tomllib.TOMLDecodeError, RecursionError
+        raise TraceError(f"{where}: the embedded scenario is not TOML ({_short(exc)})") from None
+    arr = np.column_stack([table.column(c).to_numpy(zero_copy_only=False).astype(np.float64) for c in cols])
+    return Trace(array=arr, scenario=scenario, controller=meta["controller"],
                  diverged=meta["diverged"], source=meta.get("source", "simulation"), columns=cols,
                  info=meta.get("info", {}))
+
+
+def _short(exc: BaseException, limit: int = 120) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[:limit - 1] + "…"
