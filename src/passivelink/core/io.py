@@ -60,10 +60,13 @@ def _os_reason(exc: OSError) -> str:
 
 def check_output_dir(out: str | Path, what: str = "--out") -> Path:
     """Refuse an output folder that cannot be created: a NUL byte, a name or path too long, an
-    existing file in the way, an ancestor that is not a folder. Creates nothing. Returns the
-    nearest existing ancestor (where stage_outputs puts its temporary folder)."""
+    existing file in the way, an ancestor that is not a folder, no permission, a read-only file
+    system (probed with a temporary folder, removed at once). Returns the nearest existing ancestor
+    (where stage_outputs puts its temporary folder)."""
+    text = os.fspath(out)
+    if not text:
+        raise OutputPathError(f"{what} '': empty path")
     out = Path(out)
-    text = str(out)
     shown = repr(text if len(text) <= 120 else text[:117] + "...")
     if "\x00" in text:
         raise OutputPathError(f"{what} {shown}: a path cannot contain a NUL byte")
@@ -85,8 +88,10 @@ def check_output_dir(out: str | Path, what: str = "--out") -> Path:
             raise OutputPathError(f"{what} {shown}: exists and is not a folder{where}")
     except OSError as exc:
         raise OutputPathError(f"{what} {shown}: cannot use ({_os_reason(exc)})") from None
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise OutputPathError(f"{what} {shown}: cannot write in {str(anc)!r} (permission denied or read-only)")
+    try:  # a real probe: os.access says yes to root on /proc, and cannot see every read-only mount
+        os.rmdir(tempfile.mkdtemp(dir=anc, prefix=".passivelink-probe-"))
+    except OSError as exc:
+        raise OutputPathError(f"{what} {shown}: cannot create a folder in {str(anc)!r} ({_os_reason(exc)})") from None
     return anc
 
 

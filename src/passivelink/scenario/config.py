@@ -12,7 +12,7 @@ from typing import Annotated, Literal, Union
 
 from dataclasses import dataclass
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
 
 
@@ -37,6 +37,13 @@ class Range:
         lo, hi = ("(" if self.low_open else "["), (")" if self.high_open else "]")
         return f"{lo}{_num(self.low)}, {_num(self.high)}{hi}{unit}" + (" or inf" if self.inf_ok else "")
 
+    def number_only(self, v):
+        """A number field takes a number: not true/false (pydantic would read 1.0) nor a string such
+        as "0.5" (a TOML string where a number was meant is a mistake worth naming)."""
+        if isinstance(v, (bool, str)):
+            raise ValueError(f"must be a valid number in {self.text()}, not a {type(v).__name__}")
+        return v
+
     def check(self, v):
         if self.inf_ok and v == math.inf:
             return v
@@ -55,7 +62,11 @@ def bounded(low, high, unit: str = "", *, low_open=False, high_open=False, inf_o
     the loader can state it in every error about that field (a type error included)."""
     r = Range(low, high, unit, low_open, high_open, inf_ok)
     extra = {"allow_inf_nan": True} if inf_ok else {}
-    return Annotated[kind, Field(**extra), AfterValidator(r.check), r]
+    return Annotated[kind, Field(**extra), BeforeValidator(r.number_only), AfterValidator(r.check), r]
+
+
+# true/false only (pydantic would otherwise read 1, "yes", "off")
+Flag = Annotated[bool, Field(strict=True)]
 
 
 def field_range(model, name: str) -> Range | None:
@@ -82,7 +93,7 @@ DelayS = bounded(0, DELAY_MAX_S, "s")
 FreqHz = bounded(0, FREQ_MAX_HZ, "Hz")
 Prob = bounded(0, 1)
 NAME_MAX = 128
-FilePath = Annotated[Path, AfterValidator(lambda p: _check_path(p))]
+FilePath = Annotated[Path, BeforeValidator(lambda p: _check_path_text(p)), AfterValidator(lambda p: _check_path(p))]
 
 
 def _check_name(name: str) -> str:
@@ -92,6 +103,12 @@ def _check_name(name: str) -> str:
             any(ord(c) < 32 or ord(c) == 127 for c in name):
         raise ValueError(f"must be 1 to {NAME_MAX} printable characters without '/' or '\\', not '.' or '..'")
     return name
+
+
+def _check_path_text(p):
+    if isinstance(p, str) and not p.strip():
+        raise ValueError("must be a file path, not empty")
+    return p
 
 
 def _check_path(p: Path) -> Path:
@@ -118,7 +135,7 @@ class Strict(BaseModel):
 class Encoder(Strict):
     """Optional incremental encoder on a pulley; velocity then comes from filtered differences."""
 
-    enabled: bool = False
+    enabled: Flag = False
     counts_per_rev: bounded(1, 10**9, kind=int) = 32000  # the paper's rig: 32,000 PPR
     pulley_radius_m: bounded(0, 10, "m", low_open=True) = 0.013  # the paper's rig: R = 13 mm
     velocity_cutoff_hz: bounded(0, FREQ_MAX_HZ, "Hz", low_open=True, inf_ok=True) = 100.0  # first-order low-pass on the backward difference (inf: none)
@@ -332,7 +349,7 @@ class Gains(Strict):
     virtual_wall_damping_Ns_per_m: bounded(-DAMP_MAX, DAMP_MAX, "N s/m") = 0.0  # virtual wall damping B (negative: active)
     virtual_wall_position_m: Length = 0.0  # surface; the wall occupies x > position
     # false: the spring-damper acts on both sides (a bilateral virtual coupling to the position)
-    virtual_wall_unilateral: bool = True
+    virtual_wall_unilateral: Flag = True
 
 
 MAX_STEPS = 10_000_000

@@ -98,7 +98,7 @@ def _resolve_paths(data: Any, base: Path) -> None:
     """Relative `path` fields in a scenario file are relative to that file."""
     if isinstance(data, dict):
         for k, v in data.items():
-            if k == "path" and isinstance(v, str) and not Path(v).is_absolute():
+            if k == "path" and isinstance(v, str) and v.strip() and not Path(v).is_absolute():
                 data[k] = str(base / v)
             else:
                 _resolve_paths(v, base)
@@ -118,6 +118,8 @@ def parse_value(text: str) -> Any:
         return text
     except RecursionError:
         raise ScenarioError(f"value {_one_line(repr(text), 80)}: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise ScenarioError(f"value {_one_line(repr(text), 80)}: {_one_line(str(exc), 100)}") from None
 
 
 def apply_override(data: dict, dotted: str, value: Any) -> None:
