@@ -7,6 +7,7 @@ schema metadata; exported to CSV and MATLAB .mat.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,16 @@ from ..scenario.config import Scenario
 from ..scenario.loader import ScenarioError, from_toml, to_toml
 
 _META_KEY = b"passivelink"
+_DIGEST_KEY = b"passivelink.sha256"
+
+
+def _digest(meta: bytes, table) -> str:
+    """sha256 of a trace file's metadata, column names and types, and row count."""
+    h = hashlib.sha256(meta)
+    for f in table.schema:
+        h.update(f"\n{f.name}:{f.type}".encode())
+    h.update(f"\nrows={table.num_rows}".encode())
+    return h.hexdigest()
 
 
 @dataclass
@@ -69,8 +80,11 @@ class Trace:
         import pyarrow as pa
 
         table = pa.table({c: self.array[:, i] for i, c in enumerate(self.columns)})
-        table = table.replace_schema_metadata({_META_KEY: json.dumps(self.meta()).encode()})
-        return write_parquet(path, table)  # with page checksums, verified by read_trace
+        meta = json.dumps(self.meta()).encode()
+        # page checksums (write_parquet) cover the numbers; this digest covers what the footer says
+        # about them (the embedded scenario and facts, column names and types, the row count)
+        table = table.replace_schema_metadata({_META_KEY: meta, _DIGEST_KEY: _digest(meta, table).encode()})
+        return write_parquet(path, table)  # read_trace verifies both
 
     def to_csv(self, path: str | Path) -> Path:
         header = ",".join(self.columns)
@@ -106,9 +120,16 @@ def read_trace(path: str | Path) -> Trace:
         raise TraceError(f"{where}: cannot read as Parquet ({reason or _short(exc)})") from None
     except Exception as exc:  # pyarrow raises ArrowInvalid & co. for a corrupt or non-Parquet file
         raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
-    md = table.schema.metadata or {}
+    try:  # names and metadata are bytes in the file: a flipped bit can make them invalid UTF-8
+        md = table.schema.metadata or {}
+        cols = tuple(table.column_names)
+        digest = _digest(md[_META_KEY], table) if _META_KEY in md else None
+    except UnicodeDecodeError:
+        raise TraceError(f"{where}: corrupt (a column name is not UTF-8)") from None
     if _META_KEY not in md:
         raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
+    if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
+        raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
     try:
         meta = json.loads(md[_META_KEY])
     except ValueError:  # UnicodeDecodeError is a ValueError too
@@ -122,7 +143,6 @@ def read_trace(path: str | Path) -> Trace:
         get_controller(meta["controller"])
     except Exception as exc:  # UnknownController
         raise TraceError(f"{where}: {_short(exc, 200)}") from None
-    cols = tuple(table.column_names)
     if len(set(cols)) != len(cols) or "t" not in cols:
         raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
     for c in cols:
