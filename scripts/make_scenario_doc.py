@@ -328,8 +328,18 @@ nothing written, e.g.
 
 ```
 $ passivelink run free-motion --set slave.mass_kg=-0.01
-error: scenario field 'slave.mass_kg': Input should be greater than 0 (got -0.01)
+error: scenario field 'slave.mass_kg': must be in [1e-09, 1e+06] kg (got -0.01)
 ```
+
+Every number has a range (the **allowed** column; `[` `]` include the end, `(` `)` exclude it, "or
+inf" admits `inf` as "no limit"), wide enough for any physical rig and narrow enough that no
+accepted value overflows a float product or sizes an absurd allocation. Numbers must be TOML
+numbers (`true` or `"0.5"` is refused), flags `true`/`false`. Sizes derived from several fields are
+checked before anything is allocated: the run's steps (`duration_s / dt_s`, at most
+@MAX_STEPS@; the error states the memory such a run would need, from the measured
+`scenario/config.run_memory_bytes`), and the channel's buffers (`max_delay_s / dt_s`, at most
+@MAX_RING@ packets per direction). A scenario `name` is a folder of `out/`: 1 to @NAME_MAX@
+printable characters, no `/` or `\\`, not `.` or `..`.
 
 Columns below: **unit** (`-` = dimensionless or a table), **default**, **allowed** (bounds; a
 `kind` table selects one model of a union). `x[]` is an array of tables (`[[x]]` in TOML).
@@ -340,7 +350,8 @@ def render() -> str:
     seen, order = {}, []
     collect(cfg.Scenario, "", seen, order)
     comments = field_comments()
-    out = [HEADER]
+    out = [HEADER.replace("@MAX_STEPS@", f"{cfg.MAX_STEPS:,}").replace("@MAX_RING@", f"{cfg.MAX_RING:,}")
+           .replace("@NAME_MAX@", str(cfg.NAME_MAX))]
     for model in order:
         paths = ", ".join(f"`{p}`" if p else "top level" for p in dict.fromkeys(seen[model]))
         out.append(f"\n## {model.__name__} ({paths})\n")

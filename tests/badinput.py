@@ -496,3 +496,38 @@ def sample(all_cases: list[Case], n: int, seed: int = 0) -> list[Case]:
         k = max(3, round(n * len(items) / len(all_cases)))
         out += rng.sample(items, min(k, len(items)))
     return out
+
+
+# --- values at the bounds (valid: they must run, or be refused cleanly by a derived check) ---------
+def edge_values(spot: FieldSpot) -> list[object]:
+    """The ends of a numeric field's Range (the open ends excluded), as the user may type them."""
+    name = spot.path.rsplit(".", 1)[-1]
+    r = cfg.field_range(spot.model, name) or _range_in(spot.annotation)
+    if r is None:
+        return []
+    vals = []
+    if not r.low_open:
+        vals.append(r.low)
+    if not r.high_open:
+        vals.append(r.high)
+    if r.inf_ok:
+        vals.append(INF)
+    return vals
+
+
+EDGE_DURATION = "simulation.duration_s=0.05"
+
+
+def edge_cases() -> list[Case]:
+    """`run` (figure included) of BASE with one field at an end of its range, 50 ms long."""
+    out = []
+    for spot in field_spots():
+        for v in edge_values(spot):
+            sets = [f"{k}={toml_value(x)}" for k, x in spot.setup] + [f"{spot.path}={toml_value(v)}"]
+            if not spot.path.startswith("simulation.duration_s"):
+                sets.insert(0, EDGE_DURATION)
+            argv = ["run", BASE]
+            for item in sets:
+                argv += ["--set", item]
+            out.append(Case("values at the bounds", tuple(argv)))
+    return out

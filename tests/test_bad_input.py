@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import os
+import random
 import stat
 import subprocess
 import sys
@@ -24,6 +25,7 @@ from passivelink.cli.main import main
 FAST_SAMPLE = 200
 SUBPROCESS_FAST = 4
 SUBPROCESS_SLOW = 12
+EDGE_SLOW = 40  # of ~230 (one field at one end of its range each); every run draws its figure
 
 
 def _tree(root: Path) -> dict[str, tuple]:
@@ -160,3 +162,46 @@ def test_more_generated_bad_input_in_real_processes(generated):
     by_group = badinput.sample(cases, len({c.group for c in cases}) * 2, seed=2)
     chosen = [c for i, c in enumerate(by_group) if i % 2 == 0][:SUBPROCESS_SLOW]
     _check_subprocesses(chosen, root)
+
+
+def _edge(cases, root: Path, capsys, monkeypatch) -> None:
+    """Each case either runs (exit 0, its three files whole in --out) or is refused cleanly (exit 2,
+    one line, nothing written); never a traceback, never a half-written folder."""
+    work = root / "work-edge"
+    work.mkdir(exist_ok=True)
+    monkeypatch.chdir(work)
+    failures, counts = [], collections.Counter()
+    for i, case in enumerate(cases):
+        out_dir = work / f"o{i}"
+        argv = [*case.argv, "--out", str(out_dir)]
+        before = _tree(root)
+        try:
+            main(argv)
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        except BaseException as exc:
+            capsys.readouterr()
+            failures.append(f"{case}: raised {type(exc).__name__}: {str(exc)[:100]}")
+            continue
+        out, err = capsys.readouterr()
+        counts[code] += 1
+        if code == 2:
+            bad = problems_of(code, out, err, before, _tree(root), case)
+        elif code == 0:
+            bad = [] if sorted(p.name for p in out_dir.iterdir()) == ["figure.png", "metrics.json", "trace.parquet"] \
+                else [f"wrote {sorted(p.name for p in out_dir.iterdir())}"]
+            bad += ["traceback"] if "Traceback" in err + out else []
+        else:
+            bad = [f"exit {code}"]
+        if bad:
+            failures.append(f"{case}: {'; '.join(bad)} ({err.strip()[-200:]!r})")
+    print(f"\nvalues at the bounds: {len(cases)} runs, exit codes {dict(counts)}")
+    assert not failures, "\n".join(failures[:20])
+
+
+@pytest.mark.slow
+def test_values_at_the_bounds_run_or_are_refused_cleanly(generated, capsys, monkeypatch):
+    root, _ = generated
+    cases = badinput.edge_cases()
+    _edge(random.Random(3).sample(cases, min(EDGE_SLOW, len(cases))), root, capsys, monkeypatch)

@@ -61,7 +61,8 @@ def _slave_once(name, r_sd, x_s, v_s, dt):
     from passivelink.scenario import config as cfg
 
     ctrl = get_controller(name)
-    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=100 * dt))
+    # max_delay_s sizes the channel's buffers (max_delay_s / dt_s packets, capped): one step's worth here
+    sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=100 * dt), channel=cfg.Channel(max_delay_s=10 * dt))
     p = pack_params(sc)
     dev = p[L.P_SLAVE:L.P_SLAVE + L.DEVICE.width]
     pc = pack_controller_params(ctrl, sc)

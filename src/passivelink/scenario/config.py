@@ -375,7 +375,7 @@ def ring_size(max_delay_s: float, dt: float) -> int:
 
 
 class Simulation(Strict):
-    dt_s: bounded(1e-7, 10, "s") = 0.001  # control period (1 kHz)
+    dt_s: bounded(1e-9, 10, "s") = 0.001  # control period (1 kHz)
     duration_s: bounded(0, TIME_MAX_S, "s", low_open=True) = 10.0
     seed: bounded(0, SEED_MAX, kind=int) = 0
     position_bound_m: bounded(0, 1e6, "m", low_open=True) = 1.0  # |x| beyond this = diverged
