@@ -27,6 +27,7 @@ asking the validator.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -317,6 +318,10 @@ def parquet_inputs(d: Path) -> dict[str, Path]:
     flipped[200] ^= 0x10
     out["page_bit_flip"] = _write(d / "page_bit_flip.parquet", bytes(flipped))
     out["good"] = good_path
+    # node traces as `node master` / `node slave` write them (sources live-master / live-slave)
+    for side in ("master", "slave"):
+        node = dataclasses.replace(good, source=f"live-{side}")
+        out[f"node_{side}"] = node.to_parquet(d / f"node-{side}.parquet")
     return out
 
 
@@ -416,8 +421,11 @@ def csv_cases(inputs: Path) -> list[Case]:
 def parquet_cases(inputs: Path) -> list[Case]:
     files = parquet_inputs(inputs / "parquet")
     good = files.pop("good")
+    node_m, node_s = files.pop("node_master"), files.pop("node_slave")
     out = []
     for name, p in files.items():
+        out.append(Case("Parquet inputs", ("live-merge", "--master", str(node_m), "--slave", str(node_s),
+                                            "--proxy-log", str(p))))
         out.append(Case("Parquet inputs", ("export", str(p), "--to", "csv")))
         out.append(Case("Parquet inputs", ("compare", BASE, "-c", "direct", "--trace", str(p))))
         out.append(Case("Parquet inputs", ("live-merge", "--master", str(p), "--slave", str(good))))

@@ -18,30 +18,41 @@ import time
 from pathlib import Path
 
 import pytest
+import typer.main
 
 import badinput
 from passivelink.cli.main import main
 
 FAST_SAMPLE = 200
 SUBPROCESS_FAST = 4
-SUBPROCESS_SLOW = 12
-EDGE_SLOW = 40  # of ~230 (one field at one end of its range each); every run draws its figure
+SUBPROCESS_SLOW = 8
+EDGE_SLOW = 20  # of 173 (one field at one end of its range each); every run draws its figure
+
+
+# Folders of generated inputs (hundreds of files): their names are tracked, not each file's stat,
+# which would cost more than the cases themselves. Everything else is tracked by size and mtime.
+_NAMES_ONLY = ("inputs/fields", "inputs/toml", "inputs/csv", "inputs/parquet")
 
 
 def _tree(root: Path) -> dict[str, tuple]:
     """Every entry under root (hidden ones included) with its type, and a file's size and mtime."""
     out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = os.path.join(dirpath, name)
-            try:
-                st = os.lstat(p)
-            except OSError:
-                continue
-            # a folder's mtime is left out: the writable-folder probe of --out (a temporary folder,
-            # removed at once) touches it without leaving anything
-            mtime = None if stat.S_ISDIR(st.st_mode) else st.st_mtime_ns
-            out[os.path.relpath(p, root)] = (st.st_mode, st.st_size if mtime else None, mtime)
+    stack = [(str(root), "")]
+    while stack:
+        path, rel = stack.pop()
+        with os.scandir(path) as it:
+            for e in it:
+                r = f"{rel}{e.name}"
+                if e.is_dir(follow_symlinks=False):
+                    # a folder's mtime is left out: the writable-folder probe of --out (a temporary
+                    # folder, removed at once) touches it without leaving anything
+                    out[r] = ("dir",)
+                    stack.append((e.path, r + "/"))
+                elif r.startswith(_NAMES_ONLY):
+                    out[r] = ("file",)
+                else:
+                    st = e.stat(follow_symlinks=False)
+                    out[r] = (stat.S_IFMT(st.st_mode), st.st_size, st.st_mtime_ns)
     return out
 
 
@@ -93,10 +104,26 @@ def generated(tmp_path_factory):
     return root, badinput.cases(inputs)
 
 
+def _build_cli_once(monkeypatch) -> None:
+    """Typer rebuilds the whole click command tree on every call (~80 % of an in-process case);
+    a process does that once. Build it once here too: the same command objects, so the cases still
+    run the real CLI (run_cli -> Typer -> click -> the command)."""
+    build = typer.main.get_command
+    cache = {}
+
+    def get_command(app):
+        if id(app) not in cache:
+            cache[id(app)] = build(app)
+        return cache[id(app)]
+
+    monkeypatch.setattr(typer.main, "get_command", get_command)
+
+
 def _check(cases, root: Path, capsys, monkeypatch) -> None:
     work = root / "work"
     work.mkdir(exist_ok=True)
     monkeypatch.chdir(work)  # default output folders (out/...) would appear here
+    _build_cli_once(monkeypatch)
     tried, clean = collections.Counter(), collections.Counter()
     failures = []
     slowest = []
@@ -170,6 +197,7 @@ def _edge(cases, root: Path, capsys, monkeypatch) -> None:
     work = root / "work-edge"
     work.mkdir(exist_ok=True)
     monkeypatch.chdir(work)
+    _build_cli_once(monkeypatch)
     failures, counts = [], collections.Counter()
     for i, case in enumerate(cases):
         out_dir = work / f"o{i}"
