@@ -508,16 +508,15 @@ def sample(all_cases: list[Case], n: int, seed: int = 0) -> list[Case]:
 
 # --- values at the bounds (valid: they must run, or be refused cleanly by a derived check) ---------
 def edge_values(spot: FieldSpot) -> list[object]:
-    """The ends of a numeric field's Range (the open ends excluded), as the user may type them."""
+    """The ends of a numeric field's Range (just inside an open end), as the user may type them."""
     name = spot.path.rsplit(".", 1)[-1]
     r = cfg.field_range(spot.model, name) or _range_in(spot.annotation)
     if r is None:
         return []
     vals = []
-    if not r.low_open:
-        vals.append(r.low)
-    if not r.high_open:
-        vals.append(r.high)
+    # an open end: the nearest representable value inside (5e-324 above an open 0)
+    vals.append(math.nextafter(float(r.low), INF) if r.low_open else r.low)
+    vals.append(math.nextafter(float(r.high), -INF) if r.high_open else r.high)
     if r.inf_ok:
         vals.append(INF)
     return vals

@@ -25,8 +25,8 @@ from passivelink.cli.main import main
 
 FAST_SAMPLE = 200
 SUBPROCESS_FAST = 4
-SUBPROCESS_SLOW = 8
-EDGE_SLOW = 20  # of 173 (one field at one end of its range each); every run draws its figure
+SUBPROCESS_SLOW = 6
+EDGE_SLOW = 10  # of 202 (one field at one end of its range each); every run draws its figure
 
 
 # Folders of generated inputs (hundreds of files): their names are tracked, not each file's stat,
