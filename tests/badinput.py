@@ -394,7 +394,7 @@ def toml_cases(inputs: Path) -> list[Case]:
             out.append(Case("TOML files", (cmd[0], str(p), *cmd[1:])))
     folder = d / "folder.toml"
     folder.mkdir(exist_ok=True)
-    for target in (str(folder), str(d / "missing.toml"), str(d / ("x" * 300)) + ".toml", str(d / "nul\x00.toml")):
+    for target in ("/dev/zero", "/dev/urandom", str(folder), str(d / "missing.toml"), str(d / ("x" * 300)) + ".toml", str(d / "nul\x00.toml")):
         out.append(Case("TOML files", ("show", target)))
     return out
 
@@ -410,6 +410,11 @@ def csv_cases(inputs: Path) -> list[Case]:
             out.append(Case("CSV delay traces", ("run", BASE, "--no-figure", "--set", f"channel.{direction}.delay={table}")))
         out.append(Case("CSV delay traces", ("sweep", BASE, "--no-plots", "--set",
                                               "channel.forward.delay={kind=\"trace\",path=" + toml_value(str(p)) + "}")))
+    for special in ("/dev/zero", "/dev/urandom", str(d)):  # no end to read, or not a file at all
+        table = "{kind=\"trace\",path=" + toml_value(special) + "}"
+        out.append(Case("CSV delay traces", ("run", BASE, "--no-figure", "--set", f"channel.forward.delay={table}")))
+        table = "{kind=\"csv\",path=" + toml_value(special) + "}"
+        out.append(Case("CSV references", ("run", BASE, "--no-figure", "--set", f"operator.reference={table}")))
     for name, content in REF_CASES.items():
         p = _write(d / f"ref-{name}.csv", content)
         table = "{kind=\"csv\",path=" + toml_value(str(p)) + "}"
@@ -422,6 +427,7 @@ def parquet_cases(inputs: Path) -> list[Case]:
     files = parquet_inputs(inputs / "parquet")
     good = files.pop("good")
     node_m, node_s = files.pop("node_master"), files.pop("node_slave")
+    files["dev_zero"], files["dev_urandom"] = Path("/dev/zero"), Path("/dev/urandom")
     out = []
     for name, p in files.items():
         out.append(Case("Parquet inputs", ("live-merge", "--master", str(node_m), "--slave", str(node_s),

@@ -8,6 +8,7 @@ yields the same packets in the reference engine, the batch engine and the live p
 from __future__ import annotations
 
 import csv
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +66,10 @@ def read_csv_columns(path: Path, what: str, required: tuple[str, ...], optional:
     """
     where = f"{what} {str(path)!r}"
     try:
-        if Path(path).stat().st_size > MAX_CSV_BYTES:
+        st = Path(path).stat()
+        if not stat.S_ISREG(st.st_mode):  # a folder, /dev/zero, a FIFO: nothing to read, or no end to it
+            raise ChannelInputError(f"{where}: not a regular file")
+        if st.st_size > MAX_CSV_BYTES:
             raise ChannelInputError(f"{where}: larger than {MAX_CSV_BYTES >> 30} GiB")
         with open(path, newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
