@@ -536,9 +536,12 @@ def live_merge(
     from ..trace.trace import read_trace
     import numpy as np
 
+    from ..core.io import check_output_dir, stage_outputs
+
     if ages not in ("auto", "offset", "steps", "clock"):
         raise CliError(f"--ages {ages!r}: allowed: auto, offset, steps, clock")
     fmt, style = check_figure_options(fmt, style)
+    check_output_dir(out)
     m, s = read_trace(master), read_trace(slave)
     if (m.source, s.source) != ("live-master", "live-slave"):
         raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
@@ -560,9 +563,10 @@ def live_merge(
                                                                     "ages": ages},
                       ages=ages, proxy_sessions=sessions)
     res = metrics(tr)
-    tr.to_parquet(out / "trace.parquet")
-    write_json(out / "metrics.json", res)
-    run_figure(tr, out / f"figure.{fmt}", title=f"{m.scenario.name} - {m.controller} (live)", style=style)
+    with stage_outputs(out) as tmp:  # made first, then renamed into `out`: an error leaves nothing
+        tr.to_parquet(tmp / "trace.parquet")
+        write_json(tmp / "metrics.json", res)
+        run_figure(tr, tmp / f"figure.{fmt}", title=f"{m.scenario.name} - {m.controller} (live)", style=style)
     if as_json:
         print(json.dumps(res, indent=2))
     else:

@@ -19,6 +19,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from . import live_cmd, maps_cmd, sweep_cmd, warmup_cmd
+from ..core.io import check_output_dir, stage_outputs
 from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
                      console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
@@ -160,20 +161,22 @@ def run(
     exports = _exports(export)
     if figure:
         fmt, style = check_figure_options(fmt, style)
-    (tr,) = _simulate_checked(sc, [name], engine)
     out = out or Path("out") / sc.name / name
+    check_output_dir(out)  # a folder that cannot be made fails before the run, not after
+    (tr,) = _simulate_checked(sc, [name], engine)
     doc = document(provenance([sc]), "metrics", metrics(tr))
     written = ["trace.parquet", "metrics.json"]
-    tr.to_parquet(out / "trace.parquet")
-    write_json(out / "metrics.json", doc)
-    if figure:
-        from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
+    with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
+        tr.to_parquet(tmp / "trace.parquet")
+        write_json(tmp / "metrics.json", doc)
+        if figure:
+            from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
-        run_figure(tr, out / f"figure.{fmt}", style=style)
-        written.append(f"figure.{fmt}")
-    for kind in exports:
-        _export_to(tr, kind, out / f"trace.{kind}")
-        written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
+            run_figure(tr, tmp / f"figure.{fmt}", style=style)
+            written.append(f"figure.{fmt}")
+        for kind in exports:
+            _export_to(tr, kind, tmp / f"trace.{kind}")
+            written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
@@ -214,21 +217,23 @@ def compare(
     engine = _engine(engine)
     fmt, style = check_figure_options(fmt, style)
     extra = [read_trace(p) for p in trace or []]
+    out = out or Path("out") / sc.name / "compare"
+    check_output_dir(out)
     traces = _simulate_checked(sc, names, engine)
     labels = list(names)
     for p, tr in zip(trace or [], extra):
         labels.append(f"{tr.controller} ({tr.source}: {p.stem})")
         traces.append(tr)
-    out = out or Path("out") / sc.name / "compare"
     rows = {lab: metrics(tr) for lab, tr in zip(labels, traces)}
     prov = provenance([sc])
     if trace:
         prov["traces"] = [str(p) for p in trace]
     doc = document(prov, "metrics", rows)
-    for name, tr in zip(names, traces):  # only what this command simulated
-        tr.to_parquet(out / f"{name}.parquet")
-    write_json(out / "metrics.json", doc)
-    compare_figure(traces, out / f"compare.{fmt}", title=f"{sc.name}: {', '.join(labels)}", labels=labels, style=style)
+    with stage_outputs(out) as tmp:
+        for name, tr in zip(names, traces):  # only what this command simulated
+            tr.to_parquet(tmp / f"{name}.parquet")
+        write_json(tmp / "metrics.json", doc)
+        compare_figure(traces, tmp / f"compare.{fmt}", title=f"{sc.name}: {', '.join(labels)}", labels=labels, style=style)
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
@@ -251,9 +256,10 @@ def reproduce(
     fmt, style = check_figure_options(fmt, style)
     # the report runs built-in scenarios (with the overrides results.md states): all of them, by name
     prov = provenance([load_scenario(n) for n in builtin_names()])
-    path = run_reproduction(out, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick,
-                            provenance=prov, schema_version=SCHEMA_VERSION, fig_format=fmt, style=style)
-    console.print(f"wrote {path} and {out}/figures/", highlight=False)
+    with stage_outputs(out) as tmp:
+        path = run_reproduction(tmp, progress=lambda m: console.print(f"  {m}", highlight=False), quick=quick,
+                                provenance=prov, schema_version=SCHEMA_VERSION, fig_format=fmt, style=style)
+    console.print(f"wrote {out / path.name} and {out}/figures/", highlight=False)
 
 
 @app.command()
@@ -314,8 +320,11 @@ def export(
         trace = trace / "trace.parquet"
     tr = read_trace(trace)
     out = out or trace.parent
+    with stage_outputs(out) as tmp:  # made first, then renamed into `out`
+        for k in kinds:
+            _export_to(tr, k, tmp / f"{trace.stem}.{k}")
     for k in kinds:
-        path = _export_to(tr, k, out / f"{trace.stem}.{k}")
+        path = out / f"{trace.stem}.{k}"
         console.print(f"wrote {path}" + (f", {units_sidecar(path)}" if k == "csv" else ""), highlight=False)
 
 

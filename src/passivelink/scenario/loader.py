@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 from .config import Scenario
 # the override machinery lives in overrides.py (shared with Scenario.with_); re-exported here
-from .overrides import ScenarioError, apply_override, format_error, parse_set, parse_value  # noqa: F401
+from .overrides import ScenarioError, _one_line, apply_override, format_error, parse_set, parse_value  # noqa: F401
 
 
 def builtin_names() -> list[str]:
@@ -44,10 +44,7 @@ def _read_raw(name_or_path: str) -> dict:
     if name_or_path in builtin_names():
         text, where = _builtin_text(name_or_path), f"built-in scenario {name_or_path!r}"
     elif path.suffix == ".toml" or path.exists():
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ScenarioError(f"scenario file {name_or_path!r}: cannot read ({exc.strerror})") from None
+        text = _read_text(path, name_or_path)
         where = f"scenario file {name_or_path!r}"
     else:
         allowed = ", ".join(builtin_names())
@@ -55,17 +52,44 @@ def _read_raw(name_or_path: str) -> dict:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where}: invalid TOML ({exc})") from None
+        raise ScenarioError(f"{where}: invalid TOML ({_one_line(str(exc))})") from None
+    except RecursionError:  # e.g. thousands of nested arrays
+        raise ScenarioError(f"{where}: invalid TOML (nested too deeply)") from None
     if path.exists() and name_or_path not in builtin_names():
         _resolve_paths(data, path.parent)
     return data
+
+
+MAX_SCENARIO_BYTES = 16 * 2**20  # a scenario file is a few kB; a bigger one is not a scenario
+
+
+def _read_text(path: Path, shown: str) -> str:
+    """A scenario file's text: UTF-8 (a BOM is allowed), at most MAX_SCENARIO_BYTES; every way of
+    failing is a one-line ScenarioError (unreadable, a folder, binary, UTF-16, another encoding)."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_SCENARIO_BYTES + 1)
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise ScenarioError(f"scenario file {shown!r}: cannot read ({_reason(exc)})") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"scenario file {shown!r}: larger than {MAX_SCENARIO_BYTES // 2**20} MiB; not a scenario")
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")) or b"\x00" in raw:
+        raise ScenarioError(f"scenario file {shown!r}: binary or UTF-16 data; a scenario is UTF-8 TOML text")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario file {shown!r}: not UTF-8 text (byte {exc.start}); a scenario is UTF-8 TOML") from None
+
+
+def _reason(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or _one_line(str(exc)) or type(exc).__name__
 
 
 def _resolve_paths(data: Any, base: Path) -> None:
     """Relative `path` fields in a scenario file are relative to that file."""
     if isinstance(data, dict):
         for k, v in data.items():
-            if k == "path" and isinstance(v, str) and not Path(v).is_absolute():
+            if k == "path" and isinstance(v, str) and v.strip() and not Path(v).is_absolute():
                 data[k] = str(base / v)
             else:
                 _resolve_paths(v, base)

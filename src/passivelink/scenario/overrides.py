@@ -17,26 +17,44 @@ class ScenarioError(ValueError):
     """Bad scenario input; the message is one line naming the field and what is allowed."""
 
 
+def _one_line(text: str, limit: int = 200) -> str:
+    """`text` on one line (line breaks as spaces), cut to `limit` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
 def parse_value(text: str) -> Any:
     """A --set value: TOML syntax (numbers, booleans, strings, arrays, inline tables), else a string."""
+    if any(c in text for c in "\r\n\x00"):
+        # TOML would read "1\nx = 2" as a document and silently drop the second line
+        raise ScenarioError(f"value {_one_line(repr(text), 80)}: a line break or NUL byte is not allowed in a value")
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ScenarioError(f"value {_one_line(repr(text), 80)}: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise ScenarioError(f"value {_one_line(repr(text), 80)}: {_one_line(str(exc), 100)}") from None
 
 
 def apply_override(data: dict, dotted: str, value: Any) -> None:
     """Set data[a][b][c] = value for dotted 'a.b.c' (integers index lists)."""
     keys = dotted.split(".")
+    if any(not k for k in keys):
+        raise ScenarioError(f"--set {dotted}: empty part in the key (expected dotted.key=value)")
     node: Any = data
     for i, key in enumerate(keys[:-1]):
         nxt = keys[i + 1]
         if isinstance(node, list):
             node = _list_item(node, key, dotted)
-            continue
-        if key not in node:
-            node[key] = [] if nxt.isdigit() else {}
-        node = node[key]
+        elif isinstance(node, dict):
+            if key not in node:
+                node[key] = [] if nxt.isdigit() else {}
+            node = node[key]
+        else:
+            raise ScenarioError(f"--set {dotted}: {'.'.join(keys[:i])!r} is a value ({_one_line(repr(node), 40)}), "
+                                f"not a table")
     last = keys[-1]
     if isinstance(node, list):
         idx = _index(last, dotted)
@@ -49,12 +67,13 @@ def apply_override(data: dict, dotted: str, value: Any) -> None:
     elif isinstance(node, dict):
         node[last] = value
     else:
-        raise ScenarioError(f"--set {dotted}: {'.'.join(keys[:-1])!r} is not a table")
+        raise ScenarioError(f"--set {dotted}: {'.'.join(keys[:-1])!r} is a value ({_one_line(repr(node), 40)}), "
+                            f"not a table")
 
 
 def _index(key, dotted):
-    if not key.isdigit():
-        raise ScenarioError(f"--set {dotted}: {key!r} must be a list index")
+    if not (key.isascii() and key.isdigit()) or len(key) > 9:
+        raise ScenarioError(f"--set {dotted}: {key!r} must be a list index (0, 1, ...)")
     return int(key)
 
 
@@ -71,12 +90,17 @@ def _list_item(node, key, dotted):
 
 def parse_set(item: str) -> tuple[str, Any]:
     if "=" not in item:
-        raise ScenarioError(f"--set {item!r}: expected dotted.key=value")
+        raise ScenarioError(f"--set {_one_line(repr(item), 80)}: expected dotted.key=value")
     key, _, val = item.partition("=")
     key = key.strip()
     if not key:
-        raise ScenarioError(f"--set {item!r}: empty key")
-    return key, parse_value(val.strip())
+        raise ScenarioError(f"--set {_one_line(repr(item), 80)}: empty key")
+    if any(ord(c) < 32 or ord(c) == 127 for c in key):
+        raise ScenarioError(f"--set {_one_line(repr(key), 80)}: a key is dotted names, without control characters")
+    try:
+        return key, parse_value(val.strip())
+    except ScenarioError as exc:
+        raise ScenarioError(f"--set {key}: {exc}") from None
 
 
 def _model_at(loc, root):
@@ -143,16 +167,35 @@ def _allowed_keys(loc, root) -> str:
     return "; allowed: " + ", ".join(model.model_fields)
 
 
+def _range_at(loc, root):
+    """The config.Range of the field at an error location (None if it has none)."""
+    from .config import field_range  # lazy: config imports this module
+
+    if not loc or not isinstance(loc[-1], str):
+        return None
+    try:
+        return field_range(_model_at(loc, root), loc[-1])
+    except Exception:  # an odd location (a union member's name, a list index): no range to state
+        return None
+
+
 def format_error(exc: ValidationError, root: type[BaseModel]) -> str:
-    """One line for a validation error of the model `root`: the field, what is wrong, what was given."""
+    """One line for a validation error of the model `root`: the field, what is wrong (with the
+    field's allowed range), what was given."""
     err = exc.errors()[0]
     loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in _UNION_TAGS))
-    msg = err["msg"]
+    msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key" + _allowed_keys(err["loc"], root)
+    else:
+        rng = _range_at(err["loc"], root)
+        if rng is not None and err["type"] != "value_error":
+            msg += f"; allowed: {rng.text()}"
     inp = err.get("input")
-    got = "" if isinstance(inp, (dict, list)) or err["type"] == "extra_forbidden" else f" (got {inp!r})"
+    got = "" if isinstance(inp, (dict, list)) or err["type"] == "extra_forbidden" else f" (got {_one_line(repr(inp), 80)})"
     more = f" [+{len(exc.errors()) - 1} more]" if len(exc.errors()) > 1 else ""
+    if not loc:  # a check of the whole scenario (sizes derived from several fields): the message names them
+        return f"scenario: {msg}{more}"
     return f"scenario field {loc!r}: {msg}{got}{more}"
 
 
