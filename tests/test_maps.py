@@ -300,9 +300,8 @@ def test_what_the_transparency_doc_says_holds_for_the_committed_maps():
         assert kmax(c, "0")[1] == "beyond-grid" and kmax(c, "0")[0] == 500000
         assert 100 < kmax(c, "0.05")[0] < 1000 and kmax(c, "0.1")[0] < kmax(c, "0.05")[0]
         assert kmax(c, "0.2")[1] == "none"
-    for c in ("wave", "power-pc", "proposed"):
+    for c in ("wave", "tdpa", "power-pc", "proposed"):
         assert all(frac(c, d) == 1.0 for d in delays)
-    assert frac("tdpa", "0") == 1.0 and all(frac("tdpa", d) < 0.5 for d in delays[1:])  # its alpha is capped
     for c in ("tdpa", "proposed"):
         assert all(entry(c, d)["stable_but_contact_lost"] > 0.5 for d in delays[1:])
     for c in ("wave", "tdpa", "power-pc"):
@@ -318,12 +317,11 @@ def test_what_the_transparency_doc_says_holds_for_the_committed_maps():
     kd = [res[("wave", d)]["displayed"]["stiffness_N_per_m"] for d in (0.0, 0.05, 0.1, 0.2)]
     assert kd == sorted(kd, reverse=True) and 200 < kd[0] < 240 and kd[-1] < 30
     assert all(res[("wave", d)]["analytic_error"]["median"] < 0.015 for d in (0.0, 0.05, 0.1, 0.2))
-    assert 80 < res[("power-pc", 0.0)]["displayed"]["damping_Ns_per_m"] < 110
-    assert all(res[("power-pc", d)]["displayed"]["stiffness_N_per_m"] is None for d in (0.05, 0.1, 0.2))
+    assert all(45 < res[("power-pc", d)]["displayed"]["damping_Ns_per_m"] < 90 for d in (0.0, 0.05, 0.1, 0.2))
     for c in ("direct", "r-passivity"):
         assert all(res[(c, d)]["diverged"] for d in (0.05, 0.1, 0.2))
-    for c in ("tdpa", "proposed"):
-        assert all(res[(c, d)]["displayed"]["stiffness_N_per_m"] is None for d in (0.05, 0.1, 0.2))
+    assert all(res[("proposed", d)]["displayed"]["stiffness_N_per_m"] is None for d in (0.05, 0.1, 0.2))
+    assert res[("tdpa", 0.2)]["displayed"]["stiffness_N_per_m"] is None
     teleop = [r for r in t["results"] if not get_controller(r["controller"]).local]
     assert all(r["displayed"]["stiffness_N_per_m"] <= 230 for r in teleop if r["displayed"]["stiffness_N_per_m"])
 

@@ -387,11 +387,17 @@ def _claim_body(c) -> str:
                   "hardly chatters here, so there is little for proposed to remove (0.1.0's r-port form "
                   "chatters more: see \"power-pc: the master PC on the velocity or on r\").\n")
         if not c.holds:
-            s += ("\n*Why not:* the force-magnitude half holds. The rate half does not, for two measured "
+            force_half = ("the force-magnitude half holds. The rate half does not"
+                          if n["force_ratio"] >= 5 else
+                          f"neither half holds. The peak force is {n['force_ratio']:.2g}x lower, not 5x: the "
+                          "benchmark's master PC is capped at half the ZOH limit of the device "
+                          "(gains.alpha_zoh_fraction), which also caps the felt force it can add. The rate half fails")
+            s += (f"\n*Why not:* {force_half}, for two measured "
                   "reasons. (1) The benchmark's felt force is large and smooth: with b large enough for "
                   "the slave PC to let motion start (b >= K_pr/(sqrt 2 - 1)), eq 27 is dominated by "
                   "-b r_m^2/2, a deficit the master PC absorbs with alpha = -P_m^o/v_m^2 up to its cap, "
-                  "a large extra damping -- about 1 N of felt force in free motion (Fig. 5 equivalent). "
+                  f"a large extra damping -- {n['peak_free_force_power_pc_N']:.2g} N of felt force at its "
+                  "free-motion peak (Fig. 5 equivalent). "
                   "(2) The fastest changes of proposed's felt force come from the channel, not from the "
                   "damping law: without the B_act v_m term its peak free-motion rate is "
                   f"{n['peak_free_rate_proposed_received_force_N_per_s']:.3g} N/s. Under random "
