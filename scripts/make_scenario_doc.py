@@ -42,6 +42,7 @@ NAMED_UNITS = {
     "tdot_bound": "-", "enabled": "-", "kind": "-", "model": "-", "name": "-", "description": "-",
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
+    "joint": "-", "force_sensor": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment
 # there). The test requires every field to have one or the other.
@@ -55,7 +56,8 @@ EXTRA = {
     ("Scenario", "master"): "Master device.",
     ("Scenario", "slave"): "Slave device.",
     ("Scenario", "operator"): "Human operator model.",
-    ("Scenario", "environment"): "Remote environment (walls).",
+    ("Scenario", "environment"): "Remote environment (analytic walls, or a MuJoCo model).",
+    ("Environment", "mujoco"): "The MuJoCo model of kind \"mujoco\" (docs/plants.md).",
     ("Scenario", "channel"): "Communication channel, one link per direction.",
     ("Scenario", "gains"): "Controller parameters.",
     ("Scenario", "metrics"): "Thresholds used by the metrics.",

@@ -85,10 +85,11 @@ def input_errors():
     # past its Typer clauses, so --help, usage errors and light commands do not pay for them
     from ..controllers import UnknownController
     from ..channel.models import ChannelInputError
+    from ..plants.base import PlantConfigError
     from ..scenario.loader import ScenarioError
     from ..trace.trace import TraceError
 
-    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError)
+    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError, PlantConfigError)
 
 
 def warn_lines(caught):

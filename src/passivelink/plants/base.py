@@ -38,6 +38,10 @@ import math
 from abc import ABC, abstractmethod
 
 
+class PlantConfigError(ValueError):
+    """A plant or driver cannot be built from its configuration; the message names the field."""
+
+
 class SubstepError(ValueError):
     """The control period is not an integer multiple of the physics time step."""
 

@@ -117,8 +117,39 @@ class Wall(Strict):
     exponent: PosFloat = 1.5  # Hunt-Crossley exponent n
 
 
+class MujocoModel(Strict):
+    """The slave's environment simulated by MuJoCo (environment.kind = "mujoco"; plants/mujoco.py).
+
+    The slave axis is one joint of the model; the half sees what a rig reports: the joint's
+    position and velocity (through the slave's encoder model) and a force sensor's reading.
+    """
+
+    # a shipped model's name (plants/models/<name>.xml, e.g. "slide-wall") or a path to an MJCF
+    # file (*.xml, relative to the scenario file)
+    model: str
+    joint: str = "x"  # the slide joint of the slave axis
+    # a MuJoCo force sensor (at a site on the tool), projected on the joint axis; "" = the
+    # constraint (contact) force on the joint
+    force_sensor: str = "tool_ft"
+    # physics steps per control period (the model's timestep becomes dt / this); 0 = simulation.physics_substeps
+    physics_substeps: Annotated[int, Field(ge=0, le=1000)] = 0
+
+
 class Environment(Strict):
+    # "walls": the analytic walls below (blocks/environment.py); "mujoco": the MJCF model of `mujoco`
+    kind: Literal["walls", "mujoco"] = "walls"
     walls: list[Wall] = Field(default=[], max_length=4)
+    mujoco: MujocoModel | None = None
+
+    @model_validator(mode="after")
+    def _one_environment(self):
+        if self.kind == "mujoco" and self.mujoco is None:
+            raise ValueError("kind 'mujoco' needs an [environment.mujoco] table (model = ...)")
+        if self.kind == "mujoco" and self.walls:
+            raise ValueError("kind 'mujoco' takes its walls from the MJCF model; remove environment.walls")
+        if self.kind == "walls" and self.mujoco is not None:
+            raise ValueError("[environment.mujoco] needs kind = 'mujoco'")
+        return self
 
 
 # --- channel -----------------------------------------------------------------------------------

@@ -65,10 +65,12 @@ def _read_raw(name_or_path: str) -> dict:
 
 
 def _resolve_paths(data: Any, base: Path) -> None:
-    """Relative `path` fields in a scenario file are relative to that file."""
+    """Relative `path` fields (and MJCF files, environment.mujoco.model = "*.xml") in a scenario
+    file are relative to that file."""
     if isinstance(data, dict):
         for k, v in data.items():
-            if k == "path" and isinstance(v, str) and not Path(v).is_absolute():
+            is_file = k == "path" or (k == "model" and isinstance(v, str) and v.endswith(".xml"))
+            if is_file and isinstance(v, str) and not Path(v).is_absolute():
                 data[k] = str(base / v)
             else:
                 _resolve_paths(v, base)

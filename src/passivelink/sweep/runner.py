@@ -28,6 +28,7 @@ from ..analysis.metrics import N_METRICS
 from ..controllers import get_controller
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
 from ..engine.prepare import check_r_passivity, prepare
+from ..plants.scenario_plants import object_plants_needed
 from ..scenario import config as cfg
 from ..scenario.config import Scenario
 from .grid import GridAxis, GridError, expand
@@ -79,6 +80,9 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
     if len(set(controllers)) != len(controllers):
         raise GridError("--controller: a controller is repeated")
     points = expand(raw, axes)
+    if any(object_plants_needed(sc) for _, sc in points):
+        raise GridError("environment.kind 'mujoco': the batch engine cannot call MuJoCo, and sweeps of "
+                        "plant-object scenarios are not implemented yet; run them one by one with 'run'")
     _check_file_inputs(points, controllers[0])
     runs = [(p, c, sc.simulation.seed + s) for c in controllers
             for p, (_, sc) in enumerate(points) for s in range(seeds)]

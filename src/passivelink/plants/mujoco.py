@@ -1,0 +1,243 @@
+"""A slave plant simulated by MuJoCo: one joint of an MJCF model is the slave axis.
+
+Needs the optional extra `passivelink[mujoco]` (the `mujoco-core` package, imported as `mujoco`);
+this module imports it only when a plant is built, so the core install does not need it.
+
+Per control period (the Plant contract, plants/base.py):
+- `read`: mj_forward at the current state, then the joint's position and velocity through the
+  slave's encoder model (plants/builtin.device_read, the built-in slave's sensing);
+- `force_sensor` / `contact`: what the rig's force sensor reads at the sample instant -- the named
+  3-axis force sensor, rotated to world and projected on the joint axis (the force the slave applies
+  to its environment along +x), or, without a sensor, the constraint force on the joint
+  (-qfrc_constraint). Nothing about the environment's stiffness or position is handed to the half;
+- `command`: `substeps` mj_step calls of dt / substeps each, the actuator force applied as a
+  generalized force on the joint (qfrc_applied) and saturated at the slave's force limit. Under
+  "sampled" rendering the half's command is (F, 0, 0), held over the period (zero-order hold);
+  under "ideal-servo" the plant renders F = f0 - c v' - k x in every sub-step, the damping on
+  the end-of-sub-step velocity v' (added to the joint's damping, which MuJoCo's implicit
+  integrators integrate implicitly, as the built-in plants' backward Euler does) and the spring
+  on the sub-step's start (explicit); above the force limit the clamped force is held instead. The forces logged are averages over
+  the period (impulse / dt), like the built-in plants': f_e = -qfrc_constraint of each sub-step.
+
+MJCF values the cross-check needs are computed here, not typed by hand: `kelvin_voigt_solref`.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..core.layout import D_FMAX, P_DT, P_SAMPLED, P_SLAVE, SE_WIDTH
+from .base import Plant, PlantConfigError
+from .builtin import device_read
+
+MODELS_PACKAGE = "passivelink.plants.models"
+
+
+def import_mujoco():
+    """The `mujoco` module, or a one-line error saying how to install it."""
+    try:
+        import mujoco  # lazy: optional extra passivelink[mujoco] (mujoco-core)
+    except ImportError:
+        raise PlantConfigError("environment.kind 'mujoco' needs MuJoCo: pip install 'passivelink[mujoco]' "
+                               "(the mujoco-core package)") from None
+    return mujoco
+
+
+def shipped_models() -> list[str]:
+    """Names of the MJCF models shipped with passivelink (plants/models/*.xml)."""
+    return sorted(p.name[:-4] for p in resources.files(MODELS_PACKAGE).iterdir() if p.name.endswith(".xml"))
+
+
+def model_path(name: str) -> Path:
+    """An MJCF file: a shipped model's name, or a path."""
+    if "/" not in name and not name.endswith(".xml"):
+        if name not in shipped_models():
+            raise PlantConfigError(f"environment.mujoco.model {name!r}: no such shipped model "
+                                   f"(shipped: {', '.join(shipped_models())}; or give a path to an MJCF file)")
+        return Path(str(resources.files(MODELS_PACKAGE) / f"{name}.xml"))
+    path = Path(name)
+    if not path.is_file():
+        raise PlantConfigError(f"environment.mujoco.model {name!r}: no such file")
+    return path
+
+
+def load_model(name: str):
+    mujoco = import_mujoco()
+    path = model_path(name)
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:  # MuJoCo's XML and compile errors
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PlantConfigError(f"environment.mujoco.model {name!r}: MuJoCo cannot load it ({first})") from None
+
+
+def _names(model, obj) -> list[str]:
+    mujoco = import_mujoco()
+    n = {mujoco.mjtObj.mjOBJ_JOINT: model.njnt, mujoco.mjtObj.mjOBJ_SENSOR: model.nsensor}[obj]
+    return [mujoco.mj_id2name(model, obj, i) or f"#{i}" for i in range(n)]
+
+
+def contact_force_scale(model, pair: int = 0, probe_m: float = 1e-3) -> float:
+    """s [kg] of contact pair `pair` such that its force is s (k_ref r + b_ref v) under a direct
+    solref (-k_ref, -b_ref) and impedance 1e-4: measured on a copy of the model, with solref
+    (-1, 0), at a penetration of probe_m along the first slide joint. (MuJoCo takes s from the
+    bodies' inverse weights, which are not the mass along the joint in general.)"""
+    mujoco = import_mujoco()
+    m = model.__copy__() if hasattr(model, "__copy__") else model
+    saved = (m.pair_solref[pair].copy(), m.pair_solimp[pair].copy())
+    try:
+        m.pair_solref[pair] = (-1.0, 0.0)
+        m.pair_solimp[pair, :2] = (1e-4, 1e-4)
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        # move along the joint until the pair touches, then probe_m deeper
+        g1, g2 = m.pair_geom1[pair], m.pair_geom2[pair]
+        dist = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, None)
+        d.qpos[m.jnt_qposadr[0]] += dist + probe_m
+        mujoco.mj_forward(m, d)
+        f = abs(d.qfrc_constraint[m.jnt_dofadr[0]])
+    finally:
+        m.pair_solref[pair], m.pair_solimp[pair] = saved
+    return f / probe_m
+
+
+def kelvin_voigt_solref(model, stiffness_N_per_m: float, damping_Ns_per_m: float, pair: int = 0) -> tuple[float, float]:
+    """The direct solref (-k_ref, -b_ref) that makes contact pair `pair` (with solimp d = 1e-4) the
+    Kelvin-Voigt wall f_e = K d + B d' of blocks/environment.wall_force."""
+    s = contact_force_scale(model, pair)
+    return -stiffness_N_per_m / s, -damping_Ns_per_m / s
+
+
+class MujocoSlavePlant(Plant):
+    """The slave axis as one joint of a MuJoCo model (see the module docstring)."""
+
+    log_columns = ("x", "v", "f_e")
+    port_model = True  # the scenario's slave device (mass, viscosity) is the nominal model of the joint
+
+    def __init__(self, spec, p: np.ndarray, substeps: int):
+        """spec: scenario.config.MujocoModel; p: the run's parameters (core/layout.PARAMS);
+        substeps: physics steps per control period."""
+        mujoco = self._mj = import_mujoco()
+        self.spec = spec
+        self.p = p
+        self.model = model = load_model(spec.model)
+        self.jid = jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, spec.joint)
+        if jid < 0:
+            raise PlantConfigError(f"environment.mujoco.joint {spec.joint!r}: not in {spec.model!r} "
+                                   f"(joints: {', '.join(_names(model, mujoco.mjtObj.mjOBJ_JOINT)) or 'none'})")
+        if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_SLIDE:
+            raise PlantConfigError(f"environment.mujoco.joint {spec.joint!r}: must be a slide joint (the 1-DOF slave axis)")
+        self.qadr = int(model.jnt_qposadr[jid])
+        self.dof = int(model.jnt_dofadr[jid])
+        self.joint_damping = float(model.dof_damping[self.dof])  # the joint's own viscosity [N s/m]
+        if model.opt.integrator not in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, mujoco.mjtIntegrator.mjINT_IMPLICIT):
+            raise PlantConfigError(f"environment.mujoco.model {spec.model!r}: needs integrator=\"implicitfast\" or "
+                                   f"\"implicit\" (the servo's damping is integrated implicitly)")
+        self.sensor = -1
+        if spec.force_sensor:
+            sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, spec.force_sensor)
+            if sid < 0:
+                raise PlantConfigError(f"environment.mujoco.force_sensor {spec.force_sensor!r}: not in {spec.model!r} "
+                                       f"(sensors: {', '.join(_names(model, mujoco.mjtObj.mjOBJ_SENSOR)) or 'none'}; "
+                                       f"'' reads the constraint force on the joint)")
+            if model.sensor_type[sid] != mujoco.mjtSensor.mjSENS_FORCE:
+                raise PlantConfigError(f"environment.mujoco.force_sensor {spec.force_sensor!r}: must be a force sensor")
+            self.sensor = sid
+            self.s_adr = int(model.sensor_adr[sid])
+            self.s_site = int(model.sensor_objid[sid])
+        self.substeps = int(substeps)
+        self.dt = float(p[P_DT])
+        model.opt.timestep = self.dt / self.substeps
+        self.sampled = p[P_SAMPLED] > 0.0
+        self.f_max = float(p[P_SLAVE + D_FMAX])
+        self.data = mujoco.MjData(model)
+        mujoco.mj_forward(model, self.data)
+        self.se = np.zeros(SE_WIDTH)
+        self._periods_since_read = 1
+        self._cmd = (0.0, 0.0, 0.0)
+        self._row = ()
+        self._fresh = True  # mj_forward has run at the current state
+
+    # --- sensing ---------------------------------------------------------------------------------
+    def _forward(self):
+        if not self._fresh:
+            self._mj.mj_forward(self.model, self.data)
+            self._fresh = True
+
+    def _true(self) -> tuple[float, float]:
+        return float(self.data.qpos[self.qadr]), float(self.data.qvel[self.dof])
+
+    def read(self, k):
+        self._forward()
+        span = self.dt * self._periods_since_read
+        self._periods_since_read = 0
+        x, v = self._true()
+        self._last_read = device_read(self.p, P_SLAVE, self.se, x, v, span)
+        return self._last_read
+
+    def force_sensor(self, k):
+        """The force [N] the slave applies to its environment along +x, at the current state."""
+        self._forward()
+        d = self.data
+        if self.sensor < 0:
+            return float(-d.qfrc_constraint[self.dof])
+        f_site = d.sensordata[self.s_adr:self.s_adr + 3]
+        f_world = d.site_xmat[self.s_site].reshape(3, 3) @ f_site
+        return float(f_world @ d.xaxis[self.jid])
+
+    # --- actuation -------------------------------------------------------------------------------
+    def _saturate(self, f: float) -> float:
+        if not math.isfinite(f):
+            return 0.0
+        return max(-self.f_max, min(self.f_max, f))
+
+    def command(self, k, f0, c, k_):
+        mj, m, d = self._mj, self.model, self.data
+        self._cmd = (f0, c, k_)
+        self._periods_since_read += 1
+        x0, v0 = self._true()
+        fa_sum = 0.0
+        fe_sum = 0.0
+        dof, b0 = self.dof, self.joint_damping
+        for _ in range(self.substeps):
+            x, v = self._true()
+            f = f0 - c * v - k_ * x
+            if c != 0.0 and math.isfinite(f) and abs(f) <= self.f_max:
+                # the servo's damping acts on the end-of-step velocity, as in the built-in plants'
+                # backward Euler: as joint damping, which MuJoCo's implicit integrators integrate
+                # implicitly (an explicit c = 31 N s/m on 10 g is unstable at 1 ms steps)
+                m.dof_damping[dof] = b0 + c
+                d.qfrc_applied[dof] = f0 - k_ * x
+                mj.mj_step(m, d)
+                f = f0 - k_ * x - c * d.qvel[dof]
+            else:
+                f = self._saturate(f)
+                m.dof_damping[dof] = b0
+                d.qfrc_applied[dof] = f
+                mj.mj_step(m, d)
+            fa_sum += f
+            fe_sum += -d.qfrc_constraint[dof]  # the constraint force of the step just taken
+        m.dof_damping[dof] = b0
+        self._fresh = False
+        n = self.substeps
+        self._row = (x0, v0, fe_sum / n)
+        self._last_force = fa_sum / n
+        return self._last_force
+
+    def coast(self, k):
+        self.contact(k)
+        return self.command(k, *self._cmd)
+
+    def log_values(self):
+        return self._row
+
+    def state(self):
+        return self._true()
+
+    def close(self):
+        self.data.qfrc_applied[self.dof] = 0.0
+        self.model.dof_damping[self.dof] = self.joint_damping

@@ -1,0 +1,29 @@
+"""The plants of a scenario as objects: which slave plant its environment section names."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Plant
+from .builtin import SimMasterPlant, SimSlavePlant
+
+
+def object_plants_needed(sc) -> bool:
+    """True if the scenario's slave is not a built-in plant (the compiled loop cannot run it)."""
+    return sc.environment.kind != "walls"
+
+
+def slave_plant(sc, p: np.ndarray) -> Plant:
+    """The slave plant of scenario `sc` on the run's parameters `p` (core/layout.PARAMS)."""
+    env = sc.environment
+    if env.kind == "mujoco":
+        from .mujoco import MujocoSlavePlant  # lazy: MuJoCo is an optional extra
+
+        n = env.mujoco.physics_substeps or sc.simulation.physics_substeps
+        return MujocoSlavePlant(env.mujoco, p, n)
+    return SimSlavePlant(p)
+
+
+def master_plant(p: np.ndarray, x_ref, v_ref, f_script) -> Plant:
+    """The master plant: the built-in device held by the operator model."""
+    return SimMasterPlant(p, x_ref, v_ref, f_script)
