@@ -16,6 +16,7 @@ The floors, bottom to top, and why each sits where it does:
   3 plants       the plant contract and built-in plants, built from blocks.
   4 trace        the result of a run: time series + the scenario and controller that made it.
   4 analysis     metrics and figures: pure functions of a trace.
+  4 devices      hardware drivers (plants), their registry, the conformance suite, protocol fakes.
   5 engine       runs scenarios: prepare, the period, the loops (reference, compiled, batch);
                  it *produces* traces and metric vectors (the batch kernel calls the jitable
                  analysis.metrics.metric_vector so it needs no trace).
@@ -66,6 +67,7 @@ FLOORS = {
     "plants": 3,
     "trace": 4,
     "analysis": 4,
+    "devices": 4,
     "engine": 5,
     "sweep": 6,
     "paper": 6,

@@ -18,7 +18,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from . import live_cmd, sweep_cmd
+from . import device_cmd, live_cmd, sweep_cmd
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
                      console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
                      write_json)
@@ -286,6 +286,7 @@ def export(
 # added after the commands above, so `passivelink --help` lists them in that order.
 live_cmd.register(app)
 sweep_cmd.register(app)
+device_cmd.register(app)
 
 
 def main(argv=None):

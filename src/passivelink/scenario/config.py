@@ -330,6 +330,33 @@ class Metrics(Strict):
     hf_cutoff_hz: PosFloat = 50.0
 
 
+# --- device drivers (a live node's plant; devices/) ------------------------------------------------
+class Calibration(Strict):
+    """One axis of a driver: device units -> SI. x = sign position_scale_m p + position_offset_m,
+    v = sign position_scale_m p'; the device's force units = sign F / force_scale_N."""
+
+    sign: Literal[1, -1] = 1  # -1: the device's positive direction is the scenario's -x
+    position_scale_m: PosFloat = 1.0  # metres per device position unit (e.g. a stage's pitch per turn)
+    position_offset_m: float = 0.0  # x at device position 0
+    force_scale_N: PosFloat = 1.0  # newtons per device force unit (e.g. 2 pi / pitch per N m)
+
+
+class DeviceDriver(Strict):
+    """The device a live node drives on one side: a registered driver and its options."""
+
+    # "sim": the built-in simulated device; else a driver name from `passivelink device list`
+    # (entry point group passivelink.devices)
+    driver: str = "sim"
+    # the driver's own options, validated by the driver (`passivelink device list` shows them)
+    options: dict[str, Union[bool, int, float, str]] = {}
+    calibration: Calibration = Calibration()
+
+
+class Devices(Strict):
+    master: DeviceDriver = DeviceDriver()
+    slave: DeviceDriver = DeviceDriver()
+
+
 class Scenario(Strict):
     """A complete, reproducible teleoperation experiment."""
 
@@ -345,6 +372,7 @@ class Scenario(Strict):
     gains: Gains = Gains()
     control: Control = Control()  # how the actuators render the commands (sampled or ideal servo)
     metrics: Metrics = Metrics()
+    devices: Devices = Devices()  # the live nodes' devices (ignored by the simulated engines)
 
     @property
     def n_steps(self) -> int:
