@@ -12,8 +12,9 @@ check needs one and returns one `Check` per item, in this order:
 3. clamping  a command 10x beyond the force limit applies exactly the limit, both signs (the returned
              force, and the force the device reports if it can).
 4. coast     `coast` keeps the last command rendered (returns it) and sends nothing new.
-5. close     after `close`, the device applies zero force (asked of the closed instance if it can
-             still answer, else of a freshly opened one before any command).
+5. close     a fresh instance applies a force and is closed: the device then applies zero force
+             (asked of the closed instance if it can still answer, else of another fresh one before
+             it commands anything).
 6. watchdog  no command for 1.5x the driver's declared `watchdog_s`: the device applies zero force
              by itself. A driver that declares no watchdog fails.
 7. latency   read and command round trips measured (p50, p99, max over `latency_samples` calls);
@@ -189,23 +190,28 @@ def _watchdog(dev, f):
 
 
 def _close(dev, open_driver, f):
-    dev.read(0)
-    dev.command(0, f, 0.0, 0.0)  # close must zero a force that is applied
-    dev.close()
+    dev.close()  # the instance the other checks used (possibly disarmed by the watchdog check)
+    fresh = open_driver()
+    fresh.read(0)
+    fresh.command(0, f, 0.0, 0.0)  # close must zero a force that is applied
+    before = fresh.applied_force()
+    if before is None:
+        fresh.close()
+        return Check("close", "skip", "the device reports no applied force")
+    fresh.close()
     try:
-        after = dev.applied_force()
+        after = fresh.applied_force()
         how = "the closed instance"
-        if after is None:
-            return Check("close", "skip", "the device reports no applied force")
-    except Exception:
-        fresh = open_driver()
+    except Exception:  # its connection is closed: ask another instance before it commands anything
+        other = open_driver()
         try:
-            after = fresh.applied_force()
+            after = other.applied_force()
             how = "a fresh instance"
         finally:
-            fresh.close()
-        if after is None:
-            return Check("close", "skip", "the device reports no applied force")
+            other.close()
+    values = {"before_N": before, "after_N": after}
+    if before == 0.0:
+        return Check("close", "fail", f"the device did not apply the commanded {f:g} N", values)
     if after != 0.0:
-        return Check("close", "fail", f"{after:g} N applied after close ({how})", {"after_N": after})
-    return Check("close", "pass", f"0 N after close (asked {how})", {"after_N": after})
+        return Check("close", "fail", f"{after:g} N applied after close ({how})", values)
+    return Check("close", "pass", f"{before:g} N -> 0 N after close (asked {how})", values)
