@@ -77,7 +77,7 @@ def test_udp_force_without_a_device_is_a_one_line_error():
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()  # nothing listens there now
-    with pytest.raises(PlantConfigError, match=r"^devices.options.port \d+: no udp-force device answers"):
+    with pytest.raises(PlantConfigError, match=r"^devices.slave.options.port \d+: no udp-force device answers"):
         make_driver("udp-force", {"port": port, "timeout_s": 0.05})
 
 

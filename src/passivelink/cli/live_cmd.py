@@ -159,7 +159,7 @@ def _device_args(items: list[str] | None) -> dict:
 
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
-              inject_stall, rt_priority, as_json):
+              inject_stall, rt_priority, as_json, dry_run=False):
     # Numbers first: a bad one is refused in milliseconds, before Numba loads or a socket opens.
     _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
                         hold_stiffness=hold_stiffness, hold_damping=hold_damping)
@@ -174,6 +174,11 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     sc = _scenario(scenario, set_, duration)
     name = controller or sc.controller
     _check_controller(sc, name)
+    if dry_run:
+        return _dry_run(side, sc, name, out, device, device_arg, watchdog, ramp, hold_stiffness, hold_damping,
+                        force_limit, velocity_limit, as_json)
+    if peer is None or key_file is None:
+        raise CliError(f"{'--peer' if peer is None else '--key-file'} is required (unless --dry-run)")
     if (listen is None) == (listen_fd is None):
         raise CliError("give exactly one of --listen HOST:PORT or --listen-fd FD")
     key = _read_key(key_file)
@@ -205,6 +210,34 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     else:
         print(format_report(rep))
         print(f"wrote {paths[0]}, {paths[1]}")
+    if rep["stopped_by"] == "device-error":
+        err_console.print(f"error: {side} device failed at step {rep['timing']['steps']}: {rep['device_error']} "
+                          f"(device closed; the trace up to there is saved)", highlight=False, markup=False)
+        raise typer.Exit(1)
+
+
+def _dry_run(side, sc, name, out, device, device_arg, watchdog, ramp, hold_stiffness, hold_damping, force_limit,
+             velocity_limit, as_json):
+    from ..live.device import DeviceSpecError  # lazy: Numba
+    from ..live.dryrun import check_driver_config, dry_run, format_dry_run
+    from ..live.safety import Limits
+
+    try:
+        check_driver_config(sc, side, device, _device_args(device_arg))  # bad options: one line, nothing run
+    except DeviceSpecError as exc:
+        raise CliError(str(exc)) from None
+    status_line(f"dry run: the {side} node of {name} on {sc.name} in lockstep against simulated plants")
+    try:
+        rep = dry_run(sc, name, side, out, device=device, device_args=_device_args(device_arg), watchdog_s=watchdog,
+                      ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness, hold_damping_Ns_per_m=hold_damping,
+                      limits=Limits(force_limit, velocity_limit))
+    except DeviceSpecError as exc:
+        raise CliError(str(exc)) from None
+    if as_json:
+        print(json.dumps(rep, indent=2, default=float))
+    else:
+        print(format_dry_run(rep))
+        print(f"wrote {out / f'{side}.parquet'}, {out / f'{side}-timing.json'}")
 
 
 def _node_command(side: str):
@@ -215,8 +248,8 @@ def _node_command(side: str):
         duration: Optional[float] = typer.Option(None, "--duration", help="Run time [s] (default: the scenario's duration)."),
         listen: Optional[str] = typer.Option(None, "--listen", help="Bind the UDP socket to HOST:PORT."),
         listen_fd: Optional[int] = typer.Option(None, "--listen-fd", help="Use an inherited, bound UDP socket (passivelink live)."),
-        peer: str = typer.Option(..., "--peer", help="HOST:PORT the packets go to (the other node or the proxy)."),
-        key_file: Path = typer.Option(..., "--key-file", help=KEY_HELP),
+        peer: Optional[str] = typer.Option(None, "--peer", help="HOST:PORT the packets go to (the other node or the proxy); required unless --dry-run."),
+        key_file: Optional[Path] = typer.Option(None, "--key-file", help=KEY_HELP + " Required unless --dry-run."),
         out: Path = typer.Option(Path("out/live-node"), "--out", help=f"Folder for {side}.parquet and {side}-timing.json."),
         start_at: str = typer.Option("now", "--start-at", help=START_HELP),
         watchdog: float = typer.Option(0.25, "--watchdog", help="Trip when no valid packet arrived for this long [s]."),
@@ -226,15 +259,16 @@ def _node_command(side: str):
         force_limit: float = typer.Option(50.0, "--force-limit", help="Actuator force limit [N] on top of the scenario's."),
         velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Brake above this measured speed [m/s]."),
         spin: float = typer.Option(0.0005, "--spin", help="Spin-wait this long before each deadline [s]."),
-        device: str = typer.Option("sim", "--device", help="'sim' (the simulated device) or package.module:factory."),
+        device: str = typer.Option("sim", "--device", help="'sim' (the scenario's devices.<side>, by default the simulated device), a registered driver (passivelink device list) or package.module:factory."),
         device_arg: Optional[List[str]] = typer.Option(None, "--device-arg", metavar="KEY=VALUE", help="key=value passed to a plug-in device factory (repeatable)."),
         inject_stall: Optional[List[str]] = typer.Option(None, "--inject-stall", metavar="AT_S:DURATION_S", help="Block the loop at AT_S for DURATION_S (testing), e.g. 1.0:0.05."),
         rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
         as_json: bool = typer.Option(False, "--json", help="Print the timing report as JSON."),
+        dry_run: bool = typer.Option(False, "--dry-run", help="No sockets, no hardware: run this node and its peer in lockstep against the simulated plants (the driver's options are validated, not opened) and compare with the simulator."),
     ):
         _run_node(side, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
                   watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device,
-                  device_arg, inject_stall, rt_priority, as_json)
+                  device_arg, inject_stall, rt_priority, as_json, dry_run)
 
     command.__doc__ = (f"Run the {side} half in real time (1 kHz by default) against the {side} device; "
                        f"writes {side}.parquet and {side}-timing.json.")

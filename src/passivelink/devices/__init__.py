@@ -64,7 +64,11 @@ def make_driver(name: str, options: dict, calibration=None, force_limit_N: float
 
     cls = load_driver(name, f"{where}.driver")
     opts = validate_options(cls, dict(options), f"{where}.options")
-    dev = cls(opts, calibration or Calibration(), force_limit_N)
+    try:
+        dev = cls(opts, calibration or Calibration(), force_limit_N)
+    except PlantConfigError as exc:  # a driver names its options "devices.options.<name>": say whose
+        msg = str(exc)
+        raise PlantConfigError(msg.replace("devices.options.", f"{where}.options.", 1)) from None
     if tuple(dev.log_columns[:2]) != ("x", "v"):
         raise PlantConfigError(f"{where}.driver {name!r}: log_columns must start with 'x', 'v'")
     return dev

@@ -78,7 +78,8 @@ def validate_options(cls: type[Driver], options: dict, where: str) -> BaseModel:
     try:
         return cls.Options(**options)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        # an unknown option first: a misspelt name also makes the real one "missing"
+        err = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")[0]
         name = ".".join(str(p) for p in err["loc"]) or "?"
         allowed = ", ".join(cls.Options.model_fields) or "none"
         raise PlantConfigError(f"{where}.{name}: {err['msg']} (options of this driver: {allowed})") from None

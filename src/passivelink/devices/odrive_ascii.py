@@ -114,6 +114,6 @@ class OdriveAsciiDriver(Driver):
         try:
             self._send(f"c {self.a} 0")
             self._send(f"w axis{self.a}.requested_state {IDLE}")
-            self.port.flush()
+            self._query(f"r axis{self.a}.current_state")  # a round trip: the board has both commands
         finally:
             self.port.close()

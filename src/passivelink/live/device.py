@@ -4,11 +4,13 @@ A device is a `Plant` (alias `Device` here, the name driver authors know): the s
 simulated plants fulfil, so a node drives the built-in simulated device, a physics engine or a
 hardware driver through the same calls (plants/base.py lists them and their order).
 
-Writing a driver: subclass `Device` (or `ForceDevice` for a force-only amplifier), and pass
-`--device package.module:factory` to `passivelink node`; the factory is called as
-factory(side=..., scenario=..., params=..., force_limit_N=..., **device_args) and returns the
-device. `params` is the run's parameter vector; `plants.base` documents what a driver declares.
-See docs/live.md.
+Which device a node drives: `--device` if given other than "sim", else the scenario's
+`devices.<side>` section (scenario/config.DeviceDriver: a registered driver's name, its options
+and the axis calibration). A registered driver (devices/, `passivelink device list`, entry points
+`passivelink.devices`) is the way to ship one; `--device package.module:factory` still loads a
+factory called as factory(side=..., scenario=..., params=..., force_limit_N=..., **device_args).
+"sim" is the simulated device of the side: on the slave, the scenario's environment (the analytic
+walls, or the MuJoCo model of environment.kind = "mujoco"). See docs/live.md and docs/devices.md.
 """
 
 from __future__ import annotations
@@ -16,8 +18,10 @@ from __future__ import annotations
 import importlib
 
 from ..core import layout as L
-from ..plants.base import ForceDevice, Plant
+from ..devices import driver_names, make_driver
+from ..plants.base import ForceDevice, Plant, PlantConfigError
 from ..plants.builtin import SimMasterPlant, SimSlavePlant
+from ..plants.scenario_plants import slave_plant
 
 Device = Plant  # the driver authors' name for the plant contract
 SimMasterDevice = SimMasterPlant
@@ -29,7 +33,14 @@ class DeviceSpecError(ValueError):
 
 
 def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, device_args: dict) -> Plant:
-    """Device from a spec: "sim" (the simulated device of `side`) or "package.module:factory"."""
+    """Device from a spec: "sim" (the scenario's devices.<side> section, by default the simulated
+    device of `side`), a registered driver's name, or "package.module:factory"."""
+    section = scenario.devices.master if side == "master" else scenario.devices.slave
+    if spec == "sim" and section.driver != "sim":
+        if device_args:
+            raise DeviceSpecError(f"--device-arg: devices.{side} names driver {section.driver!r}; its options "
+                                  f"are devices.{side}.options (--set devices.{side}.options.NAME=VALUE)")
+        spec, device_args = section.driver, dict(section.options)
     if spec == "sim":
         if device_args:
             raise DeviceSpecError(f"--device-arg is for plug-in devices; the simulated device takes none (got {sorted(device_args)})")
@@ -38,7 +49,18 @@ def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, de
         p[fmax] = min(p[fmax], force_limit_N)
         if side == "master":
             return SimMasterPlant(p, inputs.x_ref, inputs.v_ref, inputs.f_script)
-        return SimSlavePlant(p)
+        try:
+            return slave_plant(scenario, p)
+        except PlantConfigError as exc:
+            raise DeviceSpecError(str(exc)) from None
+    if ":" not in spec:
+        if spec not in driver_names():
+            raise DeviceSpecError(f"--device {spec!r}: no such driver (registered: {', '.join(driver_names())}; "
+                                  f"or 'sim', or package.module:factory)")
+        try:
+            return make_driver(spec, device_args, section.calibration, force_limit_N, where=f"devices.{side}")
+        except PlantConfigError as exc:
+            raise DeviceSpecError(str(exc)) from None
     mod_name, _, attr = spec.partition(":")
     if not mod_name or not attr:
         raise DeviceSpecError(f"--device {spec!r}: expected 'sim' or 'package.module:factory'")

@@ -24,7 +24,11 @@ steps send no packet (the peer sees them as lost packets). Overruns, skipped ste
 longest stall are counted; after a stall the velocity estimate divides by the real interval.
 
 SIGINT/SIGTERM stop the loop at the next period; the rows so far are written (Parquet) and the
-timing report saved, and the process exits 0.
+timing report saved, and the process exits 0. A device that raises (a driver's I/O error, a
+timeout) stops the loop the same way: the device is closed (zero force), the rows so far are kept
+and the report says "device-error" with what it raised (`passivelink node` then exits 1). A device
+that stalls without raising holds the loop: the node coasts the periods it missed afterwards, and
+the device's own watchdog (which the conformance suite checks) stops its force meanwhile.
 """
 
 from __future__ import annotations
@@ -189,6 +193,7 @@ class Node:
         self.rows = np.full((self.n_steps, len(self.columns)), np.nan)
         self.limit_counts = {"force": 0, "velocity": 0}
         self.stop_reason = None
+        self.device_error = None  # what the device raised, if it stopped the run
         self.diverged = False
         self.rows_valid = 0
         self.watchdog = None
@@ -354,6 +359,9 @@ class Node:
                     break
                 if stalls and n * dt >= stalls[0][0]:
                     time.sleep(stalls.pop(0)[1])  # injected stall (tests): a blocked process
+        except Exception as exc:  # the device raised (a driver's I/O error): safe stop, rows so far kept
+            self.stop_reason = "device-error"
+            self.device_error = f"{type(exc).__name__}: {exc}"
         finally:
             gc.enable()
             self.rows_valid = n
@@ -371,6 +379,7 @@ class Node:
             "side": self.cfg.side,
             "controller": self.cfg.controller,
             "stopped_by": self.stop_reason,
+            "device_error": self.device_error,
             "diverged": self.diverged,
             "timing": timing.report(self.rows_valid),
             "packets": dict(self.counts),
