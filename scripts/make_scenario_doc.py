@@ -42,7 +42,7 @@ NAMED_UNITS = {
     "tdot_bound": "-", "enabled": "-", "kind": "-", "model": "-", "name": "-", "description": "-",
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
-    "joint": "-", "force_sensor": "-",
+    "joint": "-", "force_sensor": "-", "driver": "-", "options": "-", "sign": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment
 # there). The test requires every field to have one or the other.
@@ -57,6 +57,9 @@ EXTRA = {
     ("Scenario", "slave"): "Slave device.",
     ("Scenario", "operator"): "Human operator model.",
     ("Scenario", "environment"): "Remote environment (analytic walls, or a MuJoCo model).",
+    ("Devices", "master"): "The master node's device (docs/devices.md).",
+    ("Devices", "slave"): "The slave node's device (docs/devices.md).",
+    ("DeviceDriver", "calibration"): "Device units -> SI for this axis.",
     ("Environment", "mujoco"): "The MuJoCo model of kind \"mujoco\" (docs/plants.md).",
     ("Scenario", "channel"): "Communication channel, one link per direction.",
     ("Scenario", "gains"): "Controller parameters.",
