@@ -147,3 +147,41 @@ def test_crosscheck_against_the_analytic_wall_holds_and_the_doc_table_is_current
     doc = (ROOT / "docs" / "plants.md").read_text()
     section = re.search(r"<!-- BEGIN crosscheck -->\n(.*?)<!-- END crosscheck -->", doc, re.S)
     assert section is not None and section.group(1) == table(results)
+
+
+def _mujoco_raw():
+    from passivelink.scenario.loader import load_raw
+
+    return load_raw("wall-contact", ["environment.kind=mujoco", "environment.walls=[]",
+                                     "environment.mujoco.model=slide-wall", "simulation.duration_s=0.4",
+                                     "operator.reference.segments.1.duration_s=0.2"])
+
+
+def test_object_sweep_chunk_gives_the_metrics_of_single_runs():
+    from passivelink.analysis.metrics import trace_metric_vector
+    from passivelink.engine.object_sweep import run_chunk_objects
+    from passivelink.sweep.grid import parse_grids
+    from passivelink.sweep.runner import chunk_spec, plan_sweep
+
+    plan = plan_sweep(_mujoco_raw(), parse_grids(["gains.k_pr_Ns_per_m=16,32"]), ["proposed", "direct"], 1,
+                      trace_runs=(1,))
+    assert plan.plant_objects and plan.n_runs == 4
+    res = run_chunk_objects(chunk_spec(plan, 0, plan.n_runs))
+    for i in range(plan.n_runs):
+        _, ctrl, _ = plan.runs[i]
+        tr = simulate(plan.run_scenario(i), ctrl, engine="compiled")
+        np.testing.assert_array_equal(res.metrics[i], trace_metric_vector(tr))
+        assert res.rows[i] == tr.array.shape[0]
+    np.testing.assert_array_equal(res.traces[1], simulate(plan.run_scenario(1), plan.runs[1][1]).array)
+
+
+@pytest.mark.slow
+def test_sweep_of_mujoco_runs_in_a_process_pool_equals_the_chunk_in_process():
+    from passivelink.engine.object_sweep import run_chunk_objects
+    from passivelink.sweep.grid import parse_grids
+    from passivelink.sweep.runner import chunk_spec, plan_sweep, run_sweep
+
+    plan = plan_sweep(_mujoco_raw(), parse_grids(["gains.k_pr_Ns_per_m=16,32"]), ["proposed"], 1)
+    res = run_sweep(plan, workers=2)
+    assert res.done.all() and not res.interrupted
+    np.testing.assert_array_equal(res.metrics, run_chunk_objects(chunk_spec(plan, 0, plan.n_runs)).metrics)

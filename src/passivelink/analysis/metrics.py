@@ -292,11 +292,15 @@ def metrics_from_vector(vec) -> dict:
     return d
 
 
-def metrics(trace) -> dict:
-    """Metrics dict of a Trace (see passivelink.trace)."""
+def trace_metric_vector(trace) -> np.ndarray:
+    """The metric vector (METRIC_NAMES order) of a Trace: what the batch kernel computes per run."""
     sc = trace.scenario
     m = sc.metrics
-    vec = metric_vector(np.ascontiguousarray(trace.standard_array()), trace.diverged, trace.controller_info.passivity_code, sc.simulation.dt_s,
-                        m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
-                        m.chatter_threshold_N, m.hf_cutoff_hz)
-    return metrics_from_vector(vec)
+    return metric_vector(np.ascontiguousarray(trace.standard_array()), trace.diverged, trace.controller_info.passivity_code, sc.simulation.dt_s,
+                         m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
+                         m.chatter_threshold_N, m.hf_cutoff_hz)
+
+
+def metrics(trace) -> dict:
+    """Metrics dict of a Trace (see passivelink.trace)."""
+    return metrics_from_vector(trace_metric_vector(trace))

@@ -120,6 +120,8 @@ def _run_with_progress(plan, scheduler, workers, chunk):
 
     total = plan.n_runs
     where = scheduler or "local"
+    if plan.plant_objects:  # say so: these runs do not go through the batch engine
+        where += ", MuJoCo runs one per task in worker processes, not the batch engine"
     columns = (TextColumn("[bold]sweep[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
                TimeRemainingColumn())

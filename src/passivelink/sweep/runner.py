@@ -27,6 +27,7 @@ import numpy as np
 from ..analysis.metrics import N_METRICS
 from ..controllers import get_controller
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
+from ..engine.object_sweep import run_chunk_objects
 from ..engine.prepare import check_r_passivity, prepare
 from ..plants.scenario_plants import object_plants_needed
 from ..scenario import config as cfg
@@ -49,6 +50,9 @@ class SweepPlan:
     runs: list[tuple[int, str, int]]  # (point, controller, seed) in run-number order
     trace_runs: tuple[int, ...] = ()
     warnings: list[str] = field(default_factory=list)
+    # the runs have plant objects (environment.kind = "mujoco"): a process pool (or Dask workers)
+    # runs them through engine/object_sweep.run_chunk_objects, not the batch kernel
+    plant_objects: bool = False
 
     @property
     def n_runs(self) -> int:
@@ -80,9 +84,10 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
     if len(set(controllers)) != len(controllers):
         raise GridError("--controller: a controller is repeated")
     points = expand(raw, axes)
-    if any(object_plants_needed(sc) for _, sc in points):
-        raise GridError("environment.kind 'mujoco': the batch engine cannot call MuJoCo, and sweeps of "
-                        "plant-object scenarios are not implemented yet; run them one by one with 'run'")
+    objects = [object_plants_needed(sc) for _, sc in points]
+    if any(objects) and not all(objects):
+        raise GridError("environment.kind: a sweep runs either analytic or MuJoCo scenarios, not both "
+                        "(the grid changes environment.kind)")
     _check_file_inputs(points, controllers[0])
     runs = [(p, c, sc.simulation.seed + s) for c in controllers
             for p, (_, sc) in enumerate(points) for s in range(seeds)]
@@ -95,7 +100,7 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
             notes.append(f"{c}: {msg}")
     return SweepPlan(scenario=name or points[0][1].name, axes=list(axes), points=points,
                      controllers=list(controllers), seeds=seeds, runs=runs,
-                     trace_runs=tuple(sorted(set(trace_runs))), warnings=notes)
+                     trace_runs=tuple(sorted(set(trace_runs))), warnings=notes, plant_objects=all(objects))
 
 
 def _check_file_inputs(points, controller: str) -> None:
@@ -113,6 +118,8 @@ def _check_file_inputs(points, controller: str) -> None:
 def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None) -> list[tuple[int, int]]:
     """[start, stop) run numbers of each chunk."""
     n = plan.n_runs
+    if chunk_runs is None and plan.plant_objects:
+        chunk_runs = 1  # a plant-object run takes seconds: one per task balances the pool
     if chunk_runs is None:
         longest = max(sc.n_steps for _, sc in plan.points)
         # at least 4 chunks when there is enough work, so preparing the next chunk overlaps
@@ -197,6 +204,28 @@ def _local_chunks(plan, bounds, col, stop, prepare_chunk, run_inputs):
                 return
 
 
+def _run_pool(plan, bounds, col, stop, workers):
+    """Chunks of plant-object runs in a pool of worker processes (one plant per run in each)."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    n = min(workers or os.cpu_count() or 1, len(bounds)) or 1
+    # spawn: a fresh interpreter per worker (no fork of a process that holds Numba's threads)
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(run_chunk_objects, chunk_spec(plan, a, b)): (a, b) for a, b in bounds}
+        pending = set(futures)
+        try:
+            while pending and not stop.is_set():
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    a, b = futures[fut]
+                    col.add(a, b, fut.result())
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
 def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
     from distributed import Client, as_completed  # lazy: dask.distributed (~0.5 s) only with --scheduler
 
@@ -207,7 +236,8 @@ def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
     with client:
         futures = {}
         for a, b in bounds:
-            fut = client.submit(run_chunk, chunk_spec(plan, a, b), pure=False, key=f"passivelink-sweep-{a}-{b}-{id(col)}")
+            fn = run_chunk_objects if plan.plant_objects else run_chunk
+            fut = client.submit(fn, chunk_spec(plan, a, b), pure=False, key=f"passivelink-sweep-{a}-{b}-{id(col)}")
             futures[fut] = (a, b)
         remaining = set(futures)
         try:
@@ -263,6 +293,8 @@ def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None
         warnings.simplefilter("ignore")  # r-passivity notes are in plan.warnings, reported once
         if scheduler:
             _run_dask(plan, bounds, col, stop, scheduler, connect_timeout_s)
+        elif plan.plant_objects:
+            _run_pool(plan, bounds, col, stop, workers)
         else:
             _run_local(plan, bounds, col, stop, workers)
     wall = time.perf_counter() - t0
