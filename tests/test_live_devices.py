@@ -110,3 +110,12 @@ def test_dry_run_of_a_mujoco_slave_equals_its_simulation(tmp_path):
     assert rep["dry_run"]["equal_to_simulate"], rep["dry_run"]
     tr = read_trace(tmp_path / "slave.parquet")
     assert np.nanmax(tr["f_e"]) > 0.1  # it pressed into the MuJoCo wall
+
+
+def test_dry_run_under_sampled_rendering_equals_the_simulator(tmp_path):
+    """Regression: the node wrote its plant's port model (1) over the scenario's (none under
+    "sampled"), so a sampled node predicted with the nominal model and left the simulation."""
+    r = _node("slave", "wall-contact", "--duration", "0.4", "--dry-run", "--out", str(tmp_path), "--json",
+              "--set", "control.rendering=sampled", "--set", "simulation.dt_s=0.0002")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["dry_run"]["equal_to_simulate"]

@@ -146,8 +146,11 @@ class Node:
         self.pay, self.offered, self.tx = view["pay"], view["offered"], view["tx"]
         self.rx[:] = new_receiver()
         self.io = view["io"]
-        # What the plant declares about itself: may the half predict with the nominal port model?
-        self.p[d + L.D_PORT_MODEL] = 1.0 if getattr(self.dev, "port_model", True) else 0.0
+        # What the plant declares about itself: may the half predict with the nominal port model? Only
+        # if the scenario's rendering allows one too (pack_params: none under "sampled"), as in the
+        # simulator -- overriding that with the plant's 1 made a sampled node differ from simulate().
+        if not getattr(self.dev, "port_model", True):
+            self.p[d + L.D_PORT_MODEL] = 0.0
         self.dev_block = self.p[d:d + L.DEVICE.width]
         self.dt = float(p[L.P_DT])
         self.n_steps = sc.n_steps
