@@ -104,10 +104,14 @@ def _sign(dev, dt, f, push_s):
     xs2, vs2, ts2 = _periods(dev, n, dt, -f, start=n)
     fall = xs2[-1] - xs2[0]
     _periods(dev, 2, dt, 0.0, start=2 * n)
-    # units: the mean reported velocity over the push against the position difference over it
-    v_mean = float(np.trapezoid(vs, ts) / (ts[-1] - ts[0])) if len(ts) > 1 else float("nan")
-    v_diff = float((xs[-1] - xs[0]) / (ts[-1] - ts[0]))
-    ratio = v_mean / v_diff if v_diff != 0 else float("nan")
+    # units: the reported velocity integrated over the push against the position difference, over
+    # the intervals between readings that came on time (a stall of this process between two
+    # readings would make the trapezoid of v a poor integral there: left out of both sums)
+    gaps = np.diff(ts)
+    ok = gaps <= 3.0 * dt
+    moved_v = float(np.sum(0.5 * (vs[1:] + vs[:-1])[ok] * gaps[ok]))
+    moved_x = float(np.sum(np.diff(xs)[ok]))
+    ratio = moved_v / moved_x if moved_x != 0 else float("nan")
     values = {"push_N": f, "rise_m": float(rise), "fall_m": float(fall), "velocity_ratio": ratio}
     if not (rise > 0 and fall < 0):
         return Check("sign", "fail", f"+{f:g} N moved x by {rise:+.3g} m, -{f:g} N by {fall:+.3g} m "
