@@ -5,6 +5,7 @@ writes the trace's columns, a driver that raises mid-run is a safe stop that kee
 import json
 import os
 import subprocess
+import time
 import sys
 
 import numpy as np
@@ -119,3 +120,29 @@ def test_dry_run_under_sampled_rendering_equals_the_simulator(tmp_path):
               "--set", "control.rendering=sampled", "--set", "simulation.dt_s=0.0002")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["dry_run"]["equal_to_simulate"]
+
+
+@pytest.mark.live
+def test_a_device_that_stalls_mid_run_times_out_its_driver_and_the_node_stops_safely(tmp_path):
+    """The udp-force device hangs after 400 datagrams (~200 periods): the driver's read times out,
+    the node stops with device-error keeping its trace, and the device's own watchdog ends the force."""
+    fake = UdpForceFake(watchdog_s=0.1, stall_after=400)
+    try:
+        key = write_key_file(tmp_path / "key")
+        r = _node("slave", "free-motion", "--duration", "2.0", "--listen", "127.0.0.1:0", "--peer", "127.0.0.1:9",
+                  "--key-file", str(key), "--out", str(tmp_path),
+                  "--set", "devices.slave.driver=udp-force", "--set", f"devices.slave.options.port={fake.address[1]}")
+        assert r.returncode == 1, r.stderr
+        rep = json.loads((tmp_path / "slave-timing.json").read_text())
+        assert rep["stopped_by"] == "device-error" and "no STATE reply" in rep["device_error"]
+        tr = read_trace(tmp_path / "slave.parquet")
+        # datagram 400 is the POLL of the 200th period run (the open's POLL, then POLL + CMD each):
+        # it is answered, its CMD is not; the 201st period's read times out and is not a row
+        assert int(np.sum(tr["ran"] == 1)) == 200 and tr.array.shape[0] < 2000
+        # the device heard nothing after its stall, not even the close: its watchdog ended the force
+        deadline = time.monotonic() + 2.0
+        while fake.stage.applied() != 0.0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fake.stage.applied() == 0.0 and fake.stage.watchdog_tripped
+    finally:
+        fake.close()

@@ -149,7 +149,10 @@ class UdpForceFake:
     """The udp-force device (devices/udp_force.py) on a loopback UDP port, over a simulated stage."""
 
     def __init__(self, mass_kg: float = 0.05, viscosity_Ns_per_m: float = 2.0, watchdog_s: float = 0.1,
-                 host: str = "127.0.0.1", port: int = 0):
+                 host: str = "127.0.0.1", port: int = 0, stall_after: int | None = None):
+        """stall_after: after this many datagrams the device stalls (reads and ignores everything,
+        answers nothing) -- a hung device, for the tests of a node's safe stop."""
+        self.stall_after = stall_after
         self.stage = Stage(mass_kg, viscosity_Ns_per_m, watchdog_s=watchdog_s)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
@@ -171,6 +174,8 @@ class UdpForceFake:
             msg = decode(data)
             if msg is None:
                 continue  # malformed: a real device ignores it too
+            if self.stall_after is not None and self.datagrams >= self.stall_after:
+                continue  # hung: its own watchdog still stops the force (Stage)
             self.datagrams += 1
             kind, seq = msg[:2]
             if kind == CMD:
