@@ -25,8 +25,14 @@ from ..scenario.loader import load_scenario
 
 ONSET_TOLERANCE_S = 0.002
 RMS_TOLERANCE = 0.05  # of the analytic run's peak |f_e|
-# The settings of the check: 1 kHz control, the slave's physics in 10 sub-steps on both plants.
-SETTINGS = ("control.rendering=ideal-servo", "simulation.physics_substeps=10")
+# The settings of the check, the same on both plants: rendering, control rate, physics sub-steps.
+# (Sampled rendering at 1 kHz diverges on wall-contact for every controller on the analytic plant.)
+SETTINGS = {
+    "ideal-servo, 1 kHz, 10 physics sub-steps (0.1 ms)":
+        ("control.rendering=ideal-servo", "simulation.physics_substeps=10"),
+    "sampled, 5 kHz, 2 physics sub-steps (0.1 ms)":
+        ("control.rendering=sampled", "simulation.dt_s=0.0002", "simulation.physics_substeps=2"),
+}
 
 
 def mujoco_twin(sc: cfg.Scenario, model: str = "slide-wall") -> cfg.Scenario:
@@ -85,15 +91,22 @@ def compare_runs(analytic, mujoco, dt: float, threshold: float) -> dict:
                       for c in unmatched],
         "peak_f_e_N": peak, "rms_f_e_difference_N": rms, "rms_over_peak": rel,
         "diverged": bool(analytic.diverged or mujoco.diverged),
+        "diverged_analytic": bool(analytic.diverged), "diverged_mujoco": bool(mujoco.diverged),
         "holds": bool(ok_rms and not unmatched),
         "holds_above_grazing": bool(ok_rms and all(c[1] < GRAZING * peak for c in unmatched)),
     }
 
 
-def crosscheck(controllers: list[str] | None = None, duration_s: float | None = None) -> dict[str, dict]:
+def crosscheck_all(controllers: list[str] | None = None) -> dict[str, dict[str, dict]]:
+    """{settings label: crosscheck(...)} for every entry of SETTINGS."""
+    return {label: crosscheck(controllers, settings=s) for label, s in SETTINGS.items()}
+
+
+def crosscheck(controllers: list[str] | None = None, duration_s: float | None = None,
+               settings: tuple[str, ...] = SETTINGS["ideal-servo, 1 kHz, 10 physics sub-steps (0.1 ms)"]) -> dict[str, dict]:
     """Run the cross-check; {controller: compare_runs(...)} for the teleoperation controllers."""
     names = controllers or [c.name for c in CONTROLLERS.values() if not c.local]
-    overrides = list(SETTINGS) + ([f"simulation.duration_s={duration_s!r}"] if duration_s else [])
+    overrides = list(settings) + ([f"simulation.duration_s={duration_s!r}"] if duration_s else [])
     sc = load_scenario("wall-contact", overrides)
     twin = mujoco_twin(sc)
     out = {}
@@ -104,12 +117,21 @@ def crosscheck(controllers: list[str] | None = None, duration_s: float | None = 
     return out
 
 
+def doc_section(all_results: dict[str, dict[str, dict]]) -> str:
+    """The generated section of docs/plants.md: one table per settings."""
+    return "".join(f"**{label}**\n\n{table(res)}\n" for label, res in all_results.items())
+
+
 def table(results: dict[str, dict]) -> str:
-    """The Markdown table of docs/plants.md."""
+    """One Markdown table of docs/plants.md."""
     lines = ["| controller | contacts analytic / MuJoCo / matched | max onset difference [ms] | unmatched contacts | "
              "peak f_e [N] | rms f_e difference | holds | holds, grazing contacts aside |",
              "|---|---|---|---|---|---|---|---|"]
     for name, r in results.items():
+        if r["diverged"]:
+            lines.append(f"| {name} | diverged: analytic {'yes' if r['diverged_analytic'] else 'no'}, MuJoCo "
+                         f"{'yes' if r['diverged_mujoco'] else 'no'} | | | | | no | no |")
+            continue
         left = ", ".join(f"{u['run']} at {u['t_s']:.3f} s (peak {u['peak_f_e_N'] * 1e3:.1f} mN)" for u in r["unmatched"]) or "none"
         lines.append(f"| {name} | {r['onsets_analytic']} / {r['onsets_mujoco']} / {r['onsets_matched']} | "
                      f"{r['max_onset_difference_s'] * 1e3:.1f} | {left} | {r['peak_f_e_N']:.3f} | "
