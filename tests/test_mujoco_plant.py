@@ -191,3 +191,16 @@ def test_sweep_of_mujoco_runs_in_a_process_pool_equals_the_chunk_in_process():
     res = run_sweep(plan, workers=2)
     assert res.done.all() and not res.interrupted
     np.testing.assert_array_equal(res.metrics, run_chunk_objects(chunk_spec(plan, 0, plan.n_runs)).metrics)
+
+
+@pytest.mark.parametrize("command", [["sweep", "wall-contact", "--grid", "gains.k_pr_Ns_per_m=16,32"],
+                                     ["node", "slave", "wall-contact", "--dry-run"]])
+def test_sweep_and_node_with_a_missing_mjcf_name_exit_2_and_write_nothing(tmp_path, command):
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "passivelink", *command, "--out", str(out),
+                        "--set", "environment.kind=mujoco", "--set", "environment.walls=[]",
+                        "--set", "environment.mujoco.model=slide-wall", "--set", "environment.mujoco.joint=elbow"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("error: environment.mujoco.joint 'elbow'"), r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()

@@ -28,8 +28,8 @@ from ..analysis.metrics import N_METRICS
 from ..controllers import get_controller
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
 from ..engine.object_sweep import run_chunk_objects
-from ..engine.prepare import check_r_passivity, prepare
-from ..plants.scenario_plants import object_plants_needed
+from ..engine.prepare import check_r_passivity, pack_params, prepare
+from ..plants.scenario_plants import object_plants_needed, slave_plant
 from ..scenario import config as cfg
 from ..scenario.config import Scenario
 from .grid import GridAxis, GridError, expand
@@ -88,6 +88,9 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
     if any(objects) and not all(objects):
         raise GridError("environment.kind: a sweep runs either analytic or MuJoCo scenarios, not both "
                         "(the grid changes environment.kind)")
+    if any(objects):  # a missing MJCF file or name is a one-line error now, not in a worker
+        for spec in {sc.environment.mujoco.model_dump_json(): sc for _, sc in points}.values():
+            slave_plant(spec, pack_params(spec)).close()
     _check_file_inputs(points, controllers[0])
     runs = [(p, c, sc.simulation.seed + s) for c in controllers
             for p, (_, sc) in enumerate(points) for s in range(seeds)]
