@@ -8,7 +8,8 @@ check needs one and returns one `Check` per item, in this order:
              command.
 2. sign      a commanded +F moves the device toward +x (and -F back toward -x): the position rises
              over the push; units: the velocity it reports agrees with the difference of its
-             positions (m and m/s of one axis) within 25 %.
+             positions (m and m/s of one axis) within a factor 2 (median over the readings'
+             intervals; unit mistakes are factors of 2 pi, 10 or 1000).
 3. clamping  a command 10x beyond the force limit applies exactly the limit, both signs (the returned
              force, and the force the device reports if it can).
 4. coast     `coast` keeps the last command rendered (returns it) and sends nothing new.
@@ -104,19 +105,20 @@ def _sign(dev, dt, f, push_s):
     xs2, vs2, ts2 = _periods(dev, n, dt, -f, start=n)
     fall = xs2[-1] - xs2[0]
     _periods(dev, 2, dt, 0.0, start=2 * n)
-    # units: the reported velocity integrated over the push against the position difference, over
-    # the intervals between readings that came on time (a stall of this process between two
-    # readings would make the trapezoid of v a poor integral there: left out of both sums)
+    # units: per interval between two readings, the displacement the reported velocity gives
+    # (trapezoid over this process's clock) against the position difference; the median over the
+    # intervals that came on time, since the device samples on its own clock and this process may
+    # be scheduled late (a stall makes one interval's trapezoid a poor integral, not the median)
     gaps = np.diff(ts)
-    ok = gaps <= 3.0 * dt
-    moved_v = float(np.sum(0.5 * (vs[1:] + vs[:-1])[ok] * gaps[ok]))
-    moved_x = float(np.sum(np.diff(xs)[ok]))
-    ratio = moved_v / moved_x if moved_x != 0 else float("nan")
+    dx = np.diff(xs)
+    ok = (gaps <= 3.0 * dt) & (dx != 0)
+    per = 0.5 * (vs[1:] + vs[:-1])[ok] * gaps[ok] / dx[ok]
+    ratio = float(np.median(per)) if per.size else float("nan")
     values = {"push_N": f, "rise_m": float(rise), "fall_m": float(fall), "velocity_ratio": ratio}
     if not (rise > 0 and fall < 0):
         return Check("sign", "fail", f"+{f:g} N moved x by {rise:+.3g} m, -{f:g} N by {fall:+.3g} m "
                      "(expected + then -: flip calibration.sign?)", values)
-    if not (0.75 <= ratio <= 1.25):
+    if not (0.5 <= ratio <= 2.0):
         return Check("sign", "fail", f"reported velocity / position difference = {ratio:.3g} (expected 1: "
                      "position and velocity in the same units?)", values)
     return Check("sign", "pass", f"+{f:g} N: x {rise * 1e3:+.3g} mm; -{f:g} N: x {fall * 1e3:+.3g} mm; "
