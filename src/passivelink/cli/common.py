@@ -86,11 +86,13 @@ def input_errors():
     # past its Typer clauses, so --help, usage errors and light commands do not pay for them
     from ..controllers import UnknownController
     from ..channel.models import ChannelInputError
+    from ..plants.base import PlantConfigError
     from ..scenario.loader import ScenarioError
     from ..trace.trace import TraceError
     from ..core.io import OutputPathError
 
-    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError, OutputPathError)
+    return (CliError, ScenarioError, UnknownController, ChannelInputError, TraceError, OutputPathError,
+            PlantConfigError)
 
 
 def warn_lines(caught):

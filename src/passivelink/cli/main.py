@@ -18,7 +18,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from . import live_cmd, maps_cmd, sweep_cmd, warmup_cmd
+from . import device_cmd, live_cmd, maps_cmd, sweep_cmd, warmup_cmd
 from ..core.io import check_output_dir, stage_outputs
 from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
@@ -334,6 +334,7 @@ live_cmd.register(app)
 sweep_cmd.register(app)
 maps_cmd.register(app)
 warmup_cmd.register(app)
+device_cmd.register(app)
 
 
 def main(argv=None):

@@ -240,8 +240,39 @@ class Wall(Strict):
     exponent: bounded(0, 10, low_open=True) = 1.5  # Hunt-Crossley exponent n
 
 
+class MujocoModel(Strict):
+    """The slave's environment simulated by MuJoCo (environment.kind = "mujoco"; plants/mujoco.py).
+
+    The slave axis is one joint of the model; the half sees what a rig reports: the joint's
+    position and velocity (through the slave's encoder model) and a force sensor's reading.
+    """
+
+    # a shipped model's name (plants/models/<name>.xml, e.g. "slide-wall") or a path to an MJCF
+    # file (*.xml, relative to the scenario file)
+    model: str
+    joint: str = "x"  # the slide joint of the slave axis
+    # a MuJoCo force sensor (at a site on the tool), projected on the joint axis; "" = the
+    # constraint (contact) force on the joint
+    force_sensor: str = "tool_ft"
+    # physics steps per control period (the model's timestep becomes dt / this); 0 = simulation.physics_substeps
+    physics_substeps: bounded(0, 1000, kind=int) = 0
+
+
 class Environment(Strict):
+    # "walls": the analytic walls below (blocks/environment.py); "mujoco": the MJCF model of `mujoco`
+    kind: Literal["walls", "mujoco"] = "walls"
     walls: list[Wall] = Field(default=[], max_length=4)
+    mujoco: MujocoModel | None = None
+
+    @model_validator(mode="after")
+    def _one_environment(self):
+        if self.kind == "mujoco" and self.mujoco is None:
+            raise ValueError("kind 'mujoco' needs an [environment.mujoco] table (model = ...)")
+        if self.kind == "mujoco" and self.walls:
+            raise ValueError("kind 'mujoco' takes its walls from the MJCF model; remove environment.walls")
+        if self.kind == "walls" and self.mujoco is not None:
+            raise ValueError("[environment.mujoco] needs kind = 'mujoco'")
+        return self
 
 
 # --- channel -----------------------------------------------------------------------------------
@@ -458,6 +489,33 @@ class Metrics(Strict):
     hf_cutoff_hz: bounded(0, FREQ_MAX_HZ, "Hz", low_open=True) = 50.0
 
 
+# --- device drivers (a live node's plant; devices/) ------------------------------------------------
+class Calibration(Strict):
+    """One axis of a driver: device units -> SI. x = sign position_scale_m p + position_offset_m,
+    v = sign position_scale_m p'; the device's force units = sign F / force_scale_N."""
+
+    sign: Literal[1, -1] = 1  # -1: the device's positive direction is the scenario's -x
+    position_scale_m: bounded(0, 1e6, "m", low_open=True) = 1.0  # metres per device position unit (e.g. a stage's pitch per turn)
+    position_offset_m: float = 0.0  # x at device position 0
+    force_scale_N: bounded(0, 1e6, "N", low_open=True) = 1.0  # newtons per device force unit (e.g. 2 pi / pitch per N m)
+
+
+class DeviceDriver(Strict):
+    """The device a live node drives on one side: a registered driver and its options."""
+
+    # "sim": the built-in simulated device; else a driver name from `passivelink device list`
+    # (entry point group passivelink.devices)
+    driver: str = "sim"
+    # the driver's own options, validated by the driver (`passivelink device list` shows them)
+    options: dict[str, Union[bool, int, float, str]] = {}
+    calibration: Calibration = Calibration()
+
+
+class Devices(Strict):
+    master: DeviceDriver = DeviceDriver()
+    slave: DeviceDriver = DeviceDriver()
+
+
 class Scenario(Strict):
     """A complete, reproducible teleoperation experiment."""
 
@@ -473,6 +531,7 @@ class Scenario(Strict):
     gains: Gains = Gains()
     control: Control = Control()  # how the actuators render the commands (sampled or ideal servo)
     metrics: Metrics = Metrics()
+    devices: Devices = Devices()  # the live nodes' devices (ignored by the simulated engines)
 
     @model_validator(mode="after")
     def _excitation_below_nyquist(self):
