@@ -74,10 +74,10 @@ def test_with_nothing_changed_is_the_same_scenario(name):
 
 
 @pytest.mark.parametrize("change, field, allowed", [
-    ({"master__mass_kg": -0.01}, "master.mass_kg", "greater than 0"),
-    ({"simulation__dt_s": 0.0}, "simulation.dt_s", "greater than 0"),
+    ({"master__mass_kg": -0.01}, "master.mass_kg", "must be in [1e-09, 1e+06] kg"),
+    ({"simulation__dt_s": 0.0}, "simulation.dt_s", "must be in [1e-09, 10] s"),
     ({"channel__forward__loss": {"kind": "bernoulli", "probability": 1.5}}, "channel.forward.loss.probability",
-     "less than or equal to 1"),
+     "must be in [0, 1]"),
     ({"simulation__bogus": 1}, "simulation.bogus", "unknown key; allowed: dt_s"),
 ])
 def test_with_validates_like_a_scenario_file(change, field, allowed):
@@ -312,5 +312,5 @@ def test_with_is_the_set_override_and_rejects_what_a_file_would(delay, mass):
     sc = load_scenario("wall-contact")
     assert sc.with_(channel__forward__delay__value_s=delay) == load_scenario(
         "wall-contact", [f"channel.forward.delay.value_s={delay!r}"])
-    with pytest.raises(ScenarioError, match="'master.mass_kg': Input should be greater than 0"):
+    with pytest.raises(ScenarioError, match=r"'master.mass_kg': must be in \[1e-09, 1e\+06\] kg"):
         sc.with_(master__mass_kg=mass)

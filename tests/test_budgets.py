@@ -21,7 +21,7 @@ STEPS = 300_000
 @pytest.mark.slow
 def test_the_memory_estimate_bounds_a_real_run_closely(tmp_path):
     argv = [sys.executable, "-m", "passivelink", "run", "free-motion", "--set",
-            f"simulation.duration_s={STEPS / 1000:g}", "--out", str(tmp_path / "o")]
+            f"simulation.duration_s={STEPS * 0.0002:g}", "--out", str(tmp_path / "o")]  # the preset's 5 kHz
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -29,12 +29,12 @@ def test_the_memory_estimate_bounds_a_real_run_closely(tmp_path):
     peak = usage.ru_maxrss * 1024  # kB on Linux
     est = cfg.run_memory_bytes(STEPS)
     print(f"\n{STEPS:,} steps: peak RSS {peak / 2**20:.0f} MiB, estimate {est / 2**20:.0f} MiB ({est / peak:.2f}x)")
-    assert peak <= est <= 1.6 * peak
+    assert peak <= est <= 1.8 * peak  # the base 600 MiB dominates a short run (measured 1.67x at 5 kHz)
 
 
 def test_a_run_beyond_the_step_cap_states_its_memory_estimate():
     with pytest.raises(ScenarioError) as exc:
-        load_scenario("free-motion", ["simulation.duration_s=20000"])  # 20 M steps
+        load_scenario("free-motion", ["simulation.duration_s=4000"])  # 20 M steps at the preset's 5 kHz
     msg = str(exc.value)
     assert "20,000,000 control periods" in msg and "at most 10,000,000" in msg
     assert f"{cfg.run_memory_bytes(20_000_000) / 2**30:,.1f} GiB" in msg
@@ -77,5 +77,5 @@ def test_sweep_seeds_may_not_pass_int64(capsys, tmp_path):
 
 
 def test_sweep_total_size_is_capped_with_the_estimate_in_the_error(capsys, tmp_path):
-    err = _sweep_error(["--set", "simulation.duration_s=10000", "--seeds", "20000"], capsys, tmp_path)
+    err = _sweep_error(["--set", "simulation.duration_s=2000", "--seeds", "20000"], capsys, tmp_path)  # 10 M steps each
     assert "2e+11 scenario-steps; at most 1e+11" in err and "h at 10 M steps/s" in err

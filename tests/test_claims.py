@@ -18,10 +18,12 @@ from passivelink.scenario import config as cfg
 from strategies import R_FAMILY, r_family_scenario
 
 
-def test_claim1_proposed_removes_the_free_motion_force_but_not_the_force_rate():
+def test_claim1_proposed_lowers_the_free_motion_force_but_not_5x_and_not_the_force_rate():
     c = C.spikes()
     n = c.numbers
-    assert n["force_ratio"] >= 5.0  # the magnitude part holds
+    # With the benchmark's PC on v_m and capped at half the ZOH limit (sampled, 5 kHz) its felt
+    # force is 4.3x proposed's, not 5x: the magnitude part fails too (pinned: measured 4.27)
+    assert 3.5 < n["force_ratio"] < 5.0
     # The rate part does not hold (docs/results.md explains why): pinned so that a change is noticed.
     assert n["rate_ratio"] < 5.0 and not c.holds
     # ...and the fastest changes of proposed's felt force come from the received force, not B_act:

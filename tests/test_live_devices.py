@@ -76,17 +76,17 @@ def test_a_driver_that_raises_mid_run_is_a_safe_stop_and_the_trace_is_kept(tmp_p
     assert rep["stopped_by"] == "device-error" and "device disconnected" in rep["device_error"]
     tr = read_trace(tmp_path / "slave.parquet")
     # every read ran a period; a period skipped in a stall coasts without reading
-    assert 200 <= tr.array.shape[0] < 1000 and int(np.sum(tr["ran"] == 1)) == 200
+    assert 200 <= tr.array.shape[0] < 5000 and int(np.sum(tr["ran"] == 1)) == 200
 
 
 def test_dry_run_is_the_simulator_and_writes_the_node_trace(tmp_path):
     r = _node("slave", "wall-contact", "--duration", "1.0", "--dry-run", "--out", str(tmp_path), "--json")
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
-    assert rep["dry_run"]["equal_to_simulate"] and rep["dry_run"]["steps"] == 1000
+    assert rep["dry_run"]["equal_to_simulate"] and rep["dry_run"]["steps"] == 5000  # 1 s at the preset's 5 kHz
     assert rep["timing"]["compute_s"]["p99"] is not None
     tr = read_trace(tmp_path / "slave.parquet")
-    assert tr.array.shape[0] == 1000 and "st." + get_controller("proposed").slave_state.flat_names()[0] in tr.columns
+    assert tr.array.shape[0] == 5000 and "st." + get_controller("proposed").slave_state.flat_names()[0] in tr.columns
 
 
 def test_dry_run_validates_the_scenario_driver_without_opening_it(tmp_path):

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from passivelink.live.dryrun import handshake  # the session handshake of two lockstep nodes
+
 from passivelink.core import layout as L
 from passivelink.controllers import CONTROLLERS
 from passivelink.channel.schedule import arrival_steps
@@ -68,16 +70,6 @@ def drive_lockstep(sc, controller):
                 due[other].setdefault(int(a), []).append(pkt)
             nodes[side].rows_valid = k + 1
     return merge_traces(nodes["master"].trace(), nodes["slave"].trace(), None, sc, controller)
-
-
-def handshake(nodes, socks, now=0.0):
-    """The session handshake before step 0 (live/session.py), each message delivered at once."""
-    for _ in range(3):
-        for side, other in (("master", "slave"), ("slave", "master")):
-            nodes[side].poll_handshake(now)
-            socks[other].inbox.extend(socks[side].sent)
-            socks[side].sent.clear()
-    assert nodes["master"].session.keys is not None and nodes["master"].session.keys == nodes["slave"].session.keys
 
 
 LINK = cfg.Link(delay=cfg.UniformDelay(low_s=0.02, high_s=0.08), loss=cfg.BernoulliLoss(probability=0.1))

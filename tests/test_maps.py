@@ -35,7 +35,7 @@ def wall_scenario(m, b, T, n, steps, *, excitation=None, encoder=False):
     """A bilateral sampled virtual wall on a (m, b) device: a 5 ms push, or a multisine force."""
     op = (cfg.Operator(kind="force", excitation=excitation) if excitation else
           cfg.Operator(kind="force", forces=[cfg.ForceStep(start_s=0.0, stop_s=PULSE_S, force_N=1.0)]))
-    enc = cfg.Encoder(enabled=True, counts_per_rev=10**12, velocity_cutoff_hz=float("inf")) if encoder else cfg.Encoder()
+    enc = cfg.Encoder(enabled=True, counts_per_rev=10**9, velocity_cutoff_hz=float("inf")) if encoder else cfg.Encoder()
     return cfg.Scenario(
         controller="virtual-wall",
         simulation=cfg.Simulation(dt_s=T, duration_s=steps * T, physics_substeps=n,

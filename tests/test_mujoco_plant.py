@@ -41,7 +41,7 @@ def test_wall_static_stiffness_and_damping_match_the_analytic_wall():
     a penetration d and velocity v is K d + B v (to the 1e-4 of MuJoCo's impedance)."""
     p = plant()
     d = p.data
-    for _ in range(300):  # 0.3 s: the contact's time constant is (B + b) / K ~ 6 ms
+    for _ in range(int(round(0.3 / p.dt))):  # 0.3 s: the contact's time constant is (B + b) / K ~ 6 ms
         p.command(0, 1.0, 0.0, 0.0)
     x, v = p.state()
     assert x - X_WALL == pytest.approx(1.0 / K_WALL, rel=2e-3)

@@ -45,7 +45,8 @@ def test_compiled_halves_around_objects_equal_the_interpreted_ones(scenario_fact
 
 def test_a_diverging_run_stops_where_the_reference_engine_stops(scenario_factory):
     sc = scenario_factory(duration_s=1.0, walls=[cfg.Wall(position_m=0.004)])
-    sc = sc.model_copy(update={"control": cfg.Control(rendering="sampled")})  # diverges at 1 kHz
+    sc = sc.model_copy(update={"control": cfg.Control(rendering="sampled"),  # diverges at 1 kHz
+                               "simulation": sc.simulation.model_copy(update={"dt_s": 1e-3, "physics_substeps": 1})})
     inp = prepare(sc, "direct")
     ref, ref_div = simulate_arrays(inp)
     obj, obj_div = run_with_plants(inp, *_objects(inp))

@@ -189,14 +189,28 @@ def test_free_motion_felt_force_has_no_position_proportional_part():
 def test_post_pc_master_power_is_nonnegative_wherever_the_pc_can_act(alpha_max, **drawn):
     """P_m >= -1e-9 W (metrics.power_eps_W) at every row where alpha is not saturated and
     |v_m| >= velocity_eps (ideal sensing: the trace's v_m is the measured one). The other rows --
-    a deficit with the master at rest, or alpha at alpha_max -- are the only violations."""
+    a deficit with the master at rest, or alpha at alpha_max -- are the only violations.
+
+    Checked on the rows a run recorded: under sampled control the velocity-port PC is not stable
+    for every draw (found: K_pr 40, lambda 1, b 246, zero delay diverges with alpha capped at 0.5
+    x the ZOH limit, and is bounded at 0.3; pinned below), so boundedness is not asserted here."""
     from passivelink.controllers.base import master_damping_cap
 
     sc = r_family_scenario(**drawn, alpha_max_Ns_per_m=alpha_max)
     tr = simulate(sc, "power-pc")
-    assert not tr.diverged
     bound = min(alpha_max, master_damping_cap(sc) - sc.master.local_damping_Ns_per_m)
     acting = (np.abs(tr["v_m"]) >= sc.gains.velocity_eps_m_per_s) & (tr["alpha"] < bound)
     assert np.all(tr["P_m"][acting] >= -1e-9)
     assert np.all(tr["alpha"] >= 0.0) and np.all(tr["alpha"] <= bound)
     assert np.min(tr["P_s"]) >= -1e-9  # the slave half is power-pc's (claim 5)
+
+
+def test_the_velocity_port_pc_can_diverge_under_sampled_control_where_a_lower_cap_holds():
+    """A finding, pinned: the r-family draw below diverges with power-pc's default cap (0.5 x the
+    master's ZOH damping limit) and stays bounded at 0.3, while r-passivity and proposed stay
+    bounded on it. The cap bounds the master's own velocity loop, not the loop through the slave."""
+    drawn = dict(low=0.0, spread=0.0, loss=0.0, k_pr=40.0, lam=1.0, b=246.0, wall_k=0.0, seed=0)
+    assert simulate(r_family_scenario(**drawn), "power-pc").diverged
+    assert not simulate(r_family_scenario(**drawn, alpha_zoh_fraction=0.3), "power-pc").diverged
+    for c in ("r-passivity", "proposed"):
+        assert not simulate(r_family_scenario(**drawn), c).diverged

@@ -72,6 +72,19 @@ def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
     return f"driver {name!r} (options valid; not opened)"
 
 
+def handshake(nodes, socks, now=0.0) -> None:
+    """The session handshake before step 0 (live/session.py) between two lockstep nodes on loopback
+    sockets, each message delivered at once."""
+    for _ in range(3):
+        for side, other in (("master", "slave"), ("slave", "master")):
+            nodes[side].poll_handshake(now)
+            socks[other].inbox.extend(socks[side].sent)
+            socks[side].sent.clear()
+    keys = nodes["master"].session.keys
+    if keys is None or keys != nodes["slave"].session.keys:
+        raise RuntimeError("the two nodes' session handshake did not complete")
+
+
 def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim",
             device_args: dict | None = None, **node_options) -> dict:
     """Run both nodes in lockstep for the scenario's duration; write <out>/<side>.parquet and
@@ -84,11 +97,14 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
     nodes = {}
     now = [0.0]
     for s in ("master", "slave"):
+        # rows kept in memory (out=None: nothing is written until the end, so a plant that cannot be
+        # built leaves no folder behind); device "sim": the scenario's simulated plant
         cfg = NodeConfig(side=s, scenario=sc, controller=controller, key=DRY_KEY, peer=("127.0.0.1", 9),
-                         out=out, **node_options)  # device "sim": the scenario's simulated plant
+                         out=None, **node_options)
         nodes[s] = Node(cfg, sock=socks[s])
         nodes[s].clock = lambda: now[0]
         nodes[s].begin(0.0)
+    handshake(nodes, socks)
     arrive = {"master": arrival_steps(inp.delay_bwd, dt, inp.ring_n),  # backward packets reach the master
               "slave": arrival_steps(inp.delay_fwd, dt, inp.ring_n)}
     due: dict[str, dict[int, list[bytes]]] = {"master": {}, "slave": {}}
@@ -103,9 +119,8 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
             t0 = time.perf_counter()
             nodes[s]._step(k, now[0])
             if s == side:
-                timing.compute[k] = time.perf_counter() - t0
-                timing.wake[k] = now[0]
-                timing.late[k] = 0.0
+                timing.ran(k, now[0], 0.0)
+                timing.computed(time.perf_counter() - t0)
             pkt = socks[s].sent.pop()
             a = arrive[other][k]
             if a >= 0:
@@ -138,6 +153,7 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
                       "equal_to_simulate": diff == 0.0, "watchdog_periods": wd,
                       "rows_simulate": int(sim.array.shape[0]), "rows_nodes": int(merged.array.shape[0])}
     if out is not None:
+        node.cfg.out = out
         node.save(rep)
     return rep
 

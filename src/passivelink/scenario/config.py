@@ -505,9 +505,9 @@ class DeviceDriver(Strict):
 
     # "sim": the built-in simulated device; else a driver name from `passivelink device list`
     # (entry point group passivelink.devices)
-    driver: str = "sim"
+    driver: Annotated[str, Field(min_length=1, max_length=NAME_MAX, pattern=r"^[A-Za-z0-9_.:-]+$")] = "sim"
     # the driver's own options, validated by the driver (`passivelink device list` shows them)
-    options: dict[str, Union[bool, int, float, str]] = {}
+    options: Annotated[dict[str, Union[bool, int, float, str]], Field(max_length=100)] = {}
     calibration: Calibration = Calibration()
 
 

@@ -169,14 +169,15 @@ def _allowed_keys(loc, root) -> str:
 
 def _range_at(loc, root):
     """The config.Range of the field at an error location (None if it has none)."""
-    from .config import field_range  # lazy: config imports this module
-
     if not loc or not isinstance(loc[-1], str):
         return None
     try:
-        return field_range(_model_at(loc, root), loc[-1])
+        field = getattr(_model_at(loc, root), "model_fields", {}).get(loc[-1])
     except Exception:  # an odd location (a union member's name, a list index): no range to state
         return None
+    # the field's config.Range sits in its metadata (config.bounded); found by its text(), not its
+    # class, so this module need not import config (which imports it)
+    return next((m for m in getattr(field, "metadata", ()) if callable(getattr(m, "text", None))), None)
 
 
 def format_error(exc: ValidationError, root: type[BaseModel]) -> str:
