@@ -15,8 +15,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/passivelink reproduce --out out/demo
 
+# Everything: the simulated tiers on all cores, then the real-time live runs one at a time (they
+# judge what they recorded, but a second live run on the same cores would only add noise).
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not live" -n auto
+	$(BIN)/python -m pytest -m live
 
 # Everything except the real-time live runs (marker `live`), which depend on the machine's load.
 test-fast: $(STAMP)
