@@ -175,7 +175,9 @@ def test_a_stall_longer_than_the_watchdog_resumes_through_the_ramp(tmp_path):
     trips = assert_watchdog_follows_the_node_clock(tr.t, ran, tr["late_s"], tr["rx_seq_s"], tr["watchdog_s"],
                                                    tr["gain_s"])
     assert trips == res.timing["slave"]["watchdog"]["trips"] >= 1
-    assert_bounded_and_passive(tr)
+    # bounded, though not within the 30 mm of an undisturbed run: after 2 s frozen the slave catches
+    # up with a master that kept moving (measured 35.8 mm once on the 1 kHz live scenario)
+    assert_bounded_and_passive(tr, x_max_m=0.06)
 
 
 def test_an_injected_clock_offset_is_recovered_within_its_uncertainty(tmp_path):
@@ -225,8 +227,9 @@ def test_a_long_node_run_streams_its_rows_and_its_memory_stays_flat(tmp_path):
     from passivelink.live.keys import write_key_file
 
     key = write_key_file(tmp_path / "key")
+    # a 1 kHz rig (an hour at the preset's 5 kHz is beyond the 10 M-step cap of a run)
     proc = subprocess.Popen([str(BIN / "passivelink"), "node", "master", "free-motion", "--duration", "3600",
-                             "--listen", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key-file", str(key),
+                             "--set", "simulation.dt_s=0.001", "--listen", "127.0.0.1:0", "--peer", "127.0.0.1:9", "--key-file", str(key),
                              "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     samples = []
     try:

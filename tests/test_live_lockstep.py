@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from passivelink.live.dryrun import handshake  # the session handshake of two lockstep nodes
+from passivelink.live.dryrun import LoopbackSocket, handshake  # the session handshake of two lockstep nodes
 
 from passivelink.core import layout as L
 from passivelink.controllers import CONTROLLERS
@@ -21,23 +21,7 @@ from passivelink.scenario import config as cfg
 KEY = bytes(range(32))
 
 
-class FakeSocket:
-    """A datagram socket whose deliveries the test schedules (per sequence number)."""
-
-    def __init__(self):
-        self.inbox = []
-        self.sent = []
-
-    def recv(self, n):
-        if not self.inbox:
-            raise BlockingIOError
-        return self.inbox.pop(0)
-
-    def sendto(self, data, addr):
-        self.sent.append(data)
-
-    def getsockname(self):
-        return ("fake", 0)
+FakeSocket = LoopbackSocket  # the dry run's socket: deliveries scheduled by the caller
 
 
 def drive_lockstep(sc, controller):

@@ -63,10 +63,10 @@ def live_scenario(duration_s=3.0, loss=0.05, seed=4):
     )
 
 
-def assert_bounded_and_passive(tr):
+def assert_bounded_and_passive(tr, x_max_m=0.03):
     assert not tr.diverged
     assert np.all(np.isfinite(tr["x_m"])) and np.all(np.isfinite(tr["x_s"]))
-    assert np.max(np.abs(tr["x_s"])) < 0.03  # the reference stays within 12 mm; the wall is at 6 mm
+    assert np.max(np.abs(tr["x_s"])) < x_max_m  # the reference stays within 12 mm; the wall is at 6 mm
     # Observed slave power after the PC is never negative (where the controller, not the watchdog,
     # commands the slave). Tolerance EPS_W: the PC makes P_s exactly 0 when it acts.
     normal = (tr["watchdog_s"] == 0) & (tr["gain_s"] == 1.0)
@@ -537,7 +537,7 @@ def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
     assert r.returncode == 0, r.stderr
     tr = read_trace(tmp_path / "slave.parquet")
     # the device's x, v are the trace's x_s, v_s; its own column f_cmd is kept under its name
-    assert "f_cmd" in tr.columns and tr.array.shape[0] == 500
+    assert "f_cmd" in tr.columns and tr.array.shape[0] == 2500  # 0.5 s at the preset's 5 kHz
     np.testing.assert_array_equal(tr["f_cmd"], tr["f_act"])
     # No master: the watchdog trips 0.25 s into the run on the node's clock (checked on every step
     # it ran; a stall through the end may leave the last steps coasting) ...

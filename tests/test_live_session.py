@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from passivelink.live.dryrun import LoopbackSocket
+
 from passivelink.channel.schedule import arrival_steps
 from passivelink.controllers import get_controller
 from passivelink.engine.prepare import prepare
@@ -99,20 +101,7 @@ def test_clock_estimate_brackets_the_true_offset():
     assert est.count == 50 and len(est.samples) == 8
 
 
-class FakeSocket:
-    def __init__(self):
-        self.inbox, self.sent = [], []
-
-    def recv(self, n):
-        if not self.inbox:
-            raise BlockingIOError
-        return self.inbox.pop(0)
-
-    def sendto(self, data, addr):
-        self.sent.append(data)
-
-    def getsockname(self):
-        return ("fake", 0)
+FakeSocket = LoopbackSocket  # the dry run's socket: deliveries scheduled by the caller
 
 
 def drive(sc, controller, inject=None):

@@ -461,7 +461,7 @@ class Node:
                 self._step(n, now)
                 timing.computed(clock() - now)
                 if self.view is not None:
-                    self.view.offer(n, self.rows[n])  # a queue put, never blocks (live/view.py)
+                    self.view.offer(n, self.store.row(n))  # a queue put, never blocks (live/view.py)
                 n += 1
                 if self._check_bounds():
                     self.diverged = True
