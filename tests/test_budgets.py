@@ -22,6 +22,11 @@ STEPS = 300_000
 def test_the_memory_estimate_bounds_a_real_run_closely(tmp_path):
     argv = [sys.executable, "-m", "passivelink", "run", "free-motion", "--set",
             f"simulation.duration_s={STEPS * 0.0002:g}", "--out", str(tmp_path / "o")]  # the preset's 5 kHz
+    # First a short run, so the measured one loads the compiled loop from Numba's cache: on an empty
+    # cache LLVM's compile takes more memory than the run (measured 1.08 GB against 0.54 GB warm),
+    # and that once-per-install cost is not what the estimate describes.
+    subprocess.run(argv[:-3] + ["simulation.duration_s=0.01", "--no-figure", "--out", str(tmp_path / "warm")],
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
