@@ -538,7 +538,8 @@ def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
     tr = read_trace(tmp_path / "slave.parquet")
     # the device's x, v are the trace's x_s, v_s; its own column f_cmd is kept under its name
     assert "f_cmd" in tr.columns and tr.array.shape[0] == 2500  # 0.5 s at the preset's 5 kHz
-    np.testing.assert_array_equal(tr["f_cmd"], tr["f_act"])
+    ran = tr["ran"] == 1  # a period the loop skipped (a stall on a loaded machine) is coasted, not commanded
+    np.testing.assert_array_equal(tr["f_cmd"][ran], tr["f_act"][ran])
     # No master: the watchdog trips 0.25 s into the run on the node's clock (checked on every step
     # it ran; a stall through the end may leave the last steps coasting) ...
     rep = json.loads((tmp_path / "slave-timing.json").read_text())
