@@ -545,8 +545,9 @@ def test_a_plugin_device_driver_runs_in_a_node(tmp_path):
     rep = json.loads((tmp_path / "slave-timing.json").read_text())
     trips = assert_watchdog_follows_the_node_clock(tr.t, tr["ran"], tr["late"], tr["rx_seq"], tr["watchdog"], tr["gain"])
     assert trips == rep["watchdog"]["trips"] == (np.nanmax(node_clock(tr.t, tr["ran"], tr["late"])) > WATCHDOG_S)
-    # ... and holds the slave where it is, so it stays at rest.
-    assert np.all(np.abs(tr["x_s"]) < 1e-9)
+    # ... and holds the slave where it is, so it stays at rest (on the periods that read the device:
+    # a first period the loop skipped has read nothing, NaN)
+    assert np.all(np.abs(tr["x_s"][ran]) < 1e-9)
 
 
 def test_compare_accepts_a_live_trace(loopback_run, tmp_path, capsys):
