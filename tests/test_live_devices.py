@@ -60,7 +60,7 @@ def test_a_slave_node_drives_the_scenario_driver_against_its_udp_fake(tmp_path):
     ctrl = get_controller("proposed")
     assert tr.columns[:len(ctrl.columns)] == ctrl.columns and "f_cmd" in tr.columns
     np.testing.assert_array_equal(tr["f_cmd"][ran], tr["f_act"][ran])
-    assert np.all(np.isfinite(tr["x_s"])) and np.all(np.isfinite(tr["v_s"]))
+    assert np.all(np.isfinite(tr["x_s"][ran])) and np.all(np.isfinite(tr["v_s"][ran]))  # a skipped first period read nothing
 
 
 @pytest.mark.live
