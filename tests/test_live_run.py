@@ -183,13 +183,16 @@ def test_live_run_through_the_proxy_stays_bounded_and_passive(loopback_run):
 def assert_metrics_close_to_the_simulation(live, sim, timing):
     """Live metrics against the simulation's, relative tolerances (module docstring: why not zero).
     The position errors may in addition grow by what the longest recorded stall explains
-    (stall_slack_m). The force metrics are compared when no stall reached 0.1 s: the tolerances
-    were measured with stalls up to 35 ms; a longer stall changes the contact forces in ways no
-    simple bound captures, and such a run is then judged by positions, passivity and packets."""
+    (stall_slack_m). The force metrics are compared when no stall reached 0.1 s and each node ran at
+    least 95 % of its steps: the tolerances were measured with stalls up to 35 ms and a few % of
+    skipped steps; longer stalls or many skipped periods (19 % under two CPU burners) change the
+    contact forces in ways no simple bound captures, and such a run is then judged by positions,
+    passivity and packets."""
     slack = stall_slack_m(timing)
     for key in ("rms_position_error_m", "max_position_error_m"):
         assert abs(live[key] - sim[key]) <= 0.15 * sim[key] + slack, key
-    if longest_stall_s(timing) < 0.1:
+    skipped = max(timing[s]["timing"]["steps_skipped"] / max(1, timing[s]["timing"]["steps"]) for s in ("master", "slave"))
+    if longest_stall_s(timing) < 0.1 and skipped < 0.05:
         # (a peak is one instant: 29 % off once with two CPU burners on the 1 kHz sampled scenario)
         for key, rel in (("peak_free_motion_feedback_N", 0.4), ("force_tracking_rmse_N", 0.3)):
             assert live[key] == pytest.approx(sim[key], rel=rel), key
