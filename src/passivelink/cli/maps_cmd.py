@@ -16,7 +16,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ..core.io import atomic_write, write_json
+from ..core.io import atomic_write, json_safe, write_json
 from .common import (CONTROLLER_HELP, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand, console,
                      err_console, provenance)
 from .sweep_cmd import _check_scheduler
@@ -262,7 +262,7 @@ def _write_transparency(results, wall, band, fit_max, ex, base, out, no_plots, j
                       for k, v in rows.items()})
     out.mkdir(parents=True, exist_ok=True)
     paths = [atomic_write(out / "transparency.parquet", lambda p: pq.write_table(table, p)),
-             write_json(out / "summary.json", _json_safe(doc))]
+             write_json(out / "summary.json", json_safe(doc))]
     if not no_plots:
         from ..maps.plots import bode_figure  # lazy: matplotlib
 
@@ -271,20 +271,10 @@ def _write_transparency(results, wall, band, fit_max, ex, base, out, no_plots, j
                                      title=f"{c} on {base.name}: displayed impedance at "
                                            f"{1 / base.simulation.dt_s:g} Hz sampled control"))
     if json_out:
-        print(json.dumps(_json_safe(doc), indent=2))
+        print(json.dumps(json_safe(doc), indent=2))
     else:
         console.print(_transparency_table(doc))
     err_console.print(f"wrote {', '.join(p.name for p in paths)} in {out}", highlight=False)
-
-
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _transparency_table(doc):

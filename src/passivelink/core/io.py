@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -161,3 +162,15 @@ def read_parquet(path: str | Path):
     if not Path(path).is_file():
         raise FileNotFoundError(2, "not a file", str(path))
     return pq.read_table(path, page_checksum_verification=True)
+
+
+def json_safe(x):
+    """`x` with every non-finite float replaced by None, through dicts, lists and tuples: strict JSON
+    (null for "does not apply" / "not measured"), as the summaries and --json outputs write it."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

@@ -7,7 +7,6 @@ metrics.json; NaN/null where a metric does not apply). Rows are sorted by run nu
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +16,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
-from ..core.io import atomic_write, write_json, write_parquet
+from ..core.io import atomic_write, json_safe, write_json, write_parquet
 from ..trace.arrow import column_array, numeric_array
 from .runner import SweepResult
 
@@ -121,18 +120,8 @@ def write_results(res: SweepResult, out: Path, head: dict | None = None) -> list
     return [
         write_parquet(out / "results.parquet", table),  # with page checksums
         atomic_write(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
-        write_json(out / "summary.json", _json_safe({**(head or {}), **summary(res)})),
+        write_json(out / "summary.json", json_safe({**(head or {}), **summary(res)})),
     ]
-
-
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def summary_table(res: SweepResult):
