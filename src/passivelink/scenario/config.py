@@ -399,7 +399,7 @@ class Gains(Strict):
     # (blocks/device.zoh_damping_limit): a digital rig cannot render more. 0.5 puts the pole of the
     # sampled velocity loop v' = (a - f (1 + a)) v at (a - 1)/2, near deadbeat (f = a/(1 + a)); at
     # 0.9 it sits at -0.81, a slowly decaying period-2 ring that the other loops can destabilise.
-    alpha_zoh_fraction: bounded(0, 1, "-") = 0.5
+    alpha_zoh_fraction: bounded(0, 1) = 0.5
     tdot_filter_s: bounded(0, TIME_MAX_S, "s") = 0.05  # time constant of the delay-rate estimate
     # delay-rate estimator of the power observers (channel/receiver.py): the derivative of the
     # low-passed packet delay (unbiased), the first per-packet rate filter (biased), or Tdot = 0
