@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from passivelink.engine.period import PERIOD_WORK
+from passivelink.plants.builtin import plant_work
 from passivelink.core import layout as L
 from passivelink.engine.period import make_period
 from passivelink.engine.prepare import RunInputs
@@ -38,8 +40,11 @@ def build_system(inp: RunInputs):
     step = make_period(ctrl).step
     p, pc = inp.params, inp.controller_params
     dt = float(p[L.P_DT])
-    dev_m = p[L.P_MASTER:L.P_MASTER + L.DEVICE.width]
-    dev_s = p[L.P_SLAVE:L.P_SLAVE + L.DEVICE.width]
+    dev_m = p[L.P_MASTER:L.P_MASTER + L.MAX_DOF * L.DEVICE.width]
+    dev_s = p[L.P_SLAVE:L.P_SLAVE + L.MAX_DOF * L.DEVICE.width]
+    new_state = np.zeros((4, 1))  # (x_m, v_m, x_s, v_s) at t_{n+1}
+    pw = np.zeros((PERIOD_WORK, L.MAX_DOF))
+    plw = plant_work()
     ring_f = np.zeros((inp.ring_n, ctrl.forward.width))
     ring_b = np.zeros((inp.ring_n, ctrl.backward.width))
     tx_f = np.zeros(ctrl.forward.width)
@@ -52,10 +57,11 @@ def build_system(inp: RunInputs):
         n = int(round(u[0]))
         s = {name: x[sl] for name, sl in at.items()}
         q = s["q"]
-        _, q[0], q[1], q[2], q[3] = step(n, p, pc, dev_m, dev_s, q[0], q[1], q[2], q[3], s["ms"], s["ss"],
-                                         s["rx_m"], s["rx_s"], s["se_m"], s["se_s"], s["pay_m"], s["pay_s"],
-                                         tx_f, tx_b, ring_f, ring_b, inp.held_fwd, inp.held_bwd,
-                                         inp.delay_fwd, inp.delay_bwd, inp.f_script, inp.x_ref, inp.v_ref, row)
+        step(n, p, pc, dev_m, dev_s, q[0:1], q[1:2], q[2:3], q[3:4], *new_state, s["ms"], s["ss"],
+             s["rx_m"], s["rx_s"], s["se_m"], s["se_s"], s["pay_m"], s["pay_s"], tx_f, tx_b, ring_f, ring_b,
+             inp.held_fwd, inp.held_bwd, inp.delay_fwd, inp.delay_bwd, inp.f_script, inp.x_ref, inp.v_ref, row,
+             pw, plw)
+        q[:] = new_state[:, 0]
         return x
 
     def output(t, x, u, params):

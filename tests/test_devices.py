@@ -83,7 +83,7 @@ def contact_energies(k_wall, f0, x0, steps=200):
     (plants.builtin.slave_contact_step: the wall integrated implicitly). Returns the mechanical
     energy after each step, E = m v^2/2 + k_wall d^2/2 - f0 d (d = penetration), and the last d."""
     from passivelink.engine.prepare import pack_params
-    from passivelink.plants.builtin import slave_contact_step
+    from passivelink.plants.builtin import slave_contact_step_1dof as slave_contact_step
 
     sc = cfg.Scenario(slave=cfg.Device(mass_kg=M, viscosity_Ns_per_m=B),
                       environment=cfg.Environment(walls=[cfg.Wall(position_m=0.01, stiffness_N_per_m=k_wall,
@@ -121,7 +121,7 @@ def release_exit_energy_ratio(k_wall, dt):
     """Kinetic energy with which a 10 g, 10 N s/m device released at rest 1 mm inside a
     Kelvin-Voigt wall (2 N s/m) leaves it, over the spring energy stored at release."""
     # The engine's contact step (plants.builtin.slave_contact_step: wall integrated implicitly).
-    from passivelink.plants.builtin import slave_contact_step
+    from passivelink.plants.builtin import slave_contact_step_1dof as slave_contact_step
     from passivelink.engine.prepare import pack_params
 
     sc = cfg.Scenario(simulation=cfg.Simulation(dt_s=dt, duration_s=1.0),

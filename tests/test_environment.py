@@ -9,12 +9,19 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from passivelink.blocks.environment import environment_force, wall_force
+from passivelink.blocks.environment import environment_force as _environment_force, wall_force
 from passivelink.engine.prepare import pack_params
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 
 KV, HC = 0.0, 1.0
+
+
+def environment_force(p, x, v):
+    """The 1-DOF total wall force [N] of environment_force (which takes arrays of axes)."""
+    f = np.zeros(1)
+    _environment_force(p, np.array([x]), np.array([v]), 1, f)
+    return f[0]
 
 xs = st.floats(-0.1, 0.1, allow_subnormal=False)
 vs = st.floats(-10.0, 10.0, allow_subnormal=False)

@@ -44,9 +44,10 @@ def test_layout_places_blocks_one_after_another():
     assert lay.width == 4
 
 
-def test_parameter_layout_master_and_slave_share_one_device_block():
-    assert L.PARAMS.block("master") is L.PARAMS.block("slave") is L.DEVICE
-    assert L.P_SLAVE - L.P_MASTER == L.DEVICE.width
+def test_parameter_layout_master_and_slave_share_one_device_block_per_axis():
+    assert L.PARAMS.block("master") is L.PARAMS.block("slave") is L.DEVICES
+    assert L.DEVICES.width == L.MAX_DOF * L.DEVICE.width == L.MAX_DOF * L.DEVICE_STRIDE
+    assert L.P_SLAVE - L.P_MASTER == L.DEVICES.width
     assert L.P_WALL0 + L.MAX_WALLS * L.WALL_STRIDE == L.N_PARAMS
 
 

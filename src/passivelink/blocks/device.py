@@ -46,6 +46,68 @@ def actuated_step(x, v, mass, viscosity, k_ext, c_ext, f_ext, f0, c_act, k_act, 
 
 
 @jitable
+def solve_spd(nd, a00, a01, a02, a11, a12, a22, b0, b1, b2):
+    """The solution (y0, y1, y2) of A y = b for a symmetric positive definite A of nd <= 3 axes
+    (a_ij upper triangle; entries of axes >= nd are ignored), by Gaussian elimination without
+    pivoting (stable for SPD). nd = 1 is the division b0 / a00 of the 1-DOF step."""
+    if nd == 1:
+        return b0 / a00, 0.0, 0.0
+    l10 = a01 / a00
+    a11 = a11 - l10 * a01
+    b1 = b1 - l10 * b0
+    if nd == 2:
+        y1 = b1 / a11
+        return (b0 - a01 * y1) / a00, y1, 0.0
+    l20 = a02 / a00
+    a12 = a12 - l10 * a02
+    a22 = a22 - l20 * a02
+    b2 = b2 - l20 * b0
+    l21 = a12 / a11
+    a22 = a22 - l21 * a12
+    b2 = b2 - l21 * b1
+    y2 = b2 / a22
+    y1 = (b1 - a12 * y2) / a11
+    return (b0 - a01 * y1 - a02 * y2) / a00, y1, y2
+
+
+@jitable
+def _row(nd, i, x, v, mass, damping, stiffness, force, dt):
+    """Row i of coupled_step's system: (a_ii, a_i,i+1, a_i,i+2, b_i) (entries beyond nd are 0)."""
+    sx = stiffness[i, 0] * x[0]
+    for j in range(1, nd):
+        sx += stiffness[i, j] * x[j]
+    b = mass[i] * v[i] + dt * (force[i] - sx)
+    a_ii = mass[i] + dt * damping[i, i] + dt * dt * stiffness[i, i]
+    a_1 = dt * damping[i, i + 1] + dt * dt * stiffness[i, i + 1] if i + 1 < nd else 0.0
+    a_2 = dt * damping[i, i + 2] + dt * dt * stiffness[i, i + 2] if i + 2 < nd else 0.0
+    return a_ii, a_1, a_2, b
+
+
+@jitable
+def coupled_step(nd, x, v, mass, damping, stiffness, force, dt, x1, v1):
+    """device_step in nd <= 3 axes with coupling: advance one period with F = force - D v' - S x'
+    on a diagonal mass. damping D and stiffness S: symmetric positive semidefinite (3 x 3 arrays,
+    the first nd x nd used); mass, force, x, v: arrays of nd (SI). Writes x1, v1.
+
+    Solves (M + dt D + dt^2 S) v' = M v + dt (force - S x), x' = x + dt v' (backward Euler, as
+    device_step; for nd = 1 the same arithmetic in the same order, so the same doubles)."""
+    a00, a01, a02, b0 = _row(nd, 0, x, v, mass, damping, stiffness, force, dt)
+    a11 = a12 = a22 = b1 = b2 = 0.0
+    if nd > 1:
+        a11, a12, _, b1 = _row(nd, 1, x, v, mass, damping, stiffness, force, dt)
+    if nd > 2:
+        a22, _, _, b2 = _row(nd, 2, x, v, mass, damping, stiffness, force, dt)
+    y0, y1, y2 = solve_spd(nd, a00, a01, a02, a11, a12, a22, b0, b1, b2)
+    v1[0] = y0
+    if nd > 1:
+        v1[1] = y1
+    if nd > 2:
+        v1[2] = y2
+    for i in range(nd):
+        x1[i] = x[i] + dt * v1[i]
+
+
+@jitable
 def impedance_response(x, v, mass, viscosity, c_act, k_act, f_ext, dt, c_ext=0.0, k_ext=0.0):
     """How the force an impedance command renders depends on its feed-forward part.
 

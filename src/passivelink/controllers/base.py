@@ -38,7 +38,7 @@ from typing import Callable
 import math
 
 from ..blocks.device import zoh_damping_limit
-from ..core.layout import TRACE, TRACE_COLUMNS
+from ..core.layout import TRACE, TRACE_COLUMNS, trace_block
 from ..core.schema import Block, Field
 
 # What passivity_violations means (analysis/metrics.py): rows where ...
@@ -104,8 +104,16 @@ class Controller:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        """Trace columns of a run with this controller: the standard ones, then its own."""
-        return TRACE_COLUMNS + tuple(n for f in self.extra_signals for n in f.flat_names())
+        """Trace columns of a 1-DOF run with this controller: the standard ones, then its own."""
+        return self.columns_for(1)
+
+    def columns_for(self, ndof: int) -> tuple[str, ...]:
+        """Trace columns of a run on devices of ndof axes: the standard ones (core/layout.trace_block),
+        then its own; above one axis every per-axis column is name.0 ... name.{ndof-1}."""
+        if ndof == 1:
+            return TRACE_COLUMNS + tuple(n for f in self.extra_signals for n in f.flat_names())
+        extra = tuple(f"{n}.{i}" for f in self.extra_signals for n in f.flat_names() for i in range(ndof))
+        return trace_block(ndof).flat_names() + extra
 
     @property
     def signals(self) -> dict[str, str]:

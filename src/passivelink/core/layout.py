@@ -9,6 +9,8 @@ generated from TRACE.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from .schema import Block, Field, Layout
 
 # --- parameters of a run (SI) ------------------------------------------------------------------
@@ -23,7 +25,12 @@ SIMULATION = Block(
     Field("physics_substeps", "", "physics integration steps per control period"),
     Field("sampled", "", "1: actuators hold the command evaluated at the sample instant (zero-order "
           "hold); 0: ideal servo (the command acts on the end-of-period state)"),
+    Field("ndof", "", "degrees of freedom n of both devices (Cartesian axes x, y, z; 1 to MAX_DOF)"),
 )
+
+# Devices of up to MAX_DOF Cartesian axes. A device's parameters are one DEVICE block per axis, axis
+# after axis, so that a controller half sees one axis's block (dev[D_MASS], ...) whatever n.
+MAX_DOF = 3
 
 DEVICE = Block(
     "device",
@@ -45,10 +52,14 @@ OPERATOR = Block(
     Field("damping", "N s/m", "hand damping B_h"),
 )
 
+DEVICES = Block("devices", Field("axes", "", "MAX_DOF DEVICE blocks, one per axis (core/layout.DEVICE)",
+                                  shape=(MAX_DOF * DEVICE.width,)))
+
 WALL = Block(
     "wall",
-    Field("position", "m", "wall surface"),
-    Field("side", "", "+1: the wall occupies x > position; -1: x < position"),
+    Field("point", "m", "a point of the wall's surface (one coordinate per axis)", shape=(MAX_DOF,)),
+    Field("normal", "-", "unit normal pointing into the wall: it occupies normal . (x - point) > 0",
+          shape=(MAX_DOF,)),
     Field("stiffness", "N/m", "wall stiffness"),
     Field("damping", "N s/m", "wall damping"),
     Field("model", "", "0 Kelvin-Voigt, 1 Hunt-Crossley"),
@@ -63,17 +74,18 @@ ENVIRONMENT = Block(
 
 PARAMS = Layout(
     ("simulation", SIMULATION),
-    ("master", DEVICE),
-    ("slave", DEVICE),
+    ("master", DEVICES),
+    ("slave", DEVICES),
     ("operator", OPERATOR),
     ("environment", ENVIRONMENT),
 )
 N_PARAMS = PARAMS.width
 
-P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_TDOT_MODE, P_SUBSTEPS, P_SAMPLED = (
+P_DT, P_X_BOUND, P_V_BOUND, P_TDOT_TAU, P_TDOT_MAX, P_TDOT_MODE, P_SUBSTEPS, P_SAMPLED, P_NDOF = (
     PARAMS.at("simulation", f) for f in SIMULATION.names)
-P_MASTER = PARAMS.start("master")  # first slot of the master's DEVICE block
+P_MASTER = PARAMS.start("master")  # first slot of the master's axis-0 DEVICE block
 P_SLAVE = PARAMS.start("slave")
+DEVICE_STRIDE = DEVICE.width  # axis i's DEVICE block starts at P_MASTER + i * DEVICE_STRIDE
 P_OP_HAND, P_OP_K, P_OP_B = (PARAMS.at("operator", f) for f in OPERATOR.names)
 P_N_WALLS = PARAMS.at("environment", "n_walls")
 P_WALL0 = PARAMS.at("environment", "walls")
@@ -82,7 +94,7 @@ WALL_STRIDE = WALL.width
 # offsets inside a DEVICE block (the same block for master and slave)
 D_MASS, D_VISC, D_LOC_B, D_LOC_K, D_FMAX, D_ENC_RES, D_VEL_ALPHA, D_PORT_MODEL = DEVICE.offsets(*DEVICE.names)
 # offsets inside a WALL block
-W_POS, W_SIDE, W_K, W_B, W_MODEL, W_EXP = WALL.offsets(*WALL.names)
+W_POINT, W_NORMAL, W_K, W_B, W_MODEL, W_EXP = WALL.offsets(*WALL.names)
 
 # --- receiver state (one per half; channel/receiver.py) -------------------------------------------
 RECEIVER = Block(
@@ -107,7 +119,7 @@ SENSOR = Block(
     Field("init", "", "0 until the first reading"),
 )
 SE_Q_PREV, SE_V_F, SE_INIT = SENSOR.offsets(*SENSOR.names)
-SE_WIDTH = SENSOR.width
+SE_WIDTH = SENSOR.width  # per axis: a device of n axes has n SENSOR blocks
 
 # --- trace columns ------------------------------------------------------------------------------
 # Every trace has these columns, in this order; a controller logs the ones it computes (its declared
@@ -166,5 +178,29 @@ SIGNAL_COLUMNS = tuple(c for c in TRACE_COLUMNS if c not in PLANT_COLUMNS + CHAN
 
 
 def column_owner(name: str) -> str:
-    """'master', 'slave' or '' (written by neither node alone: time, proxy delays)."""
-    return TRACE.field(name).owner
+    """'master', 'slave' or '' (written by neither node alone: time, proxy delays). An n-DOF
+    column "x_m.1" is owned as "x_m"."""
+    return TRACE.field(base_column(name)).owner
+
+
+# --- n-DOF traces ---------------------------------------------------------------------------------
+# Columns with one value per port, not per axis, whatever n: time, the packet ages and delay-rate
+# estimates (one receiver per side), the channel's realised delays (one packet per period).
+PORT_COLUMNS = CHANNEL_COLUMNS
+
+
+def trace_block(ndof: int, scalar: tuple[str, ...] = ()) -> Block:
+    """The standard columns of a run whose devices have `ndof` axes. ndof = 1 is TRACE itself (the
+    1-DOF names: x_m, f_e, ...); above, every column but PORT_COLUMNS and `scalar` (the quantities a
+    vector-mode controller keeps once per port: its energies, powers and PC gains) has one value per
+    axis, named x_m.0, x_m.1, ... (core/schema.Field.flat_names)."""
+    if ndof == 1:
+        return TRACE
+    return Block("trace", *(f if f.name in PORT_COLUMNS or f.name in scalar else replace(f, shape=(ndof,))
+                            for f in TRACE.fields))
+
+
+def base_column(name: str) -> str:
+    """The declared field of a trace column: "x_m.2" -> "x_m", "x_m" -> "x_m"."""
+    head, dot, tail = name.rpartition(".")
+    return head if dot and tail.isdigit() else name

@@ -12,14 +12,16 @@ from .prepare import RunInputs
 from .reference import simulate_arrays
 
 configure_cache()
-_JIT: dict[str, object] = {}
+_JIT: dict[tuple[str, int], object] = {}
 
 
-def run_loop_jit(controller: str):
-    """The compiled run_loop of a controller (compiled once per process, cached on disk)."""
-    if controller not in _JIT:
-        _JIT[controller] = njit(cache=True, nogil=True)(make_run_loop(get_controller(controller)))
-    return _JIT[controller]
+def run_loop_jit(controller: str, ndof: int = 1):
+    """The compiled run_loop of a controller on devices of ndof axes (compiled once per process,
+    cached on disk)."""
+    key = (controller, ndof)
+    if key not in _JIT:
+        _JIT[key] = njit(cache=True, nogil=True)(make_run_loop(get_controller(controller), ndof))
+    return _JIT[key]
 
 
 _HALVES: dict[tuple[str, str], object] = {}
@@ -37,4 +39,4 @@ def half_jit(controller: str, side: str):
 
 def simulate_arrays_compiled(inp: RunInputs):
     """Same contract as reference.simulate_arrays, compiled."""
-    return simulate_arrays(inp, loop=run_loop_jit(inp.controller.name))
+    return simulate_arrays(inp, loop=run_loop_jit(inp.controller.name, inp.ndof))

@@ -13,10 +13,11 @@ import numpy as np
 
 from ..controllers.base import Controller
 from ..core.jit import jitable, jitable_alloc, specialise
-from ..core.layout import DEVICE, P_MASTER, P_SLAVE, RX_SEQ, RX_WIDTH, SE_WIDTH
-from .period import make_period
+from ..core.layout import DEVICE, MAX_DOF, P_MASTER, P_SLAVE, RX_SEQ, RX_WIDTH, SE_WIDTH
+from ..plants.builtin import PLANT_WORK
+from .period import PERIOD_WORK, make_period
 
-_LOOPS: dict[str, object] = {}
+_LOOPS: dict[tuple[str, int], object] = {}
 
 
 @jitable_alloc
@@ -27,54 +28,66 @@ def new_receiver():
     return rx
 
 
-def make_run_loop(ctrl: Controller):
+def make_run_loop(ctrl: Controller, nd: int = 1):
     """run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out)
-    of controller `ctrl` -> (rows_valid, diverged); fills out (n_steps x len(ctrl.columns))."""
-    if ctrl.name in _LOOPS:
-        return _LOOPS[ctrl.name]
-    step = make_period(ctrl).step
-    w_ms = ctrl.master_state.width
-    w_ss = ctrl.slave_state.width
-    w_fw = ctrl.forward.width
-    w_bw = ctrl.backward.width
-    w_dev = DEVICE.width
+    of controller `ctrl` on devices of nd axes -> (rows_valid, diverged); fills out (n_steps x
+    len(ctrl.columns_for(nd))). The operator's inputs hold nd values per period, period after period."""
+    key = (ctrl.name, nd)
+    if key in _LOOPS:
+        return _LOOPS[key]
+    step = make_period(ctrl, nd).step
+    w_ms = ctrl.master_state.width * nd
+    w_ss = ctrl.slave_state.width * nd
+    w_fw = ctrl.forward.width * nd
+    w_bw = ctrl.backward.width * nd
+    w_devs = DEVICE.width * MAX_DOF
+    tag = ctrl.name if nd == 1 else f"{ctrl.name}__dof{nd}"
 
     @jitable
-    @specialise(ctrl.name)
+    @specialise(tag)
     def run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
-                  ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out):
+                  ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out, state, pw,
+                  plw):
         # Without reference counting (core/jit.jitable), `step` inlined by LLVM (core/jit.py raises
         # its threshold): called, `step` took ~25 arrays per period and, from the allocating
         # run_loop, its row and ring views cost atomic counter updates (6.9 vs 8.6 M steps/s).
+        # The state at t_n and at t_{n+1}: two sets of rows of `state`, swapped every period.
         n_steps = out.shape[0]
-        x_m = v_m = x_s = v_s = 0.0
+        a = 0
         for n in range(n_steps):
-            bad, x_m, v_m, x_s, v_s = step(n, p, pc, dev_m, dev_s, x_m, v_m, x_s, v_s, ms, ss, rx_m, rx_s, se_m,
-                                           se_s, pay_m, pay_s, tx_f, tx_b, ring_f, ring_b, held_fwd, held_bwd,
-                                           delay_fwd, delay_bwd, f_script, x_ref, v_ref, out[n])
+            b = 4 - a
+            bad = step(n, p, pc, dev_m, dev_s, state[a], state[a + 1], state[a + 2], state[a + 3], state[b],
+                       state[b + 1], state[b + 2], state[b + 3], ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f,
+                       tx_b, ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref,
+                       out[n], pw, plw)
             if bad:
                 return n + 1, True
+            a = b
         return n_steps, False
 
     @jitable_alloc
-    @specialise(ctrl.name)
+    @specialise(tag)
     def run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out):
-        dev_m = p[P_MASTER:P_MASTER + w_dev]
-        dev_s = p[P_SLAVE:P_SLAVE + w_dev]
+        dev_m = p[P_MASTER:P_MASTER + w_devs]
+        dev_s = p[P_SLAVE:P_SLAVE + w_devs]
         ms = np.zeros(w_ms)
         ss = np.zeros(w_ss)
         rx_m = new_receiver()
         rx_s = new_receiver()
-        se_m = np.zeros(SE_WIDTH)
-        se_s = np.zeros(SE_WIDTH)
+        se_m = np.zeros(SE_WIDTH * nd)
+        se_s = np.zeros(SE_WIDTH * nd)
         ring_f = np.zeros((ring_n, w_fw))
         ring_b = np.zeros((ring_n, w_bw))
         pay_m = np.zeros(w_bw)
         pay_s = np.zeros(w_fw)
         tx_f = np.zeros(w_fw)
         tx_b = np.zeros(w_bw)
+        state = np.zeros((8, MAX_DOF))  # (x_m, v_m, x_s, v_s) at t_n and t_{n+1}
+        pw = np.zeros((PERIOD_WORK, MAX_DOF))
+        plw = np.zeros((PLANT_WORK, MAX_DOF, MAX_DOF))
         return run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
-                         ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out)
+                         ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out, state,
+                         pw, plw)
 
-    _LOOPS[ctrl.name] = run_loop
+    _LOOPS[key] = run_loop
     return run_loop

@@ -37,10 +37,16 @@ class RunInputs:
     delay_fwd: np.ndarray
     delay_bwd: np.ndarray
     ring_n: int
+    ndof: int = 1  # axes of both devices; the operator arrays hold ndof values per period
 
     @property
     def n_steps(self) -> int:
-        return self.x_ref.shape[0]
+        return self.x_ref.shape[0] // self.ndof
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The trace columns of this run (its controller's, for its number of axes)."""
+        return self.controller.columns_for(self.ndof)
 
 
 def pack_params(sc: cfg.Scenario) -> np.ndarray:
@@ -56,7 +62,11 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     p[L.P_SUBSTEPS] = sc.simulation.physics_substeps
     sampled = sc.control.rendering == "sampled"
     p[L.P_SAMPLED] = 1.0 if sampled else 0.0
-    for dev, o in ((sc.master, L.P_MASTER), (sc.slave, L.P_SLAVE)):
+    nd = sc.simulation.dof
+    p[L.P_NDOF] = nd
+    for (dev, o0), axis in ((pair, i) for pair in ((sc.master, L.P_MASTER), (sc.slave, L.P_SLAVE)) for i in range(nd)):
+        # isotropic devices: every axis has the device's parameters
+        o = o0 + axis * L.DEVICE_STRIDE
         enc = dev.encoder
         block = L.DEVICE.view(p[o:o + L.DEVICE.width])
         block["mass"] = dev.mass_kg
@@ -79,8 +89,9 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     for i, w in enumerate(walls):
         o = L.P_WALL0 + L.WALL_STRIDE * i
         block = L.WALL.view(p[o:o + L.WALL.width])
-        block["position"] = w.position_m
-        block["side"] = w.side
+        point, normal = w.geometry(nd)
+        block["point"] = point + [0.0] * (L.MAX_DOF - nd)
+        block["normal"] = normal + [0.0] * (L.MAX_DOF - nd)
         block["stiffness"] = w.stiffness_N_per_m
         block["damping"] = w.damping_Ns_per_m
         block["model"] = 1.0 if w.model == "hunt-crossley" else 0.0
@@ -140,7 +151,19 @@ def check_r_passivity(sc: cfg.Scenario, controller: str) -> list[str]:
 
 
 def operator_inputs(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(x_ref [m], v_ref [m/s], f_script [N]) of the operator at every control instant."""
+    """(x_ref [m], v_ref [m/s], f_script [N]) of the operator at every control instant; with
+    simulation.dof = n > 1, n values per instant (instant after instant), the 1-DOF reference and
+    forces along operator.direction."""
+    x_ref, v_ref, f_script = _operator_path(sc)
+    nd = sc.simulation.dof
+    if nd == 1 and sc.operator.direction is None:
+        return x_ref, v_ref, f_script
+    u = np.asarray(sc.operator.unit_direction(nd))
+    return tuple(np.ascontiguousarray(np.outer(a, u)).reshape(-1) for a in (x_ref, v_ref, f_script))
+
+
+def _operator_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x_ref, v_ref, f_script) along the operator's direction, one value per control instant."""
     dt = sc.simulation.dt_s
     n = sc.n_steps
     t = np.arange(n) * dt
@@ -176,5 +199,5 @@ def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
     return RunInputs(
         controller=ctrl, params=pack_params(sc), controller_params=pack_controller_params(ctrl, sc), x_ref=x_ref, v_ref=v_ref, f_script=f_script,
         held_fwd=held_sequence(d_f, dt, ring_n), held_bwd=held_sequence(d_b, dt, ring_n),
-        delay_fwd=d_f, delay_bwd=d_b, ring_n=ring_n,
+        delay_fwd=d_f, delay_bwd=d_b, ring_n=ring_n, ndof=sc.simulation.dof,
     )

@@ -35,4 +35,4 @@ def simulate(sc: Scenario, controller: str | None = None, engine: str = "compile
         arr, diverged = simulate_arrays(inp)
     else:
         arr, diverged = simulate_arrays_compiled(inp)
-    return Trace(array=arr, scenario=sc, controller=name, diverged=diverged, columns=inp.controller.columns)
+    return Trace(array=arr, scenario=sc, controller=name, diverged=diverged, columns=inp.columns)

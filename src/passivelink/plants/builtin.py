@@ -16,60 +16,139 @@ import math
 
 import numpy as np
 
-from ..blocks.device import actuated_step
+from ..blocks.device import actuated_step, coupled_step
 from ..blocks.environment import environment_force, wall_terms
 from ..blocks.operator import hand_step
 from ..blocks.sensors import sense
 from ..core.jit import jitable
 from ..core.layout import (
-    D_ENC_RES, D_FMAX, D_MASS, D_VEL_ALPHA, D_VISC, DEVICE, P_DT, P_MASTER, P_OP_B, P_OP_HAND, P_OP_K,
-    P_SLAVE, P_SUBSTEPS, SE_WIDTH,
+    D_ENC_RES, D_FMAX, D_MASS, D_VEL_ALPHA, D_VISC, DEVICE, DEVICE_STRIDE, MAX_DOF, P_DT, P_MASTER, P_OP_B,
+    P_OP_HAND, P_OP_K, P_SLAVE, P_SUBSTEPS, SE_WIDTH,
 )
 from .base import Plant
 
 
-@jitable
-def device_read(p, d, se, x, v, span):
-    """Measured (x [m], v [m/s]) of the device whose DEVICE block starts at p[d]; span [s] is the
-    time since the previous reading (dt, or longer after a stall in a live run)."""
-    return sense(se, x, v, p[d + D_ENC_RES], p[d + D_VEL_ALPHA], span)
+# Scratch of the n-DOF slave step (no allocation inside a period): PLANT_WORK 3 x 3 planes.
+PLANT_WORK = 7
+WK_C, WK_K, WK_D, WK_S, WK_VEC, WK_STATE, WK_OUT = range(PLANT_WORK)  # planes; vectors are rows of a plane
+
+
+def plant_work() -> np.ndarray:
+    """The scratch array the slave plant's functions take (PLANT_WORK planes of 3 x 3)."""
+    return np.zeros((PLANT_WORK, MAX_DOF, MAX_DOF))
 
 
 @jitable
-def slave_contact(p, x, v):
-    """What the built-in slave plant tells its controller about the contact over the next period:
-    (e0, ec, ek) with f_e = e0 + ec v' + ek x'. Only what a rig can measure: its force sensor's
-    reading at the sample instant (the wall force at the state (x, v)), held, and 0, 0 -- not the
-    walls' impedance, which no physics engine or real robot hands its controller."""
-    return environment_force(p, x, v), 0.0, 0.0
+def device_read(p, d, se, x, v, span, nd, x_meas, v_meas):
+    """Measured position [m] and velocity [m/s] of the nd axes of the device whose axis-0 DEVICE
+    block starts at p[d], into x_meas, v_meas; se: its sensor state (SE_WIDTH per axis); span [s]
+    is the time since the previous reading (dt, or longer after a stall in a live run)."""
+    for i in range(nd):
+        o = d + i * DEVICE_STRIDE
+        x_meas[i], v_meas[i] = sense(se[i * SE_WIDTH:(i + 1) * SE_WIDTH], x[i], v[i], p[o + D_ENC_RES],
+                                     p[o + D_VEL_ALPHA], span)
 
 
 @jitable
-def slave_contact_step(p, x, v, f0, c, k, dt):
-    """Advance the slave by dt against the walls, the contact integrated implicitly.
+def slave_contact(p, x, v, nd, e0, ec, ek):
+    """What the built-in slave plant tells its controller about the contact over the next period,
+    per axis: f_e = e0 + ec v' + ek x'. Only what a rig can measure: its force sensor's reading at
+    the sample instant (the wall force at the state (x, v)), held, and 0, 0 -- not the walls'
+    impedance, which no physics engine or real robot hands its controller."""
+    environment_force(p, x, v, nd, e0)
+    for i in range(nd):
+        ec[i] = 0.0
+        ek[i] = 0.0
 
-    Returns (x', v', actuator force, f_e applied over the step). If the linear wall model would
-    pull the slave (it leaves the wall during the step), the step is redone without the wall,
-    as actuated_step does for saturation: a wall only pushes.
+
+@jitable
+def coupled_actuated_step(p, d, nd, x, v, c_ext, k_ext, f_ext, f0, c, k, dt, x1, v1, fa, w):
+    """actuated_step in nd axes coupled by the passive external terms f_ext - C_ext v' - K_ext x'
+    (nd x nd, a wall's normal normal^T): the actuator renders F_i = f0_i - c_i v'_i - k_i x'_i on
+    each axis of the device at p[d] (diagonal mass and viscosity). An axis whose |F_i| would exceed
+    its force limit is held at +-limit and the step redone once (as actuated_step does in 1-DOF).
+    Writes x1, v1 and the actuator forces fa [N]."""
+    dmp = w[WK_D]
+    stf = w[WK_S]
+    force = w[WK_VEC, 2]
+    held = w[WK_OUT, 2]
+    mass = p[d + D_MASS:d + D_MASS + nd * DEVICE_STRIDE:DEVICE_STRIDE]
+    for i in range(nd):
+        o = d + i * DEVICE_STRIDE
+        for j in range(nd):
+            dmp[i, j] = c_ext[i, j]
+            stf[i, j] = k_ext[i, j]
+        dmp[i, i] = p[o + D_VISC] + c_ext[i, i] + c[i]
+        stf[i, i] = k_ext[i, i] + k[i]
+        force[i] = f_ext[i] + f0[i]
+        held[i] = 0.0
+    coupled_step(nd, x, v, mass, dmp, stf, force, dt, x1, v1)
+    saturated = False
+    for i in range(nd):
+        fa[i] = f0[i] - c[i] * v1[i] - k[i] * x1[i]
+        f_max = p[d + i * DEVICE_STRIDE + D_FMAX]
+        if fa[i] > f_max or fa[i] < -f_max:
+            fa[i] = f_max if fa[i] > 0.0 else -f_max
+            o = d + i * DEVICE_STRIDE
+            dmp[i, i] = p[o + D_VISC] + c_ext[i, i]
+            stf[i, i] = k_ext[i, i]
+            force[i] = f_ext[i] + fa[i]
+            held[i] = 1.0
+            saturated = True
+    if saturated:
+        coupled_step(nd, x, v, mass, dmp, stf, force, dt, x1, v1)
+        for i in range(nd):
+            if held[i] == 0.0:
+                fa[i] = f0[i] - c[i] * v1[i] - k[i] * x1[i]
+
+
+@jitable
+def slave_contact_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w):
+    """Advance the slave (nd axes) by dt against the walls, the contact integrated implicitly.
+
+    Writes x1, v1, the actuator force fa and f_e applied over the step (arrays of nd). Out of
+    contact the axes are independent (actuated_step per axis). If the linear wall model would pull
+    the slave along the normal of the wall in contact (it leaves the wall during the step), the
+    step is redone without the wall, as actuated_step does for saturation: a wall only pushes.
     """
-    m = p[P_SLAVE + D_MASS]
-    visc = p[P_SLAVE + D_VISC]
-    fmax = p[P_SLAVE + D_FMAX]
-    e0, ec, ek, side = wall_terms(p, x, v)
-    if side == 0.0:
-        x1, v1, fa = actuated_step(x, v, m, visc, 0.0, 0.0, 0.0, f0, c, k, fmax, dt)
-        return x1, v1, fa, 0.0
-    x1, v1, fa = actuated_step(x, v, m, visc, ek, ec, -e0, f0, c, k, fmax, dt)
-    f_e = e0 + ec * v1 + ek * x1
-    if side * f_e < 0.0:
-        x1, v1, fa = actuated_step(x, v, m, visc, 0.0, 0.0, 0.0, f0, c, k, fmax, dt)
-        f_e = 0.0
-    return x1, v1, fa, f_e
+    ef0 = w[WK_VEC, 0]
+    normal = w[WK_VEC, 1]
+    cw = w[WK_C]
+    kw = w[WK_K]
+    if not wall_terms(p, x, v, nd, ef0, cw, kw, normal):
+        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe)
+        return
+    f_ext = w[WK_OUT, 1]
+    for i in range(nd):
+        f_ext[i] = -ef0[i]
+    coupled_actuated_step(p, P_SLAVE, nd, x, v, cw, kw, f_ext, f0, c, k, dt, x1, v1, fa, w)
+    pull = 0.0
+    for i in range(nd):
+        cv = cw[i, 0] * v1[0]
+        kx = kw[i, 0] * x1[0]
+        for j in range(1, nd):
+            cv += cw[i, j] * v1[j]
+            kx += kw[i, j] * x1[j]
+        fe[i] = ef0[i] + cv + kx
+        pull += normal[i] * fe[i]
+    if pull < 0.0:
+        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe)
 
 
 @jitable
-def master_advance(p, x, v, f_script, x_ref, v_ref, f0, c, k):
-    """The master over one control period, held by the operator hand, command (f0, c, k) held.
+def _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe):
+    """The slave out of contact: each axis its own actuated_step (no coupling), f_e = 0."""
+    for i in range(nd):
+        o = P_SLAVE + i * DEVICE_STRIDE
+        x1[i], v1[i], fa[i] = actuated_step(x[i], v[i], p[o + D_MASS], p[o + D_VISC], 0.0, 0.0, 0.0, f0[i],
+                                            c[i], k[i], p[o + D_FMAX], dt)
+        fe[i] = 0.0
+
+
+@jitable
+def master_axis_advance(p, o, x, v, f_script, x_ref, v_ref, f0, c, k):
+    """One axis of the master (DEVICE block at p[o]) over one control period, held by the
+    operator's hand (isotropic, so the axes are independent), command (f0, c, k) held.
 
     Returns (x', v', actuator force, hand force f_h), forces averaged over the period.
     """
@@ -78,40 +157,62 @@ def master_advance(p, x, v, f_script, x_ref, v_ref, f0, c, k):
     k_h = p[P_OP_K] * hand
     b_h = p[P_OP_B] * hand
     if n_sub == 1:
-        return hand_step(x, v, p[P_MASTER + D_MASS], p[P_MASTER + D_VISC], k_h, b_h, f_script, x_ref, v_ref,
-                         f0, c, k, p[P_MASTER + D_FMAX], p[P_DT])
+        return hand_step(x, v, p[o + D_MASS], p[o + D_VISC], k_h, b_h, f_script, x_ref, v_ref,
+                         f0, c, k, p[o + D_FMAX], p[P_DT])
     h = p[P_DT] / n_sub
     fa_sum = 0.0
     fh_sum = 0.0
     for _ in range(n_sub):
-        x, v, fa, f_h = hand_step(x, v, p[P_MASTER + D_MASS], p[P_MASTER + D_VISC], k_h, b_h, f_script,
-                                  x_ref, v_ref, f0, c, k, p[P_MASTER + D_FMAX], h)
+        x, v, fa, f_h = hand_step(x, v, p[o + D_MASS], p[o + D_VISC], k_h, b_h, f_script,
+                                  x_ref, v_ref, f0, c, k, p[o + D_FMAX], h)
         fa_sum += fa
         fh_sum += f_h
     return x, v, fa_sum / n_sub, fh_sum / n_sub
 
 
 @jitable
-def slave_advance(p, x, v, f0, c, k):
-    """The slave over one control period against the walls, command (f0, c, k) held.
+def master_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_h):
+    """The master (nd axes) over one control period, held by the operator hand, command (f0, c,
+    k) held: writes x1, v1, the actuator force fa and the hand force f_h (forces averaged over the
+    period). f_script, x_ref, v_ref: this period's operator inputs, one per axis."""
+    for i in range(nd):
+        x1[i], v1[i], fa[i], f_h[i] = master_axis_advance(p, P_MASTER + i * DEVICE_STRIDE, x[i], v[i], f_script[i],
+                                                          x_ref[i], v_ref[i], f0[i], c[i], k[i])
 
-    Returns (x', v', actuator force, f_e), forces averaged over the period.
-    """
+
+@jitable
+def slave_advance(p, nd, x, v, f0, c, k, x1, v1, fa, fe, w):
+    """The slave (nd axes) over one control period against the walls, command (f0, c, k) held:
+    writes x1, v1, the actuator force fa and f_e (averaged over the period). w: plant_work()."""
     n_sub = int(p[P_SUBSTEPS])
-    if n_sub == 1:
-        return slave_contact_step(p, x, v, f0, c, k, p[P_DT])
     h = p[P_DT] / n_sub
-    fa_sum = 0.0
-    fe_sum = 0.0
+    xt = w[WK_STATE, 0]
+    vt = w[WK_STATE, 1]
+    fa_s = w[WK_STATE, 2]
+    fe_s = w[WK_OUT, 0]
+    for i in range(nd):
+        x1[i] = x[i]
+        v1[i] = v[i]
+        fa[i] = 0.0
+        fe[i] = 0.0
     for _ in range(n_sub):
-        x, v, fa, f_e = slave_contact_step(p, x, v, f0, c, k, h)
-        fa_sum += fa
-        fe_sum += f_e
-    return x, v, fa_sum / n_sub, fe_sum / n_sub
+        slave_contact_step(p, nd, x1, v1, f0, c, k, h, xt, vt, fa_s, fe_s, w)
+        for i in range(nd):
+            x1[i] = xt[i]
+            v1[i] = vt[i]
+            fa[i] += fa_s[i]
+            fe[i] += fe_s[i]
+    for i in range(nd):
+        fa[i] = fa[i] / n_sub
+        fe[i] = fe[i] / n_sub
 
 
 class _SimPlant(Plant):
-    """Shared part of the simulated plants: true state, encoder model, the period's command."""
+    """Shared part of the simulated plants: true state, encoder model, the period's command.
+
+    The Plant interface (plants/base.py) is that of one axis: these objects drive axis 0 of the
+    n-DOF functions above, and a scenario of more axes is refused where they are built
+    (plants/scenario_plants.py)."""
 
     port_model = True  # the scenario's device is exactly this plant
 
@@ -120,11 +221,24 @@ class _SimPlant(Plant):
         self.d = d
         self.dt = float(p[P_DT])
         self.se = np.zeros(SE_WIDTH)
-        self.x = 0.0
-        self.v = 0.0
+        self._x = np.zeros(1)
+        self._v = np.zeros(1)
+        self._x1 = np.zeros(1)
+        self._v1 = np.zeros(1)
+        self._meas = np.zeros((2, 1))
+        self._cmd_arr = np.zeros((3, 1))
+        self._out = np.zeros((2, 1))
         self._periods_since_read = 1
         self._cmd = (0.0, 0.0, 0.0)
         self._row = ()
+
+    @property
+    def x(self) -> float:
+        return float(self._x[0])
+
+    @property
+    def v(self) -> float:
+        return float(self._v[0])
 
     @property
     def device_params(self) -> dict:
@@ -134,7 +248,8 @@ class _SimPlant(Plant):
         # After a stall the encoder difference spans several periods: divide by the real interval.
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
-        self._last_read = device_read(self.p, self.d, self.se, self.x, self.v, span)
+        device_read(self.p, self.d, self.se, self._x, self._v, span, 1, self._meas[0], self._meas[1])
+        self._last_read = (float(self._meas[0, 0]), float(self._meas[1, 0]))
         return self._last_read
 
     def coast(self, k):
@@ -146,6 +261,16 @@ class _SimPlant(Plant):
 
     def state(self):
         return self.x, self.v
+
+    def _advance(self, f0, c, k_):
+        self._cmd = (f0, c, k_)
+        self._periods_since_read += 1
+        self._cmd_arr[0, 0], self._cmd_arr[1, 0], self._cmd_arr[2, 0] = f0, c, k_
+        return self._cmd_arr
+
+    def _commit(self):
+        self._x, self._x1 = self._x1, self._x
+        self._v, self._v1 = self._v1, self._v
 
 
 class SimMasterPlant(_SimPlant):
@@ -162,16 +287,16 @@ class SimMasterPlant(_SimPlant):
 
     def _inputs(self, k):
         j = min(k, self.x_ref.shape[0] - 1)  # past the script's end the operator holds still
-        return self.f_script[j], self.x_ref[j], self.v_ref[j]
+        return self.f_script[j:j + 1], self.x_ref[j:j + 1], self.v_ref[j:j + 1]
 
     def command(self, k, f0, c, k_):
-        self._cmd = (f0, c, k_)
-        self._periods_since_read += 1
+        cmd = self._advance(f0, c, k_)
         fs, xr, vr = self._inputs(k)
-        x1, v1, fa, f_h = master_advance(self.p, self.x, self.v, fs, xr, vr, f0, c, k_)
-        self._row = (self.x, self.v, f_h, xr if self.hand else math.nan)
-        self.x, self.v = x1, v1
-        return fa
+        master_advance(self.p, 1, self._x, self._v, fs, xr, vr, cmd[0], cmd[1], cmd[2], self._x1, self._v1,
+                       self._out[0], self._out[1])
+        self._row = (self.x, self.v, float(self._out[1, 0]), float(xr[0]) if self.hand else math.nan)
+        self._commit()
+        return float(self._out[0, 0])
 
 
 class SimSlavePlant(_SimPlant):
@@ -181,17 +306,36 @@ class SimSlavePlant(_SimPlant):
 
     def __init__(self, p):
         super().__init__(p, P_SLAVE)
+        self._work = plant_work()
+        self._contact = np.zeros((3, 1))
 
     def contact(self, k):
-        return slave_contact(self.p, self.x, self.v)
+        slave_contact(self.p, self._x, self._v, 1, self._contact[0], self._contact[1], self._contact[2])
+        return float(self._contact[0, 0]), float(self._contact[1, 0]), float(self._contact[2, 0])
 
     def force_sensor(self, k):
-        return environment_force(self.p, self.x, self.v)  # what a force sensor would read now
+        environment_force(self.p, self._x, self._v, 1, self._contact[0])  # what a force sensor would read now
+        return float(self._contact[0, 0])
 
     def command(self, k, f0, c, k_):
-        self._cmd = (f0, c, k_)
-        self._periods_since_read += 1
-        x1, v1, fa, f_e = slave_advance(self.p, self.x, self.v, f0, c, k_)
-        self._row = (self.x, self.v, f_e)
-        self.x, self.v = x1, v1
-        return fa
+        cmd = self._advance(f0, c, k_)
+        slave_advance(self.p, 1, self._x, self._v, cmd[0], cmd[1], cmd[2], self._x1, self._v1, self._out[0],
+                      self._out[1], self._work)
+        self._row = (self.x, self.v, float(self._out[1, 0]))
+        self._commit()
+        return float(self._out[0, 0])
+
+
+def slave_contact_step_1dof(p, x, v, f0, c, k, dt, work=None):
+    """slave_contact_step for one axis with Python floats: (x', v', actuator force, f_e)."""
+    a = np.array([[x], [v], [f0], [c], [k], [0.0], [0.0], [0.0], [0.0]])
+    slave_contact_step(p, 1, a[0], a[1], a[2], a[3], a[4], dt, a[5], a[6], a[7], a[8],
+                       plant_work() if work is None else work)
+    return float(a[5, 0]), float(a[6, 0]), float(a[7, 0]), float(a[8, 0])
+
+
+def device_read_1dof(p, d, se, x, v, span):
+    """device_read of axis 0 with Python floats: the measured (x [m], v [m/s])."""
+    a = np.array([[x], [v], [0.0], [0.0]])
+    device_read(p, d, se, a[0], a[1], span, 1, a[2], a[3])
+    return float(a[2, 0]), float(a[3, 0])

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..core.layout import D_FMAX, P_DT, P_SAMPLED, P_SLAVE, SE_WIDTH
 from .base import Plant, PlantConfigError
-from .builtin import device_read
+from .builtin import device_read_1dof
 
 MODELS_PACKAGE = "passivelink.plants.models"
 
@@ -176,7 +176,7 @@ class MujocoSlavePlant(Plant):
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
         x, v = self._true()
-        self._last_read = device_read(self.p, P_SLAVE, self.se, x, v, span)
+        self._last_read = device_read_1dof(self.p, P_SLAVE, self.se, x, v, span)
         return self._last_read
 
     def force_sensor(self, k):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..core.layout import N_COLUMNS
+from ..core.layout import MAX_DOF, N_COLUMNS
 from .overrides import ScenarioError, apply_override, format_error
 
 
@@ -226,18 +226,70 @@ class Operator(Strict):
     forces: list[ForceStep] = Field(default=[], max_length=10_000)
     # optional known force excitation, added to the scripted forces (none by default)
     excitation: Multisine | None = None
+    # n-DOF: the direction (one component per axis, normalised here) along which the reference
+    # moves and the scripted forces and excitation push; default: the x axis
+    direction: Annotated[list[bounded(-1e6, 1e6)], Field(min_length=1, max_length=MAX_DOF)] | None = None
+
+    @model_validator(mode="after")
+    def _direction(self):
+        if self.direction is not None and math.fsum(c * c for c in self.direction) < 1e-12:
+            raise ValueError("direction must not be the zero vector")
+        return self
+
+    def unit_direction(self, ndof: int) -> list[float]:
+        """The operator's direction as a unit vector of ndof components."""
+        if self.direction is None:
+            return [1.0] + [0.0] * (ndof - 1)
+        norm = math.sqrt(math.fsum(c * c for c in self.direction))
+        return [c / norm for c in self.direction] if norm != 1.0 else [float(c) for c in self.direction]
 
 
 # --- environment -------------------------------------------------------------------------------
+Coordinate = Annotated[list[Length], Field(min_length=1, max_length=MAX_DOF)]
+
+
 class Wall(Strict):
-    """A unilateral wall at `position_m`; side +1 occupies x > position, -1 x < position."""
+    """A unilateral planar wall. Along one axis (`axis`, 0 = x): at `position_m`, side +1 occupies
+    x > position, -1 x < position. In n-DOF a wall of any orientation: `normal` (a unit vector into
+    the wall, one component per axis, normalised here) and `point_m` (a point of its surface); it
+    occupies normal . (x - point) > 0. An oblique normal couples the axes (blocks/environment.py)."""
 
     position_m: Length = 0.01
     side: Literal[1, -1] = 1
+    axis: bounded(0, MAX_DOF - 1, kind=int) = 0  # the axis of position_m / side (ignored with normal)
+    # n-DOF: a vector into the wall, one component per axis (normalised here); the wall is then the
+    # plane through point_m with this normal, not position_m / side / axis
+    normal: Annotated[list[bounded(-1e6, 1e6)], Field(min_length=1, max_length=MAX_DOF)] | None = None
+    point_m: Coordinate | None = None  # with normal: a point of the surface (default: the origin)
     stiffness_N_per_m: Stiffness = 2000.0
     damping_Ns_per_m: Damping = 2.0
     model: Literal["kelvin-voigt", "hunt-crossley"] = "kelvin-voigt"
     exponent: bounded(0, 10, low_open=True) = 1.5  # Hunt-Crossley exponent n
+
+    @model_validator(mode="after")
+    def _geometry(self):
+        if self.normal is None:
+            if self.point_m is not None:
+                raise ValueError("point_m needs a normal (without one the wall is position_m, side, axis)")
+            return self
+        if math.fsum(c * c for c in self.normal) < 1e-12:
+            raise ValueError("normal must not be the zero vector")
+        if self.point_m is not None and len(self.point_m) != len(self.normal):
+            raise ValueError(f"point_m has {len(self.point_m)} components, normal {len(self.normal)}")
+        return self
+
+    def geometry(self, ndof: int) -> tuple[list[float], list[float]]:
+        """(point [m], unit normal) of the wall in ndof axes."""
+        if self.normal is None:
+            point = [0.0] * ndof
+            normal = [0.0] * ndof
+            point[self.axis] = self.position_m
+            normal[self.axis] = float(self.side)
+            return point, normal
+        norm = math.sqrt(math.fsum(c * c for c in self.normal))
+        normal = [c / norm for c in self.normal] if norm != 1.0 else [float(c) for c in self.normal]
+        point = [float(c) for c in self.point_m] if self.point_m is not None else [0.0] * len(self.normal)
+        return point, normal
 
 
 class MujocoModel(Strict):
@@ -451,6 +503,8 @@ class Simulation(Strict):
     # physics integration steps per control period (the command is held over the period): 2 at
     # the default rate integrates the plant at 10 kHz
     physics_substeps: bounded(1, 1000, kind=int) = 2
+    # degrees of freedom of both devices: Cartesian axes x (, y (, z)); 1 is the paper's system
+    dof: bounded(1, MAX_DOF, kind=int) = 1
 
     @field_validator("duration_s")
     @classmethod
@@ -539,6 +593,23 @@ class Scenario(Strict):
         if ex is not None and ex.f_max_hz >= 0.5 / self.simulation.dt_s:
             raise ValueError(f"operator.excitation.f_max_hz = {ex.f_max_hz:g} Hz must be below the Nyquist "
                              f"frequency 1/(2 dt_s) = {0.5 / self.simulation.dt_s:g} Hz")
+        return self
+
+    @model_validator(mode="after")
+    def _axes(self):
+        """Vectors given per axis have simulation.dof components; axes exist."""
+        nd = self.simulation.dof
+        if self.operator.direction is not None and len(self.operator.direction) != nd:
+            raise ValueError(f"operator.direction has {len(self.operator.direction)} components; "
+                             f"simulation.dof = {nd} needs {nd}")
+        for i, w in enumerate(self.environment.walls):
+            if w.normal is not None and len(w.normal) != nd:
+                raise ValueError(f"environment.walls.{i}.normal has {len(w.normal)} components; "
+                                 f"simulation.dof = {nd} needs {nd}")
+            if w.normal is None and w.axis >= nd:
+                raise ValueError(f"environment.walls.{i}.axis = {w.axis} must be below simulation.dof = {nd}")
+        if nd > 1 and self.environment.kind == "mujoco":
+            raise ValueError(f"environment.kind 'mujoco' drives one axis; simulation.dof = {nd} is not supported with it yet")
         return self
 
     @model_validator(mode="after")
