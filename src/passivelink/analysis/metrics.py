@@ -302,5 +302,9 @@ def trace_metric_vector(trace) -> np.ndarray:
 
 
 def metrics(trace) -> dict:
-    """Metrics dict of a Trace (see passivelink.trace)."""
+    """Metrics dict of a Trace (see passivelink.trace); an n-DOF trace's: analysis/ndof_metrics.py."""
+    if trace.scenario.simulation.dof > 1:
+        from .ndof_metrics import ndof_metrics
+
+        return ndof_metrics(trace)
     return metrics_from_vector(trace_metric_vector(trace))

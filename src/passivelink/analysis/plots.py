@@ -100,7 +100,10 @@ def _finite(trace, name) -> bool:
 @styled
 def run_figure(trace, path, title=None):
     """Position tracking, force tracking, energies, and the passivity controller's activity of one
-    run (a damping panel [N s/m] for α / B_act and a β panel [m/(N s)] where the controller has them)."""
+    run (a damping panel [N s/m] for α / B_act and a β panel [m/(N s)] where the controller has them).
+    An n-DOF run: ndof_figure."""
+    if trace.scenario.simulation.dof > 1:
+        return ndof_figure.__wrapped__(trace, path, title)
     t = trace.t
     damping = [(n, lab) for n, lab in (("alpha", r"master PC gain $\alpha$"), ("B_act", r"adaptive damping $B_{act}$"))
                if _finite(trace, n)]
@@ -134,6 +137,54 @@ def run_figure(trace, path, title=None):
     for a in ax:
         outside_legend(a)
     fig.suptitle(title or f"{trace.scenario.name} - {trace.controller}" + (" (diverged)" if trace.diverged else ""))
+    return _save(fig, path)
+
+
+@styled
+def ndof_figure(trace, path, title=None):
+    """An n-DOF run: per-axis panels of the master and slave positions and of the felt and
+    environment forces, and the path of both devices in the x-y plane with the walls' traces."""
+    from .ndof_metrics import vector
+
+    nd = trace.scenario.simulation.dof
+    t = trace.t
+    x_m, x_s, f_fb, f_e = (vector(trace, c) for c in ("x_m", "x_s", "f_fb", "f_e"))
+    fig = plt.figure(figsize=(13, 2.2 * nd + 1.0), layout="constrained")
+    grid = fig.add_gridspec(nd, 3, width_ratios=(2.2, 2.2, 1.6))
+    axes_x = [fig.add_subplot(grid[i, 0]) for i in range(nd)]
+    axes_f = [fig.add_subplot(grid[i, 1], sharex=axes_x[0]) for i in range(nd)]
+    names = "xyz"
+    for i in range(nd):
+        axes_x[i].plot(t, x_m[:, i] * MM, label="master $x_m$")
+        axes_x[i].plot(t, x_s[:, i] * MM, "--", label="slave $x_s$")
+        axes_x[i].set_ylabel(f"{names[i]} [mm]")
+        axes_f[i].plot(t, f_fb[:, i], label="felt $f_{fb}$")
+        axes_f[i].plot(t, f_e[:, i], "--", label="environment $f_e$")
+        axes_f[i].set_ylabel(f"$F_{names[i]}$ [N]")
+    axes_x[0].legend(fontsize=8, loc="best")
+    axes_f[0].legend(fontsize=8, loc="best")
+    axes_x[-1].set_xlabel("time [s]")
+    axes_f[-1].set_xlabel("time [s]")
+    path_ax = fig.add_subplot(grid[:, 2])
+    path_ax.plot(x_m[:, 0] * MM, x_m[:, 1] * MM, lw=1.0, label="master")
+    path_ax.plot(x_s[:, 0] * MM, x_s[:, 1] * MM, "--", lw=1.0, label="slave")
+    lim = np.nanmax(np.abs(np.concatenate([x_m[:, :2], x_s[:, :2]]))) * MM * 1.2 or 1.0
+    for w in trace.scenario.environment.walls:
+        point, nrm = w.geometry(nd)
+        # the wall's trace in the x-y plane: the line through the point, along the normal's perpendicular
+        p0, n0 = np.asarray(point[:2]) * MM, np.asarray(nrm[:2])
+        if np.linalg.norm(n0) > 0:
+            d = np.array([-n0[1], n0[0]]) / np.linalg.norm(n0)
+            seg = np.array([p0 - 2 * lim * d, p0 + 2 * lim * d])
+            path_ax.plot(seg[:, 0], seg[:, 1], color="k", lw=2, alpha=0.6)
+    path_ax.set_xlim(-lim, lim)
+    path_ax.set_ylim(-lim, lim)
+    path_ax.set_aspect("equal")
+    path_ax.set_xlabel("x [mm]")
+    path_ax.set_ylabel("y [mm]")
+    path_ax.set_title("path (x-y)", fontsize=9)
+    path_ax.legend(fontsize=8, loc="best")
+    fig.suptitle(title or f"{trace.scenario.name} - {trace.controller} ({nd}-DOF)" + (" (diverged)" if trace.diverged else ""))
     return _save(fig, path)
 
 
