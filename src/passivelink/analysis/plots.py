@@ -212,6 +212,25 @@ def _leaves(t, y, lim) -> float | None:
     return float(t[idx[0]]) if idx.size else None
 
 
+def _along(trace, name):
+    """Column `name`; for an n-DOF trace its component along the operator's direction u."""
+    nd = trace.scenario.simulation.dof
+    if nd == 1:
+        return trace[name]
+    from .ndof_metrics import vector
+
+    return vector(trace, name) @ np.asarray(trace.scenario.operator.unit_direction(nd))
+
+
+def _error(trace):
+    """x_m - x_s; for an n-DOF trace its norm."""
+    if trace.scenario.simulation.dof == 1:
+        return trace["x_m"] - trace["x_s"]
+    from .ndof_metrics import vector
+
+    return np.linalg.norm(vector(trace, "x_m") - vector(trace, "x_s"), axis=1)
+
+
 @styled
 def compare_figure(traces, path, title=None, labels=None):
     """Overlay of several controllers (or saved traces) on one scenario: slave position, position
@@ -224,10 +243,11 @@ def compare_figure(traces, path, title=None, labels=None):
     """
     labels = list(labels) if labels is not None else [trace_label(tr) for tr in traces]
     fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
-    panels = (lambda tr: tr["x_s"] * MM, lambda tr: (tr["x_m"] - tr["x_s"]) * MM, lambda tr: tr["f_fb"])
+    nd = traces[0].scenario.simulation.dof if traces else 1
+    panels = (lambda tr: _along(tr, "x_s") * MM, lambda tr: _error(tr) * MM, lambda tr: _along(tr, "f_fb"))
     stable = [tr for tr in traces if not tr.diverged]
     clip = bool(stable) and len(stable) < len(traces)
-    refs = ([lambda tr: tr["x_m"] * MM], [], [lambda tr: tr["f_e"]])  # the dashed references below
+    refs = ([lambda tr: _along(tr, "x_m") * MM], [], [lambda tr: _along(tr, "f_e")])  # the dashed references below
     for a, value, ref_values in zip(ax, panels, refs):
         lim = stable_limits([v(tr) for tr in stable for v in (value, *ref_values)]) if clip else None
         for i, (tr, lab) in enumerate(zip(traces, labels)):
@@ -247,11 +267,16 @@ def compare_figure(traces, path, title=None, labels=None):
     first = next((i for i, tr in enumerate(traces) if not tr.diverged), 0)
     if traces:
         ref, rl = traces[first], labels[first]
-        ax[0].plot(ref.t, ref["x_m"] * MM, color="k", lw=0.8, ls="--", label=f"master ({rl})")
-        ax[2].plot(ref.t, ref["f_e"], color="k", lw=0.8, ls="--", label=f"environment ({rl})")
-    ax[0].set_ylabel("slave position $x_s$ [mm]")
-    ax[1].set_ylabel("$x_m - x_s$ [mm]")
-    ax[2].set_ylabel("felt force $f_{fb}$ [N]")
+        ax[0].plot(ref.t, _along(ref, "x_m") * MM, color="k", lw=0.8, ls="--", label=f"master ({rl})")
+        ax[2].plot(ref.t, _along(ref, "f_e"), color="k", lw=0.8, ls="--", label=f"environment ({rl})")
+    if nd == 1:
+        ax[0].set_ylabel("slave position $x_s$ [mm]")
+        ax[1].set_ylabel("$x_m - x_s$ [mm]")
+        ax[2].set_ylabel("felt force $f_{fb}$ [N]")
+    else:  # n-DOF: along the operator's direction, and the error's norm
+        ax[0].set_ylabel("slave $x_s \\cdot u$ [mm]")
+        ax[1].set_ylabel("$|x_m - x_s|$ [mm]")
+        ax[2].set_ylabel("felt $f_{fb} \\cdot u$ [N]")
     ax[2].set_xlabel("time [s]")
     for a in ax:
         outside_legend(a)

@@ -39,7 +39,11 @@ def _scenario(scenario: str | None, set_: list[str] | None, duration: float | No
         if not (duration > 0 and math.isfinite(duration)):
             raise CliError(f"--duration {duration!r}: must be a positive number of seconds")
         apply_override(data, "simulation.duration_s", float(duration))
-    return validate(data)
+    sc = validate(data)
+    if sc.simulation.dof > 1:
+        raise CliError(f"simulation.dof = {sc.simulation.dof}: the live nodes drive 1-DOF devices only so far "
+                       "(simulate n-DOF scenarios with `run`, `compare` or the Python API)")
+    return sc
 
 
 def _addr(text: str | None, what: str):

@@ -105,6 +105,9 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
         raise GridError(f"the sweep is {n_runs:,} runs of {total / n_runs:,.0f} steps on average = {total:.3g} "
                         f"scenario-steps; at most {MAX_SWEEP_STEPS:.0g} allowed (about "
                         f"{total / SWEEP_STEPS_PER_S / 3600:,.0f} h at {SWEEP_STEPS_PER_S / 1e6:g} M steps/s)")
+    if any(sc.simulation.dof > 1 for _, sc in points):
+        raise GridError("simulation.dof: the batch engine of `sweep` runs 1-DOF scenarios only so far "
+                        "(simulate n-DOF scenarios with `run`, `compare` or the Python API)")
     objects = [object_plants_needed(sc) for _, sc in points]
     if any(objects) and not all(objects):
         raise GridError("environment.kind: a sweep runs either analytic or MuJoCo scenarios, not both "
