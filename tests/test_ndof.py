@@ -1,0 +1,166 @@
+"""n-DOF teleoperation (docs/ndof.md): n = 1 is the 1-DOF system, axes decouple where the physics
+says they must, linear controllers commute with rotations, the passivity invariants hold per axis.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from passivelink.analysis.ndof_metrics import vector
+from passivelink.controllers import controller_names
+from passivelink.engine.simulate import simulate
+from passivelink.scenario.loader import builtin_names, load_scenario
+
+DATA = Path(__file__).parent / "data"
+PER_AXIS = ("x_m", "v_m", "x_s", "v_s", "f_h", "f_e", "f_fb", "f_s")
+
+
+def _digest(tr) -> str:
+    a = np.ascontiguousarray(tr.array)
+    return hashlib.sha256(a.tobytes()).hexdigest()[:16] + f" {a.shape} {tr.diverged}"
+
+
+def test_one_axis_reproduces_the_traces_of_version_0_2_0_bit_for_bit():
+    # Every built-in 1-DOF scenario x controller, 2 s, compiled: the sha256 of the trace array as
+    # 0.2.0 (before the n-DOF period) wrote it (tests/data/golden_1dof_v0.2.0.json). A deliberate
+    # change of the 1-DOF physics regenerates that file; an accidental one fails here.
+    golden = json.loads((DATA / "golden_1dof_v0.2.0.json").read_text())
+    checked = 0
+    for name in builtin_names():
+        sc = load_scenario(name, ["simulation.duration_s=2"])
+        if sc.simulation.dof != 1:
+            continue
+        for c in controller_names():
+            key = f"{name}/{c}"
+            if key in golden:
+                assert _digest(simulate(sc, c)) == golden[key], key
+                checked += 1
+    assert checked == len(golden) == 63
+
+
+def _three_axes_along_x(sc):
+    """The 1-DOF scenario sc as a 3-DOF one: the operator along x, its walls along x."""
+    return sc.with_({"simulation.dof": 3, "operator.direction": [1.0, 0.0, 0.0]})
+
+
+@pytest.mark.parametrize("controller", ["direct", "wave", "tdpa", "r-passivity", "power-pc", "proposed"])
+def test_an_axis_aligned_wall_in_3d_gives_the_1dof_trace_on_that_axis(controller):
+    sc = load_scenario("random-delay-loss", ["simulation.duration_s=3"])
+    one = simulate(sc, controller)
+    three = simulate(_three_axes_along_x(sc), controller)
+    assert three.diverged == one.diverged
+    for c in one.columns:
+        mine = f"{c}.0" if f"{c}.0" in three.columns else c
+        np.testing.assert_array_equal(three[mine], one[c], err_msg=c)
+    for c in PER_AXIS:  # the other axes never move
+        for i in (1, 2):
+            assert np.all(three[f"{c}.{i}"] == 0.0), f"{c}.{i}"
+
+
+def _rotation(angles):
+    a, b, c = angles
+    rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rx = np.array([[1, 0, 0], [0, math.cos(c), -math.sin(c)], [0, math.sin(c), math.cos(c)]])
+    return rz @ ry @ rx
+
+
+def _rotated(sc, R):
+    """sc with its operator direction and walls rotated by R."""
+    changes = {"operator.direction": list(R @ np.asarray(sc.operator.unit_direction(3)))}
+    for i, w in enumerate(sc.environment.walls):
+        point, normal = w.geometry(3)
+        changes[f"environment.walls.{i}.normal"] = list(R @ np.asarray(normal))
+        changes[f"environment.walls.{i}.point_m"] = list(R @ np.asarray(point))
+    return sc.with_(changes)
+
+
+def rotation_deviation(sc, controller, R) -> float:
+    """max |R x_m - x_m'| / max |x_m| of the run and the run of the rotated scenario."""
+    a, b = simulate(sc, controller), simulate(_rotated(sc, R), controller)
+    xa, xb = vector(a, "x_m"), vector(b, "x_m")
+    n = min(len(xa), len(xb))
+    return float(np.max(np.abs(xa[:n] @ R.T - xb[:n])) / np.max(np.abs(xa)))
+
+
+@pytest.mark.parametrize("controller", ["direct", "wave"])
+def test_linear_controllers_commute_with_rotations(controller):
+    # direct and wave are linear and isotropic per axis, the device and hand isotropic, the walls
+    # given by point and normal: rotating the scenario rotates the trace, to rounding. Measured
+    # 1e-13 .. 1e-15 relative; tolerance 1e-9.
+    sc = load_scenario("oblique-wall-200ms", ["simulation.duration_s=4"])
+    R = _rotation((0.3, -0.7, 1.1))
+    assert rotation_deviation(sc, controller, R) < 1e-9
+
+
+@pytest.mark.parametrize("controller", ["tdpa", "proposed"])
+def test_per_axis_passivity_controllers_are_not_rotation_invariant(controller):
+    # Per axis, a PC acts when its own axis's power or energy goes negative: which axis that is
+    # depends on the frame. The deviation is a finding (docs/ndof.md), measured, not a tolerance.
+    sc = load_scenario("oblique-wall-200ms", ["simulation.duration_s=4"])
+    dev = rotation_deviation(sc, controller, _rotation((0.3, -0.7, 1.1)))
+    assert dev > 1e-6
+
+
+unit = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(lambda v: sum(c * c for c in v) > 0.05)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(direction=unit, normal=unit, delay=st.floats(0.0, 0.2))
+def test_passivity_invariants_hold_per_axis_in_3d(direction, normal, delay):
+    # The 1-DOF invariants (tests/test_wave.py, tests/test_tdpa.py), axis by axis, for random
+    # operator directions, wall normals and delays: wave's channel energy E_m - E_s never below
+    # -eps on any axis; tdpa's slave energy never below -eps, and its master energy falls below
+    # -eps only in rows where that axis's PC gain sits at the sampled actuator's cap.
+    from passivelink.blocks.passivity import master_pc_bound
+    from passivelink.controllers.base import master_damping_cap
+
+    sc = load_scenario("oblique-wall-200ms", ["simulation.duration_s=2"]).with_({
+        "operator.direction": list(direction), "environment.walls.0.normal": list(normal),
+        "channel.forward.delay.value_s": delay, "channel.backward.delay.value_s": delay})
+    eps = sc.metrics.energy_eps_J
+    wave = simulate(sc, "wave")
+    assert not wave.diverged
+    assert np.all(vector(wave, "E_m") - vector(wave, "E_s") >= -eps)
+    tdpa = simulate(sc, "tdpa")
+    assert not tdpa.diverged
+    assert np.all(vector(tdpa, "E_s") >= -eps)
+    cap = master_pc_bound(sc.gains.alpha_max_Ns_per_m, master_damping_cap(sc), sc.master.local_damping_Ns_per_m)
+    e, alpha = vector(tdpa, "E_m"), vector(tdpa, "alpha")
+    falls = (e[1:] < -eps) & (e[1:] < e[:-1] - 1e-15)
+    np.testing.assert_allclose(alpha[1:][falls], cap, rtol=1e-12)
+
+
+def test_oblique_wall_reaction_has_the_wall_normal_direction():
+    # A static push into the 30 deg wall with direct coupling, no delay: in contact the
+    # environment force f_e is along the wall normal (a frictionless wall), to rounding.
+    sc = load_scenario("oblique-wall-200ms", ["simulation.duration_s=4", "channel.forward.delay.value_s=0",
+                                              "channel.backward.delay.value_s=0"])
+    tr = simulate(sc, "direct")
+    f_e = vector(tr, "f_e")
+    on = np.linalg.norm(f_e, axis=1) > 1e-3
+    assert on.any()
+    n = np.asarray(sc.environment.walls[0].geometry(3)[1])
+    cross = np.linalg.norm(np.cross(f_e[on], n), axis=1) / np.linalg.norm(f_e[on], axis=1)
+    assert cross.max() < 1e-12
+    assert np.all(f_e[on] @ n > 0)
+
+
+def test_ndof_scenarios_validate_their_vectors():
+    from passivelink.scenario.overrides import ScenarioError
+
+    sc = load_scenario("oblique-wall-200ms")
+    with pytest.raises(ScenarioError, match="operator.direction has 2 components"):
+        sc.with_({"operator.direction": [1.0, 0.0]})
+    with pytest.raises(ScenarioError, match="normal must not be the zero vector"):
+        sc.with_({"environment.walls.0.normal": [0.0, 0.0, 0.0]})
+    with pytest.raises(ScenarioError, match="axis = 2 must be below simulation.dof = 1"):
+        load_scenario("wall-contact").with_({"environment.walls.0.axis": 2})
