@@ -42,7 +42,7 @@ NAMED_UNITS = {
     "tdot_bound": "-", "enabled": "-", "kind": "-", "model": "-", "name": "-", "description": "-",
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
-    "power_pc_port": "-", "alpha_zoh_fraction": "-",
+    "power_pc_port": "-", "alpha_zoh_fraction": "-", "mode": "-",
     "joint": "-", "force_sensor": "-", "driver": "-", "options": "-", "sign": "-",
     "dof": "-", "axis": "-", "normal": "-", "direction": "-",
 }

@@ -164,3 +164,24 @@ def test_ndof_scenarios_validate_their_vectors():
         sc.with_({"environment.walls.0.normal": [0.0, 0.0, 0.0]})
     with pytest.raises(ScenarioError, match="axis = 2 must be below simulation.dof = 1"):
         load_scenario("wall-contact").with_({"environment.walls.0.axis": 2})
+
+
+@pytest.mark.parametrize("controller", ["tdpa"])
+def test_vector_mode_equals_per_axis_mode_on_an_axis_aligned_wall(controller):
+    # Along one axis the port's dot products are that axis's products: the vector observers and PCs
+    # act exactly as the per-axis ones (positions, forces, energies bit for bit; the PC gains to
+    # rounding: beta is computed as (u - v . f/|f|)/|f| instead of (v_cmd - v_sd)/f).
+    sc = _three_axes_along_x(load_scenario("random-delay-loss", ["simulation.duration_s=3"]))
+    per_axis = simulate(sc, controller)
+    vec = simulate(sc.with_({"passivity.mode": "vector"}), controller)
+    for c in per_axis.columns:
+        if c in vec.columns:
+            mine = c
+        elif c.endswith(".0") and c[:-2] in vec.columns:
+            mine = c[:-2]  # a per-port column of the vector mode
+        else:
+            continue
+        if c.startswith("beta"):
+            np.testing.assert_allclose(vec[mine], per_axis[c], rtol=1e-9, atol=1e-12, err_msg=c)
+        elif not (c[:-2] in vec.columns and c.endswith((".1", ".2"))):
+            np.testing.assert_array_equal(vec[mine], per_axis[c], err_msg=c)

@@ -27,7 +27,7 @@ period = st.floats(1e-5, 0.1, allow_subnormal=False)
 @given(f_m=force, v_m=velocity, e_avail=energy, dt=period)
 def test_master_pc_limits_the_outflow_to_the_available_energy(f_m, v_m, e_avail, dt):
     v_eps = 1e-9
-    alpha = tdpa_master_pc(f_m, v_m, e_avail, dt, v_eps, math.inf)
+    alpha = tdpa_master_pc(f_m * v_m, v_m * v_m, e_avail, dt, v_eps, math.inf)
     assert math.isfinite(alpha) and alpha >= 0.0  # a damping: never injects energy
     out = -f_m * v_m * dt  # energy leaving the channel at the master port this period
     out_after = -(f_m + alpha * v_m) * v_m * dt
@@ -41,7 +41,7 @@ def test_master_pc_limits_the_outflow_to_the_available_energy(f_m, v_m, e_avail,
 
 @given(f_m=force, v_m=velocity, e_avail=energy, dt=period, a_max=st.floats(0.0, 1e3, allow_subnormal=False))
 def test_master_pc_respects_its_bound(f_m, v_m, e_avail, dt, a_max):
-    alpha = tdpa_master_pc(f_m, v_m, e_avail, dt, 1e-9, a_max)
+    alpha = tdpa_master_pc(f_m * v_m, v_m * v_m, e_avail, dt, 1e-9, a_max)
     assert 0.0 <= alpha <= a_max
 
 

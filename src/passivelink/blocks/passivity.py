@@ -77,17 +77,19 @@ def slave_admittance_pc(f0, r_sd, gain, tdot1, b, f_eps):
 
 
 @jitable
-def tdpa_master_pc(f_m, v_m, e_available, dt, v_eps, alpha_max):
-    """Energy-based impedance PC at the master (Ryu/Hannaford/Artigas).
+def tdpa_master_pc(fv, vv, e_available, dt, v_eps, alpha_max):
+    """Energy-based impedance PC at the master (Ryu/Hannaford/Artigas), on the port's power.
 
-    When the energy leaving at this port in this period, -f_m v_m dt, exceeds what the other port
-    has put in and not yet taken out (e_available), alpha makes the outflow equal to it exactly.
-    Returns alpha >= 0; the felt force is f_m + alpha v_m.
+    fv = f_m . v_m [W], vv = |v_m|^2 [m^2/s^2] (1-DOF: f_m v_m and v_m^2; a vector port: the
+    dot products over its axes). When the energy leaving at this port in this period, -fv dt,
+    exceeds what the other port has put in and not yet taken out (e_available), alpha makes the
+    outflow equal to it exactly: the felt force f_m + alpha v_m dissipates along the velocity.
+    Off when |v_m| < v_eps (a velocity floor). Returns alpha >= 0.
     """
-    out = -f_m * v_m * dt
-    if out <= e_available or abs(v_m) < v_eps:
+    out = -fv * dt
+    if out <= e_available or math.sqrt(vv) < v_eps:
         return 0.0
-    alpha = (out - e_available) / (v_m * v_m * dt)
+    alpha = (out - e_available) / (vv * dt)
     return alpha if alpha < alpha_max else alpha_max
 
 
@@ -101,8 +103,21 @@ def tdpa_slave_pc(f_s, v_sd, e_available, dt, f_eps):
     velocity becomes v_sd + beta f_s with beta = -(f_s v_sd dt - e_available)/(dt f_s^2): the
     outflow then equals e_available exactly. Returns the modified velocity.
     """
-    out = f_s * v_sd * dt
-    avail = e_available if e_available > 0.0 else 0.0
-    if out <= avail or abs(f_s) < f_eps:
+    active, u = tdpa_slave_pc_along(f_s * v_sd, f_s * f_s, e_available, dt, f_eps)
+    if not active:
         return v_sd
-    return avail / (f_s * dt)
+    return u if f_s > 0.0 else -u
+
+
+@jitable
+def tdpa_slave_pc_along(fv, ff, e_available, dt, f_eps):
+    """tdpa_slave_pc on the port's power: fv = f_s . v_sd [W], ff = |f_s|^2 [N^2]. Returns (active,
+    u): active when the outflow fv dt exceeds max(e_available, 0) and |f_s| >= f_eps; u [m/s] is
+    then the velocity along f_s / |f_s| at which the outflow equals what is available (a vector
+    port keeps the velocity's part across the force and replaces the part along it by u)."""
+    out = fv * dt
+    avail = e_available if e_available > 0.0 else 0.0
+    f_norm = math.sqrt(ff)
+    if out <= avail or f_norm < f_eps:
+        return False, 0.0
+    return True, avail / (f_norm * dt)

@@ -72,8 +72,19 @@ class Controller:
     local: bool = False
     extra_signals: tuple[Field, ...] = field(default=())
     derive: Callable | None = None  # scenario -> {param name: value} for params with source "derived"
+    # n-DOF (docs/ndof.md): "per-axis" halves (the steps above, run once per axis on that axis's
+    # state and payload) or "vector" halves, run once per port on all axes:
+    #   master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd) and
+    #   slave_step(dt, pc, devs, st, rx, tdot, nd, x, v, e, tx, cmd), x, v, arrays of nd axes,
+    #   devs the axes' DEVICE blocks, e[0..2, i] the contact of axis i, cmd[0..2, i] the command
+    #   (f0, c, k) of axis i (out); their state and payload fields of shape (MAX_DOF,) hold one
+    #   value per axis (logged as per-axis columns), scalar fields one per port.
+    axes: str = "per-axis"
+    vector: "Controller | None" = None  # the controller's vector-mode variant (passivity.mode = "vector")
 
     def __post_init__(self):
+        if self.axes not in ("per-axis", "vector"):
+            raise ValueError(f"controller {self.name!r}: axes {self.axes!r} is not per-axis or vector")
         if self.passivity not in PASSIVITY_CHECKS:
             raise ValueError(f"controller {self.name!r}: passivity {self.passivity!r} is not one of "
                              f"{', '.join(PASSIVITY_CHECKS)}")
@@ -109,11 +120,31 @@ class Controller:
 
     def columns_for(self, ndof: int) -> tuple[str, ...]:
         """Trace columns of a run on devices of ndof axes: the standard ones (core/layout.trace_block),
-        then its own; above one axis every per-axis column is name.0 ... name.{ndof-1}."""
+        then its own; above one axis every per-axis column is name.0 ... name.{ndof-1} (a vector
+        variant's per-port quantities stay one column)."""
         if ndof == 1:
             return TRACE_COLUMNS + tuple(n for f in self.extra_signals for n in f.flat_names())
         extra = tuple(f"{n}.{i}" for f in self.extra_signals for n in f.flat_names() for i in range(ndof))
-        return trace_block(ndof).flat_names() + extra
+        return trace_block(ndof, self.port_signals).flat_names() + extra
+
+    @property
+    def port_signals(self) -> tuple[str, ...]:
+        """Columns a vector variant logs once per port (from a scalar state field); () per axis."""
+        if self.axes != "vector":
+            return ()
+        out = []
+        for signals, state in ((self.master_signals, self.master_state), (self.slave_signals, self.slave_state)):
+            out += [c for c, slot in signals.items() if not state.field(slot).shape]
+        return tuple(out)
+
+    def copies(self, ndof: int) -> int:
+        """How many state and payload blocks a run on ndof axes holds: one per axis, or one (vector)."""
+        return ndof if self.axes == "per-axis" else 1
+
+    def for_mode(self, mode: str) -> "Controller":
+        """The variant for passivity.mode: the vector one if it has one (controllers without a
+        passivity controller have none: their per-axis halves are the vector ones too)."""
+        return self.vector if mode == "vector" and self.vector is not None else self
 
     @property
     def signals(self) -> dict[str, str]:

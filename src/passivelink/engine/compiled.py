@@ -12,15 +12,15 @@ from .prepare import RunInputs
 from .reference import simulate_arrays
 
 configure_cache()
-_JIT: dict[tuple[str, int], object] = {}
+_JIT: dict[tuple[str, int, str], object] = {}
 
 
-def run_loop_jit(controller: str, ndof: int = 1):
-    """The compiled run_loop of a controller on devices of ndof axes (compiled once per process,
-    cached on disk)."""
-    key = (controller, ndof)
+def run_loop_jit(controller: str, ndof: int = 1, mode: str = "per-axis"):
+    """The compiled run_loop of a controller on devices of ndof axes, its per-axis or vector
+    variant (passivity.mode), compiled once per process, cached on disk."""
+    key = (controller, ndof, mode)
     if key not in _JIT:
-        _JIT[key] = njit(cache=True, nogil=True)(make_run_loop(get_controller(controller), ndof))
+        _JIT[key] = njit(cache=True, nogil=True)(make_run_loop(get_controller(controller).for_mode(mode), ndof))
     return _JIT[key]
 
 
@@ -39,4 +39,4 @@ def half_jit(controller: str, side: str):
 
 def simulate_arrays_compiled(inp: RunInputs):
     """Same contract as reference.simulate_arrays, compiled."""
-    return simulate_arrays(inp, loop=run_loop_jit(inp.controller.name, inp.ndof))
+    return simulate_arrays(inp, loop=run_loop_jit(inp.controller.name, inp.ndof, inp.controller.axes))

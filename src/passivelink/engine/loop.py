@@ -15,9 +15,9 @@ from ..controllers.base import Controller
 from ..core.jit import jitable, jitable_alloc, specialise
 from ..core.layout import DEVICE, MAX_DOF, P_MASTER, P_SLAVE, RX_SEQ, RX_WIDTH, SE_WIDTH
 from ..plants.builtin import PLANT_WORK
-from .period import PERIOD_WORK, make_period
+from .period import PERIOD_WORK, make_period, period_tag
 
-_LOOPS: dict[tuple[str, int], object] = {}
+_LOOPS: dict[tuple[str, int, str], object] = {}
 
 
 @jitable_alloc
@@ -32,16 +32,17 @@ def make_run_loop(ctrl: Controller, nd: int = 1):
     """run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out)
     of controller `ctrl` on devices of nd axes -> (rows_valid, diverged); fills out (n_steps x
     len(ctrl.columns_for(nd))). The operator's inputs hold nd values per period, period after period."""
-    key = (ctrl.name, nd)
+    key = (ctrl.name, nd, ctrl.axes)
     if key in _LOOPS:
         return _LOOPS[key]
     step = make_period(ctrl, nd).step
-    w_ms = ctrl.master_state.width * nd
-    w_ss = ctrl.slave_state.width * nd
-    w_fw = ctrl.forward.width * nd
-    w_bw = ctrl.backward.width * nd
+    copies = ctrl.copies(nd)
+    w_ms = ctrl.master_state.width * copies
+    w_ss = ctrl.slave_state.width * copies
+    w_fw = ctrl.forward.width * copies
+    w_bw = ctrl.backward.width * copies
     w_devs = DEVICE.width * MAX_DOF
-    tag = ctrl.name if nd == 1 else f"{ctrl.name}__dof{nd}"
+    tag = period_tag(ctrl, nd)
 
     @jitable
     @specialise(tag)

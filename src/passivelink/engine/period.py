@@ -61,12 +61,17 @@ def make_log_half(ctrl: Controller, side: str, nd: int = 1):
     trace = trace_layout(ctrl, nd)
     c_age, c_tdot = (trace.offset("T2"), trace.offset("Tdot2")) if side == "master" else \
         (trace.offset("T1"), trace.offset("Tdot1"))
-    name = f"log_{side}__{re.sub(r'[^0-9A-Za-z_]', '_', ctrl.name)}" + (f"__dof{nd}" if nd > 1 else "")
+    name = f"log_{side}__{re.sub(r'[^0-9A-Za-z_]', '_', period_tag(ctrl, nd))}"
     pairs = []
     for col, slot in signals.items():
         k = state.offset(slot)
         if nd == 1:
             pairs.append((columns.index(col), k))
+        elif ctrl.axes == "vector":  # a field of one value per axis, or one per port
+            if state.field(slot).shape:
+                pairs += [(columns.index(f"{col}.{i}"), k + i) for i in range(nd)]
+            else:
+                pairs.append((columns.index(col), k))
         else:
             pairs += [(columns.index(f"{col}.{i}"), i * state.width + k) for i in range(nd)]
     lines = [f"def {name}(t, rx, st, row):",
@@ -89,7 +94,12 @@ def trace_layout(ctrl: Controller, nd: int) -> Block:
     """The standard trace columns of controller `ctrl` on devices of nd axes (core/layout.trace_block)."""
     from ..core.layout import trace_block
 
-    return trace_block(nd)
+    return trace_block(nd, ctrl.port_signals)
+
+
+def period_tag(ctrl: Controller, nd: int) -> str:
+    """The name the compiled functions of (ctrl, nd, its axes mode) carry (core/jit.specialise)."""
+    return ctrl.name + (f"__dof{nd}" if nd > 1 else "") + ("__vector" if ctrl.axes == "vector" else "")
 
 
 @jitable
@@ -109,6 +119,13 @@ def sample_command(f0, c, k, x, v):
     sample instant from the measured (x, v), as the impedance command (F, 0, 0) -- zero-order hold.
     (control.rendering = "sampled"; with "ideal-servo" the plant renders (f0, c, k) implicitly.)"""
     return f0 - c * v - k * x, 0.0, 0.0
+
+
+@jitable
+def sample_commands(cmd, x, v, nd):
+    """sample_command on each of nd axes of a vector half's command cmd[0..2, i] (in place)."""
+    for i in range(nd):
+        cmd[0, i], cmd[1, i], cmd[2, i] = sample_command(cmd[0, i], cmd[1, i], cmd[2, i], x[i], v[i])
 
 
 class Period:
@@ -162,10 +179,11 @@ def workspace_layout(ctrl: Controller, side: str, nd: int = 1) -> Layout:
     rx_block = ctrl.backward if side == "master" else ctrl.forward
     tx_block = ctrl.forward if side == "master" else ctrl.backward
     state = ctrl.master_state if side == "master" else ctrl.slave_state
+    n = ctrl.copies(nd)
     return Layout(("io", IO), ("params", Block("params", Field("p", "", "core/layout.PARAMS", shape=(N_PARAMS,)))),
-                  ("pc", ctrl.params), ("state", per_axis(state, nd)),
-                  ("rx", RECEIVER), ("pay", per_axis(rx_block, nd)), ("offered", per_axis(rx_block, nd)),
-                  ("tx", per_axis(tx_block, nd)))
+                  ("pc", ctrl.params), ("state", per_axis(state, n)),
+                  ("rx", RECEIVER), ("pay", per_axis(rx_block, n)), ("offered", per_axis(rx_block, n)),
+                  ("tx", per_axis(tx_block, n)))
 
 
 def per_axis(block: Block, nd: int) -> Block:
@@ -186,24 +204,25 @@ def _unlogged(ctrl: Controller, side: str, signals: dict, nd: int) -> list[int]:
     return out
 
 
-_CACHE: dict[tuple[str, int], Period] = {}
+_CACHE: dict[tuple[str, int, str], Period] = {}
 
 
 def make_period(ctrl: Controller, nd: int = 1) -> Period:
     """The period functions of controller `ctrl` on devices of nd axes (built once per controller,
     nd and process). Every axis runs the controller's halves on its own state and payload (the
     per-axis generalisation: docs/ndof.md)."""
-    key = (ctrl.name, nd)
+    key = (ctrl.name, nd, ctrl.axes)
     if key in _CACHE:
         return _CACHE[key]
     if not 1 <= nd <= MAX_DOF:
         raise ValueError(f"ndof {nd}: must be 1 to {MAX_DOF}")
-    tag = ctrl.name if nd == 1 else f"{ctrl.name}__dof{nd}"
+    tag = period_tag(ctrl, nd)
+    vector = ctrl.axes == "vector"
     log_master = make_log_half(ctrl, "master", nd)
     log_slave = make_log_half(ctrl, "slave", nd)
     master_step = ctrl.master_step
     slave_step = ctrl.slave_step
-    w_ms, w_ss = ctrl.master_state.width, ctrl.slave_state.width
+    w_ms, w_ss = ctrl.master_state.width, ctrl.slave_state.width  # one axis's (per-axis halves)
     w_fw, w_bw = ctrl.forward.width, ctrl.backward.width
     w_dev = DEVICE.width
     trace = trace_layout(ctrl, nd)
@@ -221,6 +240,11 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
         held (in/out); tx: the payload to send (out); devs: the DEVICE blocks of the axes.
         """
         tdot = deliver(p, rx, pay, seq, send_t, offered, t)
+        if vector:
+            master_step(p[P_DT], pc, devs, st, pay, tdot, nd, x, v, tx, cmd)
+            if p[P_SAMPLED] > 0.0:
+                sample_commands(cmd, x, v, nd)
+            return
         for i in range(nd):
             f0, c, k = master_step(p[P_DT], pc, devs[i * w_dev:(i + 1) * w_dev], st[i * w_ms:(i + 1) * w_ms],
                                    pay[i * w_bw:(i + 1) * w_bw], tdot, x[i], v[i], tx[i * w_fw:(i + 1) * w_fw])
@@ -236,6 +260,11 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
         """The slave side's period; e[0, i], e[1, i], e[2, i]: what the plant tells it about its
         contact on axis i (e0, ec, ek)."""
         tdot = deliver(p, rx, pay, seq, send_t, offered, t)
+        if vector:
+            slave_step(p[P_DT], pc, devs, st, pay, tdot, nd, x, v, e, tx, cmd)
+            if p[P_SAMPLED] > 0.0:
+                sample_commands(cmd, x, v, nd)
+            return
         for i in range(nd):
             f0, c, k = slave_step(p[P_DT], pc, devs[i * w_dev:(i + 1) * w_dev], st[i * w_ss:(i + 1) * w_ss],
                                   pay[i * w_fw:(i + 1) * w_fw], tdot, x[i], v[i], e[0, i], e[1, i], e[2, i],

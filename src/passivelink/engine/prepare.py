@@ -186,7 +186,7 @@ def _operator_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray
 def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
     """All arrays of one run. Raises UnknownController / ChannelInputError on bad input."""
     name = controller or sc.controller
-    ctrl = get_controller(name)
+    ctrl = get_controller(name).for_mode(sc.passivity.mode)
     for msg in check_r_passivity(sc, name):
         warnings.warn(msg, RPassivityWarning, stacklevel=2)
     dt = sc.simulation.dt_s

@@ -532,6 +532,15 @@ class Control(Strict):
     rendering: Literal["sampled", "ideal-servo"] = "sampled"
 
 
+class Passivity(Strict):
+    """How the passivity observers and controllers of an n-DOF run act (docs/ndof.md)."""
+
+    # "per-axis": one observer and PC per axis (each axis its own 1-DOF controller); "vector": one
+    # per port, on the dot products over the axes, dissipating along the velocity or force
+    # direction. The same for 1-DOF runs and for controllers without a PC (direct, wave, r-passivity).
+    mode: Literal["per-axis", "vector"] = "per-axis"
+
+
 class Metrics(Strict):
     contact_threshold_N: bounded(0, FORCE_MAX_N, "N", low_open=True) = 1e-3  # |f_e| above this counts as contact
     free_motion_guard_s: bounded(0, TIME_MAX_S, "s") = 0.3  # free motion = no contact within +- this
@@ -584,6 +593,7 @@ class Scenario(Strict):
     channel: Channel = Channel()
     gains: Gains = Gains()
     control: Control = Control()  # how the actuators render the commands (sampled or ideal servo)
+    passivity: Passivity = Passivity()  # n-DOF: per-axis or vector observers and passivity controllers
     metrics: Metrics = Metrics()
     devices: Devices = Devices()  # the live nodes' devices (ignored by the simulated engines)
 
