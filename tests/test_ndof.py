@@ -101,13 +101,22 @@ def test_linear_controllers_commute_with_rotations(controller):
     assert rotation_deviation(sc, controller, R) < 1e-9
 
 
-@pytest.mark.parametrize("controller", ["tdpa", "proposed"])
+@pytest.mark.parametrize("controller", ["tdpa", "power-pc", "proposed"])
+def test_vector_mode_commutes_with_rotations(controller):
+    # One observer and PC per port on dot products, dissipation along v or f: frame-free.
+    # Measured on 10 s: 1.6e-13 (tdpa), 8e-15, 1.5e-14 relative; tolerance 1e-9.
+    sc = load_scenario("oblique-wall-200ms", ["simulation.duration_s=4", "passivity.mode=vector"])
+    assert rotation_deviation(sc, controller, _rotation((0.3, -0.7, 1.1))) < 1e-9
+
+
+@pytest.mark.parametrize("controller", ["tdpa", "power-pc", "proposed"])
 def test_per_axis_passivity_controllers_are_not_rotation_invariant(controller):
     # Per axis, a PC acts when its own axis's power or energy goes negative: which axis that is
-    # depends on the frame. The deviation is a finding (docs/ndof.md), measured, not a tolerance.
+    # depends on the frame. The deviation is a finding (docs/ndof.md reports it), not a tolerance:
+    # measured 2.6-8 % of the peak position on 10 s.
     sc = load_scenario("oblique-wall-200ms", ["simulation.duration_s=4"])
     dev = rotation_deviation(sc, controller, _rotation((0.3, -0.7, 1.1)))
-    assert dev > 1e-6
+    assert dev > 1e-3
 
 
 unit = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(lambda v: sum(c * c for c in v) > 0.05)
@@ -166,22 +175,29 @@ def test_ndof_scenarios_validate_their_vectors():
         load_scenario("wall-contact").with_({"environment.walls.0.axis": 2})
 
 
-@pytest.mark.parametrize("controller", ["tdpa"])
+@pytest.mark.parametrize("controller", ["tdpa", "power-pc", "proposed"])
 def test_vector_mode_equals_per_axis_mode_on_an_axis_aligned_wall(controller):
-    # Along one axis the port's dot products are that axis's products: the vector observers and PCs
-    # act exactly as the per-axis ones (positions, forces, energies bit for bit; the PC gains to
-    # rounding: beta is computed as (u - v . f/|f|)/|f| instead of (v_cmd - v_sd)/f).
+    # Along one axis a port's dot products are that axis's products, so the vector observers and
+    # PCs act as the per-axis ones. tdpa: bit for bit (its PC gain beta to rounding: computed as
+    # (u - v . f/|f|)/|f| instead of (v_cmd - v_sd)/f). power-pc and proposed: to rounding (the
+    # slave PC solves for the force's scale s instead of the force; measured: 1 ulp in 2 of
+    # 15,000 rows); tolerance 1e-9 relative.
     sc = _three_axes_along_x(load_scenario("random-delay-loss", ["simulation.duration_s=3"]))
     per_axis = simulate(sc, controller)
     vec = simulate(sc.with_({"passivity.mode": "vector"}), controller)
+    assert vec.diverged == per_axis.diverged
+    exact = controller == "tdpa"
+    compared = 0
     for c in per_axis.columns:
         if c in vec.columns:
             mine = c
         elif c.endswith(".0") and c[:-2] in vec.columns:
             mine = c[:-2]  # a per-port column of the vector mode
         else:
-            continue
-        if c.startswith("beta"):
-            np.testing.assert_allclose(vec[mine], per_axis[c], rtol=1e-9, atol=1e-12, err_msg=c)
-        elif not (c[:-2] in vec.columns and c.endswith((".1", ".2"))):
+            continue  # axes 1, 2 of a per-port quantity
+        compared += 1
+        if exact and not c.startswith("beta"):
             np.testing.assert_array_equal(vec[mine], per_axis[c], err_msg=c)
+        else:
+            np.testing.assert_allclose(vec[mine], per_axis[c], rtol=1e-9, atol=1e-12, err_msg=c)
+    assert compared > 30

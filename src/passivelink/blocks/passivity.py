@@ -35,15 +35,17 @@ def master_pc_bound(alpha_max, damping_cap, local_damping):
 
 
 @jitable
-def master_impedance_pc(p_obs, r_m, r_eps, alpha_max):
+def master_impedance_pc(p_obs, rr, r_eps, alpha_max):
     """Impedance-type PC at the master port (power-based benchmark, Fig. 5).
 
-    The felt force becomes f_m + alpha r_m; alpha = -P/r_m^2 absorbs the deficit exactly when the
-    observer power P < 0. Bounded by alpha_max (and off when |r_m| < r_eps). Returns alpha >= 0.
+    rr = |r_m|^2 [m^2/s^2] of the port variable r_m (1-DOF: r_m^2; a vector port: the sum over
+    its axes). The felt force becomes f_m + alpha r_m; alpha = -P/|r_m|^2 absorbs the deficit
+    exactly when the observer power P < 0. Bounded by alpha_max (and off when |r_m| < r_eps).
+    Returns alpha >= 0.
     """
-    if p_obs >= 0.0 or abs(r_m) < r_eps:
+    if p_obs >= 0.0 or math.sqrt(rr) < r_eps:
         return 0.0
-    alpha = -p_obs / (r_m * r_m)
+    alpha = -p_obs / rr
     return alpha if alpha < alpha_max else alpha_max
 
 
@@ -74,6 +76,26 @@ def slave_admittance_pc(f0, r_sd, gain, tdot1, b, f_eps):
         return 0.0, 0.0, power_observer_slave(0.0, r_sd, tdot1, b)
     beta = (f - f0) / (gain * f)
     return f, beta, power_observer_slave(f, r_sd, tdot1, b)
+
+
+@jitable
+def slave_admittance_scale(ff, fr, rr, gain, tdot1, b, f_eps, p0):
+    """Eq 31-32 on a vector port: the PC r_sm = r_sd + beta f_s with one beta per port, beta =
+    P_s^o / |f_s|^2, dissipating along the force. As in slave_admittance_pc, f_s = f0 + gain beta
+    f_s, so f_s = s f0 is the nominal force f0 scaled by s in (0, 1], and s solves
+    |f0|^2 (1 + K/2b) s^2 + (K f0 . r_sd - |f0|^2) s - K c = 0, c = (b/2)(1 - Tdot1) |r_sd|^2
+    (the 1-DOF quadratic with f = s f0). ff = |f0|^2, fr = f0 . r_sd, rr = |r_sd|^2, p0 = P_s^o(f0)
+    summed over the axes. Returns (s, beta): (1, 0) when the PC is off, (0, 0) when it opens the
+    port (|s f0| < f_eps)."""
+    if p0 >= 0.0 or math.sqrt(ff) < f_eps:
+        return 1.0, 0.0
+    a = ff * (1.0 + gain / (2.0 * b))
+    bq = gain * fr - ff
+    c = gain * 0.5 * b * (1.0 - tdot1) * rr
+    s = (-bq + math.sqrt(bq * bq + 4.0 * a * c)) / (2.0 * a)
+    if s * math.sqrt(ff) < f_eps:
+        return 0.0, 0.0
+    return s, (s - 1.0) / (gain * s)
 
 
 @jitable

@@ -25,7 +25,7 @@ limit b (1 + a)/(1 - a), a = exp(-b dt/m), diverges (docs/paper.md, "Sampled con
 
 from ..blocks.passivity import master_impedance_pc, master_pc_bound
 from ..core.jit import jitable
-from ..core.layout import D_LOC_B, D_LOC_K
+from ..core.layout import D_LOC_B, D_LOC_K, DEVICE_STRIDE
 from ..core.schema import Block, Field
 from . import r_passivity as rp
 from .base import Controller, master_damping_cap
@@ -60,10 +60,56 @@ def master_step(dt, pc, dev, st, rx, tdot, x, v, tx):
     command (f0 [N], c [N s/m], k [N/m]) = (-f_m, B + alpha, K + alpha l)."""
     f_m, r_m, p_obs = rp.master_observe(dt, pc, st, rx, tdot, x, v, tx)
     u = v + pc[PORT_LAMBDA] * x
-    alpha = master_impedance_pc(p_obs, u, pc[U_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP], dev[D_LOC_B]))
+    alpha = master_impedance_pc(p_obs, u * u, pc[U_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP], dev[D_LOC_B]))
     st[M_ALPHA] = alpha
     rp.master_book(dt, st, p_obs + alpha * u * u)
     return -f_m, dev[D_LOC_B] + alpha, dev[D_LOC_K] + alpha * pc[PORT_LAMBDA]
+
+
+V_MASTER_STATE = Block("power-pc-vector-master", *rp.V_MASTER_STATE.fields,
+                       Field("alpha", "N s/m", "master impedance-PC gain on u, on every axis"))
+VM_ALPHA = V_MASTER_STATE.offset("alpha")
+
+
+@jitable
+def vector_master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd):
+    """Master half, one port: the eq 27 observer of the port; one impedance PC gain alpha =
+    -P_m^o/|u|^2 on the port variable u = v_m + l x_m (off below |u| < u_eps), on every axis."""
+    p_obs, _ = rp.vector_master_observe(dt, pc, st, rx, tdot, nd, x, v, tx, cmd)
+    uu = 0.0
+    for i in range(nd):
+        u = v[i] + pc[PORT_LAMBDA] * x[i]
+        uu += u * u
+    alpha = master_impedance_pc(p_obs, uu, pc[U_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP], devs[D_LOC_B]))
+    st[VM_ALPHA] = alpha
+    rp.vector_master_book(dt, st, p_obs + alpha * uu)
+    for i in range(nd):
+        o = i * DEVICE_STRIDE
+        cmd[1, i] = devs[o + D_LOC_B] + alpha
+        cmd[2, i] = devs[o + D_LOC_K] + alpha * pc[PORT_LAMBDA]
+
+
+VECTOR = Controller(
+    name="power-pc",
+    summary="Power observers (eq 26-28), slave admittance PC on r (eq 31-32), impedance PC on the felt "
+            "force on v_m (gains.power_pc_port = r: on r_m): the benchmark of Fig. 5.",
+    paper="eq 26-28, 31-32, Fig. 5",
+    transmits="r_m / f_s",
+    rank=4,
+    params=PARAMS,
+    master_state=V_MASTER_STATE,
+    slave_state=rp.V_SLAVE_STATE,
+    forward=rp.V_FORWARD,
+    backward=rp.V_BACKWARD,
+    master_signals={**rp.MASTER_SIGNALS, "alpha": "alpha"},
+    slave_signals={**rp.SLAVE_SIGNALS, "beta": "beta"},
+    passivity="power",
+    master_step=vector_master_step,
+    slave_step=rp.vector_slave_step_with_pc,
+    axes="vector",
+    r_passive_devices=True,
+    derive=derive,
+)
 
 
 CONTROLLER = Controller(
@@ -85,4 +131,5 @@ CONTROLLER = Controller(
     slave_step=rp.slave_step_with_pc,
     r_passive_devices=True,
     derive=derive,
+    vector=VECTOR,
 )

@@ -8,7 +8,7 @@ counts what the damping dissipates, B_act v_m^2 (eq 29).
 
 from ..blocks.passivity import adaptive_damping
 from ..core.jit import jitable
-from ..core.layout import D_LOC_B, D_LOC_K
+from ..core.layout import D_LOC_B, D_LOC_K, DEVICE_STRIDE
 from ..core.schema import Block, Field
 from . import r_passivity as rp
 from .base import Controller
@@ -44,6 +44,51 @@ def master_step(dt, pc, dev, st, rx, tdot, x, v, tx):
 
 
 
+V_MASTER_STATE = Block(
+    "proposed-vector-master",
+    *rp.V_MASTER_STATE.fields,
+    Field("b_act", "N s/m", "adaptive damping B_act, eq 30, on every axis"),
+    Field("e_bact", "J", "energy dissipated by the damping, integral B_act |v_m|^2 dt"),
+)
+VM_B_ACT, VM_E_BACT = V_MASTER_STATE.offsets("b_act", "e_bact")
+
+
+@jitable
+def vector_master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd):
+    """Master half, one port: the eq 27 observer of the port; one B_act (eq 30) from its power,
+    damping along the velocity (the same on every axis)."""
+    p_obs, vv = rp.vector_master_observe(dt, pc, st, rx, tdot, nd, x, v, tx, cmd)
+    b_act = adaptive_damping(p_obs, pc[ZETA], pc[B_ACT_CONST], pc[B_ACT_MAX])
+    st[VM_B_ACT] = b_act
+    st[VM_E_BACT] += b_act * vv * dt
+    rp.vector_master_book(dt, st, p_obs + b_act * vv)
+    for i in range(nd):
+        o = i * DEVICE_STRIDE
+        cmd[1, i] = devs[o + D_LOC_B] + b_act
+        cmd[2, i] = devs[o + D_LOC_K]
+
+
+VECTOR = Controller(
+    name="proposed",
+    summary="Slave PC (eq 31-32) plus adaptive master damping B_act (eq 29-30, sign corrected, bounded).",
+    paper="eq 26-32, Fig. 6, 8, 9",
+    transmits="r_m / f_s",
+    rank=5,
+    params=PARAMS,
+    master_state=V_MASTER_STATE,
+    slave_state=rp.V_SLAVE_STATE,
+    forward=rp.V_FORWARD,
+    backward=rp.V_BACKWARD,
+    master_signals={**rp.MASTER_SIGNALS, "B_act": "b_act", "E_Bact": "e_bact"},
+    slave_signals={**rp.SLAVE_SIGNALS, "beta": "beta"},
+    passivity="power",
+    master_step=vector_master_step,
+    slave_step=rp.vector_slave_step_with_pc,
+    axes="vector",
+    r_passive_devices=True,
+)
+
+
 CONTROLLER = Controller(
     name="proposed",
     summary="Slave PC (eq 31-32) plus adaptive master damping B_act (eq 29-30, sign corrected, bounded).",
@@ -61,4 +106,5 @@ CONTROLLER = Controller(
     master_step=master_step,
     slave_step=rp.slave_step_with_pc,
     r_passive_devices=True,
+    vector=VECTOR,
 )

@@ -9,9 +9,9 @@ passivity controllers to the same halves.
 
 from ..blocks.device import port_response, saturate
 from ..blocks.observers import power_observer_master, power_observer_slave
-from ..blocks.passivity import slave_admittance_pc
+from ..blocks.passivity import slave_admittance_pc, slave_admittance_scale
 from ..core.jit import jitable
-from ..core.layout import D_FMAX, D_LOC_B, D_LOC_K
+from ..core.layout import D_FMAX, D_LOC_B, D_LOC_K, DEVICE_STRIDE, MAX_DOF
 from ..core.schema import Block, Field
 from .base import Controller
 
@@ -143,6 +143,131 @@ def slave_step_with_pc(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx
     """Slave half of the PC variants (power-pc, proposed): the eq 25 r-controller with
     the eq 31-32 admittance PC."""
     return slave_r_controller(dt, pc, dev, st, rx, tdot, x, v, env_f0, env_c, env_k, tx, True)
+
+
+# --- vector mode (passivity.mode = "vector"; docs/ndof.md): the halves of power-pc and proposed --------
+# The eq 27/28 observers of a port are quadratic forms in its vectors: the port's power is the sum
+# of the per-axis eq 27/28 powers (exactly), one per port. The slave PC (eq 31-32) has one beta
+# per port, r_sm = r_sd + beta f_s, dissipating along the force (blocks/passivity.
+# slave_admittance_scale); the master PCs (power_pc.py, proposed.py) one gain on the velocity.
+AXES = (MAX_DOF,)
+V_MASTER_STATE = Block(
+    "r-vector-master",
+    Field("r", "m/s", "r_m = v_m + lambda x_m from the measured state", shape=AXES),
+    *(f for f in MASTER_STATE.fields if f.name != "r"),
+)
+VM_R, VM_P_OBS, VM_E_OBS, VM_P, VM_E, VM_P_CH = V_MASTER_STATE.offsets(*V_MASTER_STATE.names)
+V_SLAVE_STATE = Block(
+    "r-vector-slave",
+    Field("r_sd", "m/s", "r_m received", shape=AXES),
+    Field("r_sm", "m/s", "r after the slave PC, eq 31", shape=AXES),
+    Field("f", "N", "force rendered on the slave this period", shape=AXES),
+    *(f for f in SLAVE_STATE.fields if f.name not in ("r_sd", "r_sm", "f")),
+)
+(VS_R_SD, VS_R_SM, VS_F, VS_BETA, VS_P_OBS, VS_E_OBS, VS_P, VS_E,
+ VS_P_CH) = V_SLAVE_STATE.offsets(*V_SLAVE_STATE.names)
+V_FORWARD = Block("r-vector-forward", Field("r", "m/s", "r_m = v_m + lambda x_m", shape=AXES))
+V_BACKWARD = Block("r-vector-backward", Field("f", "N", "slave coupling force", shape=AXES))
+VFW_R = V_FORWARD.offset("r")
+VBW_F = V_BACKWARD.offset("f")
+
+
+@jitable
+def vector_master_observe(dt, pc, st, rx, tdot, nd, x, v, tx, cmd):
+    """Send r_m and run the eq 27 observer of the port (the sum of its axes' eq 27 powers); the
+    felt force's part -f_m goes to cmd[0] (the caller adds its PC's gains). Returns (P_m^o [W],
+    |v_m|^2 [m^2/s^2])."""
+    p_obs = 0.0
+    p_ch = 0.0
+    vv = 0.0
+    for i in range(nd):
+        f_m = rx[VBW_F + i]
+        r_m = v[i] + pc[LAM] * x[i]
+        tx[VFW_R + i] = r_m
+        st[VM_R + i] = r_m
+        p_ch += f_m * r_m
+        p_obs += power_observer_master(f_m, r_m, tdot, pc[B_OBS])
+        vv += v[i] * v[i]
+        cmd[0, i] = -f_m
+    st[VM_P_CH] = p_ch
+    st[VM_P_OBS] = p_obs
+    st[VM_E_OBS] += p_obs * dt
+    return p_obs, vv
+
+
+@jitable
+def vector_master_book(dt, st, p_post):
+    """Book the port power after the PC (observer plus what the PC dissipates)."""
+    st[VM_P] = p_post
+    st[VM_E] += p_post * dt
+
+
+@jitable
+def vector_slave_step_with_pc(dt, pc, devs, st, rx, tdot, nd, x, v, e, tx, cmd):
+    """Slave half of power-pc and proposed in vector mode: the eq 25 r-controller on each axis,
+    one eq 31-32 admittance PC per port (solved at the force it produces; isotropic devices, so
+    the rendering gain kappa is axis 0's)."""
+    kpr = pc[K_PR]
+    lam = pc[LAM]
+    b = pc[B_OBS]
+    ff = 0.0
+    fr = 0.0
+    rr = 0.0
+    p0 = 0.0
+    kappa = 0.0
+    for i in range(nd):
+        dev = devs[i * DEVICE_STRIDE:(i + 1) * DEVICE_STRIDE]
+        rho, f_free = port_response(dev, x[i], v[i], dev[D_LOC_B] + kpr, dev[D_LOC_K] + kpr * lam,
+                                    e[0, i], e[1, i], e[2, i], dt)
+        if i == 0:
+            kappa = rho * kpr
+        r_sd = rx[VFW_R + i]
+        f_nom = kappa * r_sd + f_free
+        st[VS_R_SD + i] = r_sd
+        st[VS_F + i] = f_nom
+        st[VS_R_SM + i] = f_free  # kept for the port-opened case below
+        ff += f_nom * f_nom
+        fr += f_nom * r_sd
+        rr += r_sd * r_sd
+        p0 += power_observer_slave(f_nom, r_sd, tdot, b)
+    s, beta = slave_admittance_scale(ff, fr, rr, kappa, tdot, b, pc[F_EPS], p0)
+    saturated = False
+    for i in range(nd):
+        f = s * st[VS_F + i]
+        f_max = devs[i * DEVICE_STRIDE + D_FMAX]
+        if f != saturate(f, f_max):
+            saturated = True
+            f = saturate(f, f_max)
+        st[VS_F + i] = f
+    p_obs = 0.0
+    f2 = 0.0
+    for i in range(nd):
+        p_obs += power_observer_slave(st[VS_F + i], st[VS_R_SD + i], tdot, b)
+        f2 += st[VS_F + i] * st[VS_F + i]
+    if saturated:
+        # Saturated: the force no longer depends on r_sm; eq 32 books the deficit at it.
+        beta = p_obs / f2 if p_obs < 0.0 and f2 > 0.0 else 0.0
+    st[VS_BETA] = beta
+    st[VS_P] = p_obs - beta * f2  # after the PC: the observer plus what the PC dissipated
+    p_ch = 0.0
+    for i in range(nd):
+        f = st[VS_F + i]
+        r_sd = st[VS_R_SD + i]
+        f_free = st[VS_R_SM + i]
+        r_sm = r_sd + beta * f  # eq 31
+        if s == 0.0 and kappa != 0.0:
+            r_sm = -f_free / kappa  # port opened by the PC: the command that renders zero force
+        st[VS_R_SM + i] = r_sm
+        p_ch += f * r_sd
+        tx[VBW_F + i] = f
+        o = i * DEVICE_STRIDE
+        cmd[0, i] = kpr * r_sm
+        cmd[1, i] = devs[o + D_LOC_B] + kpr
+        cmd[2, i] = devs[o + D_LOC_K] + kpr * lam
+    st[VS_P_OBS] = p_obs
+    st[VS_E_OBS] += p_obs * dt
+    st[VS_E] += st[VS_P] * dt
+    st[VS_P_CH] = p_ch
 
 
 CONTROLLER = Controller(
