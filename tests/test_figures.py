@@ -185,6 +185,11 @@ def _drift(tmp_path, r, _):
                    "drift-60s: position error x_m - x_s")
 
 
+def _ndof(tmp_path, r, _):
+    P.ndof_figure(sim("oblique-wall-200ms", "proposed", "simulation.duration_s=3", "passivity.mode=vector"),
+                  tmp_path / "ndof.png")
+
+
 def _sweep(tmp_path, r, res):
     SP.write_figures(res, tmp_path)
 
@@ -193,7 +198,7 @@ FIGURE_MAKERS = {
     "run_figure": _run, "compare_figure": _compare, "tracking_figure": _tracking, "damping_figure": _damping,
     "energy_figure": _energy, "tdot_figure": _tdot, "overlay_figure": _overlay,
     "kpr_boundary_figure": _kpr, "zeta_map_figure": _zeta, "drift_figure": _drift, "heatmap": _sweep,
-    "distributions": _sweep,
+    "distributions": _sweep, "ndof_figure": _ndof,
 }
 
 

@@ -201,3 +201,28 @@ def test_vector_mode_equals_per_axis_mode_on_an_axis_aligned_wall(controller):
         else:
             np.testing.assert_allclose(vec[mine], per_axis[c], rtol=1e-9, atol=1e-12, err_msg=c)
     assert compared > 30
+
+
+@pytest.mark.slow
+def test_the_oblique_wall_table_of_the_docs_is_current_and_its_reading_holds():
+    # docs/ndof.md's table is paper/ndof_study's output (scripts/make_ndof_doc.py), and what the
+    # text reads from it holds.
+    from passivelink.paper.ndof_study import doc_section, run_study
+
+    results = run_study()
+    doc = (Path(__file__).parent.parent / "docs" / "ndof.md").read_text()
+    section = doc.split("<!-- BEGIN ndof-table -->\n", 1)[1].split("<!-- END ndof-table -->", 1)[0]
+    assert section == doc_section(results), "run: .venv/bin/python scripts/make_ndof_doc.py"
+    for angle, by_c in results.items():
+        prop = by_c["proposed"]
+        # "the felt force is 8-12 deg off the normal in vector mode against 20-26 deg per axis"
+        assert 8.0 <= prop["vector"]["contact_force_direction_error_deg"] <= 12.5
+        assert 20.0 <= prop["per-axis"]["contact_force_direction_error_deg"] <= 26.0
+        for c, by_mode in by_c.items():
+            # "the per-axis runs by 2-8 % of the motion; the vector runs by 1e-13"
+            assert 0.02 <= by_mode["per-axis"]["rotation_deviation"] <= 0.08, (angle, c)
+            assert by_mode["vector"]["rotation_deviation"] < 1e-12, (angle, c)
+            assert not by_mode["per-axis"]["diverged"] and not by_mode["vector"]["diverged"]
+    # "vector mode has fewer at 45 deg (12 k vs 34 k rows)"
+    t45 = results[45.0]["tdpa"]
+    assert t45["vector"]["passivity_violations"] < t45["per-axis"]["passivity_violations"]

@@ -123,8 +123,27 @@ def ndof_metrics(trace) -> dict:
     if np.isfinite(p_ch).all():
         out["channel_energy_min_J"] = float(min(0.0, np.min(np.cumsum(p_ch[:-1]) * dt))) if n > 1 else 0.0
     out["contact_force_direction_error_deg"] = _direction_error(trace, f_fb, contact)
+    out["pc_dissipated_energy_J"] = pc_dissipated_energy(trace)
     out["per_axis"] = per_axis
     return out
+
+
+def pc_dissipated_energy(trace) -> float | None:
+    """Energy [J] the passivity controllers dissipated over the run, both ports, all axes: the
+    integral of what each PC adds to its port's balance -- the master's P_m - P_m_obs (alpha |v|^2,
+    B_act |v|^2) and the slave's P_s - P_s_obs (r-passivity family, -beta |f|^2) or P_s_obs - P_s
+    (TDPA, whose P_s is the power out of the channel: f . (v_sd - v_cmd)). None without PCs."""
+    ctrl = trace.controller_info
+    if ctrl.passivity not in ("energy", "power") or not np.isfinite(trace.array[:, trace.columns.index(
+            "P_m_obs" if "P_m_obs" in trace.columns else "P_m_obs.0")]).any():
+        return None
+    dt = trace.scenario.simulation.dt_s
+    master = vector(trace, "P_m").sum(axis=1) - vector(trace, "P_m_obs").sum(axis=1)
+    slave = vector(trace, "P_s").sum(axis=1) - vector(trace, "P_s_obs").sum(axis=1)
+    if ctrl.passivity == "energy":
+        slave = -slave
+    e = float(np.nansum(master + slave) * dt)
+    return e if math.isfinite(e) else None
 
 
 def _violations(trace, check: str, m) -> int:

@@ -153,6 +153,8 @@ def ndof_figure(trace, path, title=None):
     grid = fig.add_gridspec(nd, 3, width_ratios=(2.2, 2.2, 1.6))
     axes_x = [fig.add_subplot(grid[i, 0]) for i in range(nd)]
     axes_f = [fig.add_subplot(grid[i, 1], sharex=axes_x[0]) for i in range(nd)]
+    for a in axes_x[1:]:
+        a.sharex(axes_x[0])
     names = "xyz"
     for i in range(nd):
         axes_x[i].plot(t, x_m[:, i] * MM, label="master $x_m$")
@@ -161,29 +163,35 @@ def ndof_figure(trace, path, title=None):
         axes_f[i].plot(t, f_fb[:, i], label="felt $f_{fb}$")
         axes_f[i].plot(t, f_e[:, i], "--", label="environment $f_e$")
         axes_f[i].set_ylabel(f"$F_{names[i]}$ [N]")
-    axes_x[0].legend(fontsize=8, loc="best")
-    axes_f[0].legend(fontsize=8, loc="best")
+    for a in (*axes_x[:-1], *axes_f[:-1]):
+        a.tick_params(labelbottom=False)
+    outside_legend(axes_x[0])
+    outside_legend(axes_f[0])
     axes_x[-1].set_xlabel("time [s]")
     axes_f[-1].set_xlabel("time [s]")
     path_ax = fig.add_subplot(grid[:, 2])
     path_ax.plot(x_m[:, 0] * MM, x_m[:, 1] * MM, lw=1.0, label="master")
     path_ax.plot(x_s[:, 0] * MM, x_s[:, 1] * MM, "--", lw=1.0, label="slave")
-    lim = np.nanmax(np.abs(np.concatenate([x_m[:, :2], x_s[:, :2]]))) * MM * 1.2 or 1.0
+    xy = np.concatenate([x_m[:, :2], x_s[:, :2]]) * MM
+    xy = xy[np.isfinite(xy).all(axis=1)]
+    center = 0.5 * (xy.min(axis=0) + xy.max(axis=0)) if xy.size else np.zeros(2)
+    lim = 0.65 * float(np.max(xy.max(axis=0) - xy.min(axis=0))) if xy.size else 1.0
+    lim = lim or 1.0
     for w in trace.scenario.environment.walls:
         point, nrm = w.geometry(nd)
         # the wall's trace in the x-y plane: the line through the point, along the normal's perpendicular
         p0, n0 = np.asarray(point[:2]) * MM, np.asarray(nrm[:2])
         if np.linalg.norm(n0) > 0:
             d = np.array([-n0[1], n0[0]]) / np.linalg.norm(n0)
-            seg = np.array([p0 - 2 * lim * d, p0 + 2 * lim * d])
+            seg = np.array([p0 - 4 * lim * d, p0 + 4 * lim * d])
             path_ax.plot(seg[:, 0], seg[:, 1], color="k", lw=2, alpha=0.6)
-    path_ax.set_xlim(-lim, lim)
-    path_ax.set_ylim(-lim, lim)
+    path_ax.set_xlim(center[0] - lim, center[0] + lim)
+    path_ax.set_ylim(center[1] - lim, center[1] + lim)
     path_ax.set_aspect("equal")
     path_ax.set_xlabel("x [mm]")
     path_ax.set_ylabel("y [mm]")
     path_ax.set_title("path (x-y)", fontsize=9)
-    path_ax.legend(fontsize=8, loc="best")
+    path_ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncols=2)
     fig.suptitle(title or f"{trace.scenario.name} - {trace.controller} ({nd}-DOF)" + (" (diverged)" if trace.diverged else ""))
     return _save(fig, path)
 
