@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from passivelink.analysis.ndof_metrics import vector
+from passivelink.analysis.metrics import vector
 from passivelink.controllers import controller_names
 from passivelink.engine.simulate import simulate
 from passivelink.scenario.loader import builtin_names, load_scenario

@@ -72,8 +72,13 @@ def test_a_flip_in_the_numbers_is_caught_by_the_page_checksum(trace_file, tmp_pa
 
 
 def test_a_corrupt_trace_is_a_one_line_error_of_export(trace_file, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    # a flip inside a data page of column 2 (some bytes, e.g. page statistics, are not covered by
+    # any checksum and read back identical: tests/test_parquet_integrity counts those above)
+    col = pq.ParquetFile(trace_file).metadata.row_group(0).column(2)
     raw = bytearray(trace_file.read_bytes())
-    raw[len(raw) // 3] ^= 0x04
+    raw[col.data_page_offset + col.total_compressed_size // 2] ^= 0x04
     p = tmp_path / "corrupt.parquet"
     p.write_bytes(bytes(raw))
     with pytest.raises(SystemExit) as exc:

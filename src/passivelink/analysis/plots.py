@@ -144,7 +144,7 @@ def run_figure(trace, path, title=None):
 def ndof_figure(trace, path, title=None):
     """An n-DOF run: per-axis panels of the master and slave positions and of the felt and
     environment forces, and the path of both devices in the x-y plane with the walls' traces."""
-    from .ndof_metrics import vector
+    from .metrics import vector
 
     nd = trace.scenario.simulation.dof
     t = trace.t
@@ -225,7 +225,7 @@ def _along(trace, name):
     nd = trace.scenario.simulation.dof
     if nd == 1:
         return trace[name]
-    from .ndof_metrics import vector
+    from .metrics import vector
 
     return vector(trace, name) @ np.asarray(trace.scenario.operator.unit_direction(nd))
 
@@ -234,7 +234,7 @@ def _error(trace):
     """x_m - x_s; for an n-DOF trace its norm."""
     if trace.scenario.simulation.dof == 1:
         return trace["x_m"] - trace["x_s"]
-    from .ndof_metrics import vector
+    from .metrics import vector
 
     return np.linalg.norm(vector(trace, "x_m") - vector(trace, "x_s"), axis=1)
 

@@ -2,7 +2,7 @@
 
 `oblique-wall-200ms` with the wall's normal at 30 and at 45 degrees to the x axis (in the x-y
 plane), tdpa and proposed, each in passivity.mode "per-axis" and "vector": the table's metrics
-(analysis/ndof_metrics.py) and the rotation deviation of each mode (the same scenario rotated by a
+(analysis/metrics.py (ndof_metrics)) and the rotation deviation of each mode (the same scenario rotated by a
 fixed rotation: max |R x_m - x_m'| over the peak |x_m|). scripts/make_ndof_doc.py writes the
 section of docs/ndof.md; tests/test_ndof.py checks that it is current.
 """
@@ -58,7 +58,7 @@ def rotated(sc, R: np.ndarray):
 
 def rotation_deviation(trace, rotated_trace, R) -> float:
     """max |R x_m - x_m'| / max |x_m| of a run and the run of its rotated scenario."""
-    from ..analysis.ndof_metrics import vector
+    from ..analysis.metrics import vector
 
     xa, xb = vector(trace, "x_m"), vector(rotated_trace, "x_m")
     n = min(len(xa), len(xb))
