@@ -43,7 +43,7 @@ NAMED_UNITS = {
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
     "power_pc_port": "-", "alpha_zoh_fraction": "-",
-    "joint": "-", "force_sensor": "-", "driver": "-", "options": "-", "sign": "-",
+    "joint": "-", "force_sensor": "-", "site": "-", "axis": "-", "driver": "-", "options": "-", "sign": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment
 # there). The test requires every field to have one or the other.

@@ -17,9 +17,13 @@ def slave_plant(sc, p: np.ndarray) -> Plant:
     """The slave plant of scenario `sc` on the run's parameters `p` (core/layout.PARAMS)."""
     env = sc.environment
     if env.kind == "mujoco":
-        from .mujoco import MujocoSlavePlant  # lazy: MuJoCo is an optional extra
-
         n = env.mujoco.physics_substeps or sc.simulation.physics_substeps
+        if env.mujoco.site:
+            from .mujoco_arm import MujocoArmPlant  # lazy: MuJoCo is an optional extra
+
+            return MujocoArmPlant(env.mujoco, p, n)
+        from .mujoco import MujocoSlavePlant
+
         return MujocoSlavePlant(env.mujoco, p, n)
     return SimSlavePlant(p)
 

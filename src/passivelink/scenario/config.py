@@ -240,6 +240,13 @@ class Wall(Strict):
     exponent: bounded(0, 10, low_open=True) = 1.5  # Hunt-Crossley exponent n
 
 
+def _direction(v):
+    """A 3-vector that can be normalized (environment.mujoco.axis)."""
+    if math.hypot(*v) < 1e-3:
+        raise ValueError("must be a direction (a nonzero 3-vector, normalized by the plant)")
+    return v
+
+
 class MujocoModel(Strict):
     """The slave's environment simulated by MuJoCo (environment.kind = "mujoco"; plants/mujoco.py).
 
@@ -256,6 +263,11 @@ class MujocoModel(Strict):
     force_sensor: str = "tool_ft"
     # physics steps per control period (the model's timestep becomes dt / this); 0 = simulation.physics_substeps
     physics_substeps: bounded(0, 1000, kind=int) = 0
+    # a site on an arm's tool: the slave axis is its motion along `axis` (world frame), the arm driven
+    # by task-space impedance (plants/mujoco_arm.py; `joint` is then unused); "" = `joint` is the axis
+    site: str = Field("", max_length=200)
+    # the world direction of the slave axis at `site` (a unit vector; normalized by the plant)
+    axis: Annotated[list[bounded(-1, 1)], Field(min_length=3, max_length=3), AfterValidator(_direction)] = [1.0, 0.0, 0.0]
 
 
 class Environment(Strict):
