@@ -202,5 +202,7 @@ def test_sweep_and_node_with_a_missing_mjcf_name_exit_2_and_write_nothing(tmp_pa
                         "--set", "environment.mujoco.model=slide-wall", "--set", "environment.mujoco.joint=elbow"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().splitlines()[-1].startswith("error: environment.mujoco.joint 'elbow'"), r.stderr
-    assert "Traceback" not in r.stderr and not out.exists()
+    # exactly one line: the error, no status line before it (the dry run builds the plant first)
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()], r.stderr
+    assert r.stderr.startswith("error: environment.mujoco.joint 'elbow'"), r.stderr
+    assert not out.exists()

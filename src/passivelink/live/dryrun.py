@@ -55,8 +55,26 @@ class LoopbackSocket:
         return ("dry-run", 0)
 
 
+def check_plants(sc) -> None:
+    """Build (and drop) the scenario's slave plant if it is not a built-in one -- a MuJoCo model
+    with a bad name is then a one-line DeviceSpecError before anything is printed or run (both
+    nodes of a dry run are built, whichever side is asked for)."""
+    from ..engine.prepare import pack_params
+    from ..plants.base import PlantConfigError
+    from ..plants.scenario_plants import object_plants_needed, slave_plant
+
+    if not object_plants_needed(sc):
+        return
+    try:
+        slave_plant(sc, pack_params(sc)).close()
+    except PlantConfigError as exc:
+        raise DeviceSpecError(str(exc)) from None
+
+
 def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
-    """Validate (not open) the driver a real run of `side` would use; returns a description."""
+    """Validate the scenario's plants (check_plants) and, without opening it, the driver a real run
+    of `side` would use; returns a description of the driver."""
+    check_plants(sc)
     section = sc.devices.master if side == "master" else sc.devices.slave
     name, opts, where = (section.driver, dict(section.options), f"devices.{side}") if device == "sim" else \
         (device, dict(device_args), "--device-arg")
