@@ -14,10 +14,10 @@ from .common import CliError, console, status_line
 device_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                          help="Hardware device drivers: list them, run the conformance suite, start a protocol fake.")
 
-FAKES = ("odrive-ascii", "udp-force")
+FAKES = ("odrive-ascii", "udp-force", "ur-rtde")
 # (position_scale_m, force_scale_N) of the fakes' devices: the odrive fake's capstan has a pitch of
 # 10 mm per turn (devices/fakes.OdriveAsciiFake), so 0.01 m per turn and 2 pi / 0.01 N per N m
-FAKE_CALIBRATION = {"odrive-ascii": (0.01, 2.0 * math.pi / 0.01), "udp-force": (1.0, 1.0)}
+FAKE_CALIBRATION = {"odrive-ascii": (0.01, 2.0 * math.pi / 0.01), "udp-force": (1.0, 1.0), "ur-rtde": (1.0, 1.0)}
 
 
 def _options(items: list[str] | None) -> dict:
@@ -35,12 +35,25 @@ def _options(items: list[str] | None) -> dict:
 def _start_fake(driver: str, opts: dict):
     """The shipped fake of `driver`, and the options that point the driver at it."""
     from ..devices.fakes import OdriveAsciiFake, UdpForceFake  # lazy: sockets, threads
+    from ..devices.ur_rtde_fake import UrRtdeFake
 
     if driver == "odrive-ascii":
         fake = OdriveAsciiFake()
         return fake, {**opts, "port": fake.path}
     if driver == "udp-force":
         fake = UdpForceFake(watchdog_s=float(opts.get("watchdog_s", 0.1)))
+        return fake, {**opts, "host": fake.address[0], "port": fake.address[1]}
+    if driver == "ur-rtde":
+        from ..devices import load_driver
+        from ..devices.base import validate_options
+        from ..plants.base import PlantConfigError
+
+        try:  # the options first (the fake takes some of them): a bad one is the one-line error
+            o = validate_options(load_driver(driver), {"host": "127.0.0.1", **opts}, "--option")
+        except PlantConfigError as exc:
+            raise CliError(str(exc)) from None
+        # the fake's program gets the driver's axis, register and watchdog, as a user sets them in the URScript
+        fake = UrRtdeFake(axis=o.axis, register=o.register_number, watchdog_s=o.watchdog_s)
         return fake, {**opts, "host": fake.address[0], "port": fake.address[1]}
     raise CliError(f"--fake: passivelink ships fakes of {', '.join(FAKES)} only (not {driver!r})")
 
@@ -132,7 +145,7 @@ def run_fake(
     driver: str = typer.Argument(..., help=f"The device to fake: {', '.join(FAKES)}."),
     duration: float = typer.Option(0.0, "--duration", help="Stop after this long [s] (0: until Ctrl-C)."),
 ):
-    """Serve passivelink's fake of a device (a pty for odrive-ascii, a UDP port for udp-force) and
+    """Serve passivelink's fake of a device (a pty for odrive-ascii, a UDP port for udp-force, a TCP port for ur-rtde) and
     print the driver options that reach it."""
     if not (duration >= 0 and math.isfinite(duration)):
         raise CliError(f"--duration {duration!r}: must be a finite number >= 0")

@@ -24,6 +24,7 @@ BUILTIN = {
     "sim-force": "passivelink.devices.sim_force:SimForceDriver",
     "odrive-ascii": "passivelink.devices.odrive_ascii:OdriveAsciiDriver",
     "udp-force": "passivelink.devices.udp_force:UdpForceDriver",
+    "ur-rtde": "passivelink.devices.ur_rtde:UrRtdeDriver",
 }
 
 
@@ -57,13 +58,23 @@ def load_driver(name: str, where: str = "driver") -> type[Driver]:
     return cls
 
 
+def check_period(cls: type[Driver], opts, period_s: float | None, where: str) -> None:
+    """A one-line PlantConfigError if the control period is shorter than the device can serve."""
+    least = cls.min_period_s(opts)
+    if period_s is not None and period_s < least * (1 - 1e-9):
+        raise PlantConfigError(f"simulation.dt_s {period_s:g}: {where}.driver needs a control period >= {least:g} s "
+                               f"(the device's data rate, {1 / least:g} Hz)")
+
+
 def make_driver(name: str, options: dict, calibration=None, force_limit_N: float = math.inf,
-                where: str = "devices.slave") -> Driver:
-    """A driver instance from its registered name, options (validated) and calibration."""
+                where: str = "devices.slave", period_s: float | None = None) -> Driver:
+    """A driver instance from its registered name, options (validated) and calibration; with
+    `period_s` (the node's control period) also checked against the driver's min_period_s."""
     from ..scenario.config import Calibration  # the defaults: identity calibration
 
     cls = load_driver(name, f"{where}.driver")
     opts = validate_options(cls, dict(options), f"{where}.options")
+    check_period(cls, opts, period_s, f"{where} {name!r}")
     try:
         dev = cls(opts, calibration or Calibration(), force_limit_N)
     except PlantConfigError as exc:  # a driver names its options "devices.options.<name>": say whose
@@ -74,4 +85,4 @@ def make_driver(name: str, options: dict, calibration=None, force_limit_N: float
     return dev
 
 
-__all__ = ["BUILTIN", "Driver", "GROUP", "driver_names", "load_driver", "make_driver"]
+__all__ = ["BUILTIN", "Driver", "GROUP", "check_period", "driver_names", "load_driver", "make_driver"]

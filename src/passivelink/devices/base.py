@@ -8,6 +8,8 @@ It declares
   option, `devices.<side>.options.<name>` in a scenario, `--option name=value` on the command line);
 - `watchdog_s`: the device's own watchdog (no command for this long -> the device stops applying
   force by itself), or None if it has none (the conformance suite then fails its watchdog check);
+- optionally `min_period_s(options)`: the shortest control period it can serve (a robot's data
+  rate), checked against the scenario's simulation.dt_s before a node starts;
 
 and implements, in the device's own units (the calibration, scenario.config.Calibration, maps them
 to SI here, once for every driver):
@@ -43,6 +45,12 @@ class Driver(ForceDevice):
         super().__init__(force_limit_N)
         self.options = options
         self.cal = calibration
+
+    @classmethod
+    def min_period_s(cls, options: BaseModel) -> float:
+        """The shortest control period [s] the device can serve with these options (0: any); a node
+        with a shorter one is refused before it starts (live/device.make_device)."""
+        return 0.0
 
     # --- device units <-> SI (the calibration, one axis) --------------------------------------------
     def read_raw(self):

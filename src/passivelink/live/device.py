@@ -58,7 +58,8 @@ def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, de
             raise DeviceSpecError(f"--device {spec!r}: no such driver (registered: {', '.join(driver_names())}; "
                                   f"or 'sim', or package.module:factory)")
         try:
-            return make_driver(spec, device_args, section.calibration, force_limit_N, where=f"devices.{side}")
+            return make_driver(spec, device_args, section.calibration, force_limit_N, where=f"devices.{side}",
+                               period_s=scenario.simulation.dt_s)
         except PlantConfigError as exc:
             raise DeviceSpecError(str(exc)) from None
     mod_name, _, attr = spec.partition(":")

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..channel.schedule import arrival_steps
 from ..core import layout as L
-from ..devices import load_driver
+from ..devices import check_period, load_driver
 from ..devices.base import validate_options
 from ..engine.prepare import prepare
 from ..engine.simulate import simulate
@@ -84,7 +84,8 @@ def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
         return f"factory {name} (not loaded in a dry run)"
     try:
         cls = load_driver(name, f"{where} driver")
-        validate_options(cls, opts, f"{where}.options" if where != "--device-arg" else where)
+        valid = validate_options(cls, opts, f"{where}.options" if where != "--device-arg" else where)
+        check_period(cls, valid, sc.simulation.dt_s, f"{where} {name!r}")
     except ValueError as exc:
         raise DeviceSpecError(str(exc)) from None
     return f"driver {name!r} (options valid; not opened)"
