@@ -204,3 +204,18 @@ def test_cli_run_on_the_example_and_a_bad_site_is_one_line(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("error: environment.mujoco.site 'wrist'"), r.stderr
     assert not bad.exists() or not any(bad.iterdir())
+
+
+def test_the_arm_node_measurement_in_the_doc_is_the_saved_one_of_the_current_example():
+    """docs/plants.md shows benchmarks/arm_node.json (scripts/measure_arm_node.py --check), measured on
+    the example as it is now (rate, sub-steps, controller). Times are reported, never asserted."""
+    import json
+
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "measure_arm_node.py"), "--check"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    data = json.loads((ROOT / "benchmarks" / "arm_node.json").read_text())
+    sc = load_scenario(str(EXAMPLE))
+    assert (data["period_s"], data["physics_substeps"], data["controller"]) == \
+        (sc.simulation.dt_s, sc.simulation.physics_substeps, sc.controller)
+    assert data["live"]["steps"] == round(10.0 / sc.simulation.dt_s) and data["lockstep_cpu"]["equal_to_simulate"]

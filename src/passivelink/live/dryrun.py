@@ -105,9 +105,11 @@ def handshake(nodes, socks, now=0.0) -> None:
 
 
 def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim",
-            device_args: dict | None = None, **node_options) -> dict:
+            device_args: dict | None = None, clock=time.perf_counter, **node_options) -> dict:
     """Run both nodes in lockstep for the scenario's duration; write <out>/<side>.parquet and
-    <out>/<side>-timing.json; return the node's report with a "dry_run" entry."""
+    <out>/<side>-timing.json; return the node's report with a "dry_run" entry. `clock` times each
+    period's compute (time.thread_time: the CPU time of the work, without the preemptions a
+    loaded machine adds to wall-clock time)."""
     driver = check_driver_config(sc, side, device, device_args or {})
     sc = sc.model_copy(update={"devices": type(sc.devices)()})  # the nodes drive the simulated plants
     inp = prepare(sc, controller)
@@ -135,11 +137,11 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
         for s in ("master", "slave"):
             socks[s].inbox.extend(due[s].pop(k, []))
         for s, other in (("master", "slave"), ("slave", "master")):
-            t0 = time.perf_counter()
+            t0 = clock()
             nodes[s]._step(k, now[0])
             if s == side:
                 timing.ran(k, now[0], 0.0)
-                timing.computed(time.perf_counter() - t0)
+                timing.computed(clock() - t0)
             pkt = socks[s].sent.pop()
             a = arrive[other][k]
             if a >= 0:
