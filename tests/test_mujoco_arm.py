@@ -192,12 +192,18 @@ def test_example_scenario_runs_on_both_engines_and_in_the_dry_run(tmp_path):
     assert (tmp_path / "dry" / "slave.parquet").exists()
 
 
-def test_cli_run_on_the_example_and_a_bad_site_is_one_line(tmp_path):
+def test_cli_run_and_compare_on_the_example_and_a_bad_site_is_one_line(tmp_path):
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "passivelink", "run", str(EXAMPLE), "--out", str(out),
                         "--set", "simulation.duration_s=0.2"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert any(out.glob("*.parquet"))
+    cmp_out = tmp_path / "cmp"
+    r = subprocess.run([sys.executable, "-m", "passivelink", "compare", str(EXAMPLE), "-c", "wave,direct",
+                        "--out", str(cmp_out), "--set", "simulation.duration_s=0.2"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (cmp_out / "wave.parquet").exists() and (cmp_out / "direct.parquet").exists()
     bad = tmp_path / "bad"
     r = subprocess.run([sys.executable, "-m", "passivelink", "run", str(EXAMPLE), "--out", str(bad),
                         "--set", "environment.mujoco.site=wrist"], capture_output=True, text=True, timeout=300)

@@ -250,8 +250,9 @@ def _direction(v):
 class MujocoModel(Strict):
     """The slave's environment simulated by MuJoCo (environment.kind = "mujoco"; plants/mujoco.py).
 
-    The slave axis is one joint of the model; the half sees what a rig reports: the joint's
-    position and velocity (through the slave's encoder model) and a force sensor's reading.
+    The slave axis is one joint of the model, or a tool site of an arm moving along `axis`
+    (plants/mujoco_arm.py); the half sees what a rig reports: the axis position and velocity
+    (through the slave's encoder model) and a force sensor's reading.
     """
 
     # a shipped model's name (plants/models/<name>.xml, e.g. "slide-wall") or a path to an MJCF
