@@ -73,6 +73,7 @@ class UrRtdeFake:
         self.regs = {f"{io}_{kind}_register_{i}": (0.0 if kind == "double" else 0)
                      for io in ("input", "output") for kind in ("double", "int") for i in range(48)}
         self._last_hb = 0
+        self._hb_seen_s = time.monotonic()
         self._stale_s = 0.0
         self.applied_N = 0.0
         self.input_packages = 0
@@ -117,13 +118,15 @@ class UrRtdeFake:
         return (self.regs[name],)
 
     # --- the program, once per controller tick ---------------------------------------------------------
-    def _program_tick(self) -> None:
+    def _program_tick(self, now: float) -> None:
+        """One cycle of the program; `now` [s, monotonic]: on the real controller a cycle is 2 ms of
+        real time, so the heartbeat's age is measured in real time here (a late wake-up of this
+        thread on a loaded machine does not stretch the watchdog)."""
         r = self.register
         hb = self.regs[f"input_int_register_{r}"]
         if hb != self._last_hb:
-            self._last_hb, self._stale_s = hb, 0.0
-        else:
-            self._stale_s += TICK_S
+            self._last_hb, self._hb_seen_s = hb, now
+        self._stale_s = now - self._hb_seen_s
         f = self.regs[f"input_double_register_{r}"]
         f = max(-self.force_limit_N, min(self.force_limit_N, f)) if math.isfinite(f) else 0.0
         if self.runtime_state != RUNTIME_PLAYING or self._stale_s > self.watchdog_s:
@@ -135,8 +138,8 @@ class UrRtdeFake:
 
     # --- the server ------------------------------------------------------------------------------------
     def _serve(self) -> None:
-        t0 = time.monotonic()
-        next_tick = t0
+        next_tick = time.monotonic()
+        tick = 0
         while not self._stop.is_set():
             socks = [self.listener] + [c.sock for c in self.clients]
             try:
@@ -154,14 +157,20 @@ class UrRtdeFake:
                 else:
                     self._receive(next(c for c in self.clients if c.sock is s))
             now = time.monotonic()
-            if now >= next_tick:
+            # the controller's cycles that are due: after a late wake-up of this thread (a loaded
+            # machine) the missed ones run back to back, up to 50 ms of them, so its clock (the
+            # `timestamp` output: cycles x 2 ms) keeps real time
+            done = 0
+            while now >= next_tick and done < 25:
+                tick += 1
+                done += 1
                 next_tick += TICK_S
-                if next_tick < now:  # a late wake-up (a loaded machine): the controller keeps its clock
-                    next_tick = now + TICK_S
                 with self._lock:
-                    self._program_tick()
+                    self._program_tick(now)
                     if not self._stalled.is_set():
-                        self._send_outputs(now - t0)
+                        self._send_outputs(tick * TICK_S)
+            if now >= next_tick:
+                next_tick = now + TICK_S
 
     def _drop(self, c: _Client) -> None:
         if c in self.clients:

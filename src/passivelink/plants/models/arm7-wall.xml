@@ -10,7 +10,7 @@ tip sphere of 5 mm) is mounted on the flange through a force/torque sensor (site
 sensors "tool_ft" and "tool_ft_torque"); the site "tool_tip" is the tip sphere's centre.
 
 Pose "home" (keyframe): q = (0, -pi/4, 0, -3 pi/4, 0, pi/2, pi/4), the Panda's ready pose: the
-tool points down, its tip at (0.307, 0, 0.4826) m in the world (tests/test_mujoco_arm.py checks it).
+tool points down, its tip at (0.3069, 0, 0.4903) m in the world (tests/test_mujoco_arm.py checks it).
 The teleoperated axis is world +x (environment.mujoco.axis); x = 0 is the tip at home. The wall is
 a rigid box whose face is at x = 10 mm + the tip radius from the home tip (the wall-contact
 scenario's wall position): the tip sphere touches it when the slave is at x = 10 mm. Its contact is
