@@ -206,14 +206,17 @@ def test_a_slave_node_at_500_hz_drives_the_arm_over_rtde_and_stops_safely_when_t
         assert r.returncode == 2 and "needs a control period >= 0.002 s" in r.stderr, r.stderr
         assert not (tmp_path / "fast").exists()
         # the server dies mid-run: device error, the trace up to there is kept
-        proc = subprocess.Popen(base + ["--duration", "3.0", "--out", str(tmp_path / "dead")],
+        sent = fake.input_packages
+        proc = subprocess.Popen(base + ["--duration", "30.0", "--out", str(tmp_path / "dead")],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(2.0)
+        deadline = time.monotonic() + 60
+        while fake.input_packages < sent + 250 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.01)  # the node has commanded the robot in 250 periods (0.5 s at 500 Hz)
         fake.kill()
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 1, err
         rep = json.loads((tmp_path / "dead" / "slave-timing.json").read_text())
         assert rep["stopped_by"] == "device-error"
-        assert read_trace(tmp_path / "dead" / "slave.parquet").array.shape[0] > 0
+        assert read_trace(tmp_path / "dead" / "slave.parquet").array.shape[0] >= 250
     finally:
         fake.close()
