@@ -24,7 +24,7 @@ import numpy as np
 
 from ..channel.schedule import arrival_steps
 from ..core import layout as L
-from ..devices import load_driver
+from ..devices import check_period, load_driver
 from ..devices.base import validate_options
 from ..engine.prepare import prepare
 from ..engine.simulate import simulate
@@ -55,8 +55,26 @@ class LoopbackSocket:
         return ("dry-run", 0)
 
 
+def check_plants(sc) -> None:
+    """Build (and drop) the scenario's slave plant if it is not a built-in one -- a MuJoCo model
+    with a bad name is then a one-line DeviceSpecError before anything is printed or run (both
+    nodes of a dry run are built, whichever side is asked for)."""
+    from ..engine.prepare import pack_params
+    from ..plants.base import PlantConfigError
+    from ..plants.scenario_plants import object_plants_needed, slave_plant
+
+    if not object_plants_needed(sc):
+        return
+    try:
+        slave_plant(sc, pack_params(sc)).close()
+    except PlantConfigError as exc:
+        raise DeviceSpecError(str(exc)) from None
+
+
 def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
-    """Validate (not open) the driver a real run of `side` would use; returns a description."""
+    """Validate the scenario's plants (check_plants) and, without opening it, the driver a real run
+    of `side` would use; returns a description of the driver."""
+    check_plants(sc)
     section = sc.devices.master if side == "master" else sc.devices.slave
     name, opts, where = (section.driver, dict(section.options), f"devices.{side}") if device == "sim" else \
         (device, dict(device_args), "--device-arg")
@@ -66,7 +84,8 @@ def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
         return f"factory {name} (not loaded in a dry run)"
     try:
         cls = load_driver(name, f"{where} driver")
-        validate_options(cls, opts, f"{where}.options" if where != "--device-arg" else where)
+        valid = validate_options(cls, opts, f"{where}.options" if where != "--device-arg" else where)
+        check_period(cls, valid, sc.simulation.dt_s, f"{where} {name!r}")
     except ValueError as exc:
         raise DeviceSpecError(str(exc)) from None
     return f"driver {name!r} (options valid; not opened)"
@@ -86,9 +105,11 @@ def handshake(nodes, socks, now=0.0) -> None:
 
 
 def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim",
-            device_args: dict | None = None, **node_options) -> dict:
+            device_args: dict | None = None, clock=time.perf_counter, **node_options) -> dict:
     """Run both nodes in lockstep for the scenario's duration; write <out>/<side>.parquet and
-    <out>/<side>-timing.json; return the node's report with a "dry_run" entry."""
+    <out>/<side>-timing.json; return the node's report with a "dry_run" entry. `clock` times each
+    period's compute (time.thread_time: the CPU time of the work, without the preemptions a
+    loaded machine adds to wall-clock time)."""
     driver = check_driver_config(sc, side, device, device_args or {})
     sc = sc.model_copy(update={"devices": type(sc.devices)()})  # the nodes drive the simulated plants
     inp = prepare(sc, controller)
@@ -116,11 +137,11 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
         for s in ("master", "slave"):
             socks[s].inbox.extend(due[s].pop(k, []))
         for s, other in (("master", "slave"), ("slave", "master")):
-            t0 = time.perf_counter()
+            t0 = clock()
             nodes[s]._step(k, now[0])
             if s == side:
                 timing.ran(k, now[0], 0.0)
-                timing.computed(time.perf_counter() - t0)
+                timing.computed(clock() - t0)
             pkt = socks[s].sent.pop()
             a = arrive[other][k]
             if a >= 0:
