@@ -88,8 +88,17 @@ def sweep(
     check_output_dir(out)  # before the sweep runs: its results must have somewhere to go
     if scheduler:
         _check_scheduler(scheduler)  # before the progress bar: a refused address fails now, not in 30 s
-    res = _run_with_progress(plan, scheduler, workers, chunk)
-    _write(res, out, figure_opts, provenance([base]))
+    from ..sweep.results import ResultsWriter  # lazy: pyarrow
+
+    # The rows go to disk chunk by chunk as the sweep runs (memory flat in the number of runs),
+    # into the staging folder: `out` gets every file or, on an error, none.
+    with stage_outputs(out) as tmp:
+        with ResultsWriter(plan, tmp) as writer:
+            res = _run_with_progress(plan, scheduler, workers, chunk, sink=writer)
+            table_paths = writer.close(res)
+        paths, summ = _write(res, tmp, table_paths, figure_opts, provenance([base]))
+        paths = [out / p.relative_to(tmp) for p in paths]
+    _report(res, summ, out, paths)
 
 
 SCHEDULER_PROBE_S = 5.0
@@ -117,7 +126,7 @@ def _check_scheduler(address: str, timeout_s: float = SCHEDULER_PROBE_S) -> None
         raise CliError(f"--scheduler {address!r}: cannot connect ({exc.strerror or exc})") from None
 
 
-def _run_with_progress(plan, scheduler, workers, chunk):
+def _run_with_progress(plan, scheduler, workers, chunk, sink=None):
     # lazy: rich.progress (~9 ms), needed only while a sweep runs
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
@@ -151,29 +160,35 @@ def _run_with_progress(plan, scheduler, workers, chunk):
                               "(Ctrl-C again to abort)", highlight=False)
 
         return run_sweep(plan, scheduler=scheduler, workers=workers, chunk_runs=chunk,
-                         progress=progress, handle_sigint=True, on_interrupt=interrupted)
+                         progress=progress, handle_sigint=True, on_interrupt=interrupted, sink=sink)
 
 
-def _write(res, out: Path, figure_opts: tuple[str, str | None] | None, prov: dict):
-    """Results, kept traces and (unless figure_opts is None, --no-plots) the figures in
-    figure_opts = (format, style)."""
+def _write(res, tmp: Path, paths: list[Path], figure_opts: tuple[str, str | None] | None,
+           prov: dict) -> tuple[list[Path], dict]:
+    """summary.json, kept traces and (unless figure_opts is None, --no-plots) the figures in
+    figure_opts = (format, style), in the staging folder `tmp` next to the results table `paths`."""
     from ..analysis.metrics import M_DIVERGED  # lazy: Numba
-    from ..sweep.results import summary_table, write_results  # lazy: pyarrow
+    from ..sweep.results import summary, write_results  # lazy: pyarrow
     from ..trace.trace import Trace  # lazy: Numba
 
-    with stage_outputs(out) as tmp:  # results, traces and figures are made first, then renamed into `out`
-        paths = write_results(res, tmp, head={"schema_version": SCHEMA_VERSION, "provenance": prov})
-        for i, arr in sorted(res.traces.items()):
-            _, ctrl, _ = res.plan.runs[i]
-            tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
-                       diverged=bool(res.metrics[i][M_DIVERGED] > 0.5))
-            paths.append(tr.to_parquet(tmp / "traces" / f"run-{i}.parquet"))
-        if figure_opts is not None:
-            from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots
+    summ = summary(res)
+    paths = paths + write_results(res, tmp, head={"schema_version": SCHEMA_VERSION, "provenance": prov}, summ=summ)[-1:]
+    for i, arr in sorted(res.traces.items()):
+        _, ctrl, _ = res.plan.runs[i]
+        tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
+                   diverged=bool(res.trace_metrics[i][M_DIVERGED] > 0.5))
+        paths.append(tr.to_parquet(tmp / "traces" / f"run-{i}.parquet"))
+    if figure_opts is not None:
+        from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots
 
-            paths += write_figures(res, tmp, *figure_opts)
-        paths = [out / p.relative_to(tmp) for p in paths]
-    console.print(summary_table(res))
+        paths += write_figures(res, tmp, *figure_opts)
+    return paths, summ
+
+
+def _report(res, summ: dict, out: Path, paths: list[Path]) -> None:
+    from ..sweep.results import summary_table
+
+    console.print(summary_table(res, summ))
     rate = res.steps / res.wall_s / 1e6 if res.wall_s > 0 else float("nan")
     console.print(f"{res.n_done}/{res.plan.n_runs} runs in {res.wall_s:.2f} s ({rate:.1f} M scenario-steps/s); "
                   f"wrote {', '.join(str(p.relative_to(out)) for p in paths)} in {out}", highlight=False)

@@ -76,16 +76,19 @@ def seeds_note(res: SweepResult) -> str:
     plan = res.plan
     if plan.seeds == 1:
         return "1 seed per grid point"
-    groups: dict[tuple[int, str], list[int]] = {}
-    for i, (p, c, _) in enumerate(plan.runs):
-        if res.done[i]:
-            groups.setdefault((p, c), []).append(i)
-    same = all(np.array_equal(res.metrics[g[0]], res.metrics[j], equal_nan=True) for g in groups.values() for j in g)
-    return f"{plan.seeds} seeds per grid point" + (", all identical (deterministic)" if same and groups else "")
-
-
-def _ctrl_array(res: SweepResult) -> np.ndarray:
-    return np.array([c for _, c, _ in res.plan.runs])
+    runs = res.done_runs()
+    # a group is (controller, point) = run // seeds; each finished run is compared with the first
+    # finished run of its group, one metric column at a time
+    group = runs // plan.seeds
+    first = np.searchsorted(group, group)  # runs ascend, so a group's rows are consecutive
+    same = True
+    for name in METRIC_NAMES:
+        col = res.metric(name)
+        a, b = col, col[first]
+        if not np.array_equal(a, b, equal_nan=True):
+            same = False
+            break
+    return f"{plan.seeds} seeds per grid point" + (", all identical (deterministic)" if same and runs.size else "")
 
 
 def cell_values(res: SweepResult, controller: str, metric: str, how: str,
@@ -99,12 +102,14 @@ def cell_values(res: SweepResult, controller: str, metric: str, how: str,
     """
     plan = res.plan
     xs, ys = plan.axes[ax_x].values, plan.axes[ax_y].values
-    j = METRIC_NAMES.index(metric)
-    ctrl = _ctrl_array(res)
+    k = plan.controllers.index(controller)
+    runs = res.done_runs()
+    mine = res.controller_index() == k
+    col = res.metric(metric)[mine]
     grid: list[list[list[float]]] = [[[] for _ in xs] for _ in ys]
-    for i in np.nonzero(res.done & (ctrl == controller))[0]:
-        vals = plan.points[plan.runs[i][0]][0]
-        grid[ys.index(vals[ax_y])][xs.index(vals[ax_x])].append(res.metrics[i, j])
+    for i, v in zip(runs[mine], col):
+        vals = plan.points[plan.runs[int(i)][0]][0]
+        grid[ys.index(vals[ax_y])][xs.index(vals[ax_x])].append(v)
     out = np.full((len(ys), len(xs)), np.nan)
     for r, row in enumerate(grid):
         for c, cell in enumerate(row):
@@ -168,14 +173,14 @@ def _scale_for(data: list[np.ndarray], a) -> None:
 def distributions(res: SweepResult, path: Path) -> Path:
     """Box plots over all finished runs (seeds and grid points) per controller."""
     plan = res.plan
-    ctrl = _ctrl_array(res)
+    ctrl = res.controller_index()
     fig, axs = plt.subplots(1, len(DISTRIBUTIONS), figsize=(4.2 * len(DISTRIBUTIONS), 3.8),
                             layout="constrained")
     for a, (metric, label, scale) in zip(axs, DISTRIBUTIONS):
-        j = METRIC_NAMES.index(metric)
+        col = res.metric(metric)
         data, names = [], []
-        for c in plan.controllers:
-            v = res.metrics[res.done & (ctrl == c), j] * scale
+        for k, c in enumerate(plan.controllers):
+            v = col[ctrl == k] * scale
             data.append(v[np.isfinite(v)])
             names.append(c)
         if any(d.size for d in data):

@@ -7,6 +7,9 @@ metrics.json; NaN/null where a metric does not apply). Rows are sorted by run nu
 
 from __future__ import annotations
 
+import os
+import tempfile
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +19,9 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
-from ..core.io import atomic_write, json_safe, write_json, write_parquet
-from ..trace.arrow import column_array, numeric_array
-from .runner import SweepResult
+from ..core.io import FILE_MODE, json_safe, write_json
+from ..trace.arrow import numeric_array, string_array
+from .runner import SweepPlan, SweepResult
 
 # Metrics summarised per controller, and how they are shown in the terminal table (label, scale).
 SUMMARY_SHOWN = (
@@ -29,30 +32,52 @@ SUMMARY_SHOWN = (
 )
 
 
-def _axis_column(values: list):
-    """Numbers stay numbers; a mix with strings becomes strings (Parquet needs one type)."""
+def _axis_kind(values) -> str:
+    """'float', 'bool' or 'str': numbers stay numbers; a mix with strings becomes strings (Parquet
+    needs one type). Decided over the axis's values, so every chunk of a streamed table agrees."""
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-        return [float(v) for v in values]
+        return "float"
     if all(isinstance(v, bool) for v in values):
-        return values
+        return "bool"
+    return "str"
+
+
+def _axis_column(values: list, kind: str):
+    if kind == "float":
+        return np.array([float(v) for v in values], dtype=np.float64)
+    if kind == "bool":
+        return np.array(values, dtype=bool)
     return [str(v) for v in values]
 
 
-def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
-    """Columns of the results table (finished runs only, by run number)."""
-    plan = res.plan
-    idx = np.nonzero(res.done)[0]
+def results_schema(plan: SweepPlan):
+    """The Arrow schema of the results table (every chunk of a streamed table has it)."""
+    types = {"float": pa.float64(), "bool": pa.bool_(), "str": pa.utf8()}
+    fields = [("run", pa.int64()), ("controller", pa.utf8()), ("seed", pa.int64())]
+    fields += [(ax.name, types[_axis_kind(ax.values)]) for ax in plan.axes]
+    fields.append(("steps", pa.int64()))
+    for name in METRIC_NAMES:
+        fields.append((name, pa.bool_() if name == "diverged"
+                       else pa.int64() if name == "passivity_violations" else pa.float64()))
+    return pa.schema(fields)
+
+
+def result_columns(plan: SweepPlan, runs: np.ndarray, metrics: np.ndarray,
+                   steps: np.ndarray) -> dict[str, list | np.ndarray]:
+    """Columns of the results table for the run numbers `runs` (ascending) with their metric rows
+    and valid trace rows."""
+    runs = np.asarray(runs, dtype=np.int64)
+    order = [plan.runs[int(i)] for i in runs]
     cols: dict[str, list | np.ndarray] = {
-        "run": idx.astype(np.int64),
-        "controller": [plan.runs[i][1] for i in idx],
-        "seed": np.array([plan.runs[i][2] for i in idx], dtype=np.int64),
+        "run": runs,
+        "controller": [c for _, c, _ in order],
+        "seed": np.array([s for _, _, s in order], dtype=np.int64),
     }
     for a, ax in enumerate(plan.axes):
-        cols[ax.name] = _axis_column([plan.points[plan.runs[i][0]][0][a] for i in idx])
-    cols["steps"] = res.rows[idx].astype(np.int64)
-    m = res.metrics[idx]
+        cols[ax.name] = _axis_column([plan.points[p][0][a] for p, _, _ in order], _axis_kind(ax.values))
+    cols["steps"] = np.asarray(steps).astype(np.int64)
     for j, name in enumerate(METRIC_NAMES):
-        col = m[:, j]
+        col = metrics[:, j]
         if name == "diverged":
             cols[name] = col > 0.5
         else:
@@ -60,19 +85,133 @@ def result_columns(res: SweepResult) -> dict[str, list | np.ndarray]:
     return cols
 
 
-def to_arrow(res: SweepResult):
+def chunk_table(plan: SweepPlan, runs: np.ndarray, metrics: np.ndarray, steps: np.ndarray):
+    """The rows of `runs` as an Arrow table of results_schema(plan)."""
     # Arrays from their buffers (trace/arrow.py): pa.array would import pandas (~55 MB, 0.25 s)
-    cols = result_columns(res)
-    arrays = {}
-    for k, v in cols.items():
+    arrays = []
+    for k, v in result_columns(plan, runs, metrics, steps).items():
         if k == "passivity_violations":
             v = np.asarray(v)
-            arrays[k] = numeric_array(pa, np.nan_to_num(v, nan=-2).astype(np.int64), null=np.isnan(v))
+            arrays.append(numeric_array(pa, np.nan_to_num(v, nan=-2).astype(np.int64), null=np.isnan(v)))
         elif isinstance(v, np.ndarray) and v.dtype == np.float64:
-            arrays[k] = numeric_array(pa, v, null=np.isnan(v))  # NaN -> null: "does not apply"
+            arrays.append(numeric_array(pa, v, null=np.isnan(v)))  # NaN -> null: "does not apply"
+        elif isinstance(v, np.ndarray):
+            arrays.append(numeric_array(pa, v))
         else:
-            arrays[k] = column_array(pa, v)
-    return pa.table(arrays)
+            arrays.append(string_array(pa, v))
+    return pa.Table.from_arrays(arrays, schema=results_schema(plan))
+
+
+def to_arrow(res: SweepResult):
+    """The whole results table of an in-memory result (finished runs, by run number)."""
+    if res.streamed:
+        raise ValueError("to_arrow: the rows of this sweep were streamed to a file")
+    idx = res.done_runs()
+    return chunk_table(res.plan, idx, res.metrics[idx], res.rows[idx])
+
+
+class ResultsWriter:
+    """results.parquet and results.csv written chunk by chunk as the sweep finishes them, so a
+    sweep's memory does not grow with its runs (run_sweep's `sink`).
+
+    Rows go out in run-number order: a chunk that finishes before the ones ahead of it (Dask, a
+    process pool) waits in memory until they have come; on close the waiting ones follow in
+    order (an interrupted sweep leaves gaps, as the finished runs of the in-memory table do). One
+    Parquet row group per written chunk, a CRC-32 checksum in every data page header (as
+    core/io.write_parquet). Both files are written under temporary names in `out` and renamed to
+    their names by close(); abort() (or an exception in a `with` block) removes them.
+    """
+
+    PARQUET = "results.parquet"
+    CSV = "results.csv"
+
+    def __init__(self, plan: SweepPlan, out: str | Path):
+        import pyarrow.parquet as pq  # lazy: see core/io.write_parquet
+
+        self.plan = plan
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.schema = results_schema(plan)
+        self._tmp = {name: self._temp(name) for name in (self.PARQUET, self.CSV)}
+        self._pq = pq.ParquetWriter(self._tmp[self.PARQUET], self.schema, write_page_checksum=True)
+        self._csv = pacsv.CSVWriter(self._tmp[self.CSV], self.schema)
+        self._next = 0  # the next run number to write, if it is done
+        self._waiting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}  # start -> (stop, metrics, rows)
+        self.rows_written = 0
+        self.closed = False
+
+    def _temp(self, name: str) -> Path:
+        fd, tmp = tempfile.mkstemp(dir=self.out, prefix=f".{name}.", suffix=".partial")
+        os.close(fd)
+        return Path(tmp)
+
+    def add(self, start: int, stop: int, metrics: np.ndarray, rows: np.ndarray) -> None:
+        """Rows of runs [start, stop) (metric rows, valid trace rows)."""
+        self._waiting[start] = (stop, np.array(metrics), np.array(rows))
+        while self._next in self._waiting:
+            self._write(self._next, *self._waiting.pop(self._next))
+
+    def _write(self, start: int, stop: int, metrics: np.ndarray, rows: np.ndarray) -> None:
+        self.write_rows(np.arange(start, stop, dtype=np.int64), metrics, rows)
+        self._next = stop
+
+    def write_rows(self, runs: np.ndarray, metrics: np.ndarray, rows: np.ndarray) -> None:
+        """Rows of the run numbers `runs` (ascending, after any written before) as one row group."""
+        table = chunk_table(self.plan, runs, metrics, rows)
+        self._pq.write_table(table)
+        self._csv.write_table(table)
+        self.rows_written += len(runs)
+
+    def close(self, res: SweepResult | None = None) -> list[Path]:
+        """Write the waiting chunks, finish both files and rename them into place; with `res`, its
+        metrics can be read back from the Parquet file (SweepResult.metric)."""
+        for start in sorted(self._waiting):
+            self._write(start, *self._waiting.pop(start))
+        if self.rows_written == 0:
+            self._pq.write_table(self.schema.empty_table())  # a valid file with the columns, no rows
+            self._csv.write_table(self.schema.empty_table())
+        self._pq.close()
+        self._csv.close()
+        paths = []
+        for name, tmp in self._tmp.items():
+            os.chmod(tmp, FILE_MODE)
+            os.replace(tmp, self.out / name)
+            paths.append(self.out / name)
+        self.closed = True
+        if res is not None:
+            res.column_source = partial(read_metric_column, self.out / self.PARQUET)
+        return paths
+
+    def abort(self) -> None:
+        if self.closed:
+            return
+        for w in (self._pq, self._csv):
+            try:
+                w.close()
+            except Exception:  # already failing: removing the partial files is what matters
+                pass
+        for tmp in self._tmp.values():
+            tmp.unlink(missing_ok=True)
+        self.closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            self.abort()
+        return False
+
+
+def read_metric_column(path: Path, name: str) -> np.ndarray:
+    """One metric column of a results.parquet as float64 (null -> NaN), page checksums verified;
+    only that column is read (8 bytes per run)."""
+    import pyarrow.parquet as pq  # lazy: see core/io.read_parquet
+
+    col = pq.read_table(path, columns=[name], page_checksum_verification=True).column(0)
+    if col.type == pa.bool_():
+        return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+    return np.asarray(col.cast(pa.float64()).to_numpy(zero_copy_only=False), dtype=np.float64)
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -84,7 +223,8 @@ def _stats(x: np.ndarray) -> dict:
 
 
 def summary(res: SweepResult) -> dict:
-    """Per-controller aggregates over the finished runs (JSON-ready)."""
+    """Per-controller aggregates over the finished runs (JSON-ready). A streamed result's metrics
+    are read back from its file one column at a time."""
     plan = res.plan
     out: dict = {
         "scenario": plan.scenario,
@@ -97,36 +237,48 @@ def summary(res: SweepResult) -> dict:
         "scenario_steps": res.steps,
         "controllers": {},
     }
-    ctrl = np.array([c for _, c, _ in plan.runs])
+    ctrl = res.controller_index()
+    sel = {c: ctrl == k for k, c in enumerate(plan.controllers)}
+    entries = {c: {"runs": int(s.sum())} for c, s in sel.items()}
+    for name in METRIC_NAMES:
+        col = res.metric(name)
+        for c, s in sel.items():
+            if name == "diverged":
+                div = col[s] > 0.5
+                entries[c]["diverged_fraction"] = float(div.mean()) if div.size else None
+            else:
+                entries[c][name] = _stats(col[s])  # skips runs where it does not apply
     for c in plan.controllers:
-        sel = res.done & (ctrl == c)
-        m = res.metrics[sel]
-        div = m[:, METRIC_NAMES.index("diverged")] > 0.5
-        entry = {"runs": int(sel.sum()),
-                 "diverged_fraction": float(div.mean()) if div.size else None}
-        for j, name in enumerate(METRIC_NAMES):
-            if name != "diverged":
-                entry[name] = _stats(applicable(name, m[:, j]))  # skips runs where it does not apply
-        out["controllers"][c] = entry
+        e = entries[c]
+        # key order as before: runs, diverged_fraction, then the metrics
+        out["controllers"][c] = {"runs": e.pop("runs"), "diverged_fraction": e.pop("diverged_fraction"), **e}
     return out
 
 
-def write_results(res: SweepResult, out: Path, head: dict | None = None) -> list[Path]:
-    """results.parquet, results.csv, summary.json in `out` (written atomically).
+def write_results(res: SweepResult, out: Path, head: dict | None = None, summ: dict | None = None) -> list[Path]:
+    """results.parquet, results.csv, summary.json in `out` (each renamed into place whole).
 
-    `head`: keys that lead summary.json (the CLI's schema_version and provenance)."""
+    `head`: keys that lead summary.json (the CLI's schema_version and provenance). An in-memory
+    result is written through ResultsWriter in one piece; a streamed one (its files already
+    written by the ResultsWriter passed to run_sweep) only gets summary.json. `summ`: summary(res),
+    if the caller has it already."""
     out.mkdir(parents=True, exist_ok=True)
-    table = to_arrow(res)
-    return [
-        write_parquet(out / "results.parquet", table),  # with page checksums
-        atomic_write(out / "results.csv", lambda p: pacsv.write_csv(table, p)),
-        write_json(out / "summary.json", json_safe({**(head or {}), **summary(res)})),
-    ]
+    paths = []
+    if not res.streamed:
+        with ResultsWriter(res.plan, out) as w:
+            idx = res.done_runs()
+            if idx.size:
+                w.write_rows(idx, res.metrics[idx], res.rows[idx])
+            paths = w.close()
+    else:
+        paths = [out / ResultsWriter.PARQUET, out / ResultsWriter.CSV]
+    paths.append(write_json(out / "summary.json", json_safe({**(head or {}), **(summ or summary(res))})))
+    return paths
 
 
-def summary_table(res: SweepResult):
-    """Rich table: one row per controller."""
-    s = summary(res)
+def summary_table(res: SweepResult, s: dict | None = None):
+    """Rich table: one row per controller (`s`: summary(res), if the caller has it already)."""
+    s = s or summary(res)
     title = (f"{s['scenario']}: {s['runs_finished']}/{s['runs_planned']} runs "
              "(medians over runs; drift = final |x_m - x_s|, free f_fb = peak free-motion feedback)")
     # labels and names are plain text: Rich would read "[mm]" as markup and drop it

@@ -17,6 +17,7 @@ import signal
 import threading
 import time
 import warnings
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -24,7 +25,7 @@ from typing import Any, Callable
 import numba
 import numpy as np
 
-from ..analysis.metrics import N_METRICS
+from ..analysis.metrics import METRIC_NAMES, N_METRICS, applicable
 from ..controllers import get_controller
 from ..core import layout as L
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
@@ -47,6 +48,51 @@ SWEEP_STEPS_PER_S = 10e6  # only to state the size of a refused sweep in hours
 TRACE_BYTES_PER_STEP = L.N_COLUMNS * 8  # a kept trace: float64 columns of core/layout
 
 
+class RunOrder(Sequence):
+    """The (point, controller, seed) of every run, computed from the run number, not stored.
+
+    Controller outermost (as given), then grid point (last axis fastest), then seed: run i is
+    controller i // (P S), point (i // S) % P, seed = that point's `simulation.seed` + i % S for P
+    points and S seeds. A list of 100,000 such tuples held ~10 MB for the whole sweep; this holds
+    one seed per point.
+    """
+
+    def __init__(self, controllers: list[str], base_seeds: list[int], seeds: int):
+        self.controllers = tuple(controllers)
+        self.base_seeds = tuple(int(s) for s in base_seeds)
+        self.seeds = int(seeds)
+        self.per_controller = len(self.base_seeds) * self.seeds
+
+    def __len__(self) -> int:
+        return len(self.controllers) * self.per_controller
+
+    def _run(self, i: int) -> tuple[int, str, int]:
+        c, rest = divmod(i, self.per_controller)
+        p, s = divmod(rest, self.seeds)
+        return p, self.controllers[c], self.base_seeds[p] + s
+
+    def __getitem__(self, i):
+        n = len(self)
+        if isinstance(i, slice):
+            return [self._run(k) for k in range(*i.indices(n))]
+        i = int(i)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError("run number out of range")
+        return self._run(i)
+
+    def __iter__(self):
+        for c in self.controllers:
+            for p, base in enumerate(self.base_seeds):
+                for s in range(self.seeds):
+                    yield p, c, base + s
+
+    def controller_index(self, runs: np.ndarray) -> np.ndarray:
+        """Index into `controllers` of each run number in `runs`."""
+        return np.asarray(runs, dtype=np.int64) // max(self.per_controller, 1)
+
+
 @dataclass
 class SweepPlan:
     scenario: str  # name of the base scenario
@@ -54,7 +100,7 @@ class SweepPlan:
     points: list[tuple[tuple[Any, ...], Scenario]]  # (axis values, validated scenario)
     controllers: list[str]
     seeds: int
-    runs: list[tuple[int, str, int]]  # (point, controller, seed) in run-number order
+    runs: RunOrder  # (point, controller, seed) in run-number order
     trace_runs: tuple[int, ...] = ()
     warnings: list[str] = field(default_factory=list)
     # the runs have plant objects (environment.kind = "mujoco"): a process pool (or Dask workers)
@@ -70,7 +116,7 @@ class SweepPlan:
 
     @property
     def total_steps(self) -> int:
-        return sum(self.points[p][1].n_steps for p, _, _ in self.runs)
+        return len(self.controllers) * self.seeds * sum(sc.n_steps for _, sc in self.points)
 
     def run_scenario(self, i: int) -> Scenario:
         """The exact scenario of run i (its point with the run's seed)."""
@@ -113,8 +159,7 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
         for spec in {sc.environment.mujoco.model_dump_json(): sc for _, sc in points}.values():
             slave_plant(spec, pack_params(spec)).close()
     _check_file_inputs(points, controllers[0])
-    runs = [(p, c, sc.simulation.seed + s) for c in controllers
-            for p, (_, sc) in enumerate(points) for s in range(seeds)]
+    runs = RunOrder(controllers, [sc.simulation.seed for _, sc in points], seeds)
     for i in trace_runs:
         if not 0 <= i < len(runs):
             raise GridError(f"--trace-run {i}: the sweep has runs 0..{len(runs) - 1}")
@@ -168,42 +213,79 @@ def chunk_spec(plan: SweepPlan, start: int, stop: int):
 @dataclass
 class SweepResult:
     plan: SweepPlan
-    metrics: np.ndarray  # n_runs x N_METRICS, NaN rows for runs that did not finish
-    rows: np.ndarray  # valid trace rows per run (0 if not finished)
+    # n_runs x N_METRICS, NaN rows for runs that did not finish; None when the rows were streamed to
+    # a file as the chunks finished (run_sweep's `sink`, sweep/results.ResultsWriter): `metric`
+    # then reads a column back from it
+    metrics: np.ndarray | None
+    rows: np.ndarray | None  # valid trace rows per run (0 if not finished); None when streamed
     done: np.ndarray  # bool per run
     traces: dict[int, np.ndarray]  # run number -> trace array (for plan.trace_runs)
     wall_s: float
     interrupted: bool
+    steps: int = 0  # scenario steps simulated (valid trace rows of the finished runs)
+    trace_metrics: dict[int, np.ndarray] = field(default_factory=dict)  # run number -> metric vector (kept traces)
+    # name -> that metric's values over the finished runs in run order, read from the streamed file
+    column_source: Callable[[str], np.ndarray] | None = None
 
     @property
     def n_done(self) -> int:
         return int(self.done.sum())
 
     @property
-    def steps(self) -> int:
-        return int(self.rows.sum())
+    def streamed(self) -> bool:
+        return self.metrics is None
+
+    def done_runs(self) -> np.ndarray:
+        """Run numbers of the finished runs, ascending (the rows of the results table)."""
+        return np.nonzero(self.done)[0]
+
+    def metric(self, name: str) -> np.ndarray:
+        """One metric over the finished runs in run order, as floats with NaN where it does not
+        apply (analysis.metrics.applicable; `diverged` as 0/1), from memory or from the file."""
+        if self.metrics is not None:
+            return applicable(name, self.metrics[self.done, METRIC_NAMES.index(name)])
+        if self.column_source is None:
+            raise RuntimeError("the sweep's rows were streamed to a file that is not closed yet")
+        return applicable(name, self.column_source(name))
+
+    def controller_index(self) -> np.ndarray:
+        """Per finished run (run order): index into plan.controllers."""
+        return self.plan.runs.controller_index(self.done_runs())
 
 
 Progress = Callable[[int, int], None]  # (runs finished so far, scenario steps finished so far)
 
 
 class _Collector:
-    def __init__(self, plan: SweepPlan, progress: Progress | None):
+    """What run_sweep keeps of each finished chunk: its metric rows, or (with a `sink`, which takes
+    them as they come, e.g. to disk) only a done flag per run and the totals."""
+
+    def __init__(self, plan: SweepPlan, progress: Progress | None, sink=None):
         n = plan.n_runs
-        self.metrics = np.full((n, N_METRICS), np.nan)
-        self.rows = np.zeros(n, dtype=np.int64)
+        self.sink = sink
+        self.metrics = None if sink is not None else np.full((n, N_METRICS), np.nan)
+        self.rows = None if sink is not None else np.zeros(n, dtype=np.int64)
         self.done = np.zeros(n, dtype=bool)
+        self.n_done = 0
+        self.steps = 0
         self.traces: dict[int, np.ndarray] = {}
+        self.trace_metrics: dict[int, np.ndarray] = {}
         self.progress = progress
 
     def add(self, start: int, stop: int, res) -> None:
-        self.metrics[start:stop] = res.metrics
-        self.rows[start:stop] = res.rows
+        if self.sink is not None:
+            self.sink.add(start, stop, res.metrics, res.rows)
+        else:
+            self.metrics[start:stop] = res.metrics
+            self.rows[start:stop] = res.rows
         self.done[start:stop] = True
+        self.n_done += stop - start
+        self.steps += int(np.sum(res.rows))
         for pos, tr in res.traces.items():
             self.traces[start + pos] = tr
+            self.trace_metrics[start + pos] = np.array(res.metrics[pos])
         if self.progress:
-            self.progress(int(self.done.sum()), int(self.rows.sum()))
+            self.progress(self.n_done, self.steps)
 
 
 def _run_local(plan, bounds, col, stop, workers):
@@ -310,11 +392,15 @@ def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None
               chunk_runs: int | None = None, stop: threading.Event | None = None,
               progress: Progress | None = None, handle_sigint: bool = False,
               on_interrupt: Callable[[], None] | None = None,
-              connect_timeout_s: float = 30.0) -> SweepResult:
-    """Run every run of the plan; return metrics by run number (partial if stopped)."""
+              connect_timeout_s: float = 30.0, sink=None) -> SweepResult:
+    """Run every run of the plan; return metrics by run number (partial if stopped).
+
+    `sink`: an object whose add(start, stop, metrics, rows) takes each chunk's rows as it finishes
+    (sweep/results.ResultsWriter streams them to disk); the result then holds no metric rows, so
+    the sweep's memory does not grow with its number of runs."""
     stop = stop or threading.Event()
     bounds = chunk_bounds(plan, chunk_runs)
-    col = _Collector(plan, progress)
+    col = _Collector(plan, progress, sink)
     t0 = time.perf_counter()
     ctx = _SigintToStop(stop, on_interrupt) if handle_sigint else _Null()
     with ctx, warnings.catch_warnings():
@@ -326,8 +412,9 @@ def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None
         else:
             _run_local(plan, bounds, col, stop, workers)
     wall = time.perf_counter() - t0
-    return SweepResult(plan=plan, metrics=col.metrics, rows=col.rows, done=col.done,
-                       traces=col.traces, wall_s=wall, interrupted=not bool(col.done.all()))
+    return SweepResult(plan=plan, metrics=col.metrics, rows=col.rows, done=col.done, traces=col.traces,
+                       wall_s=wall, interrupted=col.n_done < plan.n_runs, steps=col.steps,
+                       trace_metrics=col.trace_metrics)
 
 
 class _Null:
