@@ -76,15 +76,22 @@ def best_of(fn, reps, name=None):
     return best[0], out
 
 
-# The workload is pinned here, not left to the preset: 1 kHz control (issue 14: "10k x 20 s at
-# 1 kHz"), whatever the built-in scenario's own rate. Its rendering and physics sub-steps are the
-# scenario's and are stated in the output (workload_*).
+# Two workloads (--workload), both the built-in random-delay-loss with `proposed`, 20 s runs:
+#   pinned-1khz: 1 kHz ideal-servo control, 1 physics sub-step: the workload issue 14's goals
+#                were stated at ("10k x 20 s at 1 kHz"), pinned whatever the preset's defaults are;
+#   defaults:    the scenario's own sampled-data defaults (5 kHz sampled control, 2 physics
+#                sub-steps per period): 100,000 control steps per 20 s run.
+# The rendering and physics sub-steps in force are stated in the output (workload_*).
 WORKLOAD_SCENARIO = "random-delay-loss"
-WORKLOAD_DT_S = 0.001
+WORKLOADS = {
+    "pinned-1khz": ["simulation.dt_s=0.001", "control.rendering=ideal-servo", "simulation.physics_substeps=1"],
+    "defaults": [],
+}
+WORKLOAD = {"name": "pinned-1khz"}  # set by main (--workload)
 
 
 def workload_overrides(duration_s, overrides=()):
-    return [f"simulation.duration_s={duration_s:g}", f"simulation.dt_s={WORKLOAD_DT_S:g}", *overrides]
+    return [f"simulation.duration_s={duration_s:g}", *WORKLOADS[WORKLOAD["name"]], *overrides]
 
 
 def workload(duration_s, overrides=()):
@@ -95,6 +102,8 @@ def workload(duration_s, overrides=()):
 
 def describe_workload(out):
     sc = workload(20.0)
+    out["workload_name"] = WORKLOAD["name"]
+    out["workload_dt_s"] = sc.simulation.dt_s
     out["workload"] = (f"{WORKLOAD_SCENARIO}, proposed, {sc.simulation.duration_s:g} s at "
                        f"{1 / sc.simulation.dt_s:g} Hz = {sc.n_steps} control steps per run")
     out["workload_rendering"] = sc.control.rendering
@@ -245,7 +254,7 @@ def bench_live_node(cfg, out):
 def sweep_child(runs, duration_s):
     with tempfile.TemporaryDirectory() as d:
         proc = subprocess.run([sys.executable, str(HERE / "sweep_child.py"), str(runs), str(duration_s),
-                               str(WORKLOAD_DT_S), d], capture_output=True, text=True, check=True)
+                               WORKLOAD["name"], d], capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -315,6 +324,14 @@ QUICK = dict(duration_s=20.0, ref_duration_s=2.0, pc_duration_s=0.5, batch_runs=
 DOC = HERE.parent / "docs" / "benchmarks.md"
 DOC_BEGIN = "<!-- benchmarks/run.py --write-docs: begin (generated; do not edit by hand) -->"
 DOC_END = "<!-- benchmarks/run.py --write-docs: end -->"
+# the section of each workload (pinned-1khz keeps the original markers)
+DOC_MARKERS = {
+    "pinned-1khz": (DOC_BEGIN, DOC_END),
+    "defaults": ("<!-- benchmarks/run.py --workload defaults --write-docs: begin (generated; do not edit by hand) -->",
+                 "<!-- benchmarks/run.py --workload defaults --write-docs: end -->"),
+}
+WORKLOAD_TITLES = {"pinned-1khz": "pinned 1 kHz ideal-servo workload (the issue's goals)",
+                   "defaults": "the scenario's 5 kHz sampled defaults (2 physics sub-steps)"}
 
 
 def _mega(v):
@@ -352,7 +369,7 @@ GOALS = [
      lambda o: o["batch_end_to_end_steps_per_s"] >= 0.9 * o["compiled_batch_steps_per_s"], _mega),
     ("batch_prepare_s_per_run", "input preparation in Python, per run", "≤ 0.1 ms",
      lambda o: o["batch_prepare_s_per_run"] <= 1e-4, _ms),
-    ("monte_carlo_10k_wall_s", "`run_sweep` of 10,000 seeds, fresh process", "≤ 8 s",
+    ("monte_carlo_10k_wall_s", "`run_sweep` of 10,000 seeds, fresh process, rows streamed to disk", "≤ 8 s",
      lambda o: o["monte_carlo_10k_wall_s"] <= 8.0, _s),
     ("monte_carlo_steps_per_s", "the same, steps per second", "", None, _mega),
     ("sweep_peak_memory_small_mb", "peak RSS of a 1,000-run sweep (runs of sweep_memory_run_duration_s)", "flat",
@@ -395,8 +412,10 @@ def machine() -> str:
 
 def render_doc(out: dict) -> str:
     """The generated part of docs/benchmarks.md from one run's output."""
-    lines = [DOC_BEGIN, "",
-             f"## Latest run: {out['date_utc']}" + (" (--quick: NOT the full sizes)" if out["quick"] else ""), "",
+    begin, end = DOC_MARKERS[out["workload_name"]]
+    lines = [begin, "",
+             f"## Latest run, {WORKLOAD_TITLES[out['workload_name']]}: {out['date_utc']}"
+             + (" (--quick: NOT the full sizes)" if out["quick"] else ""), "",
              f"Machine: {out['machine']}. Load average {out['load_average_before']:.2f} before, "
              f"{out['load_average_after']:.2f} after (a shared machine: read throughputs with the load in mind).", "",
              f"Workload: {out['workload']}; rendering `{out['workload_rendering']}`, "
@@ -418,16 +437,17 @@ def render_doc(out: dict) -> str:
                   f"Monte Carlo {out['monte_carlo_cpu_s']:.1f} CPU-s. Bit-for-bit checks in this run: "
                   f"compiled = reference {out['compiled_matches_reference']}, python-control = reference "
                   f"{out['python_control_matches_reference']}, kernel-drawn = NumPy-prepared channels "
-                  f"{out['batch_predrawn_matches_drawn']}.", "", DOC_END]
+                  f"{out['batch_predrawn_matches_drawn']}.", "", end]
     return "\n".join(lines)
 
 
 def write_doc(out: dict) -> None:
     text = DOC.read_text()
-    if DOC_BEGIN not in text or DOC_END not in text:
-        raise SystemExit(f"{DOC}: markers {DOC_BEGIN!r} ... {DOC_END!r} not found")
-    head, rest = text.split(DOC_BEGIN, 1)
-    _, tail = rest.split(DOC_END, 1)
+    begin, end = DOC_MARKERS[out["workload_name"]]
+    if begin not in text or end not in text:
+        raise SystemExit(f"{DOC}: markers {begin!r} ... {end!r} not found")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
     DOC.write_text(head + render_doc(out) + tail)
 
 
@@ -438,9 +458,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-100k", action="store_true", help="skip the 100,000-run memory sweep (~2 min)")
     ap.add_argument("--mem-duration", type=float, default=0.0, metavar="S",
                     help="run length of the 1k and 100k memory sweeps (default: the workload's 20 s)")
+    ap.add_argument("--workload", choices=sorted(WORKLOADS), default="pinned-1khz",
+                    help="pinned-1khz (1 kHz ideal-servo, the issue's goals; default) or defaults "
+                         "(the scenario's 5 kHz sampled control, 2 physics sub-steps)")
     ap.add_argument("--write-docs", action="store_true",
                     help="rewrite the generated section of docs/benchmarks.md with this run")
     args = ap.parse_args(argv)
+    WORKLOAD["name"] = args.workload
     cfg = dict(QUICK if args.quick else FULL)
     if args.no_100k:
         cfg["mem_big_runs"] = 0

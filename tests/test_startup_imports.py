@@ -6,6 +6,8 @@ Judged on what a fresh interpreter has loaded (sys.modules) after the command, n
 import subprocess
 import sys
 
+import numpy as np
+
 HEAVY = ("numba", "pydantic", "matplotlib", "matplotlib.pyplot", "pyarrow", "pandas", "scipy", "scipy.io",
          "distributed", "dask")
 
@@ -42,9 +44,32 @@ def test_run_without_figure_loads_no_plotting_pandas_scipy_io_or_dask(tmp_path):
     assert not got & {"matplotlib", "pandas", "scipy.io", "distributed", "dask"}, got
 
 
-def test_run_with_figure_draws_without_pandas(tmp_path):
-    # (the figures use pyplot: style contexts and constrained layout, analysis/plots.py)
+def test_run_with_figure_draws_without_pandas_or_pyplot(tmp_path):
+    # (style contexts and constrained layout on a matplotlib.figure.Figure, analysis/plots.subplots)
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
                        "--json")
     assert "matplotlib" in got and (tmp_path / "figure.png").stat().st_size > 0
-    assert not got & {"pandas", "scipy.io", "distributed", "dask"}, got
+    assert not got & {"pandas", "matplotlib.pyplot", "scipy.io", "distributed", "dask"}, got
+
+
+def test_a_proxy_log_is_saved_without_pandas(tmp_path):
+    probe = r"""
+import sys
+import numpy as np
+from passivelink.live.proxy import LOG_COLUMNS, Proxy
+p = Proxy.__new__(Proxy)
+p.stream = None
+p.legs = []
+p.log_array = lambda: np.arange(2.0 * len(LOG_COLUMNS)).reshape(2, -1)
+p.report = lambda: {}
+p.save(sys.argv[1])
+print("PANDAS", "pandas" in sys.modules)
+"""
+    res = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "log.parquet")], capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "PANDAS False" in res.stdout
+    from passivelink.live.proxy import read_proxy_log
+
+    arr, _ = read_proxy_log(tmp_path / "log.parquet")
+    assert np.array_equal(arr, np.arange(2.0 * arr.shape[1]).reshape(2, -1))

@@ -13,11 +13,10 @@ which only writes files, selects Agg itself (cli/common.run_cli).
 from __future__ import annotations
 
 import contextlib
-import sys
 import functools
+import sys
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import matplotlib.style
 import numpy as np
 
@@ -26,6 +25,28 @@ from ..core.io import atomic_write
 
 MM = 1e3
 FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def __getattr__(name):
+    # `plt` for the modules that draw with pyplot (paper, sweep and map figures), imported when
+    # one of them asks: `run` and `compare` draw on matplotlib.figure.Figure and skip pyplot's import
+    if name == "plt":
+        import matplotlib.pyplot
+
+        return matplotlib.pyplot
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def subplots(*args, figsize=None, layout=None, **kwargs):
+    """plt.subplots without pyplot: a matplotlib.figure.Figure on an Agg canvas (rcParams, hence the
+    style context, apply as with pyplot; the same PNG bytes) and its axes. Not registered with
+    pyplot, so no backend is chosen and nothing is kept open."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 class FigureStyleError(ValueError):
@@ -106,7 +127,7 @@ def run_figure(trace, path, title=None):
                if _finite(trace, n)]
     has_beta = _finite(trace, "beta")
     n = 3 + bool(damping) + has_beta
-    fig, ax = plt.subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, layout="constrained")
+    fig, ax = subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, layout="constrained")
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
     if _finite(trace, "x_ref"):
@@ -172,7 +193,7 @@ def compare_figure(traces, path, title=None, labels=None):
     master / environment references are those of the first stable run.
     """
     labels = list(labels) if labels is not None else [trace_label(tr) for tr in traces]
-    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
+    fig, ax = subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
     panels = (lambda tr: tr["x_s"] * MM, lambda tr: (tr["x_m"] - tr["x_s"]) * MM, lambda tr: tr["f_fb"])
     stable = [tr for tr in traces if not tr.diverged]
     clip = bool(stable) and len(stable) < len(traces)

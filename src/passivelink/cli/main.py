@@ -81,13 +81,13 @@ def _simulate_checked(sc, controllers: list[str], engine: str):
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        for c in controllers:
-            prepare(sc, c)  # raises on unknown controller / unreadable CSV before any output
+        # raises on unknown controller / unreadable CSV before any output; the runs use these inputs
+        prepared = [prepare(sc, c) for c in controllers]
     warn_lines(caught)
     _started(sc, controllers, engine)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return [simulate(sc, c, engine=engine) for c in controllers]
+        return [simulate(sc, c, engine=engine, inputs=inp) for c, inp in zip(controllers, prepared)]
 
 
 EXPORTS = ("csv", "mat", "mcap")

@@ -13,7 +13,7 @@ from .reference import simulate_arrays
 ENGINES = ("compiled", "reference")
 
 
-def simulate(sc: Scenario, controller: str | None = None, engine: str = "compiled") -> Trace:
+def simulate(sc: Scenario, controller: str | None = None, engine: str = "compiled", inputs=None) -> Trace:
     """Run one scenario with a controller (default: the scenario's) on an engine.
 
     engine="reference" interprets the loop in Python (the oracle); "compiled" runs the same loop
@@ -22,9 +22,12 @@ def simulate(sc: Scenario, controller: str | None = None, engine: str = "compile
     A scenario whose slave is a plant object (environment.kind = "mujoco") runs the period
     functions around plant objects instead (engine/objects.py): the halves interpreted on
     "reference", compiled on "compiled", the plants in Python on both.
+
+    `inputs`: prepare(sc, controller), if the caller has prepared them already (the CLI does, to
+    refuse bad inputs before anything runs); they must be of this scenario and controller.
     """
     name = controller or sc.controller
-    inp = prepare(sc, name)
+    inp = inputs if inputs is not None else prepare(sc, name)
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r} is unknown; allowed: {', '.join(ENGINES)}")
     if object_plants_needed(sc):

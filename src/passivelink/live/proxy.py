@@ -352,8 +352,10 @@ class Proxy:
             p = stream_to_parquet(self.stream.path, path, meta, key=b"passivelink-proxy")
             remove_quietly(self.stream.path)
             return p
+        from ..trace.arrow import numeric_array  # pa.table of NumPy columns would import pandas (~0.25 s)
+
         arr = self.log_array()
-        table = pa.table({c: arr[:, i] for i, c in enumerate(LOG_COLUMNS)})
+        table = pa.table({c: numeric_array(pa, arr[:, i]) for i, c in enumerate(LOG_COLUMNS)})
         table = table.replace_schema_metadata({b"passivelink-proxy": json.dumps(meta).encode()})
         return atomic_write(Path(path), lambda p: pq.write_table(table, p))
 
