@@ -141,26 +141,60 @@ def gilbert_elliott_states(rng, n, p_gb, p_bg):
     """Markov chain good(False)/bad(True) for n packets, starting good.
 
     Sojourn times of a two-state chain are geometric, so the chain is built from alternating
-    geometric run lengths instead of a per-packet loop.
+    geometric run lengths (good, bad, good, ...) instead of a per-packet loop. The run lengths are
+    drawn in vectorised blocks with one `rng.geometric` call each, which draws them in the same
+    order from the same stream as one call per run: the generator's state is kept before a block
+    and, when the block holds more runs than the n packets need, restored and exactly the needed
+    runs drawn again, so the draws that follow (the losses) see the stream where a run-by-run
+    loop would have left it (gilbert_elliott_states_loop, the definition; tested equal).
     """
     if p_gb <= 0.0:
         return np.zeros(n, dtype=bool)
-    states = np.empty(0, dtype=bool)
+    if p_bg <= 0.0:  # the first bad state lasts for ever
+        states = np.zeros(n, dtype=bool)
+        states[min(int(rng.geometric(p_gb)), n):] = True
+        return states
+    lengths = []
+    total = 0
+    drawn = 0  # runs drawn so far: run k is good for even k, bad for odd k
+    mean_pair = 1.0 / p_gb + 1.0 / p_bg
+    while total < n:
+        block = int(min(n - total + 1, 1.25 * 2.0 * (n - total) / mean_pair + 16))
+        p = np.where((drawn + np.arange(block)) % 2 == 0, p_gb, p_bg)
+        state = rng.bit_generator.state
+        runs = np.minimum(rng.geometric(p), n)  # a run longer than n is cut (as min(run, n - total))
+        reach = total + np.cumsum(runs)
+        need = int(np.searchsorted(reach, n)) + 1  # runs of this block up to the one reaching n
+        if need < block:  # this block drew more than the chain needs: draw exactly those again
+            rng.bit_generator.state = state
+            runs = np.minimum(rng.geometric(p[:need]), n)
+        else:
+            need = block
+        lengths.append(runs)
+        total = int(total + runs.sum())
+        drawn += need
+    lengths = np.concatenate(lengths)
+    lengths[-1] -= total - n  # the last run is cut at n
+    kinds = np.arange(lengths.shape[0]) % 2 == 1
+    return np.repeat(kinds, lengths)
+
+
+def gilbert_elliott_states_loop(rng, n, p_gb, p_bg):
+    """The chain of gilbert_elliott_states drawn one run at a time (the definition, for the tests)."""
+    if p_gb <= 0.0:
+        return np.zeros(n, dtype=bool)
     bad = False
     lengths, kinds = [], []
     total = 0
     while total < n:
         p_leave = p_bg if bad else p_gb
         run = n if p_leave <= 0.0 else int(rng.geometric(p_leave))
-        # only the first n states are kept: a run longer than what is left is cut (the same states,
-        # but a probability of 1e-300 no longer asks np.repeat for ~1e300 elements)
         run = min(run, n - total)
         lengths.append(run)
         kinds.append(bad)
         total += run
         bad = not bad
-    states = np.repeat(np.array(kinds, dtype=bool), lengths)
-    return states[:n]
+    return np.repeat(np.array(kinds, dtype=bool), lengths)[:n]
 
 
 STREAMS = {"forward": 1, "backward": 2}  # RNG stream of each direction
