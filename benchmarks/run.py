@@ -283,6 +283,9 @@ def bench_sweeps(cfg, out):
     out["sweep_rss_before_mb"] = big["rss_after_warmup_mb"]
     out["sweep_peak_memory_small_mb"] = small["sweep_peak_rss_mb"]
     out["sweep_peak_memory_small_runs"] = small["runs"]
+    out["sweep_peak_memory_mb_by_runs"] = {str(small["runs"]): small["sweep_peak_rss_mb"]}
+    if cfg.get("mem_big_runs"):
+        out["sweep_peak_memory_mb_by_runs"][str(huge["runs"])] = huge["sweep_peak_rss_mb"]
 
 
 def bench_startup(out):
@@ -372,9 +375,9 @@ GOALS = [
     ("monte_carlo_10k_wall_s", "`run_sweep` of 10,000 seeds, fresh process, rows streamed to disk", "≤ 8 s",
      lambda o: o["monte_carlo_10k_wall_s"] <= 8.0, _s),
     ("monte_carlo_steps_per_s", "the same, steps per second", "", None, _mega),
-    ("sweep_peak_memory_small_mb", "peak RSS of a 1,000-run sweep (runs of sweep_memory_run_duration_s)", "flat",
-     None, _mb),
-    ("sweep_peak_memory_big_mb", "peak RSS of a 100,000-run sweep (the same runs)", "flat",
+    ("sweep_peak_memory_small_mb", "`sweep_peak_memory_mb` of a 1,000-run sweep (runs of sweep_memory_run_duration_s)",
+     "flat", None, _mb),
+    ("sweep_peak_memory_big_mb", "`sweep_peak_memory_mb` of a 100,000-run sweep (the same runs)", "flat (≤ 1.1 × 1k)",
      lambda o: o["sweep_peak_memory_big_mb"] <= 1.1 * o["sweep_peak_memory_small_mb"], _mb),
     ("sweep_peak_memory_mb", "peak RSS of the 10,000-run Monte Carlo (20 s runs)", "", None, _mb),
     ("startup_warm_s", "`run` (trace, metrics, figure), warm cache", "≤ 1.0 s",

@@ -19,13 +19,16 @@ def _run_module():
     return mod
 
 
-def test_generated_section_is_delimited_and_lists_every_key():
+def test_generated_section_of_each_workload_is_delimited_and_lists_every_key():
     run = _run_module()
     text = run.DOC.read_text()
-    assert text.count(run.DOC_BEGIN) == 1 and text.count(run.DOC_END) == 1
-    block = text.split(run.DOC_BEGIN, 1)[1].split(run.DOC_END, 1)[0]
-    assert "## Latest run:" in block, "run: .venv/bin/python benchmarks/run.py --json --write-docs"
-    for key, *_ in run.GOALS:
-        assert f"`{key}`" in block, key
-    assert re.search(r"Load average [\d.]+ before, [\d.]+ after", block)
-    assert "Machine: " in block and "python-control" in block
+    assert set(run.DOC_MARKERS) == set(run.WORKLOADS)
+    for name, (begin, end) in run.DOC_MARKERS.items():
+        assert text.count(begin) == 1 and text.count(end) == 1, name
+        block = text.split(begin, 1)[1].split(end, 1)[0]
+        assert f"## Latest run, {run.WORKLOAD_TITLES[name]}:" in block, \
+            f"run: .venv/bin/python benchmarks/run.py --json --write-docs --workload {name}"
+        for key, *_ in run.GOALS:
+            assert f"`{key}`" in block, (name, key)
+        assert re.search(r"Load average [\d.]+ before, [\d.]+ after", block)
+        assert "Machine: " in block and "python-control" in block

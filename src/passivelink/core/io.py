@@ -151,17 +151,21 @@ def write_parquet(path: str | Path, table) -> Path:
     return atomic_write(Path(path), lambda p: pq.write_table(table, p, write_page_checksum=True))
 
 
-def read_parquet(path: str | Path):
-    """A Parquet file as a pyarrow Table, verifying the page checksums written by write_parquet.
+def read_parquet(path: str | Path, columns: list[str] | None = None):
+    """A Parquet file (or only its `columns`) as a pyarrow Table, verifying the page checksums
+    written by write_parquet.
 
     Raises OSError / pyarrow's errors as pyarrow does (callers turn them into their one-line error);
-    a folder is refused (pyarrow would read it as a dataset of every file inside).
+    a folder is refused (pyarrow would read it as a dataset of every file inside). Read through
+    pq.ParquetFile, not pq.read_table: read_table goes through pyarrow.dataset, which imports
+    pandas (~60 MB resident, ~0.3 s) for one file.
     """
     import pyarrow.parquet as pq  # lazy: see write_parquet
 
     if not Path(path).is_file():
         raise FileNotFoundError(2, "not a file", str(path))
-    return pq.read_table(path, page_checksum_verification=True)
+    with pq.ParquetFile(path, page_checksum_verification=True) as f:
+        return f.read(columns=columns)
 
 
 def json_safe(x):

@@ -19,7 +19,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
-from ..core.io import FILE_MODE, json_safe, write_json
+from ..core.io import FILE_MODE, json_safe, read_parquet, write_json
 from ..trace.arrow import numeric_array, string_array
 from .runner import SweepPlan, SweepResult
 
@@ -161,6 +161,8 @@ class ResultsWriter:
         self._pq.write_table(table)
         self._csv.write_table(table)
         self.rows_written += len(runs)
+        del table
+        pa.default_memory_pool().release_unused()  # see read_metric_column
 
     def close(self, res: SweepResult | None = None) -> list[Path]:
         """Write the waiting chunks, finish both files and rename them into place; with `res`, its
@@ -206,12 +208,16 @@ class ResultsWriter:
 def read_metric_column(path: Path, name: str) -> np.ndarray:
     """One metric column of a results.parquet as float64 (null -> NaN), page checksums verified;
     only that column is read (8 bytes per run)."""
-    import pyarrow.parquet as pq  # lazy: see core/io.read_parquet
-
-    col = pq.read_table(path, columns=[name], page_checksum_verification=True).column(0)
+    col = read_parquet(path, columns=[name]).column(0)
     if col.type == pa.bool_():
-        return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-    return np.asarray(col.cast(pa.float64()).to_numpy(zero_copy_only=False), dtype=np.float64)
+        out = np.array(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+    else:
+        out = np.array(col.cast(pa.float64()).to_numpy(zero_copy_only=False), dtype=np.float64)
+    del col
+    # Arrow's allocator keeps what it freed for reuse; one column after another would otherwise
+    # leave ~16 MB resident after a 100,000-run summary (measured)
+    pa.default_memory_pool().release_unused()
+    return out
 
 
 def _stats(x: np.ndarray) -> dict:

@@ -100,7 +100,7 @@ class SweepPlan:
     points: list[tuple[tuple[Any, ...], Scenario]]  # (axis values, validated scenario)
     controllers: list[str]
     seeds: int
-    runs: RunOrder  # (point, controller, seed) in run-number order
+    runs: Sequence[tuple[int, str, int]]  # (point, controller, seed) in run-number order (plan_sweep: a RunOrder)
     trace_runs: tuple[int, ...] = ()
     warnings: list[str] = field(default_factory=list)
     # the runs have plant objects (environment.kind = "mujoco"): a process pool (or Dask workers)
@@ -116,7 +116,16 @@ class SweepPlan:
 
     @property
     def total_steps(self) -> int:
-        return len(self.controllers) * self.seeds * sum(sc.n_steps for _, sc in self.points)
+        if isinstance(self.runs, RunOrder):
+            return len(self.controllers) * self.seeds * sum(sc.n_steps for _, sc in self.points)
+        return sum(self.points[p][1].n_steps for p, _, _ in self.runs)
+
+    def controller_index(self, runs: np.ndarray) -> np.ndarray:
+        """Index into `controllers` of each run number in `runs`."""
+        if isinstance(self.runs, RunOrder):
+            return self.runs.controller_index(runs)
+        index = {c: k for k, c in enumerate(self.controllers)}  # a plan built with a list (the maps)
+        return np.array([index[self.runs[int(i)][1]] for i in runs], dtype=np.int64)
 
     def run_scenario(self, i: int) -> Scenario:
         """The exact scenario of run i (its point with the run's seed)."""
@@ -250,7 +259,7 @@ class SweepResult:
 
     def controller_index(self) -> np.ndarray:
         """Per finished run (run order): index into plan.controllers."""
-        return self.plan.runs.controller_index(self.done_runs())
+        return self.plan.controller_index(self.done_runs())
 
 
 Progress = Callable[[int, int], None]  # (runs finished so far, scenario steps finished so far)
