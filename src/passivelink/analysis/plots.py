@@ -13,11 +13,10 @@ which only writes files, selects Agg itself (cli/common.run_cli).
 from __future__ import annotations
 
 import contextlib
-import sys
 import functools
+import sys
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import matplotlib.style
 import numpy as np
 
@@ -26,6 +25,34 @@ from ..core.io import atomic_write
 
 MM = 1e3
 FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def __getattr__(name):
+    # `plt` for the modules that draw with pyplot (paper, sweep and map figures), imported when
+    # one of them asks: `run` and `compare` draw on matplotlib.figure.Figure and skip pyplot's import
+    if name == "plt":
+        import matplotlib.pyplot
+
+        return matplotlib.pyplot
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def figure(figsize=None, layout=None):
+    """A matplotlib.figure.Figure on an Agg canvas, without pyplot (rcParams, hence the style
+    context, apply as with pyplot; the same PNG bytes). Not registered with pyplot, so no backend
+    is chosen and nothing is kept open."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def subplots(*args, figsize=None, layout=None, **kwargs):
+    """plt.subplots without pyplot: figure() and its axes."""
+    fig = figure(figsize=figsize, layout=layout)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 class FigureStyleError(ValueError):
@@ -109,7 +136,7 @@ def run_figure(trace, path, title=None):
                if _finite(trace, n)]
     has_beta = _finite(trace, "beta")
     n = 3 + bool(damping) + has_beta
-    fig, ax = plt.subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, layout="constrained")
+    fig, ax = subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, layout="constrained")
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
     if _finite(trace, "x_ref"):
@@ -149,7 +176,7 @@ def ndof_figure(trace, path, title=None):
     nd = trace.scenario.simulation.dof
     t = trace.t
     x_m, x_s, f_fb, f_e = (vector(trace, c) for c in ("x_m", "x_s", "f_fb", "f_e"))
-    fig = plt.figure(figsize=(13, 2.2 * nd + 1.0), layout="constrained")
+    fig = figure(figsize=(13, 2.2 * nd + 1.0), layout="constrained")
     grid = fig.add_gridspec(nd, 3, width_ratios=(2.2, 2.2, 1.6))
     axes_x = [fig.add_subplot(grid[i, 0]) for i in range(nd)]
     axes_f = [fig.add_subplot(grid[i, 1], sharex=axes_x[0]) for i in range(nd)]
@@ -250,7 +277,7 @@ def compare_figure(traces, path, title=None, labels=None):
     master / environment references are those of the first stable run.
     """
     labels = list(labels) if labels is not None else [trace_label(tr) for tr in traces]
-    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
+    fig, ax = subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
     nd = traces[0].scenario.simulation.dof if traces else 1
     panels = (lambda tr: _along(tr, "x_s") * MM, lambda tr: _error(tr) * MM, lambda tr: _along(tr, "f_fb"))
     stable = [tr for tr in traces if not tr.diverged]
