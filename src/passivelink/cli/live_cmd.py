@@ -137,12 +137,21 @@ def _read_key(key_file):
     return key
 
 
+CHECK_STEPS = 16  # periods of the scenario prepare() is tried on before a live run (see _check_controller)
+
+
 def _check_controller(sc, controller: str):
+    """Unknown controller, unreadable CSV (reference, delay trace), r-passivity warnings: a clean
+    error before any socket opens. prepare() is tried on the scenario cut to CHECK_STEPS periods:
+    what it checks does not depend on the duration, and its per-period arrays for an hour-long
+    run would stay in the node's memory (the allocator keeps freed heap)."""
     from ..engine.prepare import prepare  # lazy: Numba
 
+    short = sc.model_copy(update={"simulation": sc.simulation.model_copy(
+        update={"duration_s": min(sc.simulation.duration_s, CHECK_STEPS * sc.simulation.dt_s)})})
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        prepare(sc, controller)  # unknown controller / unreadable CSV: clean error before any socket
+        prepare(short, controller)
     warn_lines(caught)
 
 

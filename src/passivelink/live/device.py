@@ -22,6 +22,7 @@ from ..devices import driver_names, make_driver
 from ..plants.base import ForceDevice, Plant, PlantConfigError
 from ..plants.builtin import SimMasterPlant, SimSlavePlant
 from ..plants.scenario_plants import slave_plant
+from .operator_feed import FeedMasterPlant, OperatorFeed
 
 Device = Plant  # the driver authors' name for the plant contract
 SimMasterDevice = SimMasterPlant
@@ -47,8 +48,8 @@ def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, de
         p = inputs.params.copy()  # the force limit is the actuator's (DEVICE force_limit), as in the loop
         fmax = (L.P_MASTER if side == "master" else L.P_SLAVE) + L.D_FMAX
         p[fmax] = min(p[fmax], force_limit_N)
-        if side == "master":
-            return SimMasterPlant(p, inputs.x_ref, inputs.v_ref, inputs.f_script)
+        if side == "master":  # the operator's inputs a block at a time: memory independent of the duration
+            return FeedMasterPlant(p, OperatorFeed(scenario))
         try:
             return slave_plant(scenario, p)
         except PlantConfigError as exc:

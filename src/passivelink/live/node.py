@@ -57,7 +57,7 @@ from ..core.io import write_json
 from ..engine.compiled import half_jit
 from ..engine.loop import new_receiver
 from ..engine.period import IO_C, IO_E0, IO_EC, IO_EK, IO_F0, IO_K, IO_SEND_T, IO_SEQ, IO_T, IO_V, IO_X, make_period
-from ..engine.prepare import RunInputs, operator_inputs, pack_params
+from ..engine.prepare import RunInputs, pack_params
 from ..scenario.config import Scenario
 from ..trace.trace import Trace
 from . import packets as pk
@@ -145,10 +145,11 @@ class Node:
         p = pack_params(sc)
         d = L.P_MASTER if self.master else L.P_SLAVE
         p[d + L.D_FMAX] = min(p[d + L.D_FMAX], cfg.limits.force_N)
-        x_ref, v_ref, f_script = operator_inputs(sc)
         pc = pack_controller_params(ctrl, sc)
-        self.inputs = RunInputs(controller=ctrl, params=p, controller_params=pc, x_ref=x_ref, v_ref=v_ref,
-                                f_script=f_script, held_fwd=None, held_bwd=None, delay_fwd=None,
+        # No per-period arrays for the whole run: the simulated master computes its operator's
+        # inputs a block at a time (operator_feed.py), so a node's memory does not grow with the duration.
+        self.inputs = RunInputs(controller=ctrl, params=p, controller_params=pc, x_ref=None, v_ref=None,
+                                f_script=None, held_fwd=None, held_bwd=None, delay_fwd=None,
                                 delay_bwd=None, ring_n=0)
         self.dev = device or make_device(cfg.device, cfg.side, sc, self.inputs, cfg.limits.force_N, cfg.device_args)
         # One flat workspace holds everything the compiled half reads and writes (engine/period.py
