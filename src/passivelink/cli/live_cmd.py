@@ -566,27 +566,28 @@ def live_merge(
     slave: Path = typer.Option(..., "--slave", help="slave.parquet written by 'passivelink node slave'."),
     proxy_log: Optional[Path] = typer.Option(None, "--proxy-log", help="The proxy's --log file (fills delay_fwd/delay_bwd)."),
     ages: str = typer.Option("auto", "--ages", help="T1/T2 from 'offset' (two machines: clock ages corrected by the nodes' clock-offset estimates), 'steps' (k - newest seq), 'clock' (one machine), or 'auto' (offset if both nodes recorded an estimate, else steps)."),
+    match: str = typer.Option("steps", "--match", help="Pair master and slave rows by 'steps' (row k with row k: both started step 0 together, the --start-at rendezvous) or by 'time' (two machines whose wall clocks disagree: the slave rows shifted by the start skew the clock-offset estimates measure, when it exceeds their uncertainty + dt/2)."),
     out: Path = typer.Option(..., "--out", help="Output folder (trace.parquet, metrics.json, figure.png)."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
     fmt: str = format_option(),
     style: Optional[str] = style_option(),
 ):
     """Merge node traces of a run on two machines into one live trace, with metrics and figure."""
-    # lazy: Numba (metrics, orchestrate, trace), matplotlib (plots), pydantic (proxy)
+    # lazy: Numba (metrics, merge), matplotlib (plots), pyarrow (the files)
     from ..analysis.metrics import metrics
     from ..analysis.plots import run_figure
-    from ..live.orchestrate import merge_traces
-    from ..live.proxy import read_proxy_log
-    from ..trace.trace import read_trace
-    import numpy as np
-
     from ..core.io import check_output_dir, stage_outputs
+    from ..live.merge import NodeFile, finite_clock_offsets, merge_node_files, read_for_analysis
+    from ..live.proxy import ProxyLogError, open_proxy_log
 
     if ages not in ("auto", "offset", "steps", "clock"):
         raise CliError(f"--ages {ages!r}: allowed: auto, offset, steps, clock")
+    if match not in ("steps", "time"):
+        raise CliError(f"--match {match!r}: allowed: steps, time")
     fmt, style = check_figure_options(fmt, style)
     check_output_dir(out)
-    m, s = read_trace(master), read_trace(slave)
+    # the node files are opened and checked here (metadata, digest); their rows are read in batches
+    m, s = NodeFile(master), NodeFile(slave)
     if (m.source, s.source) != ("live-master", "live-slave"):
         raise CliError(f"--master/--slave: expected node traces (got sources {m.source!r}, {s.source!r})")
     if m.controller != s.controller:
@@ -594,25 +595,32 @@ def live_merge(
     plog, sessions = None, None
     if proxy_log is not None:
         try:
-            plog, pmeta = read_proxy_log(proxy_log)
-        except Exception as exc:  # pyarrow raises its own types for non-Parquet input
-            raise CliError(f"--proxy-log {str(proxy_log)!r}: cannot read ({type(exc).__name__})") from None
+            plog, pmeta = open_proxy_log(proxy_log, "--proxy-log")
+        except ProxyLogError as exc:
+            raise CliError(str(exc)) from None
         sessions = (pmeta.get("report") or {}).get("sessions")
+    has_offsets = all(finite_clock_offsets(nf) for nf in (m, s))
     if ages == "auto":
-        has = all("clock_offset" in tr.columns and bool(np.any(np.isfinite(tr["clock_offset"]))) for tr in (m, s))
-        ages = "offset" if has else "steps"
-    if ages == "offset" and not all("clock_offset" in tr.columns for tr in (m, s)):
+        ages = "offset" if has_offsets else "steps"
+    if ages == "offset" and not all("clock_offset" in nf.columns for nf in (m, s)):
         raise CliError("--ages offset: the node traces have no clock-offset estimate (written by an older passivelink)")
-    tr = merge_traces(m, s, plog, m.scenario, m.controller, info={"live": {"master": m.info, "slave": s.info},
-                                                                    "ages": ages},
-                      ages=ages, proxy_sessions=sessions)
-    res = metrics(tr)
-    with stage_outputs(out) as tmp:  # made first, then renamed into `out`: an error leaves nothing
-        tr.to_parquet(tmp / "trace.parquet")
+    if match == "time" and not (has_offsets and all("t0_monotonic" in nf.info for nf in (m, s))):
+        raise CliError("--match time: the node traces need a clock-offset estimate and their t0 (written by this "
+                       "passivelink, the nodes having exchanged packets)")
+    with stage_outputs(out) as tmp:  # made first, then moved into `out`: an error leaves nothing
+        merged = merge_node_files(m, s, tmp / "trace.parquet", plog, info={"live": {"master": m.info, "slave": s.info},
+                                                                           "ages": ages},
+                                  ages=ages, proxy_sessions=sessions, match=match)
+        tr = read_for_analysis(tmp / "trace.parquet", m.controller)
+        res = metrics(tr)
         write_json(tmp / "metrics.json", res)
         run_figure(tr, tmp / f"figure.{fmt}", title=f"{m.scenario.name} - {m.controller} (live)", style=style)
     if as_json:
         print(json.dumps(res, indent=2))
     else:
         console.print(metrics_table({f"{m.controller} (live)": res}, title=m.scenario.name))
+        rm = merged.row_match
+        if rm.match == "time":
+            console.print(f"rows matched by time: slave start skew {rm.skew_s * 1e3:.3f} ms +- {rm.uncertainty_s * 1e3:.3f} ms"
+                          f" -> slave rows shifted by {rm.shift_steps} steps", highlight=False)
         console.print(f"wrote {out}/trace.parquet, metrics.json, figure.{fmt}", highlight=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -15,6 +16,7 @@ from pathlib import Path
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 FILE_MODE = 0o666 & ~_UMASK
+DIR_MODE = 0o777 & ~_UMASK
 
 
 def atomic_write(path: str | Path, write) -> Path:
@@ -103,11 +105,25 @@ def check_output_dir(out: str | Path, what: str = "--out") -> Path:
     return anc
 
 
+COMPLETE_MARKER = ".passivelink-complete.json"  # see stage_outputs
+
+
 @contextmanager
 def stage_outputs(out: str | Path, what: str = "--out"):
     """Yield a temporary folder in which a command writes all its outputs; when the block ends
-    without an error, every file is moved into `out` (created), each by an atomic rename; on any
-    error or interrupt the temporary folder is removed and `out` is untouched.
+    without an error they are moved into `out`; on any error or interrupt the temporary folder is
+    removed and `out` is untouched.
+
+    The guarantee (docs/live.md, Outputs):
+    - `out` did not exist: the whole folder is moved into place with one rename, so `out` appears
+      with every output or does not appear at all (an interrupt can leave the missing parent
+      folders of `out`, empty).
+    - `out` exists (a second run into it, or `live`, whose nodes/ folder is written during the
+      run): no one rename can replace several files, so each file is renamed into place
+      (atomically each), framed by a marker: COMPLETE_MARKER is removed from `out` before the
+      first rename and written (atomically) after the last, listing the files and their sizes.
+      Interrupted in between, `out` holds a mix of new and old files and no marker: such a folder
+      is complete exactly when outputs_complete(out) says so.
 
     The temporary folder is made next to `out` (in its nearest existing ancestor), so the renames
     stay on one file system. Errors of the folder itself are one-line OutputPathErrors.
@@ -124,9 +140,27 @@ def stage_outputs(out: str | Path, what: str = "--out"):
             yield tmp
         except OSError as exc:  # writing the outputs failed (no space left, quota): one line, nothing kept
             raise OutputPathError(f"{what} {shown}: cannot write ({_os_reason(exc)})") from None
-        _move_into(tmp, out, what, shown)
+        if not _rename_whole(tmp, out, what, shown):
+            _move_into(tmp, out, what, shown)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _rename_whole(tmp: Path, out: Path, what: str, shown: str) -> bool:
+    """Move the staged folder to `out` with one rename if `out` does not exist; False if it does."""
+    if out.exists() or out.is_symlink():
+        return False
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(tmp, DIR_MODE)  # mkdtemp's folder is private (0700); an output folder gets the usual mode
+        os.rename(tmp, out)
+    except FileExistsError:
+        return False  # `out` appeared meanwhile: the per-file path below
+    except OSError as exc:
+        if exc.errno in (errno.EEXIST, errno.ENOTEMPTY):
+            return False
+        raise OutputPathError(f"{what} {shown}: cannot write ({_os_reason(exc)})") from None
+    return True
 
 
 def _move_into(tmp: Path, out: Path, what: str, shown: str) -> None:
@@ -135,12 +169,26 @@ def _move_into(tmp: Path, out: Path, what: str, shown: str) -> None:
     for t in targets:  # checked before anything moves: a folder in the way fails now, not half-way
         if t.is_dir() and not t.is_symlink():
             raise OutputPathError(f"{what} {shown}: {str(t)!r} is a folder in the way of an output file")
+    listing = [{"file": str(p.relative_to(tmp)), "bytes": p.stat().st_size} for p in files]
     try:
+        (out / COMPLETE_MARKER).unlink(missing_ok=True)  # from here until the last rename: not complete
         for src, dst in zip(files, targets):
             dst.parent.mkdir(parents=True, exist_ok=True)
             os.replace(src, dst)
+        write_json(out / COMPLETE_MARKER, {"complete": True, "files": listing})
     except OSError as exc:
         raise OutputPathError(f"{what} {shown}: cannot write ({_os_reason(exc)})") from None
+
+
+def outputs_complete(out: str | Path) -> bool:
+    """Whether the per-file move into an existing `out` finished: its marker is there and every
+    file it lists is there with its size. (A folder made by the one rename needs no marker.)"""
+    out = Path(out)
+    try:
+        listing = json.loads((out / COMPLETE_MARKER).read_text())["files"]
+        return all((out / f["file"]).stat().st_size == f["bytes"] for f in listing)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def write_parquet(path: str | Path, table) -> Path:
@@ -162,6 +210,19 @@ def read_parquet(path: str | Path):
     if not Path(path).is_file():
         raise FileNotFoundError(2, "not a file", str(path))
     return pq.read_table(path, page_checksum_verification=True)
+
+
+def footer_digest(meta: bytes, schema, num_rows: int) -> str:
+    """sha256 of a Parquet file's embedded metadata, column names and types, and row count: what the
+    page checksums do not cover (the footer). Traces, node traces and proxy logs store it beside
+    their metadata, and their readers compare."""
+    import hashlib
+
+    h = hashlib.sha256(meta)
+    for f in schema:
+        h.update(f"\n{f.name}:{f.type}".encode())
+    h.update(f"\nrows={num_rows}".encode())
+    return h.hexdigest()
 
 
 def json_safe(x):

@@ -43,13 +43,14 @@ import tomli_w
 from ..analysis.metrics import metrics
 from ..controllers import get_controller
 from ..core import layout as L
-from ..core.io import write_json, write_text
+from ..core.io import stage_outputs, write_json, write_text
 from ..scenario import config as cfg
 from ..scenario.loader import from_toml, to_toml
 from ..trace.trace import Trace, read_trace
 from .keys import write_key_file
-from .proxy import FATE_RELAYED, read_proxy_log
-from .stream import STREAM_SUFFIX, read_stream, stream_to_parquet
+from .merge import NodeFile, merge_node_files, read_for_analysis
+from .proxy import FATE_RELAYED, LOG_DIGEST_KEY, LOG_META_KEY, ProxyLogError, open_proxy_log
+from .stream import STREAM_SUFFIX, stream_summary, stream_to_parquet
 
 EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
                  "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s",
@@ -83,10 +84,14 @@ class LiveOptions:
 
 @dataclass
 class LiveResult:
-    trace: object
     metrics: dict
     timing: dict
     out: Path
+
+    @property
+    def trace(self):
+        """The merged trace, read whole from DIR/trace.parquet (the run itself never holds it)."""
+        return read_trace(self.out / "trace.parquet")
 
 
 # --- merge ---------------------------------------------------------------------------------------
@@ -390,29 +395,30 @@ def stop_children(children, timeout_s: float = 30.0) -> None:
 
 
 def recover_trace(nodes_dir: Path, side: str):
-    """The node's trace: <side>.parquet if it wrote one, else what its row stream holds up to its
-    last flush (a node that was killed), saved as <side>.parquet with "recovered" in its info; None
-    if neither exists."""
+    """The node's trace file, opened for reading in batches (live/merge.NodeFile): <side>.parquet
+    if it wrote one, else what its row stream holds up to its last flush (a node that was killed),
+    converted batch by batch to <side>.parquet with "recovered" in its info; None if neither exists."""
     path = nodes_dir / f"{side}.parquet"
     if path.exists():
         try:
-            return read_trace(path)
+            return NodeFile(path)
         except Exception:
             pass
     stream = nodes_dir / f"{side}{STREAM_SUFFIX}"
     if not stream.exists():
         return None
     try:
-        rows, meta, complete = read_stream(stream)
+        meta, rows, complete = stream_summary(stream)
     except Exception:
         return None
     if "scenario_toml" not in meta:  # killed before its stream's first message was whole
         return None
-    info = {"recovered": {"from": stream.name, "rows": int(rows.shape[0]), "ended_in_a_cut_batch": not complete}}
-    tr = Trace(array=rows, scenario=from_toml(meta["scenario_toml"]), controller=meta["controller"],
-               source=meta.get("source", f"live-{side}"), columns=tuple(meta["columns"]), info=info)
-    tr.to_parquet(path)
-    return tr
+    meta["info"] = {"recovered": {"from": stream.name, "rows": rows, "ended_in_a_cut_batch": not complete}}
+    try:
+        stream_to_parquet(stream, path, meta)
+        return NodeFile(path)
+    except Exception:
+        return None
 
 
 def _host_t0(info: dict) -> float:
@@ -536,20 +542,22 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
     write_json(nodes_dir / "output.json", outputs, indent=1)
     master = recover_trace(nodes_dir, "master")
     slave = recover_trace(nodes_dir, "slave")
-    plog, proxy_rep, sessions = None, None, None
-    if opts.proxy and (nodes_dir / "proxy.parquet").exists():
-        plog, pmeta = read_proxy_log(nodes_dir / "proxy.parquet")
-        proxy_rep = pmeta.get("report")
-        sessions = (proxy_rep or {}).get("sessions")
-    elif opts.proxy and (nodes_dir / f"proxy{STREAM_SUFFIX}").exists():  # a killed proxy: its log to the last flush
-        try:
+    plog, proxy_rep, sessions, proxy_error = None, None, None, None
+    if opts.proxy and not (nodes_dir / "proxy.parquet").exists() and (nodes_dir / f"proxy{STREAM_SUFFIX}").exists():
+        try:  # a killed proxy: its log to the last flush
             stream = nodes_dir / f"proxy{STREAM_SUFFIX}"
-            plog, pmeta, complete = read_stream(stream)
-            pmeta = {k: v for k, v in pmeta.items() if k != "columns"}
-            pmeta["recovered"] = {"from": stream.name, "rows": int(plog.shape[0]), "ended_in_a_cut_batch": not complete}
-            stream_to_parquet(stream, nodes_dir / "proxy.parquet", pmeta, key=b"passivelink-proxy")
-        except Exception:
-            plog = None
+            pmeta, rows, complete = stream_summary(stream)
+            pmeta["recovered"] = {"from": stream.name, "rows": rows, "ended_in_a_cut_batch": not complete}
+            stream_to_parquet(stream, nodes_dir / "proxy.parquet", pmeta, key=LOG_META_KEY, digest_key=LOG_DIGEST_KEY)
+        except Exception as exc:
+            proxy_error = f"recovering the proxy's log stream failed ({type(exc).__name__})"
+    if opts.proxy and (nodes_dir / "proxy.parquet").exists():
+        try:
+            plog, pmeta = open_proxy_log(nodes_dir / "proxy.parquet")
+            proxy_rep = pmeta.get("report")
+            sessions = (proxy_rep or {}).get("sessions")
+        except ProxyLogError as exc:  # merged without the applied delays, the reason recorded
+            proxy_error = str(exc)
     timing = {
         "master": master.info if master else None, "slave": slave.info if slave else None, "proxy": proxy_rep,
         # on this host's one clock: each node reports t0 on its own (possibly shifted) clock
@@ -559,22 +567,27 @@ def _run_live(sc, controller, out, opts) -> LiveResult:
         "signal": interrupted,
         "faults": faults,
         "ages": opts.ages,
+        **({"proxy_log_error": proxy_error} if proxy_error else {}),
     }
     if master is None or slave is None:
         write_json(out / "timing.json", timing)
         missing = [side for side, tr in (("master", master), ("slave", slave)) if tr is None]
         raise LiveError(_fault_message(faults, nodes_dir) + f"; no trace from {', '.join(missing)}: nothing to merge "
                         f"(kept {out / 'timing.json'})")
-    tr = merge_traces(master, slave, plog, sc, controller, info={"live": timing}, ages=opts.ages,
-                      proxy_sessions=sessions)
-    m = metrics(tr)
-    tr.to_parquet(out / "trace.parquet")
-    write_json(out / "metrics.json", m)
-    write_json(out / "timing.json", timing)
-    run_figure(tr, out / f"figure.{opts.figure_format}", title=f"{sc.name} - {controller} (live)", style=opts.figure_style)
-    write_json(nodes_dir / "output.json", outputs, indent=1)
-    run_figure(tr, out / "figure.png", title=f"{sc.name} - {controller} (live)")
+    # Merged from the node files batch by batch (live/merge.py); metrics and the figure read the
+    # controller's columns of the merged file. Staged, then moved into DIR (core/io.stage_outputs:
+    # DIR exists, with nodes/, so each file is renamed and DIR's completion marker written last).
+    with stage_outputs(out) as tmp:
+        merged = merge_node_files(master, slave, tmp / "trace.parquet", plog, info={"live": timing}, ages=opts.ages,
+                                  proxy_sessions=sessions, sc=sc, controller=controller)
+        tr = read_for_analysis(tmp / "trace.parquet", controller)
+        m = metrics(tr)
+        write_json(tmp / "metrics.json", m)
+        write_json(tmp / "timing.json", timing)
+        run_figure(tr, tmp / f"figure.{opts.figure_format}", title=f"{sc.name} - {controller} (live)",
+                   style=opts.figure_style)
+        del tr
     if faults:
-        raise LiveError(_fault_message(faults, nodes_dir) + f"; kept and merged what was recorded ({tr.array.shape[0]} "
+        raise LiveError(_fault_message(faults, nodes_dir) + f"; kept and merged what was recorded ({merged.rows} "
                         f"rows) in {out}")
-    return LiveResult(trace=tr, metrics=m, timing=timing, out=out)
+    return LiveResult(metrics=m, timing=timing, out=out)

@@ -340,34 +340,81 @@ class Proxy:
                 "scheduling": getattr(self, "scheduling", "normal scheduling")}
 
     def save(self, path: str | Path, report: dict | None = None) -> Path:
-        """Parquet log (columns LOG_COLUMNS; times on the proxy clock from its start instant)."""
-        # lazy: pyarrow (~0.1-0.3 s) once the proxy stops, not while it starts up and relays
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
+        """Parquet log (columns LOG_COLUMNS; times on the proxy clock from its start instant), with
+        page checksums and the sha256 of its metadata, column names and types and row count
+        (LOG_DIGEST_KEY): read_proxy_log / open_proxy_log verify both."""
         meta = {"legs": [leg.name for leg in self.legs], "fates": FATE_NAMES, "report": report or self.report()}
         if self.stream is not None:  # every row the run logged, from disk (memory: one batch)
             from .stream import remove_quietly, stream_to_parquet
 
-            p = stream_to_parquet(self.stream.path, path, meta, key=b"passivelink-proxy")
+            p = stream_to_parquet(self.stream.path, path, meta, key=LOG_META_KEY, digest_key=LOG_DIGEST_KEY)
             remove_quietly(self.stream.path)
             return p
+        # lazy: pyarrow (~0.1-0.3 s) once the proxy stops, not while it starts up and relays
+        import pyarrow as pa
+
+        from ..core.io import write_parquet
+        from ..core.io import footer_digest
+
         arr = self.log_array()
         table = pa.table({c: arr[:, i] for i, c in enumerate(LOG_COLUMNS)})
-        table = table.replace_schema_metadata({b"passivelink-proxy": json.dumps(meta).encode()})
-        return atomic_write(Path(path), lambda p: pq.write_table(table, p))
+        meta_bytes = json.dumps(meta).encode()
+        table = table.replace_schema_metadata({LOG_META_KEY: meta_bytes,
+                                               LOG_DIGEST_KEY: footer_digest(meta_bytes, table.schema, table.num_rows).encode()})
+        return write_parquet(Path(path), table)
+
+
+LOG_META_KEY = b"passivelink-proxy"
+LOG_DIGEST_KEY = b"passivelink-proxy.sha256"
+
+
+class ProxyLogError(ValueError):
+    """A file that is not a readable, intact proxy log; the message (one line) names it and says why."""
+
+
+def open_proxy_log(path: str | Path, what: str = "proxy log"):
+    """(rows, metadata) of a proxy log: `rows` a live.merge.ParquetRows to read it in batches (page
+    checksums verified as they are read), the metadata checked against its sha256 now."""
+    from ..core.io import footer_digest
+    from ..trace.trace import TraceError
+    from .merge import ParquetRows
+
+    where = f"{what} {str(path)!r}"
+    try:
+        rows = ParquetRows(path, where)
+    except TraceError as exc:
+        raise ProxyLogError(str(exc)) from None
+    md = rows.schema.metadata or {}
+    if LOG_META_KEY not in md:
+        raise ProxyLogError(f"{where}: not a passivelink proxy log (no proxy metadata)")
+    try:
+        digest = footer_digest(md[LOG_META_KEY], rows.schema, rows.num_rows)
+    except UnicodeDecodeError:
+        raise ProxyLogError(f"{where}: corrupt (a column name is not UTF-8)") from None
+    if md.get(LOG_DIGEST_KEY) != digest.encode():
+        raise ProxyLogError(f"{where}: corrupt or not written by this passivelink (its metadata, column names or row "
+                            f"count do not match their sha256)")
+    try:
+        meta = json.loads(md[LOG_META_KEY])
+    except ValueError:
+        raise ProxyLogError(f"{where}: corrupt proxy metadata (not JSON)") from None
+    if not isinstance(meta, dict) or tuple(rows.columns) != LOG_COLUMNS:
+        raise ProxyLogError(f"{where}: not a proxy log (columns {', '.join(LOG_COLUMNS)} expected)")
+    return rows, meta
 
 
 def read_proxy_log(path: str | Path) -> tuple[np.ndarray, dict]:
-    """(log array with LOG_COLUMNS, metadata) of a proxy log written by Proxy.save."""
-    import pyarrow.parquet as pq  # lazy: see Proxy.save
+    """(log array with LOG_COLUMNS, metadata) of a proxy log written by Proxy.save, verified
+    (open_proxy_log; a ProxyLogError if it is not intact)."""
+    from ..trace.trace import TraceError
 
-    table = pq.read_table(path)
-    meta = json.loads((table.schema.metadata or {}).get(b"passivelink-proxy", b"{}"))
-    n = table.num_rows
-    arr = (np.column_stack([table.column(c).to_numpy() if c in table.column_names else np.zeros(n) for c in LOG_COLUMNS])
-           if n else np.zeros((0, len(LOG_COLUMNS))))
-    return arr, meta
+    rows, meta = open_proxy_log(path)
+    try:
+        parts = list(rows.batches(LOG_COLUMNS))
+    except TraceError as exc:
+        raise ProxyLogError(str(exc)) from None
+    arr = np.concatenate(parts) if parts else np.zeros((0, len(LOG_COLUMNS)))
+    return arr.reshape(-1, len(LOG_COLUMNS)), meta
 
 
 def make_leg(name: str, direction: str, sock: socket.socket, to: tuple, sc: cfg.Scenario, key: bytes,

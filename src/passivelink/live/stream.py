@@ -108,29 +108,76 @@ def read_stream(path: str | Path, key: bytes = _META_KEY) -> tuple[np.ndarray, d
     return rows, meta, complete
 
 
-def stream_to_parquet(stream_path: str | Path, parquet_path: str | Path, meta: dict, key: bytes = _META_KEY) -> Path:
+def stream_summary(path: str | Path, key: bytes = _META_KEY) -> tuple[dict, int, bool]:
+    """(metadata, rows, complete) of a row stream, read batch by batch (nothing kept): `complete`
+    is False if it ends in a batch cut by a kill."""
+    import pyarrow as pa
+
+    with open(path, "rb") as fh:
+        reader = pa.ipc.open_stream(fh)
+        meta = json.loads((reader.schema.metadata or {}).get(key, b"{}"))
+        rows, complete = 0, True
+        while True:
+            try:
+                rows += reader.read_next_batch().num_rows
+            except StopIteration:
+                break
+            except (pa.ArrowInvalid, OSError, EOFError):
+                complete = False
+                break
+    return meta, rows, complete
+
+
+def _stream_batches(fh):
+    """The whole record batches of an open row stream (a batch cut by a kill ends it)."""
+    import pyarrow as pa
+
+    reader = pa.ipc.open_stream(fh)
+    yield reader.schema
+    while True:
+        try:
+            yield reader.read_next_batch()
+        except StopIteration:
+            return
+        except (pa.ArrowInvalid, OSError, EOFError):
+            return
+
+
+def stream_to_parquet(stream_path: str | Path, parquet_path: str | Path, meta: dict, key: bytes = _META_KEY,
+                      digest_key: bytes | None = b"passivelink.sha256") -> Path:
     """Write the stream's rows as a Parquet file (metadata `meta`, the trace's), batch by batch,
-    to a temporary name and rename it into place."""
+    to a temporary name and rename it into place. Page checksums cover the numbers; `digest_key`
+    (None: none) gets the sha256 of the metadata, column names and types and row count, as
+    Trace.to_parquet writes it (core/io.footer_digest), so a reader can verify the footer too."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from ..core.io import atomic_write
+    from ..core.io import footer_digest
+
+    meta_bytes = json.dumps(meta).encode()
+    with open(stream_path, "rb") as fh:  # first pass: the row count, which the digest covers
+        it = _stream_batches(fh)
+        schema = next(it)
+        rows = sum(b.num_rows for b in it)
+    md = {key: meta_bytes}
+    if digest_key is not None:
+        md[digest_key] = footer_digest(meta_bytes, schema, rows).encode()
+    schema = schema.with_metadata(md)
 
     def write(tmp):
         with open(stream_path, "rb") as fh:
-            reader = pa.ipc.open_stream(fh)
-            schema = reader.schema.with_metadata({key: json.dumps(meta).encode()})
+            it = _stream_batches(fh)
+            next(it)
             with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as w:
-                wrote = False
-                while True:
-                    try:
-                        batch = reader.read_next_batch()
-                    except StopIteration:
-                        break
-                    except (pa.ArrowInvalid, OSError, EOFError):
-                        break
+                wrote = 0
+                for batch in it:
+                    if wrote + batch.num_rows > rows:  # the stream grew meanwhile: the digest's rows only
+                        batch = batch.slice(0, rows - wrote)
                     w.write_table(pa.Table.from_batches([batch], schema=schema))
-                    wrote = True
+                    wrote += batch.num_rows
+                    if wrote >= rows:
+                        break
                 if not wrote:
                     w.write_table(schema.empty_table())
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..controllers import Controller, get_controller
 from ..core import layout as L
-from ..core.io import atomic_write, read_parquet, write_parquet
+from ..core.io import atomic_write, footer_digest, read_parquet, write_parquet
 from ..scenario.config import Scenario
 from ..scenario.loader import ScenarioError, from_toml, to_toml
 from . import frames
@@ -35,12 +35,8 @@ _DIGEST_KEY = b"passivelink.sha256"
 
 
 def _digest(meta: bytes, table) -> str:
-    """sha256 of a trace file's metadata, column names and types, and row count."""
-    h = hashlib.sha256(meta)
-    for f in table.schema:
-        h.update(f"\n{f.name}:{f.type}".encode())
-    h.update(f"\nrows={table.num_rows}".encode())
-    return h.hexdigest()
+    """sha256 of a trace file's metadata, column names and types, and row count (core/io.footer_digest)."""
+    return footer_digest(meta, table.schema, table.num_rows)
 
 
 @dataclass

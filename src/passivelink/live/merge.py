@@ -1,0 +1,336 @@
+"""Merging node traces from their files, in row batches: memory O(batch), whatever the run's length.
+
+`merge_node_files` writes the merged live trace (the columns and values of orchestrate.merge_traces,
+which merges Traces in memory) batch by batch: it reads `batch_rows` rows of each node file at a
+time (Parquet row batches, page checksums verified), builds those rows of the merged trace and
+appends them to the output Parquet file (ParquetWriter, page checksums, the trace's metadata and
+sha256 digest as Trace.to_parquet writes them, so read_trace reads and verifies it). What it holds
+besides a batch is proportional to the run only in the proxy's applied delays (8 B a packet and
+leg). tests/test_live_merge.py checks that the result equals merge_traces on real node traces.
+
+Row matching. Row k of the merged trace pairs master row k with slave row k + d. With
+match="steps", d = 0: both nodes started step 0 at the same instant (one host; or two machines
+whose wall clocks agree, the --start-at rendezvous). With match="time", d comes from the nodes'
+clock-offset estimates (live/session.py, NTP-style, recorded per row with its uncertainty):
+slave step j happens at master-clock time t0_s + j dt - (clock_s - clock_m), so the slave step at
+the instant of master step k is j = k + (t0_m - t0_s + offset) / dt. d is that shift rounded to
+whole periods when it is larger than the estimate's uncertainty + dt/2 (else 0: rows within one
+period of each other are as well matched as the estimate can tell). The rows before the first pair
+are dropped, so the merged trace's time column (the master's) then starts at a dt, a > 0.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..controllers import get_controller
+from ..core import layout as L
+from ..core.io import atomic_write
+from ..scenario.loader import ScenarioError, from_toml
+from ..core.io import footer_digest
+from ..trace.trace import _DIGEST_KEY, _META_KEY, Trace, TraceError, _short
+
+BATCH_ROWS = 65536
+MATCHES = ("steps", "time")
+
+
+class ParquetRows:
+    """A Parquet file of float columns read in row batches, page checksums verified."""
+
+    def __init__(self, path: str | Path, where: str):
+        import pyarrow.parquet as pq
+
+        self.path, self.where = Path(path), where
+        if not self.path.is_file():
+            raise TraceError(f"{where}: cannot read as Parquet (not a file)")
+        try:
+            self.file = pq.ParquetFile(self.path, page_checksum_verification=True)
+            self.schema = self.file.schema_arrow
+        except Exception as exc:  # OSError, ArrowInvalid & co. for a corrupt or non-Parquet file
+            raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
+        self.num_rows = self.file.metadata.num_rows
+        self.columns = tuple(self.schema.names)
+
+    def batches(self, columns, batch_rows: int = BATCH_ROWS):
+        """Arrays (rows x len(columns), float64; NaN for a column the file lacks), in order."""
+        have = [c for c in columns if c in self.columns]
+        try:
+            for b in self.file.iter_batches(batch_size=batch_rows, columns=have, use_threads=False):
+                out = np.full((b.num_rows, len(columns)), np.nan)
+                for i, c in enumerate(columns):
+                    if c in self.columns:
+                        out[:, i] = b.column(have.index(c)).to_numpy(zero_copy_only=False).astype(np.float64)
+                yield out
+        except TraceError:
+            raise
+        except Exception as exc:  # a page checksum fails, a page is cut
+            raise TraceError(f"{self.where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
+
+
+class _RowReader:
+    """Consecutive row ranges of a ParquetRows' batches: skip(n), take(n)."""
+
+    def __init__(self, rows: ParquetRows, columns, batch_rows: int):
+        self._it = rows.batches(columns, batch_rows)
+        self._buf = np.zeros((0, len(columns)))
+
+    def take(self, n: int) -> np.ndarray:
+        parts, need = [], n
+        while need > 0:
+            if self._buf.shape[0] == 0:
+                self._buf = next(self._it)
+            part, self._buf = self._buf[:need], self._buf[need:]
+            parts.append(part)
+            need -= part.shape[0]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def skip(self, n: int) -> None:
+        while n > 0:
+            n -= self.take(min(n, BATCH_ROWS)).shape[0]
+
+
+class NodeFile(ParquetRows):
+    """A node trace (node.py's <side>.parquet), its metadata checked as read_trace checks a trace."""
+
+    def __init__(self, path: str | Path, what: str = "trace"):
+        where = f"{what} {str(path)!r}"
+        super().__init__(path, where)
+        try:
+            md = self.schema.metadata or {}
+            digest = footer_digest(md[_META_KEY], self.schema, self.num_rows) if _META_KEY in md else None
+        except UnicodeDecodeError:
+            raise TraceError(f"{where}: corrupt (a column name is not UTF-8)") from None
+        if _META_KEY not in md:
+            raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
+        if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
+            raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
+        try:
+            meta = json.loads(md[_META_KEY])
+        except ValueError:
+            raise TraceError(f"{where}: corrupt passivelink metadata (not JSON)") from None
+        kinds = {"controller": str, "diverged": bool, "scenario_toml": str, "source": str, "info": dict}
+        if not isinstance(meta, dict) or any(not isinstance(meta.get(k, kinds[k]()), kinds[k]) for k in kinds) \
+                or "controller" not in meta or "scenario_toml" not in meta or "diverged" not in meta:
+            raise TraceError(f"{where}: corrupt passivelink metadata (needs controller, diverged, scenario_toml "
+                             f"of the right types)")
+        try:
+            get_controller(meta["controller"])
+        except Exception as exc:  # UnknownController
+            raise TraceError(f"{where}: {_short(exc, 200)}") from None
+        cols = self.columns
+        if len(set(cols)) != len(cols) or "t" not in cols:
+            raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
+        import pyarrow as pa
+
+        for c in cols:
+            tp = self.schema.field(c).type
+            if not (pa.types.is_floating(tp) or pa.types.is_integer(tp)):
+                raise TraceError(f"{where}: column {c!r} is {tp}, not numeric")
+        try:
+            self.scenario = from_toml(meta["scenario_toml"])
+        except ScenarioError as exc:
+            raise TraceError(f"{where}: the embedded scenario is invalid ({exc})") from None
+        except Exception as exc:  # tomllib.TOMLDecodeError, RecursionError
+            raise TraceError(f"{where}: the embedded scenario is not TOML ({_short(exc)})") from None
+        self.controller = meta["controller"]
+        self.diverged = meta["diverged"]
+        self.source = meta.get("source", "simulation")
+        self.info = meta.get("info", {})
+
+    def column(self, name: str) -> np.ndarray:
+        """One whole column (for the small per-run facts: the clock-offset estimates)."""
+        return np.concatenate([b[:, 0] for b in self.batches([name])] or [np.zeros(0)])
+
+
+@dataclass
+class RowMatch:
+    """Master row k pairs with slave row k + shift_steps (see the module docstring)."""
+
+    match: str
+    shift_steps: int = 0
+    skew_s: float | None = None  # slave step 0 minus master step 0, in real time [s], as estimated
+    uncertainty_s: float | None = None
+    details: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"match": self.match, "shift_steps": self.shift_steps, "skew_s": self.skew_s,
+                "uncertainty_s": self.uncertainty_s}
+
+
+def best_offset(master: NodeFile, slave: NodeFile) -> tuple[float, float] | None:
+    """(clock_s - clock_m [s], its uncertainty [s]): the estimate with the smallest uncertainty on
+    any row of either node (the slave's, of clock_m - clock_s, with its sign turned), or None."""
+    best = None
+    for nf, sign in ((master, 1.0), (slave, -1.0)):
+        if "clock_offset" not in nf.columns or "clock_unc" not in nf.columns:
+            continue
+        for b in nf.batches(["clock_offset", "clock_unc"]):
+            ok = np.isfinite(b[:, 0]) & np.isfinite(b[:, 1])
+            if ok.any():
+                i = int(np.argmin(np.where(ok, b[:, 1], np.inf)))
+                if best is None or b[i, 1] < best[1]:
+                    best = (sign * float(b[i, 0]), float(b[i, 1]))
+    return best
+
+
+def row_match(master: NodeFile, slave: NodeFile, match: str, dt: float) -> RowMatch:
+    if match not in MATCHES:
+        raise ValueError(f"match {match!r}: expected one of {', '.join(MATCHES)}")
+    if match == "steps":
+        return RowMatch("steps")
+    est = best_offset(master, slave)
+    t0_m, t0_s = master.info.get("t0_monotonic"), slave.info.get("t0_monotonic")
+    if est is None or t0_m is None or t0_s is None:
+        raise ValueError("matching rows by time needs both nodes' t0 and a clock-offset estimate "
+                         "(node traces of this passivelink)")
+    offset, unc = est
+    x = t0_m - t0_s + offset  # [s]: the slave step at master step k is k + x / dt
+    shift = int(round(x / dt)) if abs(x) > unc + 0.5 * dt else 0
+    return RowMatch("time", shift, skew_s=-x, uncertainty_s=unc)
+
+
+def _applied_delays_streamed(log: ParquetRows, n_fwd: int, n_bwd: int, session: int | None):
+    """applied_delays (orchestrate.py) of both legs, reading the proxy log in batches: delay the
+    proxy applied to packet k (send - receive), NaN if not relayed; the first datagram of a seq counts."""
+    from .proxy import FATE_RELAYED, LOG_COLUMNS
+
+    outs = [np.full(n_fwd, np.nan), np.full(n_bwd, np.nan)]
+    seen = [np.zeros(n_fwd, dtype=bool), np.zeros(n_bwd, dtype=bool)]
+    for b in log.batches(LOG_COLUMNS):
+        for leg in (0, 1):
+            out, done = outs[leg], seen[leg]
+            keep = (b[:, 0] == leg) & (b[:, 2] >= 0) & (b[:, 2] < out.shape[0])
+            if session is not None:
+                keep &= b[:, 7] == session
+            rows = b[keep]
+            seq = rows[:, 2].astype(np.int64)
+            _, first = np.unique(seq, return_index=True)
+            rows, seq = rows[first], seq[first]
+            new = ~done[seq]
+            rows, seq = rows[new], seq[new]
+            done[seq] = True
+            ok = rows[:, 6] == FATE_RELAYED
+            out[seq[ok]] = rows[ok, 5] - rows[ok, 3]
+    return outs
+
+
+@dataclass
+class MergeSummary:
+    path: Path
+    rows: int
+    diverged: bool
+    scenario: object
+    controller: str
+    columns: tuple
+    row_match: RowMatch
+
+
+def merge_node_files(master: NodeFile, slave: NodeFile, out_path: str | Path, proxy_log: ParquetRows | None = None,
+                     info: dict | None = None, ages: str = "clock", proxy_sessions: list | None = None,
+                     match: str = "steps", batch_rows: int = BATCH_ROWS, sc=None, controller: str | None = None) -> MergeSummary:
+    """The merged live trace of two node files (and the proxy's log), written to out_path batch by
+    batch (atomically). Columns, values and metadata as merge_traces + Trace.to_parquet."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ..trace.arrow import numeric_array
+    from ..trace.units import column_info
+    from .orchestrate import AGES, EXTRA_COLUMNS, _EXTRA_NODE, session_index
+
+    if ages not in AGES:
+        raise ValueError(f"ages {ages!r}: expected one of {', '.join(AGES)}")
+    sc = sc or master.scenario
+    controller = controller or master.controller
+    dt = sc.simulation.dt_s
+    rm = row_match(master, slave, match, dt)
+    d = rm.shift_steps
+    a = max(0, -d)  # the first master row with a slave row at its instant
+    n = max(0, min(master.num_rows - a, slave.num_rows - a - d))
+    columns = get_controller(controller).columns + EXTRA_COLUMNS
+    col = {c: i for i, c in enumerate(columns)}
+    own = columns[:len(columns) - len(EXTRA_COLUMNS)]
+    m_cols, s_cols = [], []  # (merged index, source column) read from each node
+    for i, name in enumerate(own):
+        owner = L.column_owner(name) if name in L.TRACE else ("master" if name in master.columns else "slave")
+        (s_cols if owner == "slave" else m_cols).append((i, name))
+    for name in _EXTRA_NODE:
+        m_cols.append((col[name + "_m"], name))
+        s_cols.append((col[name + "_s"], name))
+    m_names = [c for _, c in m_cols] + ["rx_seq", "clock_offset"]
+    s_names = [c for _, c in s_cols] + ["rx_seq", "clock_offset"]
+    delays = None
+    if proxy_log is not None and proxy_log.num_rows:
+        session = session_index(proxy_sessions, master.info)
+        delays = _applied_delays_streamed(proxy_log, a + n, a + d + n, session)
+    info = dict(info or {})
+    if match == "time":
+        info["row_match"] = rm.as_dict()
+    diverged = bool(master.diverged or slave.diverged)
+    meta_tr = Trace(array=np.zeros((0, len(columns))), scenario=sc, controller=controller, diverged=diverged,
+                    source="live", columns=columns, info=info)
+    cinfo = column_info(columns, controller)
+    schema = pa.schema([pa.field(c, pa.float64(), metadata={b"unit": cinfo[c][0].encode(),
+                                                            b"description": cinfo[c][1].encode()}) for c in columns])
+    meta = json.dumps(meta_tr.meta()).encode()
+    schema = schema.with_metadata({_META_KEY: meta, _DIGEST_KEY: footer_digest(meta, schema, n).encode()})
+
+    def write(tmp):
+        mr, sr = _RowReader(master, m_names, batch_rows), _RowReader(slave, s_names, batch_rows)
+        mr.skip(a)
+        sr.skip(a + d)
+        with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as w:
+            for lo in range(0, n, batch_rows):
+                hi = min(n, lo + batch_rows)
+                mb, sb = mr.take(hi - lo), sr.take(hi - lo)
+                arr = np.full((hi - lo, len(columns)), np.nan)
+                for j, (i, _) in enumerate(m_cols):
+                    arr[:, i] = mb[:, j]
+                for j, (i, _) in enumerate(s_cols):
+                    arr[:, i] = sb[:, j]
+                km = np.arange(lo + a, hi + a)  # master step of each row (the slave's is km + d)
+                rx_m, off_m = mb[:, len(m_cols)], mb[:, len(m_cols) + 1]
+                rx_s, off_s = sb[:, len(s_cols)], sb[:, len(s_cols) + 1]
+                if ages == "steps":  # the sender's step seq happened at the receiver's step seq -/+ d
+                    arr[:, L.C_T2] = ((km + d) - rx_m) * dt
+                    arr[:, L.C_T1] = (km - rx_s) * dt
+                elif ages == "offset":
+                    arr[:, L.C_T2] += off_m
+                    arr[:, L.C_T1] += off_s
+                if delays is not None:
+                    arr[:, L.C_DELAY_FWD] = delays[0][km]
+                    arr[:, L.C_DELAY_BWD] = delays[1][km + d]
+                w.write_table(pa.table([numeric_array(pa, arr[:, i]) for i in range(len(columns))], schema=schema))
+            if n == 0:
+                w.write_table(schema.empty_table())
+
+    path = atomic_write(Path(out_path), write)
+    return MergeSummary(path=path, rows=n, diverged=diverged, scenario=sc, controller=controller, columns=columns,
+                        row_match=rm)
+
+
+def read_for_analysis(path: str | Path, controller: str, batch_rows: int = BATCH_ROWS):
+    """The controller's own columns of a merged trace file, as a Trace for metrics and the figure
+    (they read the standard columns only): one array of rows x columns, filled batch by batch,
+    without the live-only columns (EXTRA_COLUMNS)."""
+    nf = NodeFile(path)
+    cols = get_controller(controller).columns
+    arr = np.empty((nf.num_rows, len(cols)))
+    i = 0
+    for b in nf.batches(cols, batch_rows):
+        arr[i:i + b.shape[0]] = b
+        i += b.shape[0]
+    return Trace(array=arr, scenario=nf.scenario, controller=nf.controller, diverged=nf.diverged, source=nf.source,
+                 columns=cols, info=nf.info)
+
+
+def finite_clock_offsets(nf: NodeFile) -> bool:
+    """Whether a node trace recorded at least one clock-offset estimate."""
+    return "clock_offset" in nf.columns and any(bool(np.any(np.isfinite(b[:, 0]))) for b in nf.batches(["clock_offset"]))
+
+
+__all__ = ["BATCH_ROWS", "MATCHES", "MergeSummary", "NodeFile", "ParquetRows", "RowMatch", "merge_node_files",
+           "read_for_analysis", "row_match", "finite_clock_offsets"]
