@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from passivelink.channel.schedule import arrival_steps
-from passivelink.core import layout as L
 from passivelink.engine.prepare import prepare
 from passivelink.live.clock import TimingLog
 from passivelink.live.dryrun import LoopbackSocket, handshake

@@ -330,7 +330,7 @@ def proxy(
     start_at: str = typer.Option("now", "--start-at", help="Clock origin (for --outage and the log): " + START_HELP),
     log: Optional[Path] = typer.Option(None, "--log", help="Write the per-datagram log (Parquet) here when stopping."),
     # the default is live/proxy.LOG_ROWS_DEFAULT, spelled out: importing proxy here loads numpy (tested equal)
-    log_rows: int = typer.Option(1_000_000, "--log-rows", help="Keep the newest N log rows per leg (64 B each; older rows are counted, not kept)."),
+    log_rows: int = typer.Option(1_000_000, "--log-rows", help="Keep the newest N log rows per leg in memory (64 B each; older rows are counted, not kept). The --log file gets every row (streamed as they settle)."),
     rt_priority: int = typer.Option(0, "--rt-priority", help="Ask for SCHED_FIFO at this priority (0: normal scheduling)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ):

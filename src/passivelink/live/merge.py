@@ -33,42 +33,23 @@ from ..core.io import atomic_write
 from ..scenario.loader import ScenarioError, from_toml
 from ..core.io import footer_digest
 from ..trace.trace import _DIGEST_KEY, _META_KEY, Trace, TraceError, _short
+from .parquet_rows import BATCH_ROWS, ParquetRows
 
-BATCH_ROWS = 65536
 MATCHES = ("steps", "time")
+# the nodes' bookkeeping, appended to the trace's columns with the suffix of its node
+EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
+                 "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s",
+                 "clock_offset_m", "clock_offset_s", "clock_unc_m", "clock_unc_s")
+_EXTRA_NODE = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq", "clock_offset", "clock_unc")
+AGES = ("clock", "steps", "offset")
 
 
-class ParquetRows:
-    """A Parquet file of float columns read in row batches, page checksums verified."""
-
-    def __init__(self, path: str | Path, where: str):
-        import pyarrow.parquet as pq
-
-        self.path, self.where = Path(path), where
-        if not self.path.is_file():
-            raise TraceError(f"{where}: cannot read as Parquet (not a file)")
-        try:
-            self.file = pq.ParquetFile(self.path, page_checksum_verification=True)
-            self.schema = self.file.schema_arrow
-        except Exception as exc:  # OSError, ArrowInvalid & co. for a corrupt or non-Parquet file
-            raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
-        self.num_rows = self.file.metadata.num_rows
-        self.columns = tuple(self.schema.names)
-
-    def batches(self, columns, batch_rows: int = BATCH_ROWS):
-        """Arrays (rows x len(columns), float64; NaN for a column the file lacks), in order."""
-        have = [c for c in columns if c in self.columns]
-        try:
-            for b in self.file.iter_batches(batch_size=batch_rows, columns=have, use_threads=False):
-                out = np.full((b.num_rows, len(columns)), np.nan)
-                for i, c in enumerate(columns):
-                    if c in self.columns:
-                        out[:, i] = b.column(have.index(c)).to_numpy(zero_copy_only=False).astype(np.float64)
-                yield out
-        except TraceError:
-            raise
-        except Exception as exc:  # a page checksum fails, a page is cut
-            raise TraceError(f"{self.where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
+def session_index(proxy_sessions: list | None, node_info: dict) -> int | None:
+    """Index of the node's session among the proxy's learned ones, or None (count every row)."""
+    sid = ((node_info or {}).get("session") or {}).get("session_id")
+    if not proxy_sessions or sid not in proxy_sessions:
+        return None
+    return len(proxy_sessions) - 1 - proxy_sessions[::-1].index(sid)  # the last time it was learned
 
 
 class _RowReader:
@@ -239,8 +220,6 @@ def merge_node_files(master: NodeFile, slave: NodeFile, out_path: str | Path, pr
 
     from ..trace.arrow import numeric_array
     from ..trace.units import column_info
-    from .orchestrate import AGES, EXTRA_COLUMNS, _EXTRA_NODE, session_index
-
     if ages not in AGES:
         raise ValueError(f"ages {ages!r}: expected one of {', '.join(AGES)}")
     sc = sc or master.scenario

@@ -45,18 +45,12 @@ from ..controllers import get_controller
 from ..core import layout as L
 from ..core.io import stage_outputs, write_json, write_text
 from ..scenario import config as cfg
-from ..scenario.loader import from_toml, to_toml
+from ..scenario.loader import to_toml
 from ..trace.trace import Trace, read_trace
 from .keys import write_key_file
-from .merge import NodeFile, merge_node_files, read_for_analysis
+from .merge import AGES, EXTRA_COLUMNS, _EXTRA_NODE, NodeFile, merge_node_files, read_for_analysis, session_index
 from .proxy import FATE_RELAYED, LOG_DIGEST_KEY, LOG_META_KEY, ProxyLogError, open_proxy_log
 from .stream import STREAM_SUFFIX, stream_summary, stream_to_parquet
-
-EXTRA_COLUMNS = ("watchdog_m", "watchdog_s", "gain_m", "gain_s", "ran_m", "ran_s", "late_m", "late_s",
-                 "limited_m", "limited_s", "peer_hold_m", "peer_hold_s", "rx_seq_m", "rx_seq_s",
-                 "clock_offset_m", "clock_offset_s", "clock_unc_m", "clock_unc_s")
-_EXTRA_NODE = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_seq", "clock_offset", "clock_unc")
-AGES = ("clock", "steps", "offset")
 
 NETNS_ADDR = ("10.201.0.1", "10.201.0.2")  # master / slave end of the veth pair (/30)
 
@@ -140,14 +134,6 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
     diverged = bool(master.diverged or slave.diverged)
     return Trace(array=arr, scenario=sc, controller=controller, diverged=diverged, source="live",
                  columns=columns, info=info or {})
-
-
-def session_index(proxy_sessions: list | None, node_info: dict) -> int | None:
-    """Index of the node's session among the proxy's learned ones, or None (count every row)."""
-    sid = ((node_info or {}).get("session") or {}).get("session_id")
-    if not proxy_sessions or sid not in proxy_sessions:
-        return None
-    return len(proxy_sessions) - 1 - proxy_sessions[::-1].index(sid)  # the last time it was learned
 
 
 def applied_delays(log: np.ndarray, leg: int, n: int, session: int | None = None) -> np.ndarray:

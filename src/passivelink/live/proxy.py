@@ -48,7 +48,6 @@ from pathlib import Path
 import numpy as np
 
 from ..channel.models import STREAMS, link_delays  # numpy only: the proxy starts without Numba
-from ..core.io import atomic_write
 from ..scenario import config as cfg
 from . import packets as pk
 from .clock import clock, set_timer_slack, start_time_from_unix, summary, try_realtime
@@ -377,7 +376,7 @@ def open_proxy_log(path: str | Path, what: str = "proxy log"):
     checksums verified as they are read), the metadata checked against its sha256 now."""
     from ..core.io import footer_digest
     from ..trace.trace import TraceError
-    from .merge import ParquetRows
+    from .parquet_rows import ParquetRows
 
     where = f"{what} {str(path)!r}"
     try:

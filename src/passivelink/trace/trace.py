@@ -9,7 +9,6 @@ structs `units` and `descriptions`.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
