@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from passivelink.live.orchestrate import LiveOptions, run_live
+from passivelink.live.orchestrate import _host_t0, LiveOptions, run_live
 from passivelink.live.stream import read_stream
 from passivelink.scenario.loader import to_toml
 from passivelink.trace.trace import read_trace
@@ -219,6 +219,18 @@ def test_an_injected_clock_offset_is_recovered_within_its_uncertainty(tmp_path):
     merged = read_trace(tmp_path / "merged" / "trace.parquet")
     for c in ("T1", "T2", "x_s", "delay_fwd"):
         assert np.array_equal(merged[c], tr[c], equal_nan=True), c
+    # --match time: the rows paired by the instant from t0 and the offset estimate. The slave's t0 is
+    # on a clock 0.37 s ahead (1850 periods): the estimate takes that out, and what remains is this
+    # host's real start skew, within the estimate's uncertainty + one period
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["live-merge", "--master", str(nodes / "master.parquet"), "--slave", str(nodes / "slave.parquet"),
+                  "--match", "time", "--out", str(tmp_path / "timed"), "--json"])
+    assert exc.value.code == 0
+    rm = read_trace(tmp_path / "timed" / "trace.parquet").info["row_match"]
+    dt = sc.simulation.dt_s
+    true_skew = _host_t0(timing["slave"]) - _host_t0(timing["master"])  # one host: one clock
+    assert abs(rm["skew_s"] - true_skew) <= rm["uncertainty_s"] + 1e-9
+    assert abs(rm["shift_steps"] * dt + true_skew) <= 2 * rm["uncertainty_s"] + dt
 
 
 def test_a_long_node_run_streams_its_rows_and_its_memory_stays_flat(tmp_path):
