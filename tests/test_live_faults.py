@@ -267,8 +267,9 @@ def test_a_long_node_run_streams_its_rows_and_its_memory_stays_flat(tmp_path):
     assert rows_on_disk >= 5000  # streamed as it ran (a loaded machine runs fewer steps, all logged)
     # the rows alone are ~0.5 MB/s here; what grows now is allocator noise
     assert slope_kb_s < 50.0
-    # the node's rows for 1 h, preallocated as before, were 3.6e6 x ~70 columns x 8 B = ~2 GB; what
-    # remains proportional to the duration is the operator reference (3 x 8 B a step, ~86 MB here)
+    # the node's rows for 1 h, preallocated as before, were 3.6e6 x ~70 columns x 8 B = ~2 GB, and the
+    # operator reference 86 MB more; nothing of the node is proportional to the duration now
+    # (tests/test_live_memory.py checks that without timing; scripts/live_memory.py measured 195 MB)
     assert rss.max() < 1_000_000
     tr = read_trace(tmp_path / "master.parquet")
     assert tr.array.shape[0] >= rows_on_disk and tr.info["stopped_by"] == "SIGTERM"

@@ -22,7 +22,10 @@ class ParquetRows:
         if not self.path.is_file():
             raise TraceError(f"{where}: cannot read as Parquet (not a file)")
         try:
-            self.file = pq.ParquetFile(self.path, page_checksum_verification=True)
+            # pages read through a buffer, not whole column chunks (pre_buffer): a file written as one
+            # row group (Trace.to_parquet) would otherwise be read into memory whole
+            self.file = pq.ParquetFile(self.path, page_checksum_verification=True, pre_buffer=False,
+                                       buffer_size=1 << 20)
             self.schema = self.file.schema_arrow
         except Exception as exc:  # OSError, ArrowInvalid & co. for a corrupt or non-Parquet file
             raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None

@@ -25,6 +25,10 @@ from pathlib import Path
 import numpy as np
 
 STREAM_SUFFIX = ".arrows"
+# Rows per Parquet row group when a stream becomes a Parquet file: the stream's 1 s batches are
+# joined (a row group per batch would put ~3,600 row groups' metadata per hour in the footer,
+# which every reader holds), and a reader in batches (live/merge.py) holds one group's pages at most.
+ROW_GROUP_ROWS = 65536
 _META_KEY = b"passivelink"  # the key trace/trace.py embeds its metadata under
 
 
@@ -170,16 +174,19 @@ def stream_to_parquet(stream_path: str | Path, parquet_path: str | Path, meta: d
             it = _stream_batches(fh)
             next(it)
             with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as w:
-                wrote = 0
+                wrote, group = 0, []
                 for batch in it:
                     if wrote + batch.num_rows > rows:  # the stream grew meanwhile: the digest's rows only
                         batch = batch.slice(0, rows - wrote)
-                    w.write_table(pa.Table.from_batches([batch], schema=schema))
+                    group.append(batch)
                     wrote += batch.num_rows
+                    if sum(b.num_rows for b in group) >= ROW_GROUP_ROWS:
+                        w.write_table(pa.Table.from_batches(group, schema=schema))
+                        group = []
                     if wrote >= rows:
                         break
-                if not wrote:
-                    w.write_table(schema.empty_table())
+                if group or not wrote:
+                    w.write_table(pa.Table.from_batches(group, schema=schema) if group else schema.empty_table())
 
     return atomic_write(Path(parquet_path), write)
 
