@@ -44,7 +44,11 @@ FLOOD_PPS, FLOOD_S = 20_000, 5.0
 def scenario() -> cfg.Scenario:
     link = cfg.Link(delay=cfg.UniformDelay(low_s=0.05, high_s=0.15), loss=cfg.BernoulliLoss(probability=0.05))
     return cfg.Scenario(name="live-faults", controller="proposed",
-                        simulation=cfg.Simulation(duration_s=DURATION_S, seed=4),
+                        # the live tests' 1 kHz rig (tests/test_live_run.py live_scenario), as the cases'
+                        # row counts (AT_ROWS, the flood's rows) assume; sampled at 1 kHz the gains
+                        # must be the 1 kHz point (K_pr 16 N s/m, zeta 0.03 m^2/s^2), physics at 10 kHz
+                        simulation=cfg.Simulation(dt_s=1e-3, physics_substeps=10, duration_s=DURATION_S, seed=4),
+                        gains=cfg.Gains(k_pr_Ns_per_m=16.0, zeta_m2_per_s2=0.03),
                         operator=cfg.Operator(reference=cfg.Sinusoid(amplitude_m=0.012, frequency_hz=0.5)),
                         environment=cfg.Environment(walls=[cfg.Wall(position_m=0.006)]),
                         channel=cfg.Channel(forward=link, backward=link))
