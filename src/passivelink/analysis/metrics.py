@@ -166,7 +166,7 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
         t2 = row[L.C_T2]
         if t2 == t2:
             j = i - int(round(t2 / dt))
-            if j >= 0:
+            if 0 <= j < n:  # a negative age (a clock offset's uncertainty, --ages offset) stays in the trace
                 fa = tr[j, L.C_FE]
                 if abs(fa) > contact_threshold:
                     d = f_fb - fa

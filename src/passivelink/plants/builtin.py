@@ -284,17 +284,20 @@ class SimMasterPlant(_SimPlant):
         self.x_ref = np.asarray(x_ref, dtype=float)
         self.v_ref = np.asarray(v_ref, dtype=float)
         self.f_script = np.asarray(f_script, dtype=float)
+        self._op = np.zeros((3, 1))  # this period's (f_script, x_ref, v_ref) for master_advance
 
     def _inputs(self, k):
         j = min(k, self.x_ref.shape[0] - 1)  # past the script's end the operator holds still
-        return self.f_script[j:j + 1], self.x_ref[j:j + 1], self.v_ref[j:j + 1]
+        return self.f_script[j], self.x_ref[j], self.v_ref[j]
 
     def command(self, k, f0, c, k_):
         cmd = self._advance(f0, c, k_)
         fs, xr, vr = self._inputs(k)
-        master_advance(self.p, 1, self._x, self._v, fs, xr, vr, cmd[0], cmd[1], cmd[2], self._x1, self._v1,
+        op = self._op
+        op[0, 0], op[1, 0], op[2, 0] = fs, xr, vr
+        master_advance(self.p, 1, self._x, self._v, op[0], op[1], op[2], cmd[0], cmd[1], cmd[2], self._x1, self._v1,
                        self._out[0], self._out[1])
-        self._row = (self.x, self.v, float(self._out[1, 0]), float(xr[0]) if self.hand else math.nan)
+        self._row = (self.x, self.v, float(self._out[1, 0]), float(xr) if self.hand else math.nan)
         self._commit()
         return float(self._out[0, 0])
 
