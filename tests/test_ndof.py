@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from hypothesis import strategies as st
 from passivelink.analysis.metrics import vector
 from passivelink.controllers import controller_names
 from passivelink.engine.simulate import simulate
+from passivelink.paper.ndof_study import rotated, rotation_deviation as deviation, rotation_matrix
 from passivelink.scenario.loader import builtin_names, load_scenario
 
 DATA = Path(__file__).parent / "data"
@@ -66,29 +66,12 @@ def test_an_axis_aligned_wall_in_3d_gives_the_1dof_trace_on_that_axis(controller
 
 
 def _rotation(angles):
-    a, b, c = angles
-    rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
-    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    rx = np.array([[1, 0, 0], [0, math.cos(c), -math.sin(c)], [0, math.sin(c), math.cos(c)]])
-    return rz @ ry @ rx
-
-
-def _rotated(sc, R):
-    """sc with its operator direction and walls rotated by R."""
-    changes = {"operator.direction": list(R @ np.asarray(sc.operator.unit_direction(3)))}
-    for i, w in enumerate(sc.environment.walls):
-        point, normal = w.geometry(3)
-        changes[f"environment.walls.{i}.normal"] = list(R @ np.asarray(normal))
-        changes[f"environment.walls.{i}.point_m"] = list(R @ np.asarray(point))
-    return sc.with_(changes)
+    return rotation_matrix(angles)
 
 
 def rotation_deviation(sc, controller, R) -> float:
     """max |R x_m - x_m'| / max |x_m| of the run and the run of the rotated scenario."""
-    a, b = simulate(sc, controller), simulate(_rotated(sc, R), controller)
-    xa, xb = vector(a, "x_m"), vector(b, "x_m")
-    n = min(len(xa), len(xb))
-    return float(np.max(np.abs(xa[:n] @ R.T - xb[:n])) / np.max(np.abs(xa)))
+    return deviation(simulate(sc, controller), simulate(rotated(sc, R), controller), R)
 
 
 @pytest.mark.parametrize("controller", ["direct", "wave"])

@@ -32,7 +32,7 @@ for being a module.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import math
@@ -140,6 +140,11 @@ class Controller:
     def copies(self, ndof: int) -> int:
         """How many state and payload blocks a run on ndof axes holds: one per axis, or one (vector)."""
         return ndof if self.axes == "per-axis" else 1
+
+    def with_vector(self, **changes) -> "Controller":
+        """This controller with a vector variant: the same declaration with `changes` (its vector
+        blocks and halves) and axes = "vector"."""
+        return replace(self, vector=replace(self, axes="vector", **changes))
 
     def for_mode(self, mode: str) -> "Controller":
         """The variant for passivity.mode: the vector one if it has one (controllers without a

@@ -89,29 +89,6 @@ def vector_master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd):
         cmd[2, i] = devs[o + D_LOC_K] + alpha * pc[PORT_LAMBDA]
 
 
-VECTOR = Controller(
-    name="power-pc",
-    summary="Power observers (eq 26-28), slave admittance PC on r (eq 31-32), impedance PC on the felt "
-            "force on v_m (gains.power_pc_port = r: on r_m): the benchmark of Fig. 5.",
-    paper="eq 26-28, 31-32, Fig. 5",
-    transmits="r_m / f_s",
-    rank=4,
-    params=PARAMS,
-    master_state=V_MASTER_STATE,
-    slave_state=rp.V_SLAVE_STATE,
-    forward=rp.V_FORWARD,
-    backward=rp.V_BACKWARD,
-    master_signals={**rp.MASTER_SIGNALS, "alpha": "alpha"},
-    slave_signals={**rp.SLAVE_SIGNALS, "beta": "beta"},
-    passivity="power",
-    master_step=vector_master_step,
-    slave_step=rp.vector_slave_step_with_pc,
-    axes="vector",
-    r_passive_devices=True,
-    derive=derive,
-)
-
-
 CONTROLLER = Controller(
     name="power-pc",
     summary="Power observers (eq 26-28), slave admittance PC on r (eq 31-32), impedance PC on the felt "
@@ -131,5 +108,6 @@ CONTROLLER = Controller(
     slave_step=rp.slave_step_with_pc,
     r_passive_devices=True,
     derive=derive,
-    vector=VECTOR,
-)
+    # passivity.mode = "vector": one observer and PC per port (docs/ndof.md)
+).with_vector(master_state=V_MASTER_STATE, slave_state=rp.V_SLAVE_STATE, forward=rp.V_FORWARD, backward=rp.V_BACKWARD,
+              master_step=vector_master_step, slave_step=rp.vector_slave_step_with_pc)

@@ -68,27 +68,6 @@ def vector_master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd):
         cmd[2, i] = devs[o + D_LOC_K]
 
 
-VECTOR = Controller(
-    name="proposed",
-    summary="Slave PC (eq 31-32) plus adaptive master damping B_act (eq 29-30, sign corrected, bounded).",
-    paper="eq 26-32, Fig. 6, 8, 9",
-    transmits="r_m / f_s",
-    rank=5,
-    params=PARAMS,
-    master_state=V_MASTER_STATE,
-    slave_state=rp.V_SLAVE_STATE,
-    forward=rp.V_FORWARD,
-    backward=rp.V_BACKWARD,
-    master_signals={**rp.MASTER_SIGNALS, "B_act": "b_act", "E_Bact": "e_bact"},
-    slave_signals={**rp.SLAVE_SIGNALS, "beta": "beta"},
-    passivity="power",
-    master_step=vector_master_step,
-    slave_step=rp.vector_slave_step_with_pc,
-    axes="vector",
-    r_passive_devices=True,
-)
-
-
 CONTROLLER = Controller(
     name="proposed",
     summary="Slave PC (eq 31-32) plus adaptive master damping B_act (eq 29-30, sign corrected, bounded).",
@@ -106,5 +85,6 @@ CONTROLLER = Controller(
     master_step=master_step,
     slave_step=rp.slave_step_with_pc,
     r_passive_devices=True,
-    vector=VECTOR,
-)
+    # passivity.mode = "vector": one observer and PC per port (docs/ndof.md)
+).with_vector(master_state=V_MASTER_STATE, slave_state=rp.V_SLAVE_STATE, forward=rp.V_FORWARD, backward=rp.V_BACKWARD,
+              master_step=vector_master_step, slave_step=rp.vector_slave_step_with_pc)

@@ -235,30 +235,6 @@ def vector_slave_step(dt, pc, devs, st, rx, tdot, nd, x, v, e, tx, cmd):
     st[VS_E] = pc[E0] + rx[VFW_E_IN] - st[VS_E_OUT]
 
 
-VECTOR = Controller(
-    name="tdpa",
-    summary="Energy-based two-port TDPA: POs at both ports, impedance PC at the master, admittance PC "
-            "at the slave; velocity sent, so position drifts.",
-    paper="sec. II-A, [11]-[14]",
-    transmits="v_m, E_in / f_s, E_in",
-    rank=2,
-    params=PARAMS,
-    master_state=V_MASTER_STATE,
-    slave_state=V_SLAVE_STATE,
-    forward=V_FORWARD,
-    backward=V_BACKWARD,
-    master_signals={"P_m": "p", "E_m": "e", "alpha": "alpha", "r_m": "r", "P_m_obs": "p_obs",
-                    "E_m_obs": "e", "P_ch_m": "p_obs"},
-    slave_signals={"P_s": "p", "E_s": "e", "beta": "beta", "r_sd": "v_sd", "r_sm": "v_cmd",
-                   "x_sd": "x_sd", "P_s_obs": "p_obs", "E_s_obs": "e", "P_ch_s": "p_obs"},
-    passivity="energy",
-    master_step=vector_master_step,
-    slave_step=vector_slave_step,
-    axes="vector",
-    derive=derive,
-)
-
-
 CONTROLLER = Controller(
     name="tdpa",
     summary="Energy-based two-port TDPA: POs at both ports, impedance PC at the master, admittance PC "
@@ -279,5 +255,6 @@ CONTROLLER = Controller(
     master_step=master_step,
     slave_step=slave_step,
     derive=derive,
-    vector=VECTOR,
-)
+    # passivity.mode = "vector": one observer and PC per port (docs/ndof.md)
+).with_vector(master_state=V_MASTER_STATE, slave_state=V_SLAVE_STATE, forward=V_FORWARD, backward=V_BACKWARD,
+              master_step=vector_master_step, slave_step=vector_slave_step)
