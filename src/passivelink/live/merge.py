@@ -32,7 +32,7 @@ from ..core import layout as L
 from ..core.io import atomic_write
 from ..scenario.loader import ScenarioError, from_toml
 from ..core.io import footer_digest
-from ..trace.trace import _DIGEST_KEY, _META_KEY, Trace, TraceError, _short
+from ..trace.trace import _DIGEST_KEY, _META_KEY, Trace, TraceError, _short, checked_meta
 from .parquet_rows import BATCH_ROWS, ParquetRows
 
 MATCHES = ("steps", "time")
@@ -89,22 +89,8 @@ class NodeFile(ParquetRows):
             raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
         if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
             raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
-        try:
-            meta = json.loads(md[_META_KEY])
-        except ValueError:
-            raise TraceError(f"{where}: corrupt passivelink metadata (not JSON)") from None
-        kinds = {"controller": str, "diverged": bool, "scenario_toml": str, "source": str, "info": dict}
-        if not isinstance(meta, dict) or any(not isinstance(meta.get(k, kinds[k]()), kinds[k]) for k in kinds) \
-                or "controller" not in meta or "scenario_toml" not in meta or "diverged" not in meta:
-            raise TraceError(f"{where}: corrupt passivelink metadata (needs controller, diverged, scenario_toml "
-                             f"of the right types)")
-        try:
-            get_controller(meta["controller"])
-        except Exception as exc:  # UnknownController
-            raise TraceError(f"{where}: {_short(exc, 200)}") from None
         cols = self.columns
-        if len(set(cols)) != len(cols) or "t" not in cols:
-            raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
+        meta = checked_meta(md, cols, where)
         import pyarrow as pa
 
         for c in cols:

@@ -152,6 +152,28 @@ class TraceError(ValueError):
     """A file that is not a readable passivelink trace; the message names it and says why."""
 
 
+def checked_meta(md: dict, cols: tuple[str, ...], where: str) -> dict:
+    """The run facts of a trace file's metadata `md` (its sha256 already checked), after checking
+    them: JSON with controller, diverged and scenario_toml of the right types, a registered
+    controller, unique column names `cols` with a time column. TraceError (one line) otherwise."""
+    try:
+        meta = json.loads(md[_META_KEY])
+    except ValueError:  # UnicodeDecodeError is a ValueError too
+        raise TraceError(f"{where}: corrupt passivelink metadata (not JSON)") from None
+    kinds = {"controller": str, "diverged": bool, "scenario_toml": str, "source": str, "info": dict}
+    if not isinstance(meta, dict) or any(not isinstance(meta.get(k, kinds[k]()), kinds[k]) for k in kinds) \
+            or "controller" not in meta or "scenario_toml" not in meta or "diverged" not in meta:
+        raise TraceError(f"{where}: corrupt passivelink metadata (needs controller, diverged, scenario_toml "
+                         f"of the right types)")
+    try:
+        get_controller(meta["controller"])
+    except Exception as exc:  # UnknownController
+        raise TraceError(f"{where}: {_short(exc, 200)}") from None
+    if len(set(cols)) != len(cols) or "t" not in cols:
+        raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
+    return meta
+
+
 def read_trace(path: str | Path) -> Trace:
     """Read a Parquet trace written by passivelink (simulated or live).
 
@@ -178,21 +200,7 @@ def read_trace(path: str | Path) -> Trace:
         raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
     if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
         raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
-    try:
-        meta = json.loads(md[_META_KEY])
-    except ValueError:  # UnicodeDecodeError is a ValueError too
-        raise TraceError(f"{where}: corrupt passivelink metadata (not JSON)") from None
-    kinds = {"controller": str, "diverged": bool, "scenario_toml": str, "source": str, "info": dict}
-    if not isinstance(meta, dict) or any(not isinstance(meta.get(k, kinds[k]()), kinds[k]) for k in kinds) \
-            or "controller" not in meta or "scenario_toml" not in meta or "diverged" not in meta:
-        raise TraceError(f"{where}: corrupt passivelink metadata (needs controller, diverged, scenario_toml "
-                         f"of the right types)")
-    try:
-        get_controller(meta["controller"])
-    except Exception as exc:  # UnknownController
-        raise TraceError(f"{where}: {_short(exc, 200)}") from None
-    if len(set(cols)) != len(cols) or "t" not in cols:
-        raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
+    meta = checked_meta(md, cols, where)
     for c in cols:
         tp = table.schema.field(c).type
         if not (pa.types.is_floating(tp) or pa.types.is_integer(tp)):
