@@ -112,7 +112,38 @@ def kelvin_voigt_solref(model, stiffness_N_per_m: float, damping_Ns_per_m: float
     return -stiffness_N_per_m / s, -damping_Ns_per_m / s
 
 
-class MujocoSlavePlant(Plant):
+class MujocoPlant(Plant):
+    """What the MuJoCo slaves share (MujocoSlavePlant: a joint; plants/mujoco_arm.MujocoArmPlant: an
+    arm's tool): forwarding the model once per state, reading the axis through the encoder model,
+    saturation, coasting, the logged row. A subclass gives _true(), force_sensor and command."""
+
+    def _forward(self):
+        if not self._fresh:
+            self._mj.mj_forward(self.model, self.data)
+            self._fresh = True
+
+    def read(self, k):
+        self._forward()
+        span = self.dt * self._periods_since_read
+        self._periods_since_read = 0
+        x, v = self._true()
+        self._last_read = device_read_1dof(self.p, P_SLAVE, self.se, x, v, span)
+        return self._last_read
+
+    def _saturate(self, f: float) -> float:
+        if not math.isfinite(f):
+            return 0.0
+        return max(-self.f_max, min(self.f_max, f))
+
+    def coast(self, k):
+        self.contact(k)
+        return self.command(k, *self._cmd)
+
+    def log_values(self):
+        return self._row
+
+
+class MujocoSlavePlant(MujocoPlant):
     """The slave axis as one joint of a MuJoCo model (see the module docstring)."""
 
     log_columns = ("x", "v", "f_e")
@@ -163,21 +194,8 @@ class MujocoSlavePlant(Plant):
         self._fresh = True  # mj_forward has run at the current state
 
     # --- sensing ---------------------------------------------------------------------------------
-    def _forward(self):
-        if not self._fresh:
-            self._mj.mj_forward(self.model, self.data)
-            self._fresh = True
-
     def _true(self) -> tuple[float, float]:
         return float(self.data.qpos[self.qadr]), float(self.data.qvel[self.dof])
-
-    def read(self, k):
-        self._forward()
-        span = self.dt * self._periods_since_read
-        self._periods_since_read = 0
-        x, v = self._true()
-        self._last_read = device_read_1dof(self.p, P_SLAVE, self.se, x, v, span)
-        return self._last_read
 
     def force_sensor(self, k):
         """The force [N] the slave applies to its environment along +x, at the current state."""
@@ -190,11 +208,6 @@ class MujocoSlavePlant(Plant):
         return float(f_world @ d.xaxis[self.jid])
 
     # --- actuation -------------------------------------------------------------------------------
-    def _saturate(self, f: float) -> float:
-        if not math.isfinite(f):
-            return 0.0
-        return max(-self.f_max, min(self.f_max, f))
-
     def command(self, k, f0, c, k_):
         mj, m, d = self._mj, self.model, self.data
         self._cmd = (f0, c, k_)
@@ -227,13 +240,6 @@ class MujocoSlavePlant(Plant):
         self._row = (x0, v0, fe_sum / n)
         self._last_force = fa_sum / n
         return self._last_force
-
-    def coast(self, k):
-        self.contact(k)
-        return self.command(k, *self._cmd)
-
-    def log_values(self):
-        return self._row
 
     def state(self):
         return self._true()

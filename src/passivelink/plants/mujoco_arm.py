@@ -36,14 +36,11 @@ averaged over the period.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..core.layout import D_FMAX, P_DT, P_SAMPLED, P_SLAVE, SE_WIDTH
-from .base import Plant, PlantConfigError
-from .builtin import device_read_1dof
-from .mujoco import import_mujoco, load_model
+from .base import PlantConfigError
+from .mujoco import MujocoPlant, import_mujoco, load_model
 
 # task rows: 0-2 position along (axis, e_2, e_3), 3-5 orientation about world x, y, z
 COMMANDED_ROWS = (0,)
@@ -83,7 +80,7 @@ def _custom(model, mujoco, name: str, n: int, where: str) -> np.ndarray:
     return vals
 
 
-class MujocoArmPlant(Plant):
+class MujocoArmPlant(MujocoPlant):
     """The slave axis as a tool site of a MuJoCo arm under task-space impedance (module docstring)."""
 
     log_columns = ("x", "v", "f_e")
@@ -162,11 +159,6 @@ class MujocoArmPlant(Plant):
         self._fresh = True
 
     # --- kinematics ----------------------------------------------------------------------------
-    def _forward(self):
-        if not self._fresh:
-            self._mj.mj_forward(self.model, self.data)
-            self._fresh = True
-
     def _jacobian(self) -> np.ndarray:
         """The task Jacobian J (6 x nv) at the current (forwarded) state: rows of (A1)."""
         self._mj.mj_jacSite(self.model, self.data, self.jacp, self.jacr, self.site)
@@ -179,14 +171,6 @@ class MujocoArmPlant(Plant):
         x = float(self.axis @ (self._xpos - self.p_home))
         self._mj.mj_jacSite(self.model, self.data, self.jacp, None, self.site)
         return x, float(self.axis @ (self.jacp @ self._qvel))
-
-    def read(self, k):
-        self._forward()
-        span = self.dt * self._periods_since_read
-        self._periods_since_read = 0
-        x, v = self._true()
-        self._last_read = device_read_1dof(self.p, P_SLAVE, self.se, x, v, span)
-        return self._last_read
 
     def _contact_force(self) -> float:
         """Sum of the contact forces the tool's geoms apply to the world along +axis [N] (last step)."""
@@ -232,11 +216,6 @@ class MujocoArmPlant(Plant):
         self._mj.mju_cholSolve(y, JJt, y.copy())
         return J.T @ F + self._bias + tau_d - J.T @ y, J[COMMANDED_ROWS[0]].copy()
 
-    def _saturate(self, f: float) -> float:
-        if not math.isfinite(f):
-            return 0.0
-        return max(-self.f_max, min(self.f_max, f))
-
     def command(self, k, f0, c, k_):
         mj, m, d = self._mj, self.model, self.data
         self._forward()
@@ -263,13 +242,6 @@ class MujocoArmPlant(Plant):
         self._row = (x0, v0, fe_sum / n)
         self._last_force = fa_sum / n
         return self._last_force
-
-    def coast(self, k):
-        self.contact(k)
-        return self.command(k, *self._cmd)
-
-    def log_values(self):
-        return self._row
 
     def state(self):
         self._forward()
