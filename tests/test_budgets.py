@@ -2,11 +2,10 @@
 
 scenario/config.run_memory_bytes is what the error for a too-long run states. It was fitted to the
 peak RSS of `passivelink run free-motion` at 1, 2 and 10 M steps (1.38, 2.43, 9.87 GB); this test
-re-measures a shorter run's peak RSS (os.wait4 of that one process) and requires the estimate to be
+re-measures a shorter run's peak RSS (the VmHWM of that one process) and requires the estimate to be
 an upper bound that is not more than 1.8 times what the run took (nor below 0.8 times).
 """
 
-import os
 import subprocess
 import sys
 
@@ -27,17 +26,22 @@ def test_the_memory_estimate_bounds_a_real_run_closely(tmp_path):
     # and that once-per-install cost is not what the estimate describes.
     subprocess.run(argv[:-3] + ["simulation.duration_s=0.01", "--out", str(tmp_path / "warm")],
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-    # The smaller peak of two runs: the suite's other processes write the same Numba cache index at
-    # the same time, and one that rewrites it between the warm-up and the run would make that run
-    # compile again -- the likely cause of the 1.10 GB once measured on a fresh install, where the
-    # same run in the same venv afterwards took 0.59 GB (not proven).
+    # The peak is the child's own VmHWM (/proc/self/status, per address space, reset by exec), not
+    # os.wait4's ru_maxrss: Linux carries the pre-exec RSS of the forked child into ru_maxrss, and a
+    # pytest worker that has compiled half the suite is itself ~1.1 GB (what that measured on a
+    # fresh install, where this run alone takes 0.59 GB).
     peaks = []
     for i in range(2):
-        proc = subprocess.Popen(argv[:-1] + [str(tmp_path / f"o{i}")], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
-        _, status, usage = os.wait4(proc.pid, 0)
-        assert os.waitstatus_to_exitcode(status) == 0
-        peaks.append(usage.ru_maxrss * 1024)  # kB on Linux
+        hwm = tmp_path / f"hwm{i}"
+        wrapper = ("import runpy, sys\n"
+                   f"sys.argv = ['passivelink', *{argv[3:-1] + [str(tmp_path / f'o{i}')]!r}]\n"
+                   "try:\n    runpy.run_module('passivelink', run_name='__main__')\n"
+                   "finally:\n"
+                   "    line = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')][0]\n"
+                   f"    open({str(hwm)!r}, 'w').write(line.split()[1])\n")
+        proc = subprocess.run([sys.executable, "-c", wrapper], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert proc.returncode == 0
+        peaks.append(int(hwm.read_text()) * 1024)  # kB
     peak = min(peaks)
     est = cfg.run_memory_bytes(STEPS)
     print(f"\n{STEPS:,} steps: peak RSS {peak / 2**20:.0f} MiB (runs: {', '.join(f'{p / 2**20:.0f}' for p in peaks)}), "
