@@ -26,15 +26,16 @@ from passivelink.trace.signal_groups import SIGNAL_GROUPS  # noqa: E402
 SUBPROTOCOL = "foxglove.sdk.v1"
 
 
-async def _collect(port, topics, want, timeout_s=20.0, on_subscribed=None):
+async def _collect(port, topics, want, timeout_s=20.0, on_subscribed=None, until=None):
     """Connect, subscribe to `topics`, return {topic: [(log_time_ns, message dict)]} once `want`
-    messages arrived per topic (or the timeout passed)."""
+    messages arrived per topic and `until(got)` holds, if given (or the timeout passed)."""
     got = {t: [] for t in topics}
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=10) as ws:
         assert ws.subprotocol == SUBPROTOCOL
         channels, sub_topic = {}, {}
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not all(len(v) >= want for v in got.values()):
+        while time.monotonic() < deadline and not (all(len(v) >= want for v in got.values())
+                                                   and (until is None or until(got))):
             try:
                 raw = await asyncio.wait_for(ws.recv(), timeout=max(0.05, deadline - time.monotonic()))
             except (asyncio.TimeoutError, websockets.ConnectionClosed):
@@ -79,7 +80,13 @@ def test_a_websocket_client_subscribes_and_receives_the_feeds_samples():
         topics = ["/passivelink/positions", "/passivelink/energies"]
 
         def send():
+            # paced: each sample offered once the sender thread has taken the previous one, so a
+            # loaded machine (a slow sender thread) does not turn this test of the data path into a
+            # test of the queue's drop policy (test_a_full_queue_drops_and_counts_and_never_blocks tests that)
             for n in range(0, 400):
+                deadline = time.monotonic() + 5.0
+                while not feed.queue.empty() and time.monotonic() < deadline:
+                    time.sleep(0.0005)
                 feed.offer(n, _row(m_cols, n))
 
         got, channels = asyncio.run(_collect(server.port, topics, want=40, on_subscribed=send))
@@ -162,7 +169,10 @@ def test_passivelink_live_view_serves_a_real_run(tmp_path):
         async def connect_when_up():
             for _ in range(200):
                 try:
-                    return await _collect(port, ["/passivelink/positions", "/passivelink/forces"], want=20, timeout_s=30)
+                    # until both nodes have published: under load one may start seconds after the other
+                    return await _collect(port, ["/passivelink/positions", "/passivelink/forces"], want=20, timeout_s=30,
+                                          until=lambda got: {m["side"] for _, m in got["/passivelink/positions"]}
+                                          == {"master", "slave"})
                 except OSError:
                     await asyncio.sleep(0.1)
             raise AssertionError("the view never came up")
