@@ -29,10 +29,8 @@ import numpy as np
 
 from ..controllers import get_controller
 from ..core import layout as L
-from ..core.io import atomic_write
-from ..scenario.loader import ScenarioError, from_toml
-from ..core.io import footer_digest
-from ..trace.trace import _DIGEST_KEY, _META_KEY, Trace, TraceError, _short, checked_meta
+from ..core.io import atomic_write, footer_digest
+from ..trace.trace import _DIGEST_KEY, _META_KEY, Trace, TraceError, checked_file
 from .parquet_rows import BATCH_ROWS, ParquetRows
 
 MATCHES = ("steps", "time")
@@ -80,29 +78,7 @@ class NodeFile(ParquetRows):
     def __init__(self, path: str | Path, what: str = "trace"):
         where = f"{what} {str(path)!r}"
         super().__init__(path, where)
-        try:
-            md = self.schema.metadata or {}
-            digest = footer_digest(md[_META_KEY], self.schema, self.num_rows) if _META_KEY in md else None
-        except UnicodeDecodeError:
-            raise TraceError(f"{where}: corrupt (a column name is not UTF-8)") from None
-        if _META_KEY not in md:
-            raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
-        if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
-            raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
-        cols = self.columns
-        meta = checked_meta(md, cols, where)
-        import pyarrow as pa
-
-        for c in cols:
-            tp = self.schema.field(c).type
-            if not (pa.types.is_floating(tp) or pa.types.is_integer(tp)):
-                raise TraceError(f"{where}: column {c!r} is {tp}, not numeric")
-        try:
-            self.scenario = from_toml(meta["scenario_toml"])
-        except ScenarioError as exc:
-            raise TraceError(f"{where}: the embedded scenario is invalid ({exc})") from None
-        except Exception as exc:  # tomllib.TOMLDecodeError, RecursionError
-            raise TraceError(f"{where}: the embedded scenario is not TOML ({_short(exc)})") from None
+        meta, self.scenario, _ = checked_file(self.schema, self.num_rows, where)
         self.controller = meta["controller"]
         self.diverged = meta["diverged"]
         self.source = meta.get("source", "simulation")

@@ -152,10 +152,24 @@ class TraceError(ValueError):
     """A file that is not a readable passivelink trace; the message names it and says why."""
 
 
-def checked_meta(md: dict, cols: tuple[str, ...], where: str) -> dict:
-    """The run facts of a trace file's metadata `md` (its sha256 already checked), after checking
-    them: JSON with controller, diverged and scenario_toml of the right types, a registered
-    controller, unique column names `cols` with a time column. TraceError (one line) otherwise."""
+def checked_file(schema, num_rows: int, where: str) -> tuple[dict, Scenario, tuple[str, ...]]:
+    """(run facts, scenario, column names) of a trace file's Arrow schema, after checking them: the
+    embedded metadata against its sha256 (core/io.footer_digest), JSON with controller, diverged and
+    scenario_toml of the right types, a registered controller, unique numeric columns with a time
+    column 't', a valid embedded scenario. TraceError (one line) otherwise. read_trace and the
+    streamed merge's node files (live/merge.NodeFile) both check a file this way."""
+    import pyarrow as pa  # lazy: see Trace.to_parquet
+
+    try:  # names and metadata are bytes in the file: a flipped bit can make them invalid UTF-8
+        md = schema.metadata or {}
+        cols = tuple(schema.names)
+        digest = footer_digest(md[_META_KEY], schema, num_rows) if _META_KEY in md else None
+    except UnicodeDecodeError:
+        raise TraceError(f"{where}: corrupt (a column name is not UTF-8)") from None
+    if _META_KEY not in md:
+        raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
+    if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
+        raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
     try:
         meta = json.loads(md[_META_KEY])
     except ValueError:  # UnicodeDecodeError is a ValueError too
@@ -171,38 +185,8 @@ def checked_meta(md: dict, cols: tuple[str, ...], where: str) -> dict:
         raise TraceError(f"{where}: {_short(exc, 200)}") from None
     if len(set(cols)) != len(cols) or "t" not in cols:
         raise TraceError(f"{where}: not a passivelink trace (needs unique column names and a time column 't')")
-    return meta
-
-
-def read_trace(path: str | Path) -> Trace:
-    """Read a Parquet trace written by passivelink (simulated or live).
-
-    Anything else -- not Parquet, corrupt (a page checksum fails), another program's Parquet, our
-    layout with a field changed -- is a one-line TraceError naming the file and what is wrong.
-    """
-    import pyarrow as pa  # lazy: see Trace.to_parquet
-
-    where = f"trace {str(path)!r}"
-    try:
-        table = read_parquet(path)
-    except OSError as exc:
-        reason = exc.strerror if exc.strerror and not str(exc).startswith(("Couldn't", "Invalid")) else None
-        raise TraceError(f"{where}: cannot read as Parquet ({reason or _short(exc)})") from None
-    except Exception as exc:  # pyarrow raises ArrowInvalid & co. for a corrupt or non-Parquet file
-        raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
-    try:  # names and metadata are bytes in the file: a flipped bit can make them invalid UTF-8
-        md = table.schema.metadata or {}
-        cols = tuple(table.column_names)
-        digest = _digest(md[_META_KEY], table) if _META_KEY in md else None
-    except UnicodeDecodeError:
-        raise TraceError(f"{where}: corrupt (a column name is not UTF-8)") from None
-    if _META_KEY not in md:
-        raise TraceError(f"{where}: not a passivelink trace (no embedded scenario)")
-    if _DIGEST_KEY in md and md[_DIGEST_KEY] != digest.encode():
-        raise TraceError(f"{where}: corrupt (its metadata, column names or row count do not match their sha256)")
-    meta = checked_meta(md, cols, where)
     for c in cols:
-        tp = table.schema.field(c).type
+        tp = schema.field(c).type
         if not (pa.types.is_floating(tp) or pa.types.is_integer(tp)):
             raise TraceError(f"{where}: column {c!r} is {tp}, not numeric")
     try:
@@ -211,6 +195,24 @@ def read_trace(path: str | Path) -> Trace:
         raise TraceError(f"{where}: the embedded scenario is invalid ({exc})") from None
     except Exception as exc:  # tomllib.TOMLDecodeError, RecursionError
         raise TraceError(f"{where}: the embedded scenario is not TOML ({_short(exc)})") from None
+    return meta, scenario, cols
+
+
+def read_trace(path: str | Path) -> Trace:
+    """Read a Parquet trace written by passivelink (simulated or live).
+
+    Anything else -- not Parquet, corrupt (a page checksum fails), another program's Parquet, our
+    layout with a field changed -- is a one-line TraceError naming the file and what is wrong.
+    """
+    where = f"trace {str(path)!r}"
+    try:
+        table = read_parquet(path)
+    except OSError as exc:
+        reason = exc.strerror if exc.strerror and not str(exc).startswith(("Couldn't", "Invalid")) else None
+        raise TraceError(f"{where}: cannot read as Parquet ({reason or _short(exc)})") from None
+    except Exception as exc:  # pyarrow raises ArrowInvalid & co. for a corrupt or non-Parquet file
+        raise TraceError(f"{where}: cannot read as Parquet ({type(exc).__name__}: {_short(exc)})") from None
+    meta, scenario, cols = checked_file(table.schema, table.num_rows, where)
     arr = np.column_stack([table.column(c).to_numpy(zero_copy_only=False).astype(np.float64) for c in cols])
     return Trace(array=arr, scenario=scenario, controller=meta["controller"],
                  diverged=meta["diverged"], source=meta.get("source", "simulation"), columns=cols,
