@@ -83,7 +83,9 @@ def test_a_websocket_client_subscribes_and_receives_the_feeds_samples():
             # paced: each sample offered once the sender thread has taken the previous one, so a
             # loaded machine (a slow sender thread) does not turn this test of the data path into a
             # test of the queue's drop policy (test_a_full_queue_drops_and_counts_and_never_blocks tests that)
-            for n in range(0, 400):
+            # (60 samples: on a loaded machine the server can forward the first ones before it has
+            # handled the subscription, and those are not sent to the client)
+            for n in range(0, 600):
                 deadline = time.monotonic() + 5.0
                 while not feed.queue.empty() and time.monotonic() < deadline:
                     time.sleep(0.0005)
@@ -99,13 +101,16 @@ def test_a_websocket_client_subscribes_and_receives_the_feeds_samples():
     pos = got["/passivelink/positions"]
     assert len(pos) == 40 and feed.report()["dropped_queue_full"] == 0
     i_xm = m_cols.index("x_m")
+    first = round(pos[0][1]["t"] / 1e-3)
+    assert first % 10 == 0 and first <= 100  # consecutive samples from near the start
     for k, (_, msg) in enumerate(pos):
-        n = 10 * k
+        n = first + 10 * k
         assert msg["side"] == "master" and msg["t"] == pytest.approx(n * 1e-3)
         assert msg["x_m"] == _row(m_cols, n)[i_xm]  # float64 through the datagram and JSON, exact
         assert "x_s" not in msg  # the slave's field comes in the slave's messages
     energies = got["/passivelink/energies"][0][1]
-    assert energies["e_m"] == _row(m_cols, 0)[m_cols.index("E_m")] and energies["e_m_obs"] is None  # NaN -> null
+    n_e = round(energies["t"] / 1e-3)
+    assert energies["e_m"] == _row(m_cols, n_e)[m_cols.index("E_m")] and energies["e_m_obs"] is None  # NaN -> null
     assert "e_s" not in energies
     assert counts["bad"] == 0 and counts["received"] >= 40
 
