@@ -52,3 +52,50 @@ def test_a_diverging_run_stops_where_the_reference_engine_stops(scenario_factory
     obj, obj_div = run_with_plants(inp, *_objects(inp))
     assert ref_div and obj_div and obj.shape == ref.shape
     assert np.array_equal(ref, obj, equal_nan=True)
+
+
+def _oblique_contact(overrides):
+    """oblique-wall-200ms shortened: the wall 2 mm ahead, 20/30 ms delays, the reach at once
+    (contact from 0.15 s on)."""
+    from passivelink.scenario.loader import load_scenario
+
+    return load_scenario("oblique-wall-200ms", [
+        "environment.walls.0.point_m=[0.002, 0, 0]", "channel.forward.delay.value_s=0.02",
+        "channel.backward.delay.value_s=0.03", "operator.reference.segments.0.duration_s=0.01",
+        "operator.reference.segments.1.duration_s=0.3", *overrides])
+
+
+@pytest.mark.parametrize("mode", ["per-axis", "vector"])
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
+def test_three_axis_plant_objects_reproduce_the_reference_engine_exactly(controller, mode):
+    # The n-DOF plant contract (plants/base.py, "Axes"): the built-in plants of a 3-DOF scenario
+    # as objects, driven by the packed halves, are the reference engine bit for bit, with an
+    # oblique wall coupling the axes and a lossy random channel.
+    sc = _oblique_contact(["simulation.duration_s=0.6", f"passivity.mode={mode}"])
+    inp = prepare(sc, controller)
+    ref, ref_div = simulate_arrays(inp)
+    master, slave = _objects(inp)
+    assert master.ndof == slave.ndof == 3
+    obj, obj_div = run_with_plants(inp, master, slave)
+    assert obj.shape == ref.shape and obj_div == ref_div
+    bad = [c for i, c in enumerate(inp.columns) if not np.array_equal(ref[:, i], obj[:, i], equal_nan=True)]
+    assert bad == []
+
+
+def test_compiled_three_axis_halves_around_objects_equal_the_reference_engine():
+    sc = _oblique_contact(["simulation.duration_s=0.3", "passivity.mode=vector"])
+    inp = prepare(sc, "proposed")
+    b, _ = run_with_plants(inp, *_objects(inp), compiled=True)
+    ref, _ = simulate_arrays(inp)
+    assert np.array_equal(b, ref, equal_nan=True)
+    assert np.abs(b[:, inp.columns.index("f_e.1")]).max() > 0.1  # the oblique wall pushed off-axis
+
+
+def test_a_plant_of_the_wrong_number_of_axes_is_refused(scenario_factory):
+    from passivelink.scenario.loader import load_scenario
+
+    inp3 = prepare(load_scenario("oblique-wall-200ms", ["simulation.duration_s=0.1"]), "direct")
+    inp1 = prepare(scenario_factory(duration_s=0.1), "direct")
+    with pytest.raises(ValueError, match="slave plant has 1 axes; the scenario has 3"):
+        run_with_plants(inp3, SimMasterPlant(inp3.params, inp3.x_ref, inp3.v_ref, inp3.f_script),
+                        SimSlavePlant(inp1.params))

@@ -24,14 +24,15 @@ def run_loop_jit(controller: str, ndof: int = 1, mode: str = "per-axis"):
     return _JIT[key]
 
 
-_HALVES: dict[tuple[str, str], object] = {}
+_HALVES: dict[tuple[str, str, int, str], object] = {}
 
 
-def half_jit(controller: str, side: str):
-    """The compiled packed half (ws, row) of a controller's period: the live node's call."""
-    key = (controller, side)
+def half_jit(controller: str, side: str, ndof: int = 1, mode: str = "per-axis"):
+    """The compiled packed half (ws, row) of a controller's period on devices of ndof axes, its
+    per-axis or vector variant: the live node's call."""
+    key = (controller, side, ndof, mode)
     if key not in _HALVES:
-        period = make_period(get_controller(controller))
+        period = make_period(get_controller(controller).for_mode(mode), ndof)
         fn = period.master_packed if side == "master" else period.slave_packed
         _HALVES[key] = njit(cache=True, nogil=True)(fn)
     return _HALVES[key]

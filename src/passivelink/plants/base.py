@@ -23,6 +23,13 @@ and, for a period whose deadline the node missed during a stall:
 as `log_columns`; the first two are always "x", "v"), and `plant.state()` the (x, v) checked
 against the divergence bounds (the truth if known, else the last reading).
 
+Axes: a plant of `ndof` = 1 (the default, every hardware driver so far) takes and returns floats
+as above. A plant of `ndof` = n > 1 axes (the built-in plants of an n-DOF scenario, a 3-DOF
+physics-engine slave) takes and returns NumPy arrays of n values wherever a quantity is per axis:
+x, v, e0, ec, ek, f0, c, k_ and the force F (the command is per axis: F_i = f0_i - c_i v_i - k_i x_i,
+engine/period.py), and `log_values()` holds an array of n for each per-axis column. The runner
+refuses a plant whose `ndof` is not the scenario's.
+
 What a plant declares:
 - `port_model`: True if the scenario's device parameters (mass, viscosity) are a nominal model of
   how it renders an impedance command over a period, so the half may predict the force it applies
@@ -59,8 +66,10 @@ def substeps_for(control_dt_s: float, physics_dt_s: float, what: str = "physics 
 
 
 class Plant(ABC):
-    """One axis of a device, as a controller half's runner sees it (also the hardware-driver API)."""
+    """A device as a controller half's runner sees it (also the hardware-driver API): one axis
+    unless it declares `ndof` > 1 (then per-axis values are arrays; see "Axes" above)."""
 
+    ndof: int = 1
     log_columns: tuple[str, ...] = ("x", "v")
     port_model: bool = True
     substeps: int = 1

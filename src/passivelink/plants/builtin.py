@@ -1,4 +1,4 @@
-"""The built-in 1-DOF plants: the master device held by the operator, the slave device against walls.
+"""The built-in plants (1 to 3 axes): the master device held by the operator, the slave device against walls.
 
 The plant maths, as jitable functions the compiled engines inline (engine/period.py), and the same
 functions behind the `Plant` objects the live node drives (SimMasterPlant, SimSlavePlant).
@@ -22,8 +22,8 @@ from ..blocks.operator import hand_step
 from ..blocks.sensors import sense
 from ..core.jit import jitable
 from ..core.layout import (
-    D_ENC_RES, D_FMAX, D_MASS, D_VEL_ALPHA, D_VISC, DEVICE, DEVICE_STRIDE, MAX_DOF, P_DT, P_MASTER, P_OP_B,
-    P_OP_HAND, P_OP_K, P_SLAVE, P_SUBSTEPS, SE_WIDTH,
+    D_ENC_RES, D_FMAX, D_MASS, D_VEL_ALPHA, D_VISC, DEVICE, DEVICE_STRIDE, MAX_DOF, P_DT, P_MASTER, P_NDOF,
+    P_OP_B, P_OP_HAND, P_OP_K, P_SLAVE, P_SUBSTEPS, SE_WIDTH,
 )
 from .base import Plant
 
@@ -210,9 +210,9 @@ def slave_advance(p, nd, x, v, f0, c, k, x1, v1, fa, fe, w):
 class _SimPlant(Plant):
     """Shared part of the simulated plants: true state, encoder model, the period's command.
 
-    The Plant interface (plants/base.py) is that of one axis: these objects drive axis 0 of the
-    n-DOF functions above, and a scenario of more axes is refused where they are built
-    (plants/scenario_plants.py)."""
+    They drive the n-DOF functions above on the scenario's number of axes (params P_NDOF): with
+    one axis the Plant interface of plants/base.py takes and returns floats, with more, arrays of
+    that many axes (plants/base.py, "Axes")."""
 
     port_model = True  # the scenario's device is exactly this plant
 
@@ -220,25 +220,31 @@ class _SimPlant(Plant):
         self.p = p
         self.d = d
         self.dt = float(p[P_DT])
-        self.se = np.zeros(SE_WIDTH)
-        self._x = np.zeros(1)
-        self._v = np.zeros(1)
-        self._x1 = np.zeros(1)
-        self._v1 = np.zeros(1)
-        self._meas = np.zeros((2, 1))
-        self._cmd_arr = np.zeros((3, 1))
-        self._out = np.zeros((2, 1))
+        self.ndof = nd = int(p[P_NDOF])
+        self.se = np.zeros(SE_WIDTH * nd)
+        self._x = np.zeros(nd)
+        self._v = np.zeros(nd)
+        self._x1 = np.zeros(nd)
+        self._v1 = np.zeros(nd)
+        self._meas = np.zeros((2, nd))
+        self._cmd_arr = np.zeros((3, nd))
+        self._out = np.zeros((2, nd))
         self._periods_since_read = 1
-        self._cmd = (0.0, 0.0, 0.0)
+        self._cmd = (0.0, 0.0, 0.0) if nd == 1 else (np.zeros(nd),) * 3
         self._row = ()
 
-    @property
-    def x(self) -> float:
-        return float(self._x[0])
+    def _axes(self, a: np.ndarray):
+        """What the Plant interface hands out for per-axis values `a`: a float on one axis, a copy
+        of the array on more."""
+        return float(a[0]) if self.ndof == 1 else a.copy()
 
     @property
-    def v(self) -> float:
-        return float(self._v[0])
+    def x(self):
+        return self._axes(self._x)
+
+    @property
+    def v(self):
+        return self._axes(self._v)
 
     @property
     def device_params(self) -> dict:
@@ -248,8 +254,8 @@ class _SimPlant(Plant):
         # After a stall the encoder difference spans several periods: divide by the real interval.
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
-        device_read(self.p, self.d, self.se, self._x, self._v, span, 1, self._meas[0], self._meas[1])
-        self._last_read = (float(self._meas[0, 0]), float(self._meas[1, 0]))
+        device_read(self.p, self.d, self.se, self._x, self._v, span, self.ndof, self._meas[0], self._meas[1])
+        self._last_read = (self._axes(self._meas[0]), self._axes(self._meas[1]))
         return self._last_read
 
     def coast(self, k):
@@ -265,7 +271,7 @@ class _SimPlant(Plant):
     def _advance(self, f0, c, k_):
         self._cmd = (f0, c, k_)
         self._periods_since_read += 1
-        self._cmd_arr[0, 0], self._cmd_arr[1, 0], self._cmd_arr[2, 0] = f0, c, k_
+        self._cmd_arr[0], self._cmd_arr[1], self._cmd_arr[2] = f0, c, k_
         return self._cmd_arr
 
     def _commit(self):
@@ -281,10 +287,12 @@ class SimMasterPlant(_SimPlant):
     def __init__(self, p, x_ref, v_ref, f_script):
         super().__init__(p, P_MASTER)
         self.hand = p[P_OP_HAND] > 0.0
-        self.x_ref = np.asarray(x_ref, dtype=float)
-        self.v_ref = np.asarray(v_ref, dtype=float)
-        self.f_script = np.asarray(f_script, dtype=float)
-        self._op = np.zeros((3, 1))  # this period's (f_script, x_ref, v_ref) for master_advance
+        nd = self.ndof
+        # the operator's inputs, one row per period (engine/prepare: nd values per period)
+        self.x_ref = np.asarray(x_ref, dtype=float).reshape(-1, nd)
+        self.v_ref = np.asarray(v_ref, dtype=float).reshape(-1, nd)
+        self.f_script = np.asarray(f_script, dtype=float).reshape(-1, nd)
+        self._op = np.zeros((3, nd))  # this period's (f_script, x_ref, v_ref) for master_advance
 
     def _inputs(self, k):
         j = min(k, self.x_ref.shape[0] - 1)  # past the script's end the operator holds still
@@ -292,14 +300,14 @@ class SimMasterPlant(_SimPlant):
 
     def command(self, k, f0, c, k_):
         cmd = self._advance(f0, c, k_)
-        fs, xr, vr = self._inputs(k)
         op = self._op
-        op[0, 0], op[1, 0], op[2, 0] = fs, xr, vr
-        master_advance(self.p, 1, self._x, self._v, op[0], op[1], op[2], cmd[0], cmd[1], cmd[2], self._x1, self._v1,
-                       self._out[0], self._out[1])
-        self._row = (self.x, self.v, float(self._out[1, 0]), float(xr) if self.hand else math.nan)
+        op[0], op[1], op[2] = self._inputs(k)
+        master_advance(self.p, self.ndof, self._x, self._v, op[0], op[1], op[2], cmd[0], cmd[1], cmd[2], self._x1,
+                       self._v1, self._out[0], self._out[1])
+        x_ref = self._axes(op[1]) if self.hand else (math.nan if self.ndof == 1 else np.full(self.ndof, math.nan))
+        self._row = (self.x, self.v, self._axes(self._out[1]), x_ref)  # the row logs the state at t_k
         self._commit()
-        return float(self._out[0, 0])
+        return self._axes(self._out[0])
 
 
 class SimSlavePlant(_SimPlant):
@@ -310,23 +318,24 @@ class SimSlavePlant(_SimPlant):
     def __init__(self, p):
         super().__init__(p, P_SLAVE)
         self._work = plant_work()
-        self._contact = np.zeros((3, 1))
+        self._contact = np.zeros((3, self.ndof))
 
     def contact(self, k):
-        slave_contact(self.p, self._x, self._v, 1, self._contact[0], self._contact[1], self._contact[2])
-        return float(self._contact[0, 0]), float(self._contact[1, 0]), float(self._contact[2, 0])
+        e = self._contact
+        slave_contact(self.p, self._x, self._v, self.ndof, e[0], e[1], e[2])
+        return self._axes(e[0]), self._axes(e[1]), self._axes(e[2])
 
     def force_sensor(self, k):
-        environment_force(self.p, self._x, self._v, 1, self._contact[0])  # what a force sensor would read now
-        return float(self._contact[0, 0])
+        environment_force(self.p, self._x, self._v, self.ndof, self._contact[0])  # what a force sensor would read now
+        return self._axes(self._contact[0])
 
     def command(self, k, f0, c, k_):
         cmd = self._advance(f0, c, k_)
-        slave_advance(self.p, 1, self._x, self._v, cmd[0], cmd[1], cmd[2], self._x1, self._v1, self._out[0],
+        slave_advance(self.p, self.ndof, self._x, self._v, cmd[0], cmd[1], cmd[2], self._x1, self._v1, self._out[0],
                       self._out[1], self._work)
-        self._row = (self.x, self.v, float(self._out[1, 0]))
+        self._row = (self.x, self.v, self._axes(self._out[1]))
         self._commit()
-        return float(self._out[0, 0])
+        return self._axes(self._out[0])
 
 
 def slave_contact_step_1dof(p, x, v, f0, c, k, dt, work=None):
