@@ -2,8 +2,9 @@
 
 Every figure function takes `style=` (a Matplotlib style name or a .mplstyle file, applied with
 matplotlib.style.context while the figure is drawn) and writes the format of its path's suffix
-(.png, .svg or .pdf, FIGURE_FORMATS). Layout is constrained (no label clipped), legends sit beside
-the panels, off the data, and every axis names its unit (tests/test_figures.py checks all of this
+(.png, .svg or .pdf, FIGURE_FORMATS). Layout is constrained (no label clipped) or, for the column
+figures of `run` and `compare`, fixed margins measured from their texts (column_layout: the same
+look, less time); legends sit beside the panels, off the data, and every axis names its unit (tests/test_figures.py checks all of this
 on every figure the project makes).
 
 No module of passivelink chooses a matplotlib backend (a notebook keeps its inline one); the CLI,
@@ -95,12 +96,58 @@ def styled(fn):
 
 def _save(fig, path, layout="constrained"):
     """Save and close, with constrained layout (no label clipped; ~0.2-0.5 s more than fixed
-    margins, paid only by commands that draw)."""
+    margins, paid only by commands that draw) or, layout="column", column_layout's fixed margins."""
     path = Path(path)
-    if layout == "constrained" and not fig.get_layout_engine():
+    if layout == "column":
+        column_layout(fig, fig.axes)
+    elif layout == "constrained" and not fig.get_layout_engine():
         fig.set_layout_engine("constrained")
     save_figure(fig, path, dpi=100)
     return path
+
+
+PAD_IN = 3 / 72  # the space kept around texts [in], as constrained layout's default pads
+
+
+def column_layout(fig, axes) -> None:
+    """Fixed margins for a column of panels with their legends beside them (run_figure,
+    compare_figure), from one measurement of the texts around them: y tick labels and labels on
+    the left, legends on the right (anchored at 1.01 of the axes width), x tick labels and label
+    below the last panel, offset texts above each, the suptitle on top. Constrained layout arrives
+    at the same margins with two passes over every artist (the long data lines included) and a
+    solver: ~0.1 s CPU more for the run figure. Style-proof: the texts are measured as drawn."""
+    r = fig.canvas.get_renderer()
+    W, H = fig.bbox.width, fig.bbox.height
+    pad = PAD_IN * fig.dpi
+    left = legend = 0.0
+    above, below = [], []
+    for a in axes:
+        box = a.get_window_extent(r)
+        ya, xa = a.yaxis.get_tightbbox(r), a.xaxis.get_tightbbox(r)
+        left = max(left, box.x0 - ya.x0 if ya is not None else 0.0)
+        up = max(0.0, ya.y1 - box.y1 if ya is not None else 0.0)
+        if a.get_title():
+            up = max(up, a.title.get_window_extent(r).y1 - box.y1)
+        above.append(up)
+        below.append(max(0.0, box.y0 - xa.y0 if xa is not None else 0.0))
+        leg = a.get_legend()
+        if leg is not None:
+            legend = max(legend, leg.get_window_extent(r).width)
+    left_px = left + pad
+    # the legend sits at x = 1.01 axes widths: right = 0.01 (W - left - right) + legend + pad
+    right_px = (0.01 * (W - left_px) + legend + pad) / 1.01
+    top_px = above[0] + pad
+    title = fig._suptitle
+    if title is not None and title.get_text():  # at the top edge, as constrained layout puts it
+        title.set_y(1.0 - pad / H)
+        title.set_verticalalignment("top")
+        top_px += title.get_window_extent(r).height + 2 * pad
+    bottom_px = below[-1] + pad
+    n = len(axes)
+    gap = max([below[i] + above[i + 1] for i in range(n - 1)] or [0.0]) + 4 * pad
+    height = (H - top_px - bottom_px - (n - 1) * gap) / n  # of each panel
+    fig.subplots_adjust(left=left_px / W, right=1.0 - right_px / W, bottom=bottom_px / H, top=1.0 - top_px / H,
+                        hspace=gap / height if n > 1 else 0.0)
 
 
 def save_figure(fig, path, dpi) -> Path:
@@ -136,7 +183,7 @@ def run_figure(trace, path, title=None):
                if _finite(trace, n)]
     has_beta = _finite(trace, "beta")
     n = 3 + bool(damping) + has_beta
-    fig, ax = subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, layout="constrained")
+    fig, ax = subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True)
     ax[0].plot(t, trace["x_m"] * MM, label="master $x_m$")
     ax[0].plot(t, trace["x_s"] * MM, label="slave $x_s$")
     if _finite(trace, "x_ref"):
@@ -164,7 +211,7 @@ def run_figure(trace, path, title=None):
     for a in ax:
         outside_legend(a)
     fig.suptitle(title or f"{trace.scenario.name} - {trace.controller}" + (" (diverged)" if trace.diverged else ""))
-    return _save(fig, path)
+    return _save(fig, path, layout="column")
 
 
 @styled
@@ -277,7 +324,7 @@ def compare_figure(traces, path, title=None, labels=None):
     master / environment references are those of the first stable run.
     """
     labels = list(labels) if labels is not None else [trace_label(tr) for tr in traces]
-    fig, ax = subplots(3, 1, figsize=(10, 8), sharex=True, layout="constrained")
+    fig, ax = subplots(3, 1, figsize=(10, 8), sharex=True)
     nd = traces[0].scenario.simulation.dof if traces else 1
     panels = (lambda tr: _along(tr, "x_s") * MM, lambda tr: _error(tr) * MM, lambda tr: _along(tr, "f_fb"))
     stable = [tr for tr in traces if not tr.diverged]
@@ -316,4 +363,4 @@ def compare_figure(traces, path, title=None, labels=None):
     for a in ax:
         outside_legend(a)
     fig.suptitle(title or (traces[0].scenario.name if traces else ""))
-    return _save(fig, path)
+    return _save(fig, path, layout="column")
