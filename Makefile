@@ -10,6 +10,8 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[test,bench,mcap,view,notebook,mujoco,hardware]"
+	# compile ahead every controller's single-run loops, so the first `run` does not (README)
+	$(BIN)/passivelink warmup --parts run
 	touch $(STAMP)
 
 demo: $(STAMP)

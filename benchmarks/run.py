@@ -1,6 +1,7 @@
 """passivelink benchmarks: engine throughput, Monte Carlo wall time, start-up, sweep memory.
 
     python benchmarks/run.py [--json] [--quick] [--no-100k] [--write-docs]
+    python benchmarks/run.py --startup-only [--json] [--write-readme]
 
 Workload (issues 4 and 14): the `proposed` controller on the built-in `random-delay-loss` scenario
 (uniform 50-150 ms delay and 10 % Bernoulli loss each way) lengthened to 20 s, control at 1 kHz
@@ -28,6 +29,10 @@ In fresh processes:
                                simulation.duration_s=1` (trace, metrics and figure written).
                                Cold: empty Numba cache (fresh NUMBA_CACHE_DIR), so the loop is
                                compiled; warm: the same command again (see bench_startup).
+                               Each start-up key has a *_cpu_s twin (the child's CPU time);
+                               warmup_run_one_controller_s and startup_first_run_after_warmup_s
+                               are the compile-ahead and the run after it (README's first-run
+                               section: --startup-only --write-readme measures only these).
   live_node_halves_compiled_us_per_period
                                both halves of a live period (master + slave, engine/period.py,
                                compiled) called from Python as the live node calls them
@@ -43,6 +48,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -288,34 +294,104 @@ def bench_sweeps(cfg, out):
         out["sweep_peak_memory_mb_by_runs"][str(huge["runs"])] = huge["sweep_peak_rss_mb"]
 
 
+def _timed(cmd, env) -> tuple[float, float]:
+    """(wall s, CPU s) of one command run to completion in a fresh process; CPU is the child's user +
+    system time (all its threads), which a loaded machine stretches far less than the wall time."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+STARTUP_RUN = ["run", "free-motion", "--set", "simulation.duration_s=1"]
+
+
 def bench_startup(out):
-    """Wall time of a short `passivelink run` in a fresh process (trace, metrics, figure written).
+    """Wall and CPU time of a short `passivelink run` in a fresh process (trace, metrics, figure written).
 
     Cold: an empty Numba cache directory (NUMBA_CACHE_DIR), so the loop is compiled. Python's
     bytecode caches are left as they are (PYTHONPYCACHEPREFIX would be the way to empty them, but
     it also defeats Numba's own cache of its internal functions and makes every run ~3.5 s slower,
-    so it measures the wrong thing). Warm: the same command again.
+    so it measures the wrong thing). Warm: the same command again (best of 2; best of 2 without
+    the figure). Each `*_s` key has a `*_cpu_s` twin: the best CPU time of the same runs.
+    Then, in a second empty cache, the compile-ahead the README recommends for one controller
+    (`passivelink warmup -c proposed --parts run`) and the first `run` after it.
     """
     exe = Path(sys.executable).parent / "passivelink"
+    out["startup_command"] = "passivelink " + " ".join(STARTUP_RUN)
+    # set in some environments (this VM's shells): then our own modules are compiled from source in
+    # every process (~0.05 s CPU of each start-up); installed packages keep their .pyc
+    out["startup_bytecode_cache_written"] = not os.environ.get("PYTHONDONTWRITEBYTECODE")
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
-        cmd = [str(exe), "run", "free-motion", "--set", "simulation.duration_s=1", "--out", str(Path(d) / "o")]
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, env=env, check=True, capture_output=True)
-            times.append(time.perf_counter() - t0)
-        out["startup_cold_s"] = times[0]
-        out["startup_warm_s"] = min(times[1:])
-        nofig = []
-        for _ in range(2):
-            t0 = time.perf_counter()
-            subprocess.run(cmd + ["--no-figure"], env=env, check=True, capture_output=True)
-            nofig.append(time.perf_counter() - t0)
-        out["startup_warm_no_figure_s"] = min(nofig)
-        t0 = time.perf_counter()
-        subprocess.run([str(exe), "--help"], env=env, check=True, capture_output=True)
-        out["cli_help_s"] = time.perf_counter() - t0
+        cmd = [str(exe), *STARTUP_RUN, "--out", str(Path(d) / "o")]
+        runs = [_timed(cmd, env) for _ in range(3)]
+        out["startup_cold_s"], out["startup_cold_cpu_s"] = runs[0]
+        out["startup_warm_s"] = min(w for w, _ in runs[1:])
+        out["startup_warm_cpu_s"] = min(c for _, c in runs[1:])
+        nofig = [_timed(cmd + ["--no-figure"], env) for _ in range(2)]
+        out["startup_warm_no_figure_s"] = min(w for w, _ in nofig)
+        out["startup_warm_no_figure_cpu_s"] = min(c for _, c in nofig)
+        out["cli_help_s"], out["cli_help_cpu_s"] = _timed([str(exe), "--help"], env)
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
+        out["warmup_run_one_controller_s"], out["warmup_run_one_controller_cpu_s"] = _timed(
+            [str(exe), "warmup", "-c", "proposed", "--parts", "run"], env)
+        out["startup_first_run_after_warmup_s"], out["startup_first_run_after_warmup_cpu_s"] = _timed(
+            [str(exe), *STARTUP_RUN, "--out", str(Path(d) / "o")], env)
+
+
+README = HERE.parent / "README.md"
+README_BEGIN = "<!-- benchmarks/run.py --startup-only --write-readme: begin (generated; do not edit by hand) -->"
+README_END = "<!-- benchmarks/run.py --startup-only --write-readme: end -->"
+README_KEYS = ("startup_cold_s", "startup_cold_cpu_s", "warmup_run_one_controller_s", "warmup_run_one_controller_cpu_s",
+               "startup_first_run_after_warmup_s", "startup_first_run_after_warmup_cpu_s", "startup_warm_s",
+               "startup_warm_cpu_s", "startup_warm_no_figure_s", "startup_warm_no_figure_cpu_s")
+
+
+def render_readme(out: dict) -> str:
+    """README's first-run section from one run's startup numbers; the numbers are kept beside it
+    (an HTML comment) so tests/test_first_run_doc.py can check the text is this rendering of them."""
+    rec = {k: round(out[k], 2) for k in README_KEYS}
+    rec.update(date_utc=out["date_utc"], load_average_before=round(out["load_average_before"], 2),
+               load_average_after=round(out["load_average_after"], 2), machine=out["machine"])
+    return render_readme_text(rec)
+
+
+def render_readme_text(rec: dict) -> str:
+    cpu = {k: rec[k] for k in README_KEYS}
+    return "\n".join([
+        README_BEGIN,
+        f"<!-- measured: {json.dumps(rec, sort_keys=True)} -->",
+        f"Measured on {rec['date_utc']} (`python benchmarks/run.py --startup-only --write-readme`; {rec['machine']}; "
+        f"load average {rec['load_average_before']:.2f} before, {rec['load_average_after']:.2f} after), for "
+        f"`passivelink {' '.join(STARTUP_RUN)}` (trace, metrics and figure written):",
+        "",
+        "| | wall | CPU |",
+        "| --- | ---: | ---: |",
+        f"| first run, empty cache (compiles `proposed`'s loop) | {cpu['startup_cold_s']:.1f} s | {cpu['startup_cold_cpu_s']:.1f} s |",
+        f"| `passivelink warmup -c proposed --parts run`, empty cache | {cpu['warmup_run_one_controller_s']:.1f} s | "
+        f"{cpu['warmup_run_one_controller_cpu_s']:.1f} s |",
+        f"| first run after that warm-up | {cpu['startup_first_run_after_warmup_s']:.1f} s | "
+        f"{cpu['startup_first_run_after_warmup_cpu_s']:.1f} s |",
+        f"| any later run | {cpu['startup_warm_s']:.1f} s | {cpu['startup_warm_cpu_s']:.1f} s |",
+        f"| any later run, `--no-figure` | {cpu['startup_warm_no_figure_s']:.1f} s | "
+        f"{cpu['startup_warm_no_figure_cpu_s']:.1f} s |",
+        "",
+        "The warm-up compiles one controller's loops for the kinds of devices the built-in scenarios use "
+        "(1 axis and 3 axes); a warm-up of every controller and part costs that per controller and part.",
+        README_END])
+
+
+def write_readme(out: dict) -> None:
+    text = README.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        raise SystemExit(f"{README}: markers {README_BEGIN!r} ... {README_END!r} not found")
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    README.write_text(head + render_readme(out) + tail)
 
 
 FULL = dict(duration_s=20.0, ref_duration_s=20.0, pc_duration_s=2.0, batch_runs=1000, reps=3,
@@ -433,7 +509,9 @@ def render_doc(out: dict) -> str:
             lines.append(f"| `{key}` | {what} | {goal} | not measured | |")
             continue
         met = "" if test is None else ("yes" if test(out) else "**no**")
-        lines.append(f"| `{key}` | {what} | {goal} | {fmt(out[key])} | {met} |")
+        cpu = f"{key[:-2]}_cpu_s" if key.endswith("_s") else None  # the start-up keys' CPU twins
+        value = fmt(out[key]) + (f" (CPU {fmt(out[cpu])})" if cpu in out else "")
+        lines.append(f"| `{key}` | {what} | {goal} | {value} | {met} |")
     lines += ["", f"`batch_end_to_end_steps_per_s` / kernel = "
                   f"{out['batch_end_to_end_steps_per_s'] / out['compiled_batch_steps_per_s']:.3f}; "
                   f"per CPU-second: kernel {_mega(out['compiled_batch_steps_per_cpu_s'])}; "
@@ -466,7 +544,14 @@ def main(argv=None) -> int:
                          "(the scenario's 5 kHz sampled control, 2 physics sub-steps)")
     ap.add_argument("--write-docs", action="store_true",
                     help="rewrite the generated section of docs/benchmarks.md with this run")
+    ap.add_argument("--startup-only", action="store_true",
+                    help="measure only the start-up keys (cold, warm, warm-up; ~1 min)")
+    ap.add_argument("--write-readme", action="store_true",
+                    help="rewrite README.md's generated first-run section with this run (needs --startup-only "
+                         "or a full run)")
     args = ap.parse_args(argv)
+    if args.startup_only and args.write_docs:
+        ap.error("--write-docs needs the full run (docs/benchmarks.md lists every key); drop --startup-only")
     WORKLOAD["name"] = args.workload
     cfg = dict(QUICK if args.quick else FULL)
     if args.no_100k:
@@ -477,6 +562,13 @@ def main(argv=None) -> int:
                  "machine": machine(), "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                  "load_average_before": os.getloadavg()[0],
                  "command": " ".join(["python benchmarks/run.py", *(argv if argv is not None else sys.argv[1:])])}
+    if args.startup_only:
+        bench_startup(out)
+        out["load_average_after"] = os.getloadavg()[0]
+        if args.write_readme:
+            write_readme(out)
+        _print(out, args.json)
+        return 0
     describe_workload(out)
     if args.quick:
         out["note"] = (f"--quick: batch over {cfg['batch_runs']} runs, Monte Carlo of {cfg['mc_runs']} runs "
@@ -488,12 +580,18 @@ def main(argv=None) -> int:
     out["load_average_after"] = os.getloadavg()[0]
     if args.write_docs:
         write_doc(out)
-    if args.json:
+    if args.write_readme:
+        write_readme(out)
+    _print(out, args.json)
+    return 0
+
+
+def _print(out: dict, as_json: bool) -> None:
+    if as_json:
         print(json.dumps(out, indent=2))
     else:
         for k, v in out.items():
             print(f"{k:36s} {v:,.4g}" if isinstance(v, float) else f"{k:36s} {v}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ def warmup(
                                     help="Comma-separated controller names, from " + CONTROLLERS_PLACEHOLDER
                                     + " (default: all)."),
     parts: str = typer.Option("run,batch,live", "--parts", metavar="PART,PART...",
-                              help="What to compile: run (the single-run loop: run, compare), batch (the "
+                              help="What to compile: run (the single-run loops of the built-in scenarios' devices: run, compare), batch (the "
                                    "batch kernel: sweep, reproduce), live (the live node's halves)."),
 ):
     """Compile every controller's engines into the Numba cache now, so the first run does not.
@@ -48,5 +48,6 @@ def warmup(
     cache = configure_cache()
     status_line(f"warming up {len(names)} controller(s) x {', '.join(chosen)} into {cache}")
     t0 = time.perf_counter()
-    warm_up(names, chosen, progress=lambda w: status_line(f"  {w.controller:14s} {w.part:6s} {w.seconds:6.1f} s"))
+    warm_up(names, chosen, progress=lambda w: status_line(
+        f"  {w.controller:14s} {w.part:6s} {w.seconds:6.1f} s" + (f"  ({w.variant})" if w.variant else "")))
     print(f"warm: {len(names)} controller(s) x {len(chosen)} part(s) in {time.perf_counter() - t0:.1f} s")

@@ -5,6 +5,11 @@ first run of each controller compile its loop (seconds per controller, docs/benc
 warm-up runs each requested engine once on a tiny scenario -- with the very argument types the
 commands use, so what it caches is what they load -- or, for the live halves, compiles their one
 signature. What is already cached is only loaded (fast); the report says how long each took.
+
+A single-run loop is compiled per controller and per (axes, passivity mode) of the devices
+(engine/compiled.run_loop_jit); the `run` part compiles each combination the built-in scenarios
+use (1 axis and 3 axes, per-axis), so a first `run` of any built-in finds its loop cached. Other
+combinations (e.g. `--set passivity.mode=vector`) compile on their first run.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ class Warmed:
     part: str
     controller: str
     seconds: float
+    variant: str = ""  # the run part's devices, e.g. "3 axes, per-axis"
 
 
 def _tiny_scenario():
@@ -30,6 +36,20 @@ def _tiny_scenario():
     # a random channel (uniform delay, Bernoulli loss) so the batch kernel's channel sampler is the
     # path compiled; 10 control periods
     return load_scenario("random-delay-loss", ["simulation.duration_s=0.01"])
+
+
+def run_variants() -> dict[tuple[int, str], object]:
+    """(axes, passivity mode) -> a 10-period built-in scenario of that kind: the compiled
+    single-run loops the built-in scenarios need (one per kind and controller)."""
+    from ..scenario.loader import builtin_names, load_scenario
+
+    out: dict[tuple[int, str], object] = {}
+    for name in builtin_names():
+        sc = load_scenario(name)
+        key = (sc.simulation.dof, sc.passivity.mode)
+        if key not in out:
+            out[key] = load_scenario(name, ["simulation.duration_s=0.01"])
+    return dict(sorted(out.items()))
 
 
 def warm_up(controllers: list[str], parts: tuple[str, ...] = PARTS,
@@ -42,15 +62,28 @@ def warm_up(controllers: list[str], parts: tuple[str, ...] = PARTS,
     from .simulate import simulate
 
     sc = _tiny_scenario()
+    variants = run_variants() if "run" in parts else {}
     done = []
+
+    def record(item):
+        done.append(item)
+        if progress:
+            progress(item)
+
     for c in controllers:
         for part in parts:
+            if part == "run":  # one item per kind of devices
+                for (ndof, mode), vsc in variants.items():
+                    t0 = time.perf_counter()
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")  # r-passivity notes on a tiny run are not the point
+                        simulate(vsc, c, engine="compiled")
+                    record(Warmed(part, c, time.perf_counter() - t0, f"{ndof} ax{'is' if ndof == 1 else 'es'}, {mode}"))
+                continue
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # r-passivity notes on the tiny scenario are not the point
-                if part == "run":
-                    simulate(sc, c, engine="compiled")
-                elif part == "batch":
+                if part == "batch":
                     simulate_batch([sc], [c])
                 elif part == "live":
                     row = types.Array(types.float64, 1, "C")
@@ -58,8 +91,5 @@ def warm_up(controllers: list[str], parts: tuple[str, ...] = PARTS,
                         half_jit(c, side).compile((row, row))  # the node's call: half(ws, rows[n])
                 else:
                     raise ValueError(f"warm-up part {part!r}: allowed {', '.join(PARTS)}")
-            item = Warmed(part, c, time.perf_counter() - t0)
-            done.append(item)
-            if progress:
-                progress(item)
+            record(Warmed(part, c, time.perf_counter() - t0))
     return done
