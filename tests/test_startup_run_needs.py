@@ -90,7 +90,7 @@ def test_warm_up_compiles_the_signatures_a_run_then_uses():
     assert set(kinds) == {(1, "per-axis"), (3, "per-axis")}  # the built-in scenarios' devices
     done = warm_up(["proposed"], ("run",))
     assert [(w.part, w.controller, w.variant) for w in done] == [
-        ("run", "proposed", "1 axis, per-axis"), ("run", "proposed", "3 axes, per-axis")]
+        ("run", "proposed", "1 axis, per-axis"), ("run", "proposed", "3 axes, per-axis"), ("run", "", "figure font cache")]
     before = {k: list(run_loop_jit("proposed", *k).signatures) for k in kinds}
     assert all(before.values())
     with warnings.catch_warnings():

@@ -49,5 +49,5 @@ def warmup(
     status_line(f"warming up {len(names)} controller(s) x {', '.join(chosen)} into {cache}")
     t0 = time.perf_counter()
     warm_up(names, chosen, progress=lambda w: status_line(
-        f"  {w.controller:14s} {w.part:6s} {w.seconds:6.1f} s" + (f"  ({w.variant})" if w.variant else "")))
+        f"  {w.controller or '-':14s} {w.part:6s} {w.seconds:6.1f} s" + (f"  ({w.variant})" if w.variant else "")))
     print(f"warm: {len(names)} controller(s) x {len(chosen)} part(s) in {time.perf_counter() - t0:.1f} s")

@@ -9,7 +9,8 @@ signature. What is already cached is only loaded (fast); the report says how lon
 A single-run loop is compiled per controller and per (axes, passivity mode) of the devices
 (engine/compiled.run_loop_jit); the `run` part compiles each combination the built-in scenarios
 use (1 axis and 3 axes, per-axis), so a first `run` of any built-in finds its loop cached. Other
-combinations (e.g. `--set passivity.mode=vector`) compile on their first run.
+combinations (e.g. `--set passivity.mode=vector`) compile on their first run. The `run` part
+also builds matplotlib's font cache, which a first figure would otherwise build.
 """
 
 from __future__ import annotations
@@ -92,4 +93,18 @@ def warm_up(controllers: list[str], parts: tuple[str, ...] = PARTS,
                 else:
                     raise ValueError(f"warm-up part {part!r}: allowed {', '.join(PARTS)}")
             record(Warmed(part, c, time.perf_counter() - t0))
+    if "run" in parts:
+        t0 = time.perf_counter()
+        if _font_cache():
+            record(Warmed("run", "", time.perf_counter() - t0, "figure font cache"))
     return done
+
+
+def _font_cache() -> bool:
+    """Build matplotlib's font list (~/.cache/matplotlib) now if it is missing: the first figure a
+    `run` draws would otherwise scan the system's fonts. False where matplotlib is not installed."""
+    try:
+        import matplotlib.font_manager  # noqa: F401  (loads the cached list, or builds and writes it)
+    except ImportError:
+        return False
+    return True
