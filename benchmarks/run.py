@@ -356,7 +356,8 @@ def render_readme(out: dict) -> str:
     (an HTML comment) so tests/test_first_run_doc.py can check the text is this rendering of them."""
     rec = {k: round(out[k], 2) for k in README_KEYS}
     rec.update(date_utc=out["date_utc"], load_average_before=round(out["load_average_before"], 2),
-               load_average_after=round(out["load_average_after"], 2), machine=out["machine"])
+               load_average_after=round(out["load_average_after"], 2), machine=out["machine"],
+               bytecode_cache_written=out["startup_bytecode_cache_written"])
     return render_readme_text(rec)
 
 
@@ -380,8 +381,13 @@ def render_readme_text(rec: dict) -> str:
         f"| any later run, `--no-figure` | {cpu['startup_warm_no_figure_s']:.1f} s | "
         f"{cpu['startup_warm_no_figure_cpu_s']:.1f} s |",
         "",
-        "The warm-up compiles one controller's loops for the kinds of devices the built-in scenarios use "
-        "(1 axis and 3 axes); a warm-up of every controller and part costs that per controller and part.",
+        "The warm-up compiles `proposed`'s loops for both kinds of devices the built-in scenarios use (1 axis "
+        "and 3 axes) and builds matplotlib's font cache; `passivelink warmup --parts run` (what `make` runs) "
+        "does the same for every controller. CPU time is the process's own (user + system), which a loaded "
+        "machine stretches less than the wall time."
+        + ("" if rec.get("bytecode_cache_written", True) else
+           " Python wrote no bytecode cache in this environment (PYTHONDONTWRITEBYTECODE), so passivelink's "
+           "own modules were compiled from source in every process."),
         README_END])
 
 

@@ -39,7 +39,8 @@ def test_first_run_section_is_the_rendering_of_its_recorded_measurement():
 def test_rendering_a_run_keeps_every_number_it_states():
     run = _bench()
     out = {k: 1.0 + i / 7 for i, k in enumerate(run.README_KEYS)}
-    out.update(date_utc="2026-01-01 00:00 UTC", load_average_before=0.5, load_average_after=0.75, machine="m")
+    out.update(date_utc="2026-01-01 00:00 UTC", load_average_before=0.5, load_average_after=0.75, machine="m",
+               startup_bytecode_cache_written=True)
     text = run.render_readme(out)
     rec = json.loads(re.search(r"<!-- measured: (\{.*?\}) -->", text).group(1))
     for k in run.README_KEYS:

@@ -111,43 +111,44 @@ PAD_IN = 3 / 72  # the space kept around texts [in], as constrained layout's def
 
 def column_layout(fig, axes) -> None:
     """Fixed margins for a column of panels with their legends beside them (run_figure,
-    compare_figure), from one measurement of the texts around them: y tick labels and labels on
-    the left, legends on the right (anchored at 1.01 of the axes width), x tick labels and label
-    below the last panel, offset texts above each, the suptitle on top. Constrained layout arrives
-    at the same margins with two passes over every artist (the long data lines included) and a
-    solver: ~0.1 s CPU more for the run figure. Style-proof: the texts are measured as drawn."""
+    compare_figure), measured from the texts around them: y tick labels and labels on the left,
+    legends on the right (anchored at 1.01 of the axes width), x tick labels and label below the
+    last panel, offset texts above each, the suptitle on top. Measured twice, as constrained
+    layout does (the ticks, hence their labels' widths, follow the panels' new heights), but
+    only the axes' texts, not every artist with the long data lines, and without a solver:
+    ~0.1 s CPU less for the run figure. Style-proof: the texts are measured as drawn."""
     r = fig.canvas.get_renderer()
     W, H = fig.bbox.width, fig.bbox.height
     pad = PAD_IN * fig.dpi
-    left = legend = 0.0
-    above, below = [], []
-    for a in axes:
-        box = a.get_window_extent(r)
-        ya, xa = a.yaxis.get_tightbbox(r), a.xaxis.get_tightbbox(r)
-        left = max(left, box.x0 - ya.x0 if ya is not None else 0.0)
-        up = max(0.0, ya.y1 - box.y1 if ya is not None else 0.0)
-        if a.get_title():
-            up = max(up, a.title.get_window_extent(r).y1 - box.y1)
-        above.append(up)
-        below.append(max(0.0, box.y0 - xa.y0 if xa is not None else 0.0))
-        leg = a.get_legend()
-        if leg is not None:
-            legend = max(legend, leg.get_window_extent(r).width)
-    left_px = left + pad
-    # the legend sits at x = 1.01 axes widths: right = 0.01 (W - left - right) + legend + pad
-    right_px = (0.01 * (W - left_px) + legend + pad) / 1.01
-    top_px = above[0] + pad
-    title = fig._suptitle
-    if title is not None and title.get_text():  # at the top edge, as constrained layout puts it
+    title = fig._suptitle if fig._suptitle is not None and fig._suptitle.get_text() else None
+    if title is not None:  # at the top edge, as constrained layout puts it
         title.set_y(1.0 - pad / H)
         title.set_verticalalignment("top")
-        top_px += title.get_window_extent(r).height + 2 * pad
-    bottom_px = below[-1] + pad
     n = len(axes)
-    gap = max([below[i] + above[i + 1] for i in range(n - 1)] or [0.0]) + 4 * pad
-    height = (H - top_px - bottom_px - (n - 1) * gap) / n  # of each panel
-    fig.subplots_adjust(left=left_px / W, right=1.0 - right_px / W, bottom=bottom_px / H, top=1.0 - top_px / H,
-                        hspace=gap / height if n > 1 else 0.0)
+    for _ in range(2):
+        left = legend = 0.0
+        above, below = [], []
+        for a in axes:
+            box = a.get_window_extent(r)
+            ya, xa = a.yaxis.get_tightbbox(r), a.xaxis.get_tightbbox(r)
+            left = max(left, box.x0 - ya.x0 if ya is not None else 0.0)
+            up = max(0.0, ya.y1 - box.y1 if ya is not None else 0.0)
+            if a.get_title():
+                up = max(up, a.title.get_window_extent(r).y1 - box.y1)
+            above.append(up)
+            below.append(max(0.0, box.y0 - xa.y0 if xa is not None else 0.0))
+            leg = a.get_legend()
+            if leg is not None:
+                legend = max(legend, leg.get_window_extent(r).width)
+        left_px = left + pad
+        # the legend sits at x = 1.01 axes widths: right = 0.01 (W - left - right) + legend + pad
+        right_px = (0.01 * (W - left_px) + legend + pad) / 1.01
+        top_px = above[0] + pad + (title.get_window_extent(r).height + 2 * pad if title is not None else 0.0)
+        bottom_px = below[-1] + pad
+        gap = max([below[i] + above[i + 1] for i in range(n - 1)] or [0.0]) + 4 * pad
+        height = (H - top_px - bottom_px - (n - 1) * gap) / n  # of each panel
+        fig.subplots_adjust(left=left_px / W, right=1.0 - right_px / W, bottom=bottom_px / H, top=1.0 - top_px / H,
+                            hspace=gap / height if n > 1 else 0.0)
 
 
 def save_figure(fig, path, dpi) -> Path:
