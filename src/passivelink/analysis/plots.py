@@ -113,10 +113,10 @@ def column_layout(fig, axes) -> None:
     """Fixed margins for a column of panels with their legends beside them (run_figure,
     compare_figure), measured from the texts around them: y tick labels and labels on the left,
     legends on the right (anchored at 1.01 of the axes width), x tick labels and label below the
-    last panel, offset texts above each, the suptitle on top. Measured twice, as constrained
-    layout does (the ticks, hence their labels' widths, follow the panels' new heights), but
-    only the axes' texts, not every artist with the long data lines, and without a solver:
-    ~0.1 s CPU less for the run figure. Style-proof: the texts are measured as drawn."""
+    last panel, offset texts above each, the suptitle on top. The y axes are measured twice, as
+    constrained layout measures everything twice (their ticks, hence their labels' widths, follow
+    the panels' new heights); only the axes' texts are measured, not every artist with the long
+    data lines, and there is no solver. Style-proof: the texts are measured as drawn."""
     r = fig.canvas.get_renderer()
     W, H = fig.bbox.width, fig.bbox.height
     pad = PAD_IN * fig.dpi
@@ -125,21 +125,23 @@ def column_layout(fig, axes) -> None:
         title.set_y(1.0 - pad / H)
         title.set_verticalalignment("top")
     n = len(axes)
-    for _ in range(2):
-        left = legend = 0.0
-        above, below = [], []
-        for a in axes:
-            box = a.get_window_extent(r)
-            ya, xa = a.yaxis.get_tightbbox(r), a.xaxis.get_tightbbox(r)
+    # what does not depend on the panels' heights, measured once: x tick labels and labels below,
+    # titles above, legends beside
+    below, titled, legend = [], [], 0.0
+    for a in axes:
+        box, xa = a.get_window_extent(r), a.xaxis.get_tightbbox(r)
+        below.append(max(0.0, box.y0 - xa.y0 if xa is not None else 0.0))
+        titled.append(a.title.get_window_extent(r).y1 - box.y1 if a.get_title() else 0.0)
+        leg = a.get_legend()
+        if leg is not None:
+            legend = max(legend, leg.get_window_extent(r).width)
+    for _ in range(2):  # the y axes' ticks (their labels' widths, offset texts) follow the heights
+        left = 0.0
+        above = []
+        for a, up in zip(axes, titled):
+            box, ya = a.get_window_extent(r), a.yaxis.get_tightbbox(r)
             left = max(left, box.x0 - ya.x0 if ya is not None else 0.0)
-            up = max(0.0, ya.y1 - box.y1 if ya is not None else 0.0)
-            if a.get_title():
-                up = max(up, a.title.get_window_extent(r).y1 - box.y1)
-            above.append(up)
-            below.append(max(0.0, box.y0 - xa.y0 if xa is not None else 0.0))
-            leg = a.get_legend()
-            if leg is not None:
-                legend = max(legend, leg.get_window_extent(r).width)
+            above.append(max(0.0, up, ya.y1 - box.y1 if ya is not None else 0.0))
         left_px = left + pad
         # the legend sits at x = 1.01 axes widths: right = 0.01 (W - left - right) + legend + pad
         right_px = (0.01 * (W - left_px) + legend + pad) / 1.01
