@@ -19,7 +19,8 @@ Per control period (the Plant contract, plants/base.py):
   on the sub-step's start (explicit); above the force limit the clamped force is held instead. The forces logged are averages over
   the period (impulse / dt), like the built-in plants': f_e = -qfrc_constraint of each sub-step.
 
-MJCF values the cross-check needs are computed here, not typed by hand: `kelvin_voigt_solref`.
+MJCF values the cross-check needs are computed here, not typed by hand: `kelvin_voigt_solref`
+(for a contact of any normal: the n-DOF Cartesian slave, plants/mujoco_cartesian.py, uses it too).
 """
 
 from __future__ import annotations
@@ -81,11 +82,35 @@ def _names(model, obj) -> list[str]:
     return [mujoco.mj_id2name(model, obj, i) or f"#{i}" for i in range(n)]
 
 
+def joint_names(model) -> list[str]:
+    """The model's joint names (for error messages)."""
+    return _names(model, import_mujoco().mjtObj.mjOBJ_JOINT)
+
+
+def force_sensor_id(model, spec, without: str) -> int:
+    """The id of the force sensor spec.force_sensor names (-1 for ""), or a one-line error naming
+    environment.mujoco.force_sensor; `without` says what "" reads instead."""
+    mujoco = import_mujoco()
+    if not spec.force_sensor:
+        return -1
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, spec.force_sensor)
+    if sid < 0:
+        raise PlantConfigError(f"environment.mujoco.force_sensor {spec.force_sensor!r}: not in {spec.model!r} "
+                               f"(sensors: {', '.join(_names(model, mujoco.mjtObj.mjOBJ_SENSOR)) or 'none'}; "
+                               f"{without})")
+    if model.sensor_type[sid] != mujoco.mjtSensor.mjSENS_FORCE:
+        raise PlantConfigError(f"environment.mujoco.force_sensor {spec.force_sensor!r}: must be a force sensor")
+    return int(sid)
+
+
 def contact_force_scale(model, pair: int = 0, probe_m: float = 1e-3) -> float:
-    """s [kg] of contact pair `pair` such that its force is s (k_ref r + b_ref v) under a direct
-    solref (-k_ref, -b_ref) and impedance 1e-4: measured on a copy of the model, with solref
-    (-1, 0), at a penetration of probe_m along the first slide joint. (MuJoCo takes s from the
-    bodies' inverse weights, which are not the mass along the joint in general.)"""
+    """s [kg] of contact pair `pair` such that its normal force is s (k_ref r + b_ref v) under a
+    direct solref (-k_ref, -b_ref) and impedance 1e-4: measured on a copy of the model, with solref
+    (-1, 0), at a penetration r = probe_m along the contact normal, reached by moving the tool (the
+    pair's geom on a moving body) from qpos0 along the normal through its joints (the least-squares
+    joint step of the tool point's translational Jacobian; exact for slide joints, i.e. the 1-DOF
+    carriage and the Cartesian stage). (MuJoCo takes s from the bodies' inverse weights, which are
+    not the mass along the normal in general: 3 m for one slide joint, m for three.)"""
     mujoco = import_mujoco()
     m = model.__copy__() if hasattr(model, "__copy__") else model
     saved = (m.pair_solref[pair].copy(), m.pair_solimp[pair].copy())
@@ -94,12 +119,26 @@ def contact_force_scale(model, pair: int = 0, probe_m: float = 1e-3) -> float:
         m.pair_solimp[pair, :2] = (1e-4, 1e-4)
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
-        # move along the joint until the pair touches, then probe_m deeper
-        g1, g2 = m.pair_geom1[pair], m.pair_geom2[pair]
-        dist = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, None)
-        d.qpos[m.jnt_qposadr[0]] += dist + probe_m
+        # move the tool along the contact normal until the pair touches, then probe_m deeper
+        g1, g2 = int(m.pair_geom1[pair]), int(m.pair_geom2[pair])
+        fromto = np.zeros(6)
+        dist = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, fromto)
+        tool_first = m.geom_bodyid[g1] != 0  # the geom on a moving body; the other is the world's
+        tool_point, other_point = (fromto[:3], fromto[3:]) if tool_first else (fromto[3:], fromto[:3])
+        normal = other_point - tool_point
+        normal /= np.linalg.norm(normal)
+        jacp = np.zeros((3, m.nv))
+        tool = g1 if tool_first else g2
+        mujoco.mj_jac(m, d, jacp, None, tool_point, int(m.geom_bodyid[tool]))
+        dq = np.linalg.lstsq(jacp, normal * (dist + probe_m), rcond=None)[0]
+        mujoco.mj_integratePos(m, d.qpos, dq, 1.0)
         mujoco.mj_forward(m, d)
-        f = abs(d.qfrc_constraint[m.jnt_dofadr[0]])
+        f = 0.0
+        wrench = np.zeros(6)
+        for i in range(d.ncon):
+            if {int(d.contact[i].geom1), int(d.contact[i].geom2)} == {g1, g2}:
+                mujoco.mj_contactForce(m, d, i, wrench)
+                f += wrench[0]  # the normal force (contact frame row 0)
     finally:
         m.pair_solref[pair], m.pair_solimp[pair] = saved
     return f / probe_m
@@ -168,18 +207,10 @@ class MujocoSlavePlant(MujocoPlant):
         if model.opt.integrator not in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, mujoco.mjtIntegrator.mjINT_IMPLICIT):
             raise PlantConfigError(f"environment.mujoco.model {spec.model!r}: needs integrator=\"implicitfast\" or "
                                    f"\"implicit\" (the servo's damping is integrated implicitly)")
-        self.sensor = -1
-        if spec.force_sensor:
-            sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, spec.force_sensor)
-            if sid < 0:
-                raise PlantConfigError(f"environment.mujoco.force_sensor {spec.force_sensor!r}: not in {spec.model!r} "
-                                       f"(sensors: {', '.join(_names(model, mujoco.mjtObj.mjOBJ_SENSOR)) or 'none'}; "
-                                       f"'' reads the constraint force on the joint)")
-            if model.sensor_type[sid] != mujoco.mjtSensor.mjSENS_FORCE:
-                raise PlantConfigError(f"environment.mujoco.force_sensor {spec.force_sensor!r}: must be a force sensor")
-            self.sensor = sid
-            self.s_adr = int(model.sensor_adr[sid])
-            self.s_site = int(model.sensor_objid[sid])
+        self.sensor = force_sensor_id(model, spec, "'' reads the constraint force on the joint")
+        if self.sensor >= 0:
+            self.s_adr = int(model.sensor_adr[self.sensor])
+            self.s_site = int(model.sensor_objid[self.sensor])
         self.substeps = int(substeps)
         self.dt = float(p[P_DT])
         model.opt.timestep = self.dt / self.substeps

@@ -18,6 +18,10 @@ def slave_plant(sc, p: np.ndarray) -> Plant:
     env = sc.environment
     if env.kind == "mujoco":
         n = env.mujoco.physics_substeps or sc.simulation.physics_substeps
+        if env.mujoco.joints:
+            from .mujoco_cartesian import MujocoCartesianPlant  # lazy: MuJoCo is an optional extra
+
+            return MujocoCartesianPlant(env.mujoco, p, n)
         if env.mujoco.site:
             from .mujoco_arm import MujocoArmPlant  # lazy: MuJoCo is an optional extra
 

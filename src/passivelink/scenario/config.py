@@ -303,14 +303,18 @@ class MujocoModel(Strict):
     """The slave's environment simulated by MuJoCo (environment.kind = "mujoco"; plants/mujoco.py).
 
     The slave axis is one joint of the model, or a tool site of an arm moving along `axis`
-    (plants/mujoco_arm.py); the half sees what a rig reports: the axis position and velocity
-    (through the slave's encoder model) and a force sensor's reading.
+    (plants/mujoco_arm.py), or, in n-DOF, one slide joint per axis (`joints`,
+    plants/mujoco_cartesian.py); the half sees what a rig reports: the axis positions and
+    velocities (through the slave's encoder model) and a force sensor's reading.
     """
 
     # a shipped model's name (plants/models/<name>.xml, e.g. "slide-wall") or a path to an MJCF
     # file (*.xml, relative to the scenario file)
     model: str
     joint: str = "x"  # the slide joint of the slave axis
+    # n-DOF: the slide joints of the slave's simulation.dof axes, in axis order (a Cartesian stage,
+    # e.g. ["x", "y", "z"] of the shipped cartesian3-oblique); [] = `joint` is the one axis
+    joints: Annotated[list[Annotated[str, Field(min_length=1, max_length=200)]], Field(max_length=MAX_DOF)] = []
     # a MuJoCo force sensor (at a site on the tool), projected on the joint axis; "" = the
     # constraint (contact) force on the joint
     force_sensor: str = "tool_ft"
@@ -631,8 +635,16 @@ class Scenario(Strict):
                                  f"simulation.dof = {nd} needs {nd}")
             if w.normal is None and w.axis >= nd:
                 raise ValueError(f"environment.walls.{i}.axis = {w.axis} must be below simulation.dof = {nd}")
-        if nd > 1 and self.environment.kind == "mujoco":
-            raise ValueError(f"environment.kind 'mujoco' drives one axis; simulation.dof = {nd} is not supported with it yet")
+        mj = self.environment.mujoco if self.environment.kind == "mujoco" else None
+        if mj is not None and mj.joints and len(mj.joints) != nd:
+            raise ValueError(f"environment.mujoco.joints has {len(mj.joints)} names; simulation.dof = {nd} needs {nd} "
+                             f"(one slide joint per axis)")
+        if mj is not None and nd > 1 and mj.site:
+            raise ValueError(f"environment.mujoco.site: the arm slave drives one axis; simulation.dof = {nd} is not "
+                             f"supported with it")
+        if mj is not None and nd > 1 and not mj.joints:
+            raise ValueError(f"environment.mujoco.joints: simulation.dof = {nd} needs {nd} slide joints of the model, "
+                             f"one per axis (e.g. [\"x\", \"y\", \"z\"] of cartesian3-oblique); `joint` drives one axis")
         return self
 
     @model_validator(mode="after")

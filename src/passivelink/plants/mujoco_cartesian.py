@@ -1,0 +1,178 @@
+"""An n-DOF slave simulated by MuJoCo: a Cartesian stage whose slide joints are the slave's axes.
+
+Axis i of the slave is the slide joint environment.mujoco.joints[i] (qpos = its position [m]); with
+`simulation.dof` = n > 1 the plant takes and returns arrays of n per axis (plants/base.py, "Axes"),
+with one axis floats. The shipped model is `cartesian3-oblique` (plants/models): three orthogonal
+slides of one carriage against an oblique plane. Joints of the model not in `joints` are left
+unactuated.
+
+Per control period, per axis what the 1-DOF MuJoCo plant (plants/mujoco.py) does on its joint, for
+the same reasons:
+- `read`: mj_forward at the current state, then each joint's position and velocity through the
+  slave's encoder model of that axis (plants/builtin.device_read, the built-in slave's sensing);
+- `force_sensor` / `contact`: what the rig's force sensor reads at the sample instant -- the named
+  3-axis force sensor rotated to world, f_w, and its generalized force on each slide joint,
+  F_i = a_i . f_w with a_i the joint's world axis (the force the slave applies to its environment
+  along axis i; for the orthogonal stage the world components), or, without a sensor, the
+  constraint force on the joints (-qfrc_constraint). (f_e, 0, 0): the half is told nothing about the
+  environment's stiffness or position;
+- `command`: `substeps` mj_step calls of dt / substeps; on each axis the impedance command
+  F_i = f0_i - c_i v_i - k_i x_i (engine/period.py) as a generalized force (qfrc_applied) saturated
+  at that axis's force limit. Under "sampled" rendering (c = k = 0) F is held over the period; under
+  "ideal-servo" an axis's damping c_i acts on its end-of-sub-step velocity (added to the joint's
+  damping, integrated implicitly by MuJoCo's implicit integrators, as the built-in plants' backward
+  Euler does) and its spring on the sub-step's start; above the limit the clamped force is held
+  instead. Forces logged are averages over the period (impulse / dt): f_e = -qfrc_constraint of
+  each sub-step on the axes' joints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core.layout import D_FMAX, DEVICE_STRIDE, P_DT, P_NDOF, P_SAMPLED, P_SLAVE, SE_WIDTH
+from .base import PlantConfigError
+from .builtin import device_read
+from .mujoco import MujocoPlant, force_sensor_id, import_mujoco, joint_names, load_model
+
+
+class MujocoCartesianPlant(MujocoPlant):
+    """The slave's n axes as n slide joints of a MuJoCo model (see the module docstring)."""
+
+    log_columns = ("x", "v", "f_e")
+    port_model = True  # the scenario's slave device (mass, viscosity per axis) is the nominal model of each joint
+
+    def __init__(self, spec, p: np.ndarray, substeps: int):
+        """spec: scenario.config.MujocoModel (its `joints`); p: the run's parameters
+        (core/layout.PARAMS); substeps: physics steps per control period."""
+        mujoco = self._mj = import_mujoco()
+        self.spec = spec
+        self.p = p
+        self.ndof = nd = int(p[P_NDOF])
+        if len(spec.joints) != nd:
+            raise PlantConfigError(f"environment.mujoco.joints has {len(spec.joints)} names; the scenario has {nd} axes")
+        self.model = model = load_model(spec.model)
+        jids = []
+        for i, name in enumerate(spec.joints):
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if jid < 0:
+                raise PlantConfigError(f"environment.mujoco.joints.{i} {name!r}: not in {spec.model!r} "
+                                       f"(joints: {', '.join(joint_names(model)) or 'none'})")
+            if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_SLIDE:
+                raise PlantConfigError(f"environment.mujoco.joints.{i} {name!r}: must be a slide joint (a Cartesian axis)")
+            if jid in jids:
+                raise PlantConfigError(f"environment.mujoco.joints.{i} {name!r}: already axis {jids.index(jid)}")
+            jids.append(jid)
+        self.jids = np.array(jids)
+        self.qadr = model.jnt_qposadr[self.jids].astype(np.intp)
+        self.dofs = model.jnt_dofadr[self.jids].astype(np.intp)
+        self.joint_damping = model.dof_damping[self.dofs].copy()  # the joints' own viscosity [N s/m]
+        if model.opt.integrator not in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, mujoco.mjtIntegrator.mjINT_IMPLICIT):
+            raise PlantConfigError(f"environment.mujoco.model {spec.model!r}: needs integrator=\"implicitfast\" or "
+                                   f"\"implicit\" (the servo's damping is integrated implicitly)")
+        self.sensor = force_sensor_id(model, spec, "'' reads the constraint force on the joints")
+        if self.sensor >= 0:
+            self.s_adr = int(model.sensor_adr[self.sensor])
+            self.s_site = int(model.sensor_objid[self.sensor])
+        self.substeps = int(substeps)
+        self.dt = float(p[P_DT])
+        model.opt.timestep = self.dt / self.substeps
+        self.sampled = p[P_SAMPLED] > 0.0
+        self.f_max_axes = np.array([p[P_SLAVE + i * DEVICE_STRIDE + D_FMAX] for i in range(nd)], dtype=float)
+        self.data = mujoco.MjData(model)
+        mujoco.mj_forward(model, self.data)
+        self.se = np.zeros(SE_WIDTH * nd)
+        self._meas = np.zeros((2, nd))
+        self._periods_since_read = 1
+        zeros = 0.0 if nd == 1 else np.zeros(nd)
+        self._cmd = (zeros, zeros, zeros)
+        self._row = ()
+        self._fresh = True  # mj_forward has run at the current state
+
+    def _axes(self, a: np.ndarray):
+        """What the Plant interface hands out for per-axis values `a`: a float on one axis, an
+        array of the axes on more (plants/base.py, "Axes")."""
+        return float(a[0]) if self.ndof == 1 else np.array(a, dtype=float)
+
+    # --- sensing ---------------------------------------------------------------------------------
+    def _true_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.qpos[self.qadr], self.data.qvel[self.dofs]
+
+    def _true(self):
+        x, v = self._true_axes()
+        return self._axes(x), self._axes(v)
+
+    def read(self, k):
+        self._forward()
+        span = self.dt * self._periods_since_read
+        self._periods_since_read = 0
+        x, v = self._true_axes()
+        device_read(self.p, P_SLAVE, self.se, x, v, span, self.ndof, self._meas[0], self._meas[1])
+        self._last_read = (self._axes(self._meas[0]), self._axes(self._meas[1]))
+        return self._last_read
+
+    def sensed_force_world(self) -> np.ndarray:
+        """The force [N] the tool applies to its environment, in world axes, as the force sensor
+        reads it at the current state (its site-frame reading rotated to world)."""
+        self._forward()
+        d = self.data
+        return d.site_xmat[self.s_site].reshape(3, 3) @ d.sensordata[self.s_adr:self.s_adr + 3]
+
+    def _force_axes(self) -> np.ndarray:
+        if self.sensor < 0:
+            self._forward()
+            return -self.data.qfrc_constraint[self.dofs]
+        # a slide joint's generalized force from a force f at the tool is its world axis . f
+        return self.data.xaxis[self.jids] @ self.sensed_force_world()
+
+    def force_sensor(self, k):
+        """The force [N] the slave applies to its environment along each axis, at the current state."""
+        return self._axes(self._force_axes())
+
+    def contact(self, k):
+        f = self._force_axes()
+        z = np.zeros(self.ndof)
+        return self._axes(f), self._axes(z), self._axes(z)
+
+    # --- actuation -------------------------------------------------------------------------------
+    def command(self, k, f0, c, k_):
+        mj, m, d = self._mj, self.model, self.data
+        nd = self.ndof
+        f0a, ca, ka = (np.broadcast_to(np.asarray(a, dtype=float), (nd,)) for a in (f0, c, k_))
+        self._cmd = (f0, c, k_)
+        self._periods_since_read += 1
+        qadr, dofs, b0, f_max = self.qadr, self.dofs, self.joint_damping, self.f_max_axes
+        x0, v0 = self._true_axes()
+        fa_sum = np.zeros(nd)
+        fe_sum = np.zeros(nd)
+        for _ in range(self.substeps):
+            x, v = d.qpos[qadr], d.qvel[dofs]
+            f = f0a - ca * v - ka * x
+            with np.errstate(invalid="ignore"):
+                finite = np.isfinite(f)
+                # the axes whose servo damping acts on the end-of-step velocity (as joint damping, which
+                # MuJoCo's implicit integrators integrate implicitly: an explicit c = 31 N s/m on 10 g is
+                # unstable at 1 ms steps); the others hold their clamped force over the sub-step
+                implicit = (ca != 0.0) & finite & (np.abs(f) <= f_max)
+                held = np.where(finite, np.clip(f, -f_max, f_max), 0.0)
+            spring = f0a - ka * x
+            m.dof_damping[dofs] = b0 + np.where(implicit, ca, 0.0)
+            d.qfrc_applied[dofs] = np.where(implicit, spring, held)
+            mj.mj_step(m, d)
+            fa_sum += np.where(implicit, spring - ca * d.qvel[dofs], held)
+            fe_sum += -d.qfrc_constraint[dofs]  # the constraint force of the step just taken
+        m.dof_damping[dofs] = b0
+        self._fresh = False
+        n = self.substeps
+        self._row = (self._axes(x0), self._axes(v0), self._axes(fe_sum / n))
+        self._last_force = self._axes(fa_sum / n)
+        return self._last_force
+
+    def state(self):
+        return self._true()
+
+    def close(self):
+        self.data.qfrc_applied[self.dofs] = 0.0
+        self.model.dof_damping[self.dofs] = self.joint_damping
