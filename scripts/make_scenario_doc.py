@@ -43,7 +43,7 @@ NAMED_UNITS = {
     "controller": "-", "path": "-", "segments": "-", "forces": "-", "walls": "-", "to_m": "m",
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
     "power_pc_port": "-", "alpha_zoh_fraction": "-", "mode": "-",
-    "joint": "-", "force_sensor": "-", "site": "-", "driver": "-", "options": "-", "sign": "-",
+    "joint": "-", "joints": "-", "force_sensor": "-", "site": "-", "driver": "-", "options": "-", "sign": "-",
     "dof": "-", "axis": "-", "normal": "-", "direction": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment

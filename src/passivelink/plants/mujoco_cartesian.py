@@ -140,7 +140,10 @@ class MujocoCartesianPlant(MujocoPlant):
     def command(self, k, f0, c, k_):
         mj, m, d = self._mj, self.model, self.data
         nd = self.ndof
-        f0a, ca, ka = (np.broadcast_to(np.asarray(a, dtype=float), (nd,)) for a in (f0, c, k_))
+        if nd == 1:
+            f0a, ca, ka = np.array([f0], dtype=float), np.array([c], dtype=float), np.array([k_], dtype=float)
+        else:
+            f0a, ca, ka = np.asarray(f0, dtype=float), np.asarray(c, dtype=float), np.asarray(k_, dtype=float)
         self._cmd = (f0, c, k_)
         self._periods_since_read += 1
         qadr, dofs, b0, f_max = self.qadr, self.dofs, self.joint_damping, self.f_max_axes
