@@ -1,5 +1,5 @@
 """Rewrite (or with --check verify) the 3-DOF cross-check table of docs/plants.md from a fresh run of
-paper/plant_check_ndof.crosscheck (needs MuJoCo: pip install 'passivelink[mujoco]'; ~2 min: 9 pairs
+paper/plant_check_ndof.crosscheck (needs MuJoCo: pip install 'passivelink[mujoco]'; ~1-2 min: 5 pairs
 of 10 s runs at 5 kHz, the MuJoCo ones in Python)."""
 
 from __future__ import annotations

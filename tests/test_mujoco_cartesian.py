@@ -251,7 +251,8 @@ def test_cli_run_and_compare_on_the_example(tmp_path):
 @pytest.mark.parametrize("override, field", [
     (["environment.mujoco.joints=[]"], "environment.mujoco.joints"),
     (['environment.mujoco.joints=["x","y"]'], "environment.mujoco.joints"),
-    (["environment.mujoco.site=tool_ft"], "environment.mujoco.site"),
+    (["environment.mujoco.joints=[]", "environment.mujoco.site=tool_ft"], "environment.mujoco.site"),
+    (["environment.mujoco.site=tool_ft"], "'environment.mujoco': joints (a Cartesian stage's slide joints) and site"),
 ])
 def test_config_refuses_a_mujoco_slave_without_one_joint_per_axis(override, field):
     with pytest.raises(ScenarioError) as exc:

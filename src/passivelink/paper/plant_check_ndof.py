@@ -29,9 +29,12 @@ from .plant_check import GRAZING, ONSET_TOLERANCE_S, RMS_TOLERANCE, contacts, ma
 SCENARIO = "oblique-wall-200ms"
 MODEL = "cartesian3-oblique"
 DIRECTION_TOLERANCE_DEG = 1.0
-# (controller, passivity mode); None: the controller has no observer/PC, the mode does not apply
-RUNS = (("direct", None), ("wave", None), ("r-passivity", None), ("tdpa", "per-axis"), ("tdpa", "vector"),
-        ("power-pc", "per-axis"), ("power-pc", "vector"), ("proposed", "per-axis"), ("proposed", "vector"))
+# (controller, passivity mode); None: the controller has no observer/PC, the mode does not apply.
+# The doc's table (and its slow test, ~1 min of CPU) holds these; crosscheck(ALL_RUNS) adds wave,
+# r-passivity and power-pc.
+RUNS = (("direct", None), ("tdpa", "per-axis"), ("tdpa", "vector"), ("proposed", "per-axis"), ("proposed", "vector"))
+ALL_RUNS = (("direct", None), ("wave", None), ("r-passivity", None), ("tdpa", "per-axis"), ("tdpa", "vector"),
+            ("power-pc", "per-axis"), ("power-pc", "vector"), ("proposed", "per-axis"), ("proposed", "vector"))
 
 
 def mujoco_twin(sc: cfg.Scenario, model: str = MODEL) -> cfg.Scenario:

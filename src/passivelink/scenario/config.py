@@ -326,6 +326,13 @@ class MujocoModel(Strict):
     # the world direction of the slave axis at `site` (a unit vector; normalized by the plant)
     axis: Annotated[list[bounded(-1, 1)], Field(min_length=3, max_length=3), AfterValidator(_direction)] = [1.0, 0.0, 0.0]
 
+    @model_validator(mode="after")
+    def _one_slave(self):
+        if self.joints and self.site:
+            raise ValueError("joints (a Cartesian stage's slide joints) and site (an arm's tool) name two different "
+                             "slaves; give one")
+        return self
+
 
 class Environment(Strict):
     # "walls": the analytic walls below (blocks/environment.py); "mujoco": the MJCF model of `mujoco`
