@@ -2,8 +2,8 @@
 
     python benchmarks/ndof_speed.py [--json] [--repeats 7]
 
-The batch engine runs 1-DOF only so far (docs/ndof.md), so this measures what n-DOF costs where it
-runs: one compiled `simulate()` of `oblique-wall-200ms` (10 s at 5 kHz, 2 physics sub-steps) per
+This measures what n-DOF costs in a single run (the batch engine's n = 1 vs n = 3 figures are
+benchmarks/run.py's batch_steps_per_s_ndof1/_ndof3): one compiled `simulate()` of `oblique-wall-200ms` (10 s at 5 kHz, 2 physics sub-steps) per
 controller and mode, the best of --repeats after a warm-up (the machine's speed drifts; the best is
 the least disturbed), against the same scenario on one axis (the wall along x). Wall-clock numbers
 of a shared VM: read the ratios.

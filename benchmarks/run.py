@@ -1,6 +1,6 @@
 """passivelink benchmarks: engine throughput, Monte Carlo wall time, start-up, sweep memory.
 
-    python benchmarks/run.py [--json] [--quick] [--no-100k] [--write-docs]
+    python benchmarks/run.py [--json] [--quick] [--no-100k] [--write-docs] [--ndof-only]
 
 Workload (issues 4 and 14): the `proposed` controller on the built-in `random-delay-loss` scenario
 (uniform 50-150 ms delay and 10 % Bernoulli loss each way) lengthened to 20 s, control at 1 kHz
@@ -33,6 +33,11 @@ In fresh processes:
                                compiled) called from Python as the live node calls them
   live_node_period_python_us   one node's whole period (socket drain, device, safety, packet,
                                log) without waiting, on a socket that delivers nothing
+  batch_steps_per_s_ndof1 / _ndof3
+                               the batch kernel on the n-DOF workload (NDOF_WORKLOAD: oblique-wall-200ms,
+                               proposed, vector mode) on 3 axes and the same scenario on one axis;
+                               `--ndof-only` measures only these and, with --write-docs, rewrites
+                               only their sections (docs/benchmarks.md and docs/ndof.md)
 Numba compile time is excluded from every throughput and reported as compile_*_s.
 --quick shrinks the sizes (say so in the output) for a fast check. Not a test: nothing asserts.
 """
@@ -199,6 +204,47 @@ def bench_engines(cfg, out):
                                                    and np.array_equal(y[1], ref_pc[:, L.C_XS]))
 
 
+# The n-DOF batch workload (issue 10): oblique-wall-200ms (3-DOF, 5 kHz sampled control, 2 physics
+# sub-steps, the 30 deg wall), `proposed` in vector mode, NDOF_DURATION_S runs differing by seed; at
+# n = 1 the same scenario on one axis (the wall normal to x at the same 10 mm, the hand along x).
+NDOF_WORKLOAD = ("oblique-wall-200ms", "proposed", "vector")
+NDOF_DURATION_S = 2.0
+NDOF_ONE_AXIS = ["simulation.dof=1", "environment.walls.0.normal=[1.0]", "environment.walls.0.point_m=[0.01]",
+                 "operator.direction=[1.0]"]
+
+
+def ndof_workload(nd: int, duration_s: float = NDOF_DURATION_S):
+    from passivelink.scenario.loader import load_scenario
+
+    name, _, mode = NDOF_WORKLOAD
+    sets = [f"simulation.duration_s={duration_s:g}", f'passivity.mode="{mode}"']
+    return load_scenario(name, sets + (NDOF_ONE_AXIS if nd == 1 else []))
+
+
+def bench_ndof(cfg, out):
+    """batch_steps_per_s_ndof1 / _ndof3: the batch kernel (all threads, inputs prepared
+    beforehand, metrics in place) over cfg["ndof_runs"] seeds of the n-DOF workload on one and
+    on three axes; also per CPU-second."""
+    import numba
+
+    from passivelink.engine.batch import ChunkSpec, prepare_chunk, run_inputs, simulate_batch
+
+    name, controller, mode = NDOF_WORKLOAD
+    runs = cfg["ndof_runs"]
+    out["ndof_workload"] = (f"{name}, {controller}, passivity.mode = {mode}, {NDOF_DURATION_S:g} s at "
+                            f"{1 / ndof_workload(3).simulation.dt_s:g} Hz = {ndof_workload(3).n_steps} control steps "
+                            f"per run, {ndof_workload(3).simulation.physics_substeps} physics sub-steps; "
+                            f"{runs} runs (seeds) on {numba.get_num_threads()} threads; n = 1: the wall normal to x")
+    for nd in (1, 3):
+        simulate_batch([ndof_workload(nd, 0.01)], [controller])  # compile / load from the cache
+        spec = ChunkSpec(points=(ndof_workload(nd),), runs=tuple((0, controller, s) for s in range(runs)))
+        inputs = prepare_chunk(spec)
+        t, res = best_of(lambda: run_inputs(inputs), cfg["reps"], f"ndof{nd}")
+        out[f"batch_steps_per_s_ndof{nd}"] = res.steps / t
+        out[f"batch_steps_per_cpu_s_ndof{nd}"] = res.steps / CPU[f"ndof{nd}"]
+    out["batch_ndof3_over_ndof1"] = out["batch_steps_per_s_ndof3"] / out["batch_steps_per_s_ndof1"]
+
+
 class _Socket:
     """A datagram socket that delivers nothing and drops what is sent (compute only)."""
 
@@ -319,9 +365,9 @@ def bench_startup(out):
 
 
 FULL = dict(duration_s=20.0, ref_duration_s=20.0, pc_duration_s=2.0, batch_runs=1000, reps=3,
-            mc_runs=10_000, mem_small_runs=1000, mem_big_runs=100_000)
+            mc_runs=10_000, mem_small_runs=1000, mem_big_runs=100_000, ndof_runs=200)
 QUICK = dict(duration_s=20.0, ref_duration_s=2.0, pc_duration_s=0.5, batch_runs=100, reps=1,
-             mc_runs=1000, mem_small_runs=100, mem_big_runs=0)
+             mc_runs=1000, mem_small_runs=100, mem_big_runs=0, ndof_runs=20)
 
 
 DOC = HERE.parent / "docs" / "benchmarks.md"
@@ -454,6 +500,36 @@ def write_doc(out: dict) -> None:
     DOC.write_text(head + render_doc(out) + tail)
 
 
+NDOF_DOC_MARKERS = ("<!-- benchmarks/run.py n-DOF batch: begin (generated; do not edit by hand) -->",
+                    "<!-- benchmarks/run.py n-DOF batch: end -->")
+NDOF_DOC = HERE.parent / "docs" / "ndof.md"
+
+
+def render_ndof_doc(out: dict) -> str:
+    """The generated n-DOF batch section (the same in docs/benchmarks.md and docs/ndof.md)."""
+    begin, end = NDOF_DOC_MARKERS
+    return "\n".join([
+        begin, "",
+        f"Batch kernel, n-DOF workload, {out['date_utc']}" + (" (--quick: NOT the full sizes)" if out["quick"] else "")
+        + f": {out['ndof_workload']}. Machine: {out['machine']}. Load average {out['load_average_before']:.2f} "
+        f"before, {out['load_average_after']:.2f} after (a shared machine). Command: `{out['command']}`.", "",
+        "| key | n | steps/s | steps per CPU-s |", "| --- | --- | ---: | ---: |",
+        *(f"| `batch_steps_per_s_ndof{nd}` | {nd} | {_mega(out[f'batch_steps_per_s_ndof{nd}'])} | "
+          f"{_mega(out[f'batch_steps_per_cpu_s_ndof{nd}'])} |" for nd in (1, 3)),
+        "", f"n = 3 runs at {out['batch_ndof3_over_ndof1']:.2f} x the steps/s of n = 1.", "", end])
+
+
+def write_ndof_docs(out: dict) -> None:
+    begin, end = NDOF_DOC_MARKERS
+    for doc in (DOC, NDOF_DOC):
+        text = doc.read_text()
+        if begin not in text or end not in text:
+            raise SystemExit(f"{doc}: markers {begin!r} ... {end!r} not found")
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        doc.write_text(head + render_ndof_doc(out) + tail)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -466,6 +542,8 @@ def main(argv=None) -> int:
                          "(the scenario's 5 kHz sampled control, 2 physics sub-steps)")
     ap.add_argument("--write-docs", action="store_true",
                     help="rewrite the generated section of docs/benchmarks.md with this run")
+    ap.add_argument("--ndof-only", action="store_true",
+                    help="measure only batch_steps_per_s_ndof1/_ndof3 (with --write-docs: only their sections)")
     args = ap.parse_args(argv)
     WORKLOAD["name"] = args.workload
     cfg = dict(QUICK if args.quick else FULL)
@@ -477,6 +555,13 @@ def main(argv=None) -> int:
                  "machine": machine(), "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                  "load_average_before": os.getloadavg()[0],
                  "command": " ".join(["python benchmarks/run.py", *(argv if argv is not None else sys.argv[1:])])}
+    if args.ndof_only:
+        bench_ndof(cfg, out)
+        out["load_average_after"] = os.getloadavg()[0]
+        if args.write_docs:
+            write_ndof_docs(out)
+        _print(out, args.json)
+        return 0
     describe_workload(out)
     if args.quick:
         out["note"] = (f"--quick: batch over {cfg['batch_runs']} runs, Monte Carlo of {cfg['mc_runs']} runs "
@@ -485,15 +570,21 @@ def main(argv=None) -> int:
     bench_live_node(cfg, out)
     bench_sweeps(cfg, out)
     bench_startup(out)
+    bench_ndof(cfg, out)
     out["load_average_after"] = os.getloadavg()[0]
     if args.write_docs:
         write_doc(out)
-    if args.json:
+        write_ndof_docs(out)
+    _print(out, args.json)
+    return 0
+
+
+def _print(out: dict, as_json: bool) -> None:
+    if as_json:
         print(json.dumps(out, indent=2))
     else:
         for k, v in out.items():
             print(f"{k:36s} {v:,.4g}" if isinstance(v, float) else f"{k:36s} {v}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -109,7 +109,7 @@ def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory, channe
         o = inp.oidx[j]
         assert inp.controllers[i] == ref.controller.name and inp.n_steps[j] == n and inp.ring_n[j] == ref.ring_n
         assert np.array_equal(inp.params[j], ref.params)
-        assert np.array_equal(inp.pcs[c][j], ref.controller_params)
+        assert np.array_equal(inp.pcs[inp.groups[i]][j], ref.controller_params)
         for name in ("x_ref", "v_ref", "f_script"):
             assert np.array_equal(getattr(inp, name)[o, :n], getattr(ref, name))
         got = run_channel(inp, spec, i)

@@ -36,6 +36,21 @@ def test_dask_sweep_equals_local_sweep(cluster):
     assert np.array_equal(local.traces[7], remote.traces[7], equal_nan=True)
 
 
+def test_dask_ndof_sweep_equals_local_sweep(cluster):
+    # 3-DOF, both passivity modes: the kernels per (controller, axes, mode) on the workers too
+    raw = load_raw("random-delay-loss-3d")
+    raw["simulation"]["duration_s"] = 0.2
+    plan = plan_sweep(raw, parse_grids(['passivity.mode="per-axis","vector"']), ["proposed", "tdpa"], 2,
+                      trace_runs=(3,))
+    assert plan.ndof
+    local = run_sweep(plan, chunk_runs=3)
+    remote = run_sweep(plan, scheduler=cluster.scheduler_address, chunk_runs=2)
+    assert remote.done.all() and local.metrics.shape == (8, len(plan.metric_names))
+    assert np.array_equal(local.metrics, remote.metrics, equal_nan=True)
+    assert np.array_equal(local.rows, remote.rows)
+    assert np.array_equal(local.traces[3], remote.traces[3], equal_nan=True)
+
+
 def test_cli_scheduler_option_writes_the_same_table(cluster, tmp_path):
     args = ["sweep", "stiff-wall-200ms", "--set", "simulation.duration_s=0.5", "-c", "wave,proposed",
             "--grid", f"{DELAY}=0.05,0.2", "--seeds", "2", "--no-plots"]

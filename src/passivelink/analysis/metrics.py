@@ -311,27 +311,339 @@ def metrics(trace) -> dict:
 # --- n-DOF traces ---------------------------------------------------------------------------------
 # Metrics of an n-DOF trace (simulation.dof > 1): vector norms, plus the 1-DOF metrics per axis.
 #
+# `ndof_metric_vector` is jitable, like analysis/metrics.metric_vector, and is the one definition of
+# the n-DOF scalar metrics: the batch engine calls it compiled in its kernel (engine/batch.py), and
+# `ndof_metrics` (the dict of `metrics(trace)` for an n-DOF trace) calls the same function (compiled
+# by `compiled_ndof_metric_vector`, cached on disk) and adds `per_axis`.
+#
 # The keys are those of analysis/metrics.py (docs/metrics.md), computed on vectors:
 # - position errors: |x_m - x_s| (Euclidean norm);
-# - contact: |f_e| > metrics.contact_threshold_N; free motion, contact_onsets as in 1-DOF on that norm;
+# - contact: |f_e| > metrics.contact_threshold_N; free motion (no contact within
+#   +- free_motion_guard_s), contact_onsets as in 1-DOF on that norm;
 # - peak_free_motion_feedback_N: max |f_fb| (norm) over free motion; the feedback rates: max
-#   |f_fb(t + dt) - f_fb(t)| / dt;
+#   |f_fb(t + dt) - f_fb(t)| / dt over the run and over pairs of free rows;
 # - energies: the port's energy is the sum over axes (per-axis mode) or the port's own scalar
 #   (vector mode); operator_energy_min_J, actuator_net_energy_J, channel_energy_min_J with dot
 #   products (f . dx);
 # - passivity_violations: rows where the controller's passivity check fails on any axis or port;
-# - force_tracking_rmse_N: RMS of |f_fb(t) - f_e(t - T2(t))| over aligned contact rows.
+# - force_tracking_rmse_N: RMS of |f_fb(t) - f_e(t - T2(t))| over aligned contact rows (the send
+#   row clipped to the trace);
+# - contact_force_direction_error_deg (n-DOF only): the mean angle between the felt force f_fb (signed
+#   like f_e) and the normal of the wall in contact (the last wall the slave penetrates), over the
+#   contact rows with f_fb != 0: 0 for a transparent rendering of a frictionless wall, whose force is
+#   along its normal;
+# - pc_dissipated_energy_J (n-DOF only): the energy the passivity controllers dissipated, both ports,
+#   all axes (`ndof_metric_vector`'s docstring).
 # The chatter, total-variation and high-pass metrics are defined on one axis: they are reported per
-# axis only (`per_axis`, the 1-DOF metric_vector on each axis's columns), and null at the top.
-# `contact_force_direction_error_deg` (n-DOF only): the mean angle between the felt force f_fb (signed
-# like f_e) and the normal of the wall in contact, over the contact rows: 0 for a transparent
-# rendering of a frictionless wall, whose force is along its normal.
+# axis only (`per_axis`, the 1-DOF metric_vector on each axis's columns), and NaN (null) at the top.
 
-
-
-
+NDOF_EXTRA_METRICS = ("contact_force_direction_error_deg", "pc_dissipated_energy_J")
+# The n-DOF metric vector: the 1-DOF names (same order, same index), then the n-DOF-only ones.
+NDOF_METRIC_NAMES = METRIC_NAMES + NDOF_EXTRA_METRICS
+N_NDOF_METRICS = len(NDOF_METRIC_NAMES)
+NDOF_METRIC_LABELS = (
+    ("contact_force_direction_error_deg", "felt-force direction error [deg]", 1.0),
+    ("pc_dissipated_energy_J", "PC dissipated energy [J]", 1.0),
+)
 PER_AXIS_ONLY = ("free_motion_chatter_steps", "free_motion_feedback_total_variation_N_per_s",
                  "free_motion_feedback_hf_rms_N")
+
+# The trace quantities the n-DOF metrics read; `column_map` gives each one's (first column, count):
+# count nd for a per-axis column (x_m.0 ... consecutive), 1 for a per-port one.
+QUANTITIES = ("t", "x_m", "x_s", "f_h", "f_e", "f_fb", "f_s", "T2", "E_m", "E_s", "P_m", "P_s", "E_Bact",
+              "P_ch_m", "P_ch_s", "P_m_obs", "P_s_obs")
+(Q_T, Q_XM, Q_XS, Q_FH, Q_FE, Q_FFB, Q_FS, Q_T2, Q_EM, Q_ES, Q_PM, Q_PS, Q_EBACT, Q_PCH_M, Q_PCH_S, Q_PM_OBS,
+ Q_PS_OBS) = range(len(QUANTITIES))
+
+CHECK_POWER = PASSIVITY_CODES["power"]
+
+
+def column_map(columns: tuple[str, ...]) -> np.ndarray:
+    """(len(QUANTITIES), 2) int64: first column and count of each quantity in a trace's columns."""
+    out = np.zeros((len(QUANTITIES), 2), dtype=np.int64)
+    for q, name in enumerate(QUANTITIES):
+        if f"{name}.0" in columns:
+            k = 0
+            while f"{name}.{k}" in columns:
+                if columns.index(f"{name}.{k}") != columns.index(f"{name}.0") + k:
+                    raise ValueError(f"trace column {name}.{k} does not follow {name}.{k - 1}")
+                k += 1
+            out[q] = (columns.index(f"{name}.0"), k)
+        elif name in columns:
+            out[q] = (columns.index(name), 1)
+        else:
+            raise ValueError(f"trace has no column {name!r} (nor {name}.0)")
+    return out
+
+
+@jitable_alloc
+def _sum_row(row, cols, q):
+    """Sum over the axes (or the one port value) of quantity q in a trace row, in axis order."""
+    c0 = cols[q, 0]
+    s = row[c0]
+    for k in range(1, cols[q, 1]):
+        s += row[c0 + k]
+    return s
+
+
+@jitable_alloc
+def _norm_row(row, cols, q):
+    """|quantity q| of a row: sqrt of the squares summed in axis order (numpy.linalg.norm's order)."""
+    c0 = cols[q, 0]
+    s = row[c0] * row[c0]
+    for k in range(1, cols[q, 1]):
+        s += row[c0 + k] * row[c0 + k]
+    return math.sqrt(s)
+
+
+@jitable_alloc
+def ndof_metric_vector(tr, cols, diverged, check, dt, walls, contact_threshold, guard_s, energy_eps, power_eps):
+    """The scalar n-DOF metrics of trace array `tr` (rows x columns; `cols` = column_map(columns))
+    as a float vector in NDOF_METRIC_NAMES order (the module docstring defines them). check: the
+    controller's passivity check (controllers/base.PASSIVITY_CODES); walls: the environment's walls
+    as rows (point, normal) of MAX_DOF values (`wall_geometry`).
+
+    pc_dissipated_energy_J: the integral over the run of what each PC adds to its port's balance,
+    summed over axes -- the master's P_m - P_m_obs (alpha |v|^2, B_act |v|^2) and the slave's
+    P_s - P_s_obs (r-passivity family, -beta |f|^2) or P_s_obs - P_s (TDPA, whose P_s is the power
+    out of the channel: f . (v_sd - v_cmd)), rows with a NaN left out; NaN for a controller without
+    observer PCs (check neither "energy" nor "power", or no finite P_m_obs).
+
+    One in-order pass over the rows after the contact prefix count (the one allocation, as in
+    metric_vector); every sum runs in row order, so compiled and interpreted are bit-identical.
+    """
+    out = np.full(N_NDOF_METRICS, math.nan)
+    n = tr.shape[0]
+    out[M_DIVERGED] = 1.0 if diverged else 0.0
+    if n == 0:
+        return out
+    nd = cols[Q_XM, 1]
+    thr = contact_threshold
+    g = int(round(guard_s / dt))
+    contact = np.empty(n + 1, dtype=np.int64)  # contact[i]: contact rows before row i
+    contact[0] = 0
+    for i in range(n):
+        contact[i + 1] = contact[i] + (1 if _norm_row(tr[i], cols, Q_FE) > thr else 0)
+    c_xm, c_xs, c_fh, c_fe = cols[Q_XM, 0], cols[Q_XS, 0], cols[Q_FH, 0], cols[Q_FE, 0]
+    c_ffb, c_fs, c_t2 = cols[Q_FFB, 0], cols[Q_FS, 0], cols[Q_T2, 0]
+    n_walls = walls.shape[0]
+    s2 = 0.0
+    emax = -1.0
+    e_last = 0.0
+    peak = -1.0
+    peak_rate = -1.0
+    peak_rate_free = -1.0
+    s_ft = 0.0
+    n_ft = 0
+    em_min = math.inf
+    em_any = False
+    es_min = math.inf
+    es_any = False
+    viol = 0
+    e_op = 0.0
+    e_op_min = 0.0
+    e_act = 0.0
+    e_ch = 0.0
+    e_ch_min = 0.0
+    ch_finite = True
+    pc_obs = check == CHECK_ENERGY or check == CHECK_POWER
+    pc_obs_seen = False
+    e_pc = 0.0
+    s_ang = 0.0
+    n_ang = 0
+    onsets = 0
+    was_contact = False
+    free_next = contact[min(n, g + 1)] == 0  # row 0
+    for i in range(n):
+        row = tr[i]
+        in_contact = contact[i + 1] > contact[i]
+        free = free_next
+        if i + 1 < n:
+            free_next = contact[min(n, i + g + 2)] - contact[max(0, i + 1 - g)] == 0
+        else:
+            free_next = False
+        # position error |x_m - x_s|
+        d = row[c_xm] - row[c_xs]
+        s = d * d
+        for k in range(1, nd):
+            d = row[c_xm + k] - row[c_xs + k]
+            s += d * d
+        e = math.sqrt(s)
+        s2 += e * e
+        if e > emax:
+            emax = e
+        e_last = e
+        f_norm = _norm_row(row, cols, Q_FFB)
+        if free and f_norm > peak:
+            peak = f_norm
+        if i + 1 < n:
+            nxt = tr[i + 1]
+            d = nxt[c_ffb] - row[c_ffb]
+            s = d * d
+            for k in range(1, nd):
+                d = nxt[c_ffb + k] - row[c_ffb + k]
+                s += d * d
+            rate = math.sqrt(s) / dt
+            if rate > peak_rate:
+                peak_rate = rate
+            if free and free_next and rate > peak_rate_free:
+                peak_rate_free = rate
+            # operator and actuator energies over [t_i, t_i+1] (dot products, axis order)
+            dxm = nxt[c_xm] - row[c_xm]
+            p_op = row[c_fh] * dxm
+            w_act = -row[c_ffb] * dxm
+            w_s = row[c_fs] * (nxt[c_xs] - row[c_xs])
+            for k in range(1, nd):
+                dxm = nxt[c_xm + k] - row[c_xm + k]
+                p_op += row[c_fh + k] * dxm
+                w_act += -row[c_ffb + k] * dxm
+                w_s += row[c_fs + k] * (nxt[c_xs + k] - row[c_xs + k])
+            e_op += p_op
+            if e_op < e_op_min:
+                e_op_min = e_op
+            e_act += w_act + w_s
+        # force tracking against f_e at the send row of the force packet in use
+        t2 = row[c_t2]
+        if t2 == t2:
+            j = int(round((row[cols[Q_T, 0]] - t2) / dt))
+            j = min(max(j, 0), n - 1)
+            if contact[j + 1] > contact[j]:
+                ref = tr[j]
+                d = row[c_ffb] - ref[c_fe]
+                s = d * d
+                for k in range(1, nd):
+                    d = row[c_ffb + k] - ref[c_fe + k]
+                    s += d * d
+                s_ft += s
+                n_ft += 1
+        # port energies (summed over the axes of a per-axis controller)
+        em = _sum_row(row, cols, Q_EM)
+        es = _sum_row(row, cols, Q_ES)
+        if em == em:
+            if math.isfinite(em):
+                em_any = True
+            if em < em_min:
+                em_min = em
+        if es == es:
+            if math.isfinite(es):
+                es_any = True
+            if es < es_min:
+                es_min = es
+        # passivity check: fails on any axis or port
+        bad = False
+        if check == CHECK_ENERGY:
+            for q in (Q_EM, Q_ES):
+                for k in range(cols[q, 1]):
+                    if row[cols[q, 0] + k] < -energy_eps:
+                        bad = True
+        elif check == CHECK_POWER:
+            for q in (Q_PM, Q_PS):
+                for k in range(cols[q, 1]):
+                    if row[cols[q, 0] + k] < -power_eps:
+                        bad = True
+        elif check == CHECK_CHANNEL_ENERGY:
+            for k in range(cols[Q_EM, 1]):
+                if row[cols[Q_EM, 0] + k] - row[cols[Q_ES, 0] + k] < -energy_eps:
+                    bad = True
+        if bad:
+            viol += 1
+        # channel energy E_ch(i + 1) = sum_{r <= i} (P_ch_m - P_ch_s) dt, for i < n - 1
+        p_ch = _sum_row(row, cols, Q_PCH_M) - _sum_row(row, cols, Q_PCH_S)
+        if not math.isfinite(p_ch):
+            ch_finite = False
+        if i + 1 < n:
+            e_ch += p_ch
+            if e_ch * dt < e_ch_min:
+                e_ch_min = e_ch * dt
+        # energy dissipated by the PCs
+        if pc_obs:
+            pm_obs = _sum_row(row, cols, Q_PM_OBS)
+            if row[cols[Q_PM_OBS, 0]] == row[cols[Q_PM_OBS, 0]] and math.isfinite(row[cols[Q_PM_OBS, 0]]):
+                pc_obs_seen = True
+            slave = _sum_row(row, cols, Q_PS) - _sum_row(row, cols, Q_PS_OBS)
+            if check == CHECK_ENERGY:
+                slave = -slave
+            w = (_sum_row(row, cols, Q_PM) - pm_obs) + slave
+            if w == w:
+                e_pc += w
+        # felt-force direction against the normal of the wall in contact
+        if in_contact and n_walls > 0 and f_norm != 0.0:
+            wall = -1
+            for w_i in range(n_walls):
+                pen = walls[w_i, 1, 0] * (row[c_xs] - walls[w_i, 0, 0])
+                for k in range(1, nd):
+                    pen += walls[w_i, 1, k] * (row[c_xs + k] - walls[w_i, 0, k])
+                if pen > 0.0:
+                    wall = w_i
+            if wall >= 0:
+                c = row[c_ffb] * walls[wall, 1, 0]
+                for k in range(1, nd):
+                    c += row[c_ffb + k] * walls[wall, 1, k]
+                c = min(max(c / f_norm, -1.0), 1.0)
+                s_ang += math.degrees(math.acos(c))
+                n_ang += 1
+        if in_contact and not was_contact:
+            onsets += 1
+        was_contact = in_contact
+    out[0] = math.sqrt(s2 / n)
+    out[1] = e_last
+    out[2] = emax
+    if n_ft > 0:
+        out[3] = math.sqrt(s_ft / n_ft)
+    if peak >= 0.0:
+        out[4] = peak
+    if peak_rate >= 0.0:
+        out[5] = peak_rate
+    if peak_rate_free >= 0.0:
+        out[6] = peak_rate_free
+    if em_any:
+        out[7] = em_min
+    if es_any:
+        out[8] = es_min
+    out[M_PASSIVITY] = -1 if check == CHECK_NONE else viol
+    out[10] = _sum_row(tr[n - 1], cols, Q_EBACT)
+    out[12] = tr[n - 1, cols[Q_T, 0]] + dt if diverged else math.nan
+    # 13-15: the one-axis metrics (chatter, total variation, high-pass): per axis only, NaN here
+    if n > 1 and math.isfinite(e_op):
+        out[16] = e_op_min
+    if n > 1:
+        out[17] = e_act
+    out[18] = onsets
+    if ch_finite:
+        out[19] = e_ch_min if n > 1 else 0.0
+    if n_ang > 0:
+        out[N_METRICS] = s_ang / n_ang
+    if pc_obs and pc_obs_seen:
+        out[N_METRICS + 1] = e_pc * dt
+    return out
+
+
+_COMPILED = {}
+
+
+def compiled_ndof_metric_vector():
+    """ndof_metric_vector compiled (once per process, cached on disk): what the batch kernel inlines."""
+    if "ndof" not in _COMPILED:
+        from numba import njit
+
+        from ..core.jitcache import configure_cache
+
+        configure_cache()
+        _COMPILED["ndof"] = njit(cache=True, nogil=True)(ndof_metric_vector)
+    return _COMPILED["ndof"]
+
+
+def wall_geometry(sc) -> np.ndarray:
+    """(walls, 2, MAX_DOF): each wall's point [m] and unit normal (scenario.config.Wall.geometry),
+    zero beyond the scenario's axes: the walls argument of ndof_metric_vector."""
+    nd = sc.simulation.dof
+    walls = sc.environment.walls
+    out = np.zeros((len(walls), 2, L.MAX_DOF))
+    for i, w in enumerate(walls):
+        point, normal = w.geometry(nd)
+        out[i, 0, :nd] = point
+        out[i, 1, :nd] = normal
+    return out
 
 
 def vector(trace, name: str) -> np.ndarray:
@@ -355,10 +667,25 @@ def axis_array(trace, i: int) -> np.ndarray:
     return out
 
 
-def _free_rows(contact: np.ndarray, dt: float, guard_s: float) -> np.ndarray:
-    g = int(round(guard_s / dt))
-    near = np.convolve(contact.astype(np.int64), np.ones(2 * g + 1, dtype=np.int64), mode="same") > 0
-    return ~near
+def ndof_metrics_from_vector(vec) -> dict:
+    """The JSON-ready dict of an n-DOF metric vector (NDOF_METRIC_NAMES order): null where a
+    metric does not apply."""
+    d = metrics_from_vector(vec[:N_METRICS])
+    for name, v in zip(NDOF_EXTRA_METRICS, vec[N_METRICS:]):
+        v = float(v)
+        d[name] = v if math.isfinite(v) else None
+    return d
+
+
+def trace_ndof_metric_vector(trace, compiled: bool = True) -> np.ndarray:
+    """The n-DOF metric vector of a Trace: what the batch kernel computes per n-DOF run.
+    compiled=False runs the same function interpreted (the tests compare the two)."""
+    sc = trace.scenario
+    m = sc.metrics
+    fn = compiled_ndof_metric_vector() if compiled else ndof_metric_vector
+    return fn(np.ascontiguousarray(trace.array), column_map(tuple(trace.columns)), bool(trace.diverged),
+              trace.controller_info.passivity_code, sc.simulation.dt_s, wall_geometry(sc), m.contact_threshold_N,
+              m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W)
 
 
 def ndof_metrics(trace) -> dict:
@@ -367,124 +694,10 @@ def ndof_metrics(trace) -> dict:
     sc = trace.scenario
     m = sc.metrics
     dt = sc.simulation.dt_s
-    nd = sc.simulation.dof
     ctrl = trace.controller_info
     per_axis = [metrics_from_vector(metric_vector(np.ascontiguousarray(axis_array(trace, i)), trace.diverged,
                                                   ctrl.passivity_code, dt, m.contact_threshold_N,
                                                   m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
-                                                  m.chatter_threshold_N, m.hf_cutoff_hz)) for i in range(nd)]
-    out: dict = {k: None for k in METRIC_NAMES}
-    n = trace.array.shape[0]
-    out["diverged"] = bool(trace.diverged)
-    out["diverged_at_s"] = float(trace["t"][-1] + dt) if trace.diverged and n else None
-    if n == 0:
-        return {**out, "per_axis": per_axis}
-    x_m, x_s, f_fb, f_e = (vector(trace, c) for c in ("x_m", "x_s", "f_fb", "f_e"))
-    f_h, f_s = vector(trace, "f_h"), vector(trace, "f_s")
-    err = np.linalg.norm(x_m - x_s, axis=1)
-    out["rms_position_error_m"] = float(np.sqrt(np.mean(err ** 2)))
-    out["final_position_error_m"] = float(err[-1])
-    out["max_position_error_m"] = float(err.max())
-    fe_norm = np.linalg.norm(f_e, axis=1)
-    contact = fe_norm > m.contact_threshold_N
-    free = _free_rows(contact, dt, m.free_motion_guard_s)
-    ffb_norm = np.linalg.norm(f_fb, axis=1)
-    if free.any():
-        out["peak_free_motion_feedback_N"] = float(ffb_norm[free].max())
-    if n > 1:
-        rate = np.linalg.norm(np.diff(f_fb, axis=0), axis=1) / dt
-        out["peak_feedback_rate_N_per_s"] = float(rate.max())
-        free_pair = free[:-1] & free[1:]
-        if free_pair.any():
-            out["peak_free_motion_feedback_rate_N_per_s"] = float(rate[free_pair].max())
-    out["contact_onsets"] = int(contact[0]) + int(np.count_nonzero(contact[1:] & ~contact[:-1]))
-    # force tracking: f_fb(t) against f_e at the send time of the force packet in use
-    age = trace["T2"]
-    ok = np.isfinite(age)
-    k = np.clip(np.round((trace["t"] - np.where(ok, age, 0.0)) / dt).astype(np.int64), 0, n - 1)
-    aligned = ok & contact[k]
-    if aligned.any():
-        d = np.linalg.norm(f_fb[aligned] - f_e[k[aligned]], axis=1)
-        out["force_tracking_rmse_N"] = float(np.sqrt(np.mean(d ** 2)))
-    for key, col in (("min_energy_master_J", "E_m"), ("min_energy_slave_J", "E_s")):
-        e = vector(trace, col).sum(axis=1)
-        if np.isfinite(e).any():
-            out[key] = float(np.nanmin(e))
-    e_bact = vector(trace, "E_Bact").sum(axis=1)
-    out["damping_energy_J"] = float(e_bact[-1]) if math.isfinite(e_bact[-1]) else None
-    viol = [a["passivity_violations"] for a in per_axis]
-    if ctrl.passivity != "none":
-        out["passivity_violations"] = _violations(trace, ctrl.passivity, m)
-    elif any(v is not None for v in viol):
-        out["passivity_violations"] = None
-    if n > 1:
-        dxm, dxs = np.diff(x_m, axis=0), np.diff(x_s, axis=0)
-        e_op = np.concatenate([[0.0], np.cumsum(np.einsum("ij,ij->i", f_h[:-1], dxm))])
-        out["operator_energy_min_J"] = float(e_op.min()) if np.isfinite(e_op).all() else None
-        e_act = float(np.sum(np.einsum("ij,ij->i", -f_fb[:-1], dxm) + np.einsum("ij,ij->i", f_s[:-1], dxs)))
-        out["actuator_net_energy_J"] = e_act if math.isfinite(e_act) else None
-    p_ch = vector(trace, "P_ch_m").sum(axis=1) - vector(trace, "P_ch_s").sum(axis=1)
-    if np.isfinite(p_ch).all():
-        out["channel_energy_min_J"] = float(min(0.0, np.min(np.cumsum(p_ch[:-1]) * dt))) if n > 1 else 0.0
-    out["contact_force_direction_error_deg"] = _direction_error(trace, f_fb, contact)
-    out["pc_dissipated_energy_J"] = pc_dissipated_energy(trace)
-    out["per_axis"] = per_axis
-    return out
-
-
-def pc_dissipated_energy(trace) -> float | None:
-    """Energy [J] the passivity controllers dissipated over the run, both ports, all axes: the
-    integral of what each PC adds to its port's balance -- the master's P_m - P_m_obs (alpha |v|^2,
-    B_act |v|^2) and the slave's P_s - P_s_obs (r-passivity family, -beta |f|^2) or P_s_obs - P_s
-    (TDPA, whose P_s is the power out of the channel: f . (v_sd - v_cmd)). None without PCs."""
-    ctrl = trace.controller_info
-    if ctrl.passivity not in ("energy", "power") or not np.isfinite(trace.array[:, trace.columns.index(
-            "P_m_obs" if "P_m_obs" in trace.columns else "P_m_obs.0")]).any():
-        return None
-    dt = trace.scenario.simulation.dt_s
-    master = vector(trace, "P_m").sum(axis=1) - vector(trace, "P_m_obs").sum(axis=1)
-    slave = vector(trace, "P_s").sum(axis=1) - vector(trace, "P_s_obs").sum(axis=1)
-    if ctrl.passivity == "energy":
-        slave = -slave
-    e = float(np.nansum(master + slave) * dt)
-    return e if math.isfinite(e) else None
-
-
-def _violations(trace, check: str, m) -> int:
-    """Rows where the passivity check fails on any axis (per-axis mode) or port (vector mode)."""
-    if check == "energy":
-        q = np.concatenate([vector(trace, "E_m"), vector(trace, "E_s")], axis=1)
-        bad = q < -m.energy_eps_J
-    elif check == "power":
-        q = np.concatenate([vector(trace, "P_m"), vector(trace, "P_s")], axis=1)
-        bad = q < -m.power_eps_W
-    else:  # channel-energy: the energy in transit, E_m - E_s, per axis
-        q = vector(trace, "E_m") - vector(trace, "E_s")
-        bad = q < -m.energy_eps_J
-    return int(np.count_nonzero(bad.any(axis=1)))
-
-
-def _direction_error(trace, f_fb: np.ndarray, contact: np.ndarray) -> float | None:
-    """Mean angle [deg] between the felt force and the normal of the wall in contact (the last
-    wall the slave penetrates) over the contact rows where |f_fb| > 0; None without walls/contact."""
-    walls = trace.scenario.environment.walls
-    if not walls or not contact.any():
-        return None
-    nd = trace.scenario.simulation.dof
-    x_s = vector(trace, "x_s")
-    angles = []
-    geo = [w.geometry(nd) for w in walls]
-    for r in np.flatnonzero(contact):
-        normal = None
-        for point, nrm in geo:
-            if np.dot(nrm, x_s[r] - np.asarray(point)) > 0.0:
-                normal = np.asarray(nrm)
-        f = f_fb[r]
-        nf = np.linalg.norm(f)
-        if normal is None or nf == 0.0:
-            continue
-        # f_fb is signed like f_e (the force tracking compares them): ideally along the normal
-        c = float(np.clip(np.dot(f, normal) / nf, -1.0, 1.0))
-        angles.append(math.degrees(math.acos(c)))
-    return float(np.mean(angles)) if angles else None
-
+                                                  m.chatter_threshold_N, m.hf_cutoff_hz))
+                for i in range(sc.simulation.dof)]
+    return {**ndof_metrics_from_vector(trace_ndof_metric_vector(trace)), "per_axis": per_axis}

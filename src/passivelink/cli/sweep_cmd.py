@@ -175,8 +175,14 @@ def _write(res, tmp: Path, paths: list[Path], figure_opts: tuple[str, str | None
     paths = paths + write_results(res, tmp, head={"schema_version": SCHEMA_VERSION, "provenance": prov}, summ=summ)[-1:]
     for i, arr in sorted(res.traces.items()):
         _, ctrl, _ = res.plan.runs[i]
-        tr = Trace(array=arr, scenario=res.plan.run_scenario(i), controller=ctrl,
-                   diverged=bool(res.trace_metrics[i][M_DIVERGED] > 0.5))
+        sc = res.plan.run_scenario(i)
+        extra = {}
+        if sc.simulation.dof > 1:  # the n-DOF columns of the controller's variant (x_m.0, ...)
+            from ..controllers import get_controller
+
+            extra["columns"] = get_controller(ctrl).for_mode(sc.passivity.mode).columns_for(sc.simulation.dof)
+        tr = Trace(array=arr, scenario=sc, controller=ctrl,
+                   diverged=bool(res.trace_metrics[i][M_DIVERGED] > 0.5), **extra)
         paths.append(tr.to_parquet(tmp / "traces" / f"run-{i}.parquet"))
     if figure_opts is not None:
         from ..sweep.plots import write_figures  # lazy: matplotlib, skipped with --no-plots

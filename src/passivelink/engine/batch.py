@@ -1,11 +1,13 @@
 """Compiled batch engine: many runs across cores, metrics computed in place, traces not kept.
 
-`batch_kernel(controller)` is `njit(parallel=True, cache=True)`, one per controller (the runs of a
-chunk are grouped by controller, one launch each). Each run calls the very same loop
-(engine/loop.py, the controller's period of engine/period.py) and `analysis.metrics.metric_vector`
-as the reference engine -- `make_run_loop(controller)` (the function engine/compiled.py compiles
-for single runs) inlined into the kernel and the compiled `metric_vector_jit` -- so there is no
-second copy of the maths.
+`batch_kernel(controller, nd, mode)` is `njit(parallel=True, cache=True)`, one per controller,
+number of axes and passivity mode (the runs of a chunk are grouped by that key, one launch each).
+Each run calls the very same loop (engine/loop.py, the controller's period of engine/period.py) as
+the reference engine -- `make_run_loop(controller, nd)` (the function engine/compiled.run_loop_jit
+compiles for single runs) inlined into the kernel -- and the metrics of `metrics(trace)`: the
+compiled `analysis.metrics.metric_vector` on one axis, `ndof_metric_vector` on nd > 1 axes (the
+n-DOF metric vector, NDOF_METRIC_NAMES: the 1-DOF names on norms, then the n-DOF-only ones) -- so
+there is no second copy of the maths.
 
 Memory stays bounded: a run's trace buffer (n_steps x columns) lives only while the run does (at
 most one per thread); only the metric vector of a run is kept, plus the full trace of the few runs
@@ -30,21 +32,24 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..analysis.metrics import N_METRICS, metric_vector
+from ..analysis.metrics import (N_METRICS, N_NDOF_METRICS, column_map, compiled_ndof_metric_vector, metric_vector,
+                                wall_geometry)
 from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, RNG_WORK, SEED_WORDS_MAX, channel_is_random,
                              empty_rows, fill_schedules, fixed_rows, kernel_channel, kernel_run_channel,
                              kernel_seed_ok, sample_run_channel, seeded_delays)
 from ..channel.schedule import ring_size
 from ..controllers import get_controller, pack_controller_params
 from ..core import layout as L
-from ..core.jit import specialise
+from ..core.jit import jitable_alloc, specialise
 from ..core.jitcache import configure_cache
 from ..scenario.config import Scenario
 from .loop import make_run_loop
+from .period import period_tag
 from .prepare import operator_inputs, pack_params
 
 configure_cache()
 metric_vector_jit = njit(cache=True, nogil=True)(metric_vector)
+ndof_metric_vector_jit = compiled_ndof_metric_vector()  # the one dispatcher of analysis.metrics
 
 # One parallel launch at a time per process: each already uses every Numba thread, and Numba's
 # workqueue threading layer (the fallback when neither OpenMP nor TBB is present) aborts on
@@ -54,32 +59,46 @@ _LAUNCH = threading.Lock()
 N_MCONF = 6  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W, chatter_threshold_N, hf_cutoff_hz
 
 
-_KERNELS: dict[str, object] = {}
+_KERNELS: dict[tuple[str, int, str], object] = {}
 
 
-def batch_kernel(controller: str):
-    """The parallel kernel of one controller (built and compiled once per process, cached on disk)."""
-    if controller in _KERNELS:
-        return _KERNELS[controller]
-    ctrl = get_controller(controller)
+def kernel_key(controller: str, nd: int = 1, mode: str = "per-axis") -> tuple[str, int, str]:
+    """(controller, axes, its variant's axes mode): the runs one kernel launch takes. The mode is
+    the variant's (Controller.for_mode): a controller without a vector variant runs its per-axis
+    halves in either passivity.mode, as engine/compiled.run_loop_jit."""
+    return controller, nd, get_controller(controller).for_mode(mode).axes
+
+
+def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
+    """The parallel kernel of one controller on devices of nd axes in one passivity.mode (built and
+    compiled once per process, cached on disk). On one axis in per-axis mode it is the 1-DOF
+    kernel (metrics: metric_vector); above, its metrics are ndof_metric_vector's."""
+    key = kernel_key(controller, nd, mode)
+    if key in _KERNELS:
+        return _KERNELS[key]
+    ctrl = get_controller(controller).for_mode(key[2])
     # The plain loop (register_jitable), not its dispatcher run_loop_jit(controller): Numba keys a
     # cached closure by the pickled values of its free variables, and a dispatcher pickles with a
     # per-process id, so a kernel closing over one missed the on-disk cache in every new process
     # (one more index entry and a full compile, tens of seconds, per sweep process).
-    loop = make_run_loop(ctrl)
+    loop = make_run_loop(ctrl, nd)
     check = ctrl.passivity_code
-    width = len(ctrl.columns)
+    columns = ctrl.columns_for(nd)
+    width = len(columns)
+    run_metrics = run_metrics_1dof if nd == 1 else run_metrics_ndof
+    cols = column_map(columns) if nd > 1 else np.zeros((1, 2), dtype=np.int64)  # ndof_metric_vector's column map
+    tag = period_tag(ctrl, nd)
 
     @njit(parallel=True, cache=True, nogil=True)
-    @specialise(controller)
+    @specialise(tag)
     def kernel(pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
                held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd, base_bwd,
-               keep, metrics_out, rows_out, traces_out):
+               walls, n_walls, keep, metrics_out, rows_out, traces_out):
         """Run every run i; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
 
-        Run i uses the rows of point p = pidx[i] (params, pcs, n_steps, ring_n, mconf), operator
-        row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i] -- or, if cidx[i] < 0, draws
-        its channel here from seeds[i] and the point's link description chan[p] (with base row
+        Run i uses the rows of point p = pidx[i] (params, pcs, n_steps, ring_n, mconf, walls),
+        operator row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i] -- or, if cidx[i] < 0,
+        draws its channel here from seeds[i] and the point's link description chan[p] (with base row
         bidx[p] of seed-independent delays), as channel/batch.sample_run_channel. Runs are
         independent; the caller schedules them dynamically one at a time (runs that diverge
         early or are shorter do not leave a core idle). Each run allocates its own buffers
@@ -113,16 +132,27 @@ def batch_kernel(controller: str):
             o = oidx[p]
             rows, diverged = loop(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], buf)
             tr = buf[:rows]
-            metrics_out[i, :] = metric_vector_jit(tr, diverged, check, pr[L.P_DT], mconf[p, 0],
-                                                  mconf[p, 1], mconf[p, 2], mconf[p, 3], mconf[p, 4],
-                                                  mconf[p, 5])
+            metrics_out[i, :] = run_metrics(tr, diverged, check, cols, pr, mconf[p], walls[p, :n_walls[p]])
             rows_out[i] = rows
             k = keep[i]
             if k >= 0:
                 traces_out[k, :rows, :] = tr
 
-    _KERNELS[controller] = kernel
+    _KERNELS[key] = kernel
     return kernel
+
+
+# The metric vector of one run's trace as the kernel calls it, on one axis and on nd axes: module
+# functions, so a kernel closing over one pickles it by name (a closure calling the dispatchers
+# pickled them by value, with their per-process ids, and missed the on-disk cache in every process).
+@jitable_alloc
+def run_metrics_1dof(tr, diverged, check, cols, pr, mc, walls):
+    return metric_vector_jit(tr, diverged, check, pr[L.P_DT], mc[0], mc[1], mc[2], mc[3], mc[4], mc[5])
+
+
+@jitable_alloc
+def run_metrics_ndof(tr, diverged, check, cols, pr, mc, walls):
+    return ndof_metric_vector_jit(tr, cols, diverged, check, pr[L.P_DT], walls, mc[0], mc[1], mc[2], mc[3])
 
 
 @dataclass(frozen=True)
@@ -144,12 +174,13 @@ class ChunkSpec:
 @dataclass
 class ChunkInputs:
     controllers: tuple[str, ...]  # per run
+    groups: tuple[tuple[str, int, str], ...]  # per run: its kernel (kernel_key: controller, axes, mode)
     pidx: np.ndarray  # per run: point row (params, n_steps, ring_n, mconf, chan, bidx)
     cidx: np.ndarray  # per run: channel row, or -1: the kernel draws the run's channel (seeds, chan)
     oidx: np.ndarray  # per point: operator row (x_ref, v_ref, f_script)
     crow: np.ndarray  # per channel row: its point
     params: np.ndarray
-    pcs: dict[str, np.ndarray]  # controller -> its parameter rows, one per point
+    pcs: dict[tuple[str, int, str], np.ndarray]  # kernel key -> its controller's parameter rows, one per point
     x_ref: np.ndarray
     v_ref: np.ndarray
     f_script: np.ndarray
@@ -165,6 +196,8 @@ class ChunkInputs:
     bidx: np.ndarray  # per point: row of base_fwd/base_bwd (seed-independent delays under drawn loss)
     base_fwd: np.ndarray
     base_bwd: np.ndarray
+    walls: np.ndarray  # per point: (MAX_WALLS, 2, MAX_DOF) wall points and normals (analysis.metrics.wall_geometry)
+    n_walls: np.ndarray  # per point: walls in use
     keep: np.ndarray
     n_keep: int
     scheduled: bool = False  # held_fwd/held_bwd filled (ensure_schedules)
@@ -173,10 +206,17 @@ class ChunkInputs:
     def total_steps(self) -> int:
         return int(self.n_steps[self.pidx].sum())
 
+    @property
+    def ndof(self) -> bool:
+        """Some run has more than one axis: the chunk's metric rows are n-DOF metric vectors."""
+        return any(g[1] > 1 for g in self.groups)
+
 
 @dataclass
 class ChunkResult:
-    metrics: np.ndarray  # runs x N_METRICS (analysis.metrics.METRIC_NAMES order)
+    # runs x N_METRICS (analysis.metrics.METRIC_NAMES order) or, if a run of the chunk has more
+    # than one axis, runs x N_NDOF_METRICS (NDOF_METRIC_NAMES; a 1-DOF run's extra entries NaN)
+    metrics: np.ndarray
     rows: np.ndarray  # valid trace rows per run
     traces: dict[int, np.ndarray] = field(default_factory=dict)  # position in runs -> trace array
     steps: int = 0  # scenario steps simulated (valid rows summed)
@@ -208,6 +248,8 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
     ring_n = np.array([ring_size(sc.channel.max_delay_s, sc.simulation.dt_s) for sc in pts], dtype=np.int64)
     mconf = np.zeros((n_pts, N_MCONF))
     oidx = np.zeros(n_pts, dtype=np.int64)
+    walls = np.zeros((n_pts, L.MAX_WALLS, 2, L.MAX_DOF))
+    n_walls = np.zeros(n_pts, dtype=np.int64)
     ops: dict[tuple, int] = {}
     op_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     for j, sc in enumerate(pts):
@@ -217,12 +259,16 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
             op_rows.append(operator_inputs(sc))
         oidx[j] = ops[key]
         params[j] = pack_params(sc)
+        geo = wall_geometry(sc)
+        walls[j, :geo.shape[0]] = geo
+        n_walls[j] = geo.shape[0]
         m = sc.metrics
         mconf[j] = (m.contact_threshold_N, m.free_motion_guard_s, m.energy_eps_J, m.power_eps_W,
                     m.chatter_threshold_N, m.hf_cutoff_hz)
-    x_ref = np.zeros((len(op_rows), n_max))
-    v_ref = np.zeros((len(op_rows), n_max))
-    f_script = np.zeros((len(op_rows), n_max))
+    n_op = max(xr.shape[0] for xr, _, _ in op_rows)  # n-DOF: dof values per period
+    x_ref = np.zeros((len(op_rows), n_op))
+    v_ref = np.zeros((len(op_rows), n_op))
+    f_script = np.zeros((len(op_rows), n_op))
     for o, (xr, vr, fs) in enumerate(op_rows):
         x_ref[o, :xr.shape[0]] = xr
         v_ref[o, :vr.shape[0]] = vr
@@ -264,17 +310,23 @@ def prepare_chunk(spec: ChunkSpec) -> ChunkInputs:
         seeded_delays(pts[j], seed if seed >= 0 else pts[j].simulation.seed, int(n_steps[j]),
                       delay_fwd[r], delay_bwd[r])
     names = tuple(c for _, c, _ in spec.runs)
+    point_keys: dict[tuple[int, str], tuple[str, int, str]] = {}  # (point, controller) -> its kernel
+    for p, c, _ in spec.runs:
+        if (p, c) not in point_keys:
+            sc = spec.points[p]
+            point_keys[p, c] = kernel_key(c, sc.simulation.dof, sc.passivity.mode)
+    groups = tuple(point_keys[p, c] for p, c, _ in spec.runs)
     pcs = {}
-    for c in dict.fromkeys(names):
-        ctrl = get_controller(c)
-        pcs[c] = np.array([pack_controller_params(ctrl, sc) for sc in pts]).reshape(n_pts, ctrl.params.width)
+    for key in dict.fromkeys(groups):
+        ctrl = get_controller(key[0]).for_mode(key[2])
+        pcs[key] = np.array([pack_controller_params(ctrl, sc) for sc in pts]).reshape(n_pts, ctrl.params.width)
     pidx = np.array([local[p] for p, _, _ in spec.runs], dtype=np.int64)
     keep = np.full(n_runs, -1, dtype=np.int64)
     for slot, i in enumerate(spec.keep):
         keep[i] = slot
-    return ChunkInputs(names, pidx, cidx, oidx, crow, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n,
+    return ChunkInputs(names, groups, pidx, cidx, oidx, crow, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n,
                        mconf, held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd, base_bwd,
-                       keep, len(spec.keep))
+                       walls, n_walls, keep, len(spec.keep))
 
 
 def run_channel(inp: ChunkInputs, spec: ChunkSpec, i: int):
@@ -301,32 +353,33 @@ def ensure_schedules(inp: ChunkInputs) -> None:
 
 
 def run_inputs(inp: ChunkInputs) -> ChunkResult:
-    """Run prepared chunk arrays on all Numba threads, one launch per controller."""
+    """Run prepared chunk arrays on all Numba threads, one launch per kernel (controller, axes, mode)."""
     n_runs = len(inp.controllers)
-    metrics = np.full((n_runs, N_METRICS), np.nan)
+    width_m = N_NDOF_METRICS if inp.ndof else N_METRICS
+    metrics = np.full((n_runs, width_m), np.nan)
     rows = np.zeros(n_runs, dtype=np.int64)
-    n_max = inp.x_ref.shape[1]
     kept: dict[int, np.ndarray] = {}
     if n_runs:
         ensure_schedules(inp)
-    names = np.array(inp.controllers)
-    for c in dict.fromkeys(inp.controllers):
-        sel = np.nonzero(names == c)[0]
-        width = len(get_controller(c).columns)
+    for key in dict.fromkeys(inp.groups):
+        sel = np.array([i for i, g in enumerate(inp.groups) if g == key], dtype=np.int64)
+        c, nd, mode = key
+        width = len(get_controller(c).for_mode(mode).columns_for(nd))
         keep = inp.keep[sel]
         slots = np.full(sel.shape[0], -1, dtype=np.int64)
         kept_here = np.nonzero(keep >= 0)[0]
         slots[kept_here] = np.arange(kept_here.shape[0])
-        traces = np.full((kept_here.shape[0], n_max if kept_here.shape[0] else 0, width), np.nan)
-        m = np.full((sel.shape[0], N_METRICS), np.nan)
+        n_trace = int(inp.n_steps.max()) if kept_here.shape[0] else 0
+        traces = np.full((kept_here.shape[0], n_trace, width), np.nan)
+        m = np.full((sel.shape[0], N_METRICS if nd == 1 else N_NDOF_METRICS), np.nan)
         r = np.zeros(sel.shape[0], dtype=np.int64)
-        kernel = batch_kernel(c)
+        kernel = batch_kernel(c, nd, mode)
         with _LAUNCH, numba.parallel_chunksize(1):
-            kernel(inp.pidx[sel], inp.cidx[sel], inp.oidx, inp.params, inp.pcs[c], inp.x_ref, inp.v_ref,
+            kernel(inp.pidx[sel], inp.cidx[sel], inp.oidx, inp.params, inp.pcs[key], inp.x_ref, inp.v_ref,
                    inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
                    inp.delay_fwd, inp.delay_bwd, inp.seeds[sel], inp.chan, inp.bidx, inp.base_fwd, inp.base_bwd,
-                   slots, m, r, traces)
-        metrics[sel] = m
+                   inp.walls, inp.n_walls, slots, m, r, traces)
+        metrics[sel, :m.shape[1]] = m
         rows[sel] = r
         for j in kept_here:
             kept[int(sel[j])] = traces[slots[j], :r[j]].copy()

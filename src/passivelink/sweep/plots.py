@@ -11,7 +11,7 @@ from pathlib import Path
 import matplotlib.style
 import numpy as np
 
-from ..analysis.metrics import METRIC_LABELS, METRIC_NAMES
+from ..analysis.metrics import METRIC_LABELS, NDOF_METRIC_LABELS
 from ..analysis.plots import plt, save_figure  # matplotlib, Agg back-end
 from .runner import SweepResult
 
@@ -64,7 +64,7 @@ def tick_labels(name: str, values) -> list[str]:
 
 def metric_label(metric: str) -> tuple[str, float]:
     """(label with unit, factor) of a metric as the tables show it (analysis/metrics.METRIC_LABELS)."""
-    for name, label, scale in METRIC_LABELS:
+    for name, label, scale in METRIC_LABELS + NDOF_METRIC_LABELS:
         if name == metric:
             return label, scale or 1.0
     return metric, 1.0
@@ -82,7 +82,7 @@ def seeds_note(res: SweepResult) -> str:
     group = runs // plan.seeds
     first = np.searchsorted(group, group)  # runs ascend, so a group's rows are consecutive
     same = True
-    for name in METRIC_NAMES:
+    for name in plan.metric_names:
         col = res.metric(name)
         a, b = col, col[first]
         if not np.array_equal(a, b, equal_nan=True):

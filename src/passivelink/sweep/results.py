@@ -1,8 +1,9 @@
 """Sweep results: one row per finished run, per-controller summary, files in the output folder.
 
 Table columns: run (run number), controller, seed, one column per grid axis (named by its key(s)),
-steps (valid trace rows), then every metric of analysis.metrics.METRIC_NAMES (SI units, as in
-metrics.json; NaN/null where a metric does not apply). Rows are sorted by run number.
+steps (valid trace rows), then every metric of the plan's metric_names (SI units, as in
+metrics.json; NaN/null where a metric does not apply): analysis.metrics.METRIC_NAMES, or for an
+n-DOF sweep NDOF_METRIC_NAMES (docs/sweeps.md, "n-DOF sweeps"). Rows are sorted by run number.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import pyarrow.csv as pacsv
 from rich.markup import escape
 from rich.table import Table
 
-from ..analysis.metrics import METRIC_NAMES, applicable, format_metric
+from ..analysis.metrics import applicable, format_metric
 from ..core.io import FILE_MODE, json_safe, read_parquet, write_json
 from ..trace.arrow import numeric_array, string_array
 from .runner import SweepPlan, SweepResult
@@ -56,7 +57,7 @@ def results_schema(plan: SweepPlan):
     fields = [("run", pa.int64()), ("controller", pa.utf8()), ("seed", pa.int64())]
     fields += [(ax.name, types[_axis_kind(ax.values)]) for ax in plan.axes]
     fields.append(("steps", pa.int64()))
-    for name in METRIC_NAMES:
+    for name in plan.metric_names:
         fields.append((name, pa.bool_() if name == "diverged"
                        else pa.int64() if name == "passivity_violations" else pa.float64()))
     return pa.schema(fields)
@@ -76,7 +77,7 @@ def result_columns(plan: SweepPlan, runs: np.ndarray, metrics: np.ndarray,
     for a, ax in enumerate(plan.axes):
         cols[ax.name] = _axis_column([plan.points[p][0][a] for p, _, _ in order], _axis_kind(ax.values))
     cols["steps"] = np.asarray(steps).astype(np.int64)
-    for j, name in enumerate(METRIC_NAMES):
+    for j, name in enumerate(plan.metric_names):
         col = metrics[:, j]
         if name == "diverged":
             cols[name] = col > 0.5
@@ -246,7 +247,7 @@ def summary(res: SweepResult) -> dict:
     ctrl = res.controller_index()
     sel = {c: ctrl == k for k, c in enumerate(plan.controllers)}
     entries = {c: {"runs": int(s.sum())} for c, s in sel.items()}
-    for name in METRIC_NAMES:
+    for name in plan.metric_names:
         col = res.metric(name)
         for c, s in sel.items():
             if name == "diverged":

@@ -25,7 +25,7 @@ from typing import Any, Callable
 import numba
 import numpy as np
 
-from ..analysis.metrics import METRIC_NAMES, N_METRICS, applicable
+from ..analysis.metrics import METRIC_NAMES, NDOF_METRIC_NAMES, applicable
 from ..controllers import get_controller
 from ..core import layout as L
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
@@ -111,6 +111,17 @@ class SweepPlan:
     def n_runs(self) -> int:
         return len(self.runs)
 
+    @property
+    def ndof(self) -> bool:
+        """The scenarios have more than one axis (plan_sweep does not mix 1-DOF and n-DOF points)."""
+        return any(sc.simulation.dof > 1 for _, sc in self.points)
+
+    @property
+    def metric_names(self) -> tuple[str, ...]:
+        """The metric columns of this sweep's results: analysis.metrics.METRIC_NAMES, or for n-DOF
+        scenarios NDOF_METRIC_NAMES (the same names on norms, then the n-DOF-only ones)."""
+        return NDOF_METRIC_NAMES if self.ndof else METRIC_NAMES
+
     def run_steps(self, i: int) -> int:
         return self.points[self.runs[i][0]][1].n_steps
 
@@ -160,9 +171,10 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
         raise GridError(f"the sweep is {n_runs:,} runs of {total / n_runs:,.0f} steps on average = {total:.3g} "
                         f"scenario-steps; at most {MAX_SWEEP_STEPS:.0g} allowed (about "
                         f"{total / SWEEP_STEPS_PER_S / 3600:,.0f} h at {SWEEP_STEPS_PER_S / 1e6:g} M steps/s)")
-    if any(sc.simulation.dof > 1 for _, sc in points):
-        raise GridError("simulation.dof: the batch engine of `sweep` runs 1-DOF scenarios only so far "
-                        "(simulate n-DOF scenarios with `run`, `compare` or the Python API)")
+    dofs = {sc.simulation.dof for _, sc in points}
+    if 1 in dofs and len(dofs) > 1:
+        raise GridError("simulation.dof: a sweep runs either 1-DOF or n-DOF scenarios, not both (the grid "
+                        "changes simulation.dof; their results tables have different metric columns)")
     objects = [object_plants_needed(sc) for _, sc in points]
     if any(objects) and not all(objects):
         raise GridError("environment.kind: a sweep runs either analytic or MuJoCo scenarios, not both "
@@ -177,7 +189,8 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
             raise GridError(f"--trace-run {i}: the sweep has runs 0..{len(runs) - 1}")
     kept = sum(points[runs[i][0]][1].n_steps for i in set(trace_runs))
     if kept > cfg.MAX_STEPS:
-        raise GridError(f"--trace-run: the kept traces hold {kept:,} steps ({kept * TRACE_BYTES_PER_STEP / 2**30:.1f} GiB "
+        width = max(L.N_COLUMNS, *(len(L.trace_block(sc.simulation.dof).flat_names()) for _, sc in points))
+        raise GridError(f"--trace-run: the kept traces hold {kept:,} steps ({kept * width * 8 / 2**30:.1f} GiB "
                         f"in memory); at most {cfg.MAX_STEPS:,} allowed")
     notes = []
     for c in controllers:
@@ -225,7 +238,7 @@ def chunk_spec(plan: SweepPlan, start: int, stop: int):
 @dataclass
 class SweepResult:
     plan: SweepPlan
-    # n_runs x N_METRICS, NaN rows for runs that did not finish; None when the rows were streamed to
+    # n_runs x len(plan.metric_names), NaN rows for runs that did not finish; None when the rows were streamed to
     # a file as the chunks finished (run_sweep's `sink`, sweep/results.ResultsWriter): `metric`
     # then reads a column back from it
     metrics: np.ndarray | None
@@ -255,7 +268,7 @@ class SweepResult:
         """One metric over the finished runs in run order, as floats with NaN where it does not
         apply (analysis.metrics.applicable; `diverged` as 0/1), from memory or from the file."""
         if self.metrics is not None:
-            return applicable(name, self.metrics[self.done, METRIC_NAMES.index(name)])
+            return applicable(name, self.metrics[self.done, self.plan.metric_names.index(name)])
         if self.column_source is None:
             raise RuntimeError("the sweep's rows were streamed to a file that is not closed yet")
         return applicable(name, self.column_source(name))
@@ -275,7 +288,7 @@ class _Collector:
     def __init__(self, plan: SweepPlan, progress: Progress | None, sink=None):
         n = plan.n_runs
         self.sink = sink
-        self.metrics = None if sink is not None else np.full((n, N_METRICS), np.nan)
+        self.metrics = None if sink is not None else np.full((n, len(plan.metric_names)), np.nan)
         self.rows = None if sink is not None else np.zeros(n, dtype=np.int64)
         self.done = np.zeros(n, dtype=bool)
         self.n_done = 0
