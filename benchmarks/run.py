@@ -516,7 +516,9 @@ def render_ndof_doc(out: dict) -> str:
         "| key | n | steps/s | steps per CPU-s |", "| --- | --- | ---: | ---: |",
         *(f"| `batch_steps_per_s_ndof{nd}` | {nd} | {_mega(out[f'batch_steps_per_s_ndof{nd}'])} | "
           f"{_mega(out[f'batch_steps_per_cpu_s_ndof{nd}'])} |" for nd in (1, 3)),
-        "", f"n = 3 runs at {out['batch_ndof3_over_ndof1']:.2f} x the steps/s of n = 1.", "", end])
+        "", f"n = 3 / n = 1: {out['batch_ndof3_over_ndof1']:.2f} in wall-clock steps/s, "
+        f"{out['batch_steps_per_cpu_s_ndof3'] / out['batch_steps_per_cpu_s_ndof1']:.2f} per CPU-second (the ratio "
+        "to read on a loaded machine: the wall-clock one depends on the CPU share each measurement got).", "", end])
 
 
 def write_ndof_docs(out: dict) -> None:

@@ -32,3 +32,19 @@ def test_generated_section_of_each_workload_is_delimited_and_lists_every_key():
             assert f"`{key}`" in block, (name, key)
         assert re.search(r"Load average [\d.]+ before, [\d.]+ after", block)
         assert "Machine: " in block and "python-control" in block
+
+
+def test_ndof_batch_section_is_generated_once_in_benchmarks_and_ndof_docs():
+    # benchmarks/run.py --ndof-only --write-docs writes the same section into both docs
+    run = _run_module()
+    begin, end = run.NDOF_DOC_MARKERS
+    blocks = []
+    for doc in (run.DOC, run.NDOF_DOC):
+        text = doc.read_text()
+        assert text.count(begin) == 1 and text.count(end) == 1, doc
+        block = text.split(begin, 1)[1].split(end, 1)[0]
+        for key in ("batch_steps_per_s_ndof1", "batch_steps_per_s_ndof3"):
+            assert f"`{key}`" in block, (doc, key, "run: .venv/bin/python benchmarks/run.py --ndof-only --write-docs")
+        assert re.search(r"Load average [\d.]+ before, [\d.]+ after", block) and "Machine: " in block
+        blocks.append(block)
+    assert blocks[0] == blocks[1]
