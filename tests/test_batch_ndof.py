@@ -145,7 +145,7 @@ def test_sweep_over_an_ndof_grid_via_the_cli(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["sweep", "oblique-wall-200ms", "-c", "tdpa,proposed", *SETS,
               "--grid", 'passivity.mode="per-axis","vector"',
-              "--grid", "channel.forward.delay.value_s+channel.backward.delay.value_s=0.01,0.05",
+              "--grid", "environment.walls.0.normal=[0.866,0.5,0],[0.7071,0.7071,0]",  # a vector per value
               "--trace-run", "5", "--no-plots", "--out", str(out)])
     assert exc.value.code == 0
     table = pq.read_table(out / "results.parquet")
@@ -153,11 +153,11 @@ def test_sweep_over_an_ndof_grid_via_the_cli(tmp_path):
     names = table.column_names
     assert names[names.index("steps") + 1:] == list(NDOF_METRIC_NAMES)
     rows = table.to_pylist()
-    # run 5: proposed (runs 4..7), mode "per-axis", delay 0.05 (last axis fastest)
+    # run 5: proposed (runs 4..7), mode "per-axis", the 45 deg normal (last axis fastest)
     r = rows[5]
     assert (r["controller"], r["passivity.mode"], r["seed"]) == ("proposed", "per-axis", 0)
-    sc = load_scenario("oblique-wall-200ms", [*SETS[1::2], "channel.forward.delay.value_s=0.05",
-                                              "channel.backward.delay.value_s=0.05"])
+    assert r["environment.walls.0.normal"] == "[0.7071, 0.7071, 0]"
+    sc = load_scenario("oblique-wall-200ms", [*SETS[1::2], "environment.walls.0.normal=[0.7071,0.7071,0]"])
     m = metrics(simulate(sc, "proposed"))
     for k in NDOF_METRIC_NAMES:
         assert r[k] == m[k], k
@@ -167,6 +167,15 @@ def test_sweep_over_an_ndof_grid_via_the_cli(tmp_path):
     assert "contact_force_direction_error_deg" in summary["controllers"]["proposed"]
     kept = pq.read_table(out / "traces" / "run-5.parquet")
     assert "x_m.2" in kept.column_names
+
+
+def test_grid_values_may_be_vectors_and_tables():
+    (normal, mixed) = parse_grids(["environment.walls.0.normal=[0.866,0.5,0], [0,1,0]",
+                                   'a=1,"x,y",{kind="uniform",low_s=0.01,high_s=0.02}'])
+    assert normal.values == ([0.866, 0.5, 0], [0, 1, 0])
+    assert mixed.values == (1, "x,y", {"kind": "uniform", "low_s": 0.01, "high_s": 0.02})
+    with pytest.raises(GridError, match="a value is repeated"):
+        parse_grids(["environment.walls.0.normal=[1,0,0],[1,0,0]"])
 
 
 def test_a_grid_mixing_one_and_more_axes_is_refused():

@@ -1,7 +1,8 @@
 """Grid specs of `passivelink sweep --grid` and the scenarios of every grid point.
 
 A spec is `KEY=start:stop:step` (a numeric range, stop included when it falls on the grid) or
-`KEY=v1,v2,...` (values in --set syntax: TOML numbers, booleans, strings). KEY is a dotted scenario
+`KEY=v1,v2,...` (values in --set syntax: TOML numbers, booleans, strings, arrays such as an n-DOF
+wall normal `[0.866,0.5,0]`: commas inside brackets do not separate values). KEY is a dotted scenario
 key exactly as for `--set`; `KEY1+KEY2=...` sets several keys to the same value at once (e.g. the
 forward and backward delay of a symmetric channel). Every grid point's scenario is validated before
 anything runs, and a bad spec is a one-line GridError naming the spec and what is allowed.
@@ -67,6 +68,26 @@ def _range(text: str, spec: str) -> tuple[float, ...]:
     return tuple(float(f"{start + i * step:.12g}") for i in range(count))
 
 
+def _split_values(text: str) -> list[str]:
+    """The items of a value list: split at the commas outside brackets, braces and quotes, so a
+    vector value (an n-DOF wall normal, `[0.866,0.5,0]`) or an inline table is one item."""
+    items, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    items.append(text[start:])
+    return items
+
+
 def parse_grid(spec: str) -> GridAxis:
     """Parse one --grid spec. Raises GridError."""
     if "=" not in spec:
@@ -86,7 +107,7 @@ def parse_grid(spec: str) -> GridAxis:
     if ":" in val_text and "," not in val_text and not val_text.startswith(("'", '"', "[", "{")):
         values: tuple[Any, ...] = _range(val_text, spec)
     else:
-        items = [v.strip() for v in val_text.split(",")]
+        items = [v.strip() for v in _split_values(val_text)]
         if any(not v for v in items):
             raise GridError(f"--grid {spec!r}: empty value in the list; {SPEC_HELP}")
         values = tuple(parse_value(v) for v in items)
