@@ -97,3 +97,45 @@ def test_compiled_periods_of_different_controllers_never_share_code(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip().splitlines()[-1] == "True"
+
+
+# --- n-DOF (docs/ndof.md): the same node code on n axes ----------------------------------------------
+def oblique_scenario(mode, dof=3, duration_s=0.3, **extra):
+    """oblique-wall-200ms made short: the wall's surface 1 mm off the start along its 30 deg normal,
+    a 3 Hz sinusoid along x into it (contact within 0.1 s), random delay and loss both ways."""
+    import passivelink as pl
+
+    sets = [f"simulation.duration_s={duration_s}", "environment.walls.0.point_m=[0.001, 0.0, 0.0]",
+            'operator.reference={kind="sinusoid", amplitude_m=0.004, frequency_hz=3.0}',
+            'channel.forward.delay={kind="uniform", low_s=0.02, high_s=0.05}',
+            'channel.forward.loss={kind="bernoulli", probability=0.1}',
+            'channel.backward.delay={kind="uniform", low_s=0.02, high_s=0.05}',
+            'channel.backward.loss={kind="bernoulli", probability=0.1}', f"passivity.mode={mode}"]
+    if dof == 2:
+        sets += ["simulation.dof=2", "operator.direction=[1.0, 0.0]", "environment.walls.0.normal=[0.7071067811865476, 0.7071067811865476]",
+                 "environment.walls.0.point_m=[0.001, 0.0]"]
+    return pl.scenario("oblique-wall-200ms", *sets, *[f"{k}={v}" for k, v in extra.items()])
+
+
+NDOF_CASES = [("proposed", "vector", 3), ("tdpa", "per-axis", 3), ("tdpa", "vector", 3), ("proposed", "per-axis", 3),
+              ("wave", "per-axis", 2)]
+
+
+@pytest.mark.parametrize("controller,mode,dof", NDOF_CASES, ids=[f"{c}-{m}-{d}dof" for c, m, d in NDOF_CASES])
+def test_ndof_node_pair_in_lockstep_reproduces_the_simulator_exactly(controller, mode, dof):
+    sc = oblique_scenario(mode, dof)
+    sim = simulate(sc, controller, engine="reference")
+    live = drive_lockstep(sc, controller)
+    cols = [c for c in sim.columns if c not in ("delay_fwd", "delay_bwd")]  # the proxy fills those live
+    assert "x_s.1" in cols and f"x_s.{dof - 1}" in live.columns and f"x_s.{dof}" not in cols
+    a = np.column_stack([sim[c] for c in cols])
+    b = np.column_stack([live[c] for c in cols])
+    assert a.shape == b.shape
+    # Tolerance: none -- the same functions on the same doubles in the same order.
+    mismatch = [c for i, c in enumerate(cols) if not np.array_equal(a[:, i], b[:, i], equal_nan=True)]
+    assert mismatch == []
+    # not a vacuous equality: the slave pressed into the oblique wall, the axes coupled
+    f_e = np.column_stack([sim[f"f_e.{i}"] for i in range(dof)])
+    assert np.count_nonzero(np.linalg.norm(f_e, axis=1) > 1e-3) > 50
+    assert np.max(np.abs(sim["x_s.1"])) > 1e-6  # the hand moves along x only: y moves through the wall
+    assert np.all(live["watchdog_m"] == 0) and np.all(live["watchdog_s"] == 0)

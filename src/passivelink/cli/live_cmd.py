@@ -39,11 +39,20 @@ def _scenario(scenario: str | None, set_: list[str] | None, duration: float | No
         if not (duration > 0 and math.isfinite(duration)):
             raise CliError(f"--duration {duration!r}: must be a positive number of seconds")
         apply_override(data, "simulation.duration_s", float(duration))
-    sc = validate(data)
-    if sc.simulation.dof > 1:
-        raise CliError(f"simulation.dof = {sc.simulation.dof}: the live nodes drive 1-DOF devices only so far "
-                       "(simulate n-DOF scenarios with `run`, `compare` or the Python API)")
-    return sc
+    return validate(data)
+
+
+def _limits(sc, force_limit, velocity_limit, force_norm_limit, velocity_norm_limit):
+    """The node's safety limits: the scenario's live.safety section, each option given replacing its
+    value (one value for every axis); a bad one is a one-line error."""
+    from ..live.safety import Limits, LimitsError  # lazy (see the module docstring)
+
+    lim = Limits.from_scenario(sc, force_limit, velocity_limit, force_norm_limit, velocity_norm_limit)
+    try:
+        lim.axes(sc.simulation.dof)
+    except LimitsError as exc:
+        raise CliError(str(exc)) from None
+    return lim
 
 
 def _addr(text: str | None, what: str):
@@ -112,9 +121,10 @@ def _check_int(what: str, v: int | None, low: int, high: int | None = None) -> N
         raise CliError(f"{what} {v}: must be an integer {allowed}")
 
 
-def _check_node_numbers(duration: float | None, watchdog: float, ramp: float, spin: float, force_limit: float,
-                        velocity_limit: float, rt_priority: int, rt_max: int = RT_PRIORITY_MAX,
-                        hold_stiffness: float | None = None, hold_damping: float | None = None) -> None:
+def _check_node_numbers(duration: float | None, watchdog: float, ramp: float, spin: float, force_limit: float | None,
+                        velocity_limit: float | None, rt_priority: int, rt_max: int = RT_PRIORITY_MAX,
+                        hold_stiffness: float | None = None, hold_damping: float | None = None,
+                        force_norm_limit: float | None = None, velocity_norm_limit: float | None = None) -> None:
     """The numeric options a node takes (`node` and `live` pass them on), checked before anything runs."""
     _check_number("--duration", duration, strict=True, unit=" [s]")
     _check_number("--watchdog", watchdog, unit=" [s]")
@@ -122,6 +132,8 @@ def _check_node_numbers(duration: float | None, watchdog: float, ramp: float, sp
     _check_number("--spin", spin, unit=" [s]")
     _check_number("--force-limit", force_limit, strict=True, inf_ok=True, unit=" [N]")
     _check_number("--velocity-limit", velocity_limit, strict=True, inf_ok=True, unit=" [m/s]")
+    _check_number("--force-norm-limit", force_norm_limit, strict=True, inf_ok=True, unit=" [N]")
+    _check_number("--velocity-norm-limit", velocity_norm_limit, strict=True, inf_ok=True, unit=" [m/s]")
     _check_int("--rt-priority", rt_priority, 0, rt_max)
     # the hold is a passive spring-damper only with both >= 0 (safety.py)
     _check_number("--hold-stiffness", hold_stiffness, unit=" [N/m]")
@@ -173,10 +185,12 @@ def _device_args(items: list[str] | None) -> dict:
 
 def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
               watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device, device_arg,
-              inject_stall, rt_priority, as_json, view_to=None, inject_clock_offset=0.0, dry_run=False):
+              inject_stall, rt_priority, as_json, view_to=None, inject_clock_offset=0.0, dry_run=False,
+              force_norm_limit=None, velocity_norm_limit=None):
     # Numbers first: a bad one is refused in milliseconds, before Numba loads or a socket opens.
     _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
-                        hold_stiffness=hold_stiffness, hold_damping=hold_damping)
+                        hold_stiffness=hold_stiffness, hold_damping=hold_damping,
+                        force_norm_limit=force_norm_limit, velocity_norm_limit=velocity_norm_limit)
     _check_int("--listen-fd", listen_fd, 0)
     if not (math.isfinite(inject_clock_offset) and abs(inject_clock_offset) <= 1e6):
         raise CliError(f"--inject-clock-offset {inject_clock_offset!r}: must be a finite number of seconds, |x| <= 1e6")
@@ -185,14 +199,16 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     from ..live.device import DeviceSpecError
     from ..live.net import parse_window
     from ..live.node import Node, NodeConfig, format_report
-    from ..live.safety import Limits
 
     sc = _scenario(scenario, set_, duration)
     name = controller or sc.controller
     _check_controller(sc, name)
+    limits = _limits(sc, force_limit, velocity_limit, force_norm_limit, velocity_norm_limit)
+    if view_to is not None and sc.simulation.dof > 1:
+        raise CliError(f"--view-to: the live view shows 1-DOF runs only so far (simulation.dof = {sc.simulation.dof})")
     if dry_run:
         return _dry_run(side, sc, name, out, device, device_arg, watchdog, ramp, hold_stiffness, hold_damping,
-                        force_limit, velocity_limit, as_json)
+                        limits, as_json)
     if peer is None or key_file is None:
         raise CliError(f"{'--peer' if peer is None else '--key-file'} is required (unless --dry-run)")
     if (listen is None) == (listen_fd is None):
@@ -205,7 +221,7 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     cfg = NodeConfig(side=side, scenario=sc, controller=name, key=key, peer=_addr(peer, "--peer"),
                      listen=_addr(listen, "--listen"), listen_fd=listen_fd, out=out, spin_s=spin,
                      watchdog_s=watchdog, ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness,
-                     hold_damping_Ns_per_m=hold_damping, limits=Limits(force_limit, velocity_limit),
+                     hold_damping_Ns_per_m=hold_damping, limits=limits,
                      stalls=stalls, device=device, device_args=_device_args(device_arg), rt_priority=rt_priority,
                      view_to=_addr(view_to, "--view-to"), clock_offset_s=inject_clock_offset)
     try:
@@ -227,6 +243,8 @@ def _run_node(side: str, scenario, controller, set_, duration, listen, listen_fd
     else:
         print(format_report(rep))
         print(f"wrote {paths[0]}, {paths[1]}")
+    if rep["stopped_by"] == "peer-mismatch":
+        raise CliError(f"{side} node: {rep['peer_error']}")
     if rep["stopped_by"] == "device-error":
         err_console.print(f"error: {side} device failed at step {rep['timing']['steps']}: {rep['device_error']} "
                           f"(device closed; the trace up to there is saved)", highlight=False, markup=False)
@@ -242,11 +260,9 @@ def _exit_for_signal(stopped_by) -> None:
         raise SystemExit(code)
 
 
-def _dry_run(side, sc, name, out, device, device_arg, watchdog, ramp, hold_stiffness, hold_damping, force_limit,
-             velocity_limit, as_json):
+def _dry_run(side, sc, name, out, device, device_arg, watchdog, ramp, hold_stiffness, hold_damping, limits, as_json):
     from ..live.device import DeviceSpecError  # lazy: Numba
     from ..live.dryrun import check_driver_config, dry_run, format_dry_run
-    from ..live.safety import Limits
 
     try:
         check_driver_config(sc, side, device, _device_args(device_arg))  # bad options: one line, nothing run
@@ -256,7 +272,7 @@ def _dry_run(side, sc, name, out, device, device_arg, watchdog, ramp, hold_stiff
     try:
         rep = dry_run(sc, name, side, out, device=device, device_args=_device_args(device_arg), watchdog_s=watchdog,
                       ramp_s=ramp, hold_stiffness_N_per_m=hold_stiffness, hold_damping_Ns_per_m=hold_damping,
-                      limits=Limits(force_limit, velocity_limit))
+                      limits=limits)
     except DeviceSpecError as exc:
         raise CliError(str(exc)) from None
     if as_json:
@@ -282,8 +298,10 @@ def _node_command(side: str):
         ramp: float = typer.Option(0.1, "--ramp", help="Watchdog force ramp to the safe command and back [s]."),
         hold_stiffness: Optional[float] = typer.Option(None, "--hold-stiffness", help="Slave hold stiffness [N/m] (default: scenario coupling stiffness)."),
         hold_damping: Optional[float] = typer.Option(None, "--hold-damping", help="Slave hold damping [N s/m] (default: critical for the hold spring, 2 sqrt(K m))."),
-        force_limit: float = typer.Option(50.0, "--force-limit", help="Actuator force limit [N] on top of the scenario's."),
-        velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Brake above this measured speed [m/s]."),
+        force_limit: Optional[float] = typer.Option(None, "--force-limit", help="Actuator force limit [N] of every axis, on top of the devices' (default: the scenario's live.safety.force_limit_N, 50 N)."),
+        velocity_limit: Optional[float] = typer.Option(None, "--velocity-limit", help="Brake while an axis's measured speed exceeds this [m/s] (default: live.safety.velocity_limit_m_per_s, 2 m/s)."),
+        force_norm_limit: Optional[float] = typer.Option(None, "--force-norm-limit", help="Scale the force vector to this norm [N] when it is larger, keeping its direction (default: live.safety.force_norm_limit_N, none)."),
+        velocity_norm_limit: Optional[float] = typer.Option(None, "--velocity-norm-limit", help="Brake while the speed |v| exceeds this [m/s] (default: live.safety.velocity_norm_limit_m_per_s, none)."),
         spin: float = typer.Option(0.0005, "--spin", help="Spin-wait this long before each deadline [s]."),
         device: str = typer.Option("sim", "--device", help="'sim' (the scenario's devices.<side>, by default the simulated device), a registered driver (passivelink device list) or package.module:factory."),
         device_arg: Optional[List[str]] = typer.Option(None, "--device-arg", metavar="KEY=VALUE", help="key=value passed to a plug-in device factory (repeatable)."),
@@ -297,7 +315,8 @@ def _node_command(side: str):
     ):
         _run_node(side, scenario, controller, set_, duration, listen, listen_fd, peer, key_file, out, start_at,
                   watchdog, ramp, hold_stiffness, hold_damping, force_limit, velocity_limit, spin, device,
-                  device_arg, inject_stall, rt_priority, as_json, view_to, inject_clock_offset, dry_run)
+                  device_arg, inject_stall, rt_priority, as_json, view_to, inject_clock_offset, dry_run,
+                  force_norm_limit, velocity_norm_limit)
 
     command.__doc__ = (f"Run the {side} half in real time (at the scenario's rate) against the {side} device; "
                        f"writes {side}.parquet and {side}-timing.json.")
@@ -427,8 +446,10 @@ def live(
     outage: Optional[str] = typer.Option(None, "--outage", help="Cut the proxy during AT_S:DURATION_S (watchdog test)."),
     watchdog: float = typer.Option(0.25, "--watchdog", help="Node watchdog timeout [s]."),
     ramp: float = typer.Option(0.1, "--ramp", help="Watchdog force ramp [s]."),
-    force_limit: float = typer.Option(50.0, "--force-limit", help="Node actuator force limit [N]."),
-    velocity_limit: float = typer.Option(2.0, "--velocity-limit", help="Node velocity limit [m/s]."),
+    force_limit: Optional[float] = typer.Option(None, "--force-limit", help="Node actuator force limit [N] of every axis (default: the scenario's live.safety, 50 N)."),
+    velocity_limit: Optional[float] = typer.Option(None, "--velocity-limit", help="Node velocity limit [m/s] of every axis (default: live.safety, 2 m/s)."),
+    force_norm_limit: Optional[float] = typer.Option(None, "--force-norm-limit", help="Node force norm limit [N] (default: live.safety, none)."),
+    velocity_norm_limit: Optional[float] = typer.Option(None, "--velocity-norm-limit", help="Node speed limit |v| [m/s] (default: live.safety, none)."),
     spin: float = typer.Option(0.0005, "--spin", help="Spin-wait before each deadline [s]."),
     rt_priority: int = typer.Option(0, "--rt-priority", help="SCHED_FIFO priority for the nodes and the proxy (0: normal scheduling; needs root or CAP_SYS_NICE)."),
     compare_sim: bool = typer.Option(False, "--compare-sim", help="Also simulate the same scenario and show both."),
@@ -441,10 +462,14 @@ def live(
     """Run master, proxy and slave live as three processes on loopback; write trace, metrics, timing, figure."""
     # the proxy runs at rt_priority + 1 (below), so the nodes' maximum is one less
     _check_node_numbers(duration, watchdog, ramp, spin, force_limit, velocity_limit, rt_priority,
-                        rt_max=RT_PRIORITY_MAX - 1)
+                        rt_max=RT_PRIORITY_MAX - 1, force_norm_limit=force_norm_limit,
+                        velocity_norm_limit=velocity_norm_limit)
     sc = _scenario(scenario, set_, duration)
     name = controller or sc.controller
     _check_controller(sc, name)
+    _limits(sc, force_limit, velocity_limit, force_norm_limit, velocity_norm_limit)
+    if view and sc.simulation.dof > 1:
+        raise CliError(f"--view: the live view shows 1-DOF runs only so far (simulation.dof = {sc.simulation.dof})")
     from ..live.orchestrate import LiveError, LiveOptions, netns_unavailable, run_live  # lazy: Numba
 
     stalls: dict = {}
@@ -459,8 +484,11 @@ def live(
             raise CliError(f"--netns: {reason}")
     if not use_proxy and (outage or sc.channel != type(sc.channel)()):
         err_console.print("warning: --no-proxy: the scenario's channel (delay, loss, outage) is not applied", highlight=False)
-    node_args = ["--watchdog", watchdog, "--ramp", ramp, "--force-limit", force_limit,
-                 "--velocity-limit", velocity_limit, "--spin", spin, "--rt-priority", rt_priority]
+    node_args = ["--watchdog", watchdog, "--ramp", ramp, "--spin", spin, "--rt-priority", rt_priority]
+    for opt, v in (("--force-limit", force_limit), ("--velocity-limit", velocity_limit),
+                   ("--force-norm-limit", force_norm_limit), ("--velocity-norm-limit", velocity_norm_limit)):
+        if v is not None:  # else the nodes take the scenario's live.safety values
+            node_args += [opt, v]
     fmt, style = check_figure_options(fmt, style)
     opts = LiveOptions(proxy=use_proxy, netns=netns, stalls=stalls, outage=outage, node_args=node_args,
                        figure_format=fmt, figure_style=style,

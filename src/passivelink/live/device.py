@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import importlib
 
+import numpy as np
+
 from ..core import layout as L
 from ..devices import driver_names, make_driver
 from ..plants.base import ForceDevice, Plant, PlantConfigError
@@ -33,9 +35,10 @@ class DeviceSpecError(ValueError):
     """A --device spec cannot be loaded; the message says why."""
 
 
-def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, device_args: dict) -> Plant:
+def make_device(spec: str, side: str, scenario, inputs, force_limit_N, device_args: dict) -> Plant:
     """Device from a spec: "sim" (the scenario's devices.<side> section, by default the simulated
-    device of `side`), a registered driver's name, or "package.module:factory"."""
+    device of `side`), a registered driver's name, or "package.module:factory". force_limit_N: one
+    number, or one per axis of an n-DOF scenario (a driver or factory gets it as given)."""
     section = scenario.devices.master if side == "master" else scenario.devices.slave
     if spec == "sim" and section.driver != "sim":
         if device_args:
@@ -46,8 +49,11 @@ def make_device(spec: str, side: str, scenario, inputs, force_limit_N: float, de
         if device_args:
             raise DeviceSpecError(f"--device-arg is for plug-in devices; the simulated device takes none (got {sorted(device_args)})")
         p = inputs.params.copy()  # the force limit is the actuator's (DEVICE force_limit), as in the loop
-        fmax = (L.P_MASTER if side == "master" else L.P_SLAVE) + L.D_FMAX
-        p[fmax] = min(p[fmax], force_limit_N)
+        nd = int(p[L.P_NDOF])
+        limits = tuple(force_limit_N) if isinstance(force_limit_N, (tuple, list, np.ndarray)) else (force_limit_N,) * nd
+        for i, f in zip(range(nd), limits):  # one per axis (plants/base.py, "Axes")
+            fmax = (L.P_MASTER if side == "master" else L.P_SLAVE) + i * L.DEVICE_STRIDE + L.D_FMAX
+            p[fmax] = min(p[fmax], f)
         if side == "master":  # the operator's inputs a block at a time: memory independent of the duration
             return FeedMasterPlant(p, OperatorFeed(scenario))
         try:

@@ -157,7 +157,8 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
         nd.dev.close()
     merged = merge_traces(nodes["master"].trace(), nodes["slave"].trace(), None, sc, controller)
     sim = simulate(sc, controller)
-    cols = [c for c in L.TRACE_COLUMNS if c not in ("delay_fwd", "delay_bwd") and c in sim.columns]
+    # every column simulate() writes (x_m.0 ... on n axes) but the channel delays, which the proxy fills live
+    cols = [c for c in sim.columns if c not in ("delay_fwd", "delay_bwd")]
     n = min(sim.array.shape[0], merged.array.shape[0])
     diff = 0.0
     for c in cols:

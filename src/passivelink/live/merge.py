@@ -42,6 +42,12 @@ _EXTRA_NODE = ("watchdog", "gain", "ran", "late", "limited", "peer_hold", "rx_se
 AGES = ("clock", "steps", "offset")
 
 
+def run_columns(controller: str, sc) -> tuple[str, ...]:
+    """The trace columns of a run of `controller` on scenario `sc`: its passivity mode's variant on
+    simulation.dof axes (the columns simulate() writes; x_m.0 ... on n axes)."""
+    return get_controller(controller).for_mode(sc.passivity.mode).columns_for(sc.simulation.dof)
+
+
 def session_index(proxy_sessions: list | None, node_info: dict) -> int | None:
     """Index of the node's session among the proxy's learned ones, or None (count every row)."""
     sid = ((node_info or {}).get("session") or {}).get("session_id")
@@ -191,12 +197,14 @@ def merge_node_files(master: NodeFile, slave: NodeFile, out_path: str | Path, pr
     d = rm.shift_steps
     a = max(0, -d)  # the first master row with a slave row at its instant
     n = max(0, min(master.num_rows - a, slave.num_rows - a - d))
-    columns = get_controller(controller).columns + EXTRA_COLUMNS
+    columns = run_columns(controller, sc) + EXTRA_COLUMNS
     col = {c: i for i, c in enumerate(columns)}
+    c_t1, c_t2, c_dfw, c_dbw = (col[c] for c in ("T1", "T2", "delay_fwd", "delay_bwd"))
     own = columns[:len(columns) - len(EXTRA_COLUMNS)]
     m_cols, s_cols = [], []  # (merged index, source column) read from each node
     for i, name in enumerate(own):
-        owner = L.column_owner(name) if name in L.TRACE else ("master" if name in master.columns else "slave")
+        owner = L.column_owner(name) if L.base_column(name) in L.TRACE else \
+            ("master" if name in master.columns else "slave")
         (s_cols if owner == "slave" else m_cols).append((i, name))
     for name in _EXTRA_NODE:
         m_cols.append((col[name + "_m"], name))
@@ -236,14 +244,14 @@ def merge_node_files(master: NodeFile, slave: NodeFile, out_path: str | Path, pr
                 rx_m, off_m = mb[:, len(m_cols)], mb[:, len(m_cols) + 1]
                 rx_s, off_s = sb[:, len(s_cols)], sb[:, len(s_cols) + 1]
                 if ages == "steps":  # the sender's step seq happened at the receiver's step seq -/+ d
-                    arr[:, L.C_T2] = ((km + d) - rx_m) * dt
-                    arr[:, L.C_T1] = (km - rx_s) * dt
+                    arr[:, c_t2] = ((km + d) - rx_m) * dt
+                    arr[:, c_t1] = (km - rx_s) * dt
                 elif ages == "offset":
-                    arr[:, L.C_T2] += off_m
-                    arr[:, L.C_T1] += off_s
+                    arr[:, c_t2] += off_m
+                    arr[:, c_t1] += off_s
                 if delays is not None:
-                    arr[:, L.C_DELAY_FWD] = delays[0][km]
-                    arr[:, L.C_DELAY_BWD] = delays[1][km + d]
+                    arr[:, c_dfw] = delays[0][km]
+                    arr[:, c_dbw] = delays[1][km + d]
                 w.write_table(pa.table([numeric_array(pa, arr[:, i]) for i in range(len(columns))], schema=schema))
             if n == 0:
                 w.write_table(schema.empty_table())
@@ -258,7 +266,7 @@ def read_for_analysis(path: str | Path, controller: str, batch_rows: int = BATCH
     (they read the standard columns only): one array of rows x columns, filled batch by batch,
     without the live-only columns (EXTRA_COLUMNS)."""
     nf = NodeFile(path)
-    cols = get_controller(controller).columns
+    cols = run_columns(controller, nf.scenario)
     arr = np.empty((nf.num_rows, len(cols)))
     i = 0
     for b in nf.batches(cols, batch_rows):

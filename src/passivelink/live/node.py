@@ -62,10 +62,10 @@ from ..scenario.config import Scenario
 from ..trace.trace import Trace
 from . import packets as pk
 from .clock import TimingLog, clock, set_timer_slack, start_time_from_unix, try_realtime, wait_until
-from .device import Device, make_device
+from .device import Device, DeviceSpecError, make_device
 from .net import open_socket, resolve
-from .safety import Limits, Watchdog, blend, brake_command, hold_command
-from .session import HS_SIZE, WINDOW_S, Session
+from .safety import Limits, Watchdog, blend, brake_command, hold_command, norm_limit, velocity_exceeded
+from .session import HS_SIZE, WINDOW_S, Session, config_word
 from .stream import STREAM_SUFFIX, MemoryRows, RowStream, StreamRows, remove_quietly, stream_to_parquet
 from .signals import stop_on_signals
 
@@ -75,31 +75,48 @@ SIDES = ("master", "slave")
 # at the step (live/session.py; NaN before the first sample).
 NODE_COLUMNS = ("ran", "late", "rx_seq", "watchdog", "gain", "peer_hold", "limited", "f0", "c", "k", "f_act",
                 "clock_offset", "clock_unc")
-LIMIT_FORCE = 1  # bits of the "limited" column
-LIMIT_VELOCITY = 2
+NODE_AXIS_COLUMNS = ("f0", "c", "k", "f_act")  # one column per axis on n axes (f0.0, f0.1, ...)
+LIMIT_FORCE = 1  # bits of the "limited" column: an axis at its force limit
+LIMIT_VELOCITY = 2  # an axis above its velocity limit: braked
+LIMIT_FORCE_NORM = 4  # |F| above the norm limit: the command scaled to it
+LIMIT_VELOCITY_NORM = 8  # |v| above the norm limit: braked
 
 
-def node_columns(ctrl, side: str, device_columns: tuple[str, ...]) -> tuple[tuple[str, ...], dict[str, int]]:
-    """A node trace's columns, and where the device's log columns go.
+def node_axis_columns(nd: int) -> tuple[str, ...]:
+    """NODE_COLUMNS on nd axes: the command and applied force per axis above one axis."""
+    if nd == 1:
+        return NODE_COLUMNS
+    return tuple(n for c in NODE_COLUMNS for n in ([f"{c}.{i}" for i in range(nd)] if c in NODE_AXIS_COLUMNS else [c]))
 
-    The trace's own columns come first (this side's filled, the other's NaN), so a merge is a
-    concatenation by column owner; then NODE_COLUMNS; then device columns the trace has no name
-    for; then the half's state ("st.<field>"). The device's "x", "v" are x_m, v_m (x_s, v_s).
+
+def node_columns(ctrl, side: str, device_columns: tuple[str, ...], nd: int = 1) -> tuple[tuple[str, ...], dict[str, int]]:
+    """A node trace's columns on nd axes, and where the device's log columns go (the first of its
+    nd columns on n axes: every device column is then per axis, plants/base.py "Axes").
+
+    The trace's own columns come first (ctrl.columns_for(nd): this side's filled, the other's NaN),
+    so a merge is a concatenation by column owner; then the node's columns (node_axis_columns);
+    then device columns the trace has no name for; then the half's state ("st.<field>", per axis
+    "st.<field>.<axis>" for a per-axis controller's copies). The device's "x", "v" are x_m, v_m
+    (x_s, v_s).
     """
     suffix = "_m" if side == "master" else "_s"
-    cols = list(ctrl.columns)
+    cols = list(ctrl.columns_for(nd))
     where = {}
     extra = []
     for name in device_columns:
         mapped = name + suffix if name in ("x", "v") else name
         if mapped in L.TRACE and L.TRACE.field(mapped).owner == side:
-            where[name] = cols.index(mapped)
+            where[name] = cols.index(mapped if nd == 1 else f"{mapped}.0")
         else:
             extra.append(name)
     state = ctrl.master_state if side == "master" else ctrl.slave_state
-    cols += list(NODE_COLUMNS) + extra + [f"st.{n}" for n in state.flat_names()]
+    copies = ctrl.copies(nd)
+    st_names = [f"st.{n}" for n in state.flat_names()] if copies == 1 else \
+        [f"st.{n}.{j}" for j in range(copies) for n in state.flat_names()]
+    extra_cols = extra if nd == 1 else [f"{n}.{i}" for n in extra for i in range(nd)]
+    cols += list(node_axis_columns(nd)) + extra_cols + st_names
     for name in extra:
-        where[name] = cols.index(name)
+        where[name] = cols.index(name if nd == 1 else f"{name}.0")
     return tuple(cols), where
 
 
@@ -118,7 +135,7 @@ class NodeConfig:
     ramp_s: float = 0.1  # watchdog force ramp (down and back up) [s]
     hold_stiffness_N_per_m: float | None = None  # slave hold PD; default: scenario coupling gains
     hold_damping_Ns_per_m: float | None = None  # default: critical, 2 sqrt(K_hold m)
-    limits: Limits = field(default_factory=Limits)
+    limits: Limits | None = None  # None: the scenario's live.safety section (live/safety.Limits.from_scenario)
     stalls: tuple[tuple[float, float], ...] = ()  # injected stalls (at [s], duration [s]) for tests
     device: str = "sim"
     device_args: dict = field(default_factory=dict)
@@ -139,22 +156,33 @@ class Node:
         self.cfg = cfg
         self.master = cfg.side == "master"
         sc = cfg.scenario
-        self.ctrl = ctrl = get_controller(cfg.controller)
+        # n axes (simulation.dof) and the passivity mode's variant of the controller (docs/ndof.md)
+        self.nd = nd = sc.simulation.dof
+        self.mode = sc.passivity.mode
+        self.ctrl = ctrl = get_controller(cfg.controller).for_mode(self.mode)
+        self.limits = lim = cfg.limits if cfg.limits is not None else Limits.from_scenario(sc)
+        f_limits, self.v_limits = lim.axes(nd)  # LimitsError (a ValueError) names a bad one
         # The node's force limit becomes the actuator limit of the parameters, so the half (which
         # predicts the force its command renders, saturation included) and the device agree.
         p = pack_params(sc)
         d = L.P_MASTER if self.master else L.P_SLAVE
-        p[d + L.D_FMAX] = min(p[d + L.D_FMAX], cfg.limits.force_N)
+        axes = [d + i * L.DEVICE_STRIDE for i in range(nd)]  # each axis's DEVICE block
+        for a, f in zip(axes, f_limits):
+            p[a + L.D_FMAX] = min(p[a + L.D_FMAX], f)
         pc = pack_controller_params(ctrl, sc)
         # No per-period arrays for the whole run: the simulated master computes its operator's
         # inputs a block at a time (operator_feed.py), so a node's memory does not grow with the duration.
         self.inputs = RunInputs(controller=ctrl, params=p, controller_params=pc, x_ref=None, v_ref=None,
                                 f_script=None, held_fwd=None, held_bwd=None, delay_fwd=None,
-                                delay_bwd=None, ring_n=0)
-        self.dev = device or make_device(cfg.device, cfg.side, sc, self.inputs, cfg.limits.force_N, cfg.device_args)
+                                delay_bwd=None, ring_n=0, ndof=nd)
+        self.dev = device or make_device(cfg.device, cfg.side, sc, self.inputs, f_limits[0] if nd == 1 else f_limits,
+                                         cfg.device_args)
+        if getattr(self.dev, "ndof", 1) != nd:
+            raise DeviceSpecError(f"the {cfg.side} device has {getattr(self.dev, 'ndof', 1)} axes; the scenario has "
+                                  f"simulation.dof = {nd}")
         # One flat workspace holds everything the compiled half reads and writes (engine/period.py
         # workspace_layout); the node's arrays below are views into it.
-        period = make_period(ctrl)
+        period = make_period(ctrl, nd)
         lay = period.workspace(cfg.side)
         self.ws = ws = np.zeros(lay.width)
         view = {key: ws[lay.start(key):lay.start(key) + block.width] for key, block in lay.parts}
@@ -168,12 +196,13 @@ class Node:
         # (Never under sampled rendering, where pack_params already set 0: the half then holds
         # F = f0 - c v - k x itself, so its prediction is exact whatever the plant.)
         if not getattr(self.dev, "port_model", True):
-            self.p[d + L.D_PORT_MODEL] = 0.0
-        self.dev_block = self.p[d:d + L.DEVICE.width]
+            for a in axes:
+                self.p[a + L.D_PORT_MODEL] = 0.0
         self.dt = float(p[L.P_DT])
         self.n_steps = sc.n_steps
-        self.half = half_jit(ctrl.name, cfg.side)
-        self.f_limit = float(p[d + L.D_FMAX])
+        self.half = half_jit(ctrl.name, cfg.side, nd, self.mode)
+        self.f_limit = float(p[d + L.D_FMAX]) if nd == 1 else np.array([p[a + L.D_FMAX] for a in axes])
+        self.v_limit = self.v_limits[0] if nd == 1 else np.array(self.v_limits)
         self.sock = sock if sock is not None else open_socket(cfg.listen, cfg.listen_fd)
         self.clock = clock  # send-time clock; a test may drive the node on simulated time
         self.peer = resolve(cfg.peer)
@@ -181,36 +210,48 @@ class Node:
         self.rx_type = pk.TYPE_BACKWARD if self.master else pk.TYPE_FORWARD
         self.rx_width = self.offered.shape[0]
         state = ctrl.master_state if self.master else ctrl.slave_state
-        # the force the slave sends back fades with the watchdog hold (if its payload has one)
-        self.tx_force = ctrl.backward.offset("f") if (not self.master and "f" in ctrl.backward) else -1
+        # the force the slave sends back fades with the watchdog hold (if its payload has one): the
+        # slots of "f" in every copy of the backward block (one per axis, or one vector of the port)
+        self.tx_force = np.zeros(0, dtype=np.int64)
+        if not self.master and "f" in ctrl.backward:
+            off, size, w = ctrl.backward.offset("f"), ctrl.backward.field("f").size, ctrl.backward.width
+            self.tx_force = np.array([j * w + off + i for j in range(ctrl.copies(nd)) for i in range(min(size, nd))],
+                                     dtype=np.int64)
         self.counts = pk.new_counters()
-        self.counts.update(send_errors=0, socket_errors=0, handshake=0, before_start=0, unsent_no_session=0)
+        self.counts.update(send_errors=0, socket_errors=0, handshake=0, before_start=0, unsent_no_session=0, config=0)
         self.session: Session | None = None  # made in begin(): it needs the step-0 instant
         self.peer_flags = 0
-        self.local_b, self.local_k = float(p[d + L.D_LOC_B]), float(p[d + L.D_LOC_K])
+        if nd == 1:
+            self.local_b, self.local_k = float(p[d + L.D_LOC_B]), float(p[d + L.D_LOC_K])
+        else:
+            self.local_b = np.array([p[a + L.D_LOC_B] for a in axes])
+            self.local_k = np.array([p[a + L.D_LOC_K] for a in axes])
         g = sc.gains
         self.hold_k = g.coupling_stiffness_N_per_m if cfg.hold_stiffness_N_per_m is None else cfg.hold_stiffness_N_per_m
         # Default hold damping: critical for the hold spring on the device mass (2 sqrt(K m)); the
         # coupling damping (31 N s/m on 10 g) would make the hold creep with a 0.16 s time constant.
+        # (One stiffness and damping for every axis: the devices are isotropic, docs/ndof.md.)
         mass = float(p[d + L.D_MASS])
         self.hold_b = 2.0 * math.sqrt(self.hold_k * mass) if cfg.hold_damping_Ns_per_m is None else cfg.hold_damping_Ns_per_m
         for what, v in (("hold stiffness", self.hold_k), ("hold damping", self.hold_b)):
             if not (math.isfinite(v) and v >= 0.0):  # a negative spring or damper generates energy
                 raise ValueError(f"{what} {v!r}: must be a finite number >= 0")
         self.brake_b = max(self.hold_b, g.coupling_damping_Ns_per_m)  # velocity-limit brake
-        self.x_hold = 0.0
-        self.cmd = (0.0, self.local_b, self.local_k)
-        self.columns, self.dev_cols = node_columns(ctrl, cfg.side, tuple(self.dev.log_columns))
+        self.zero = 0.0 if nd == 1 else np.zeros(nd)
+        self.x_hold = self.zero
+        self.cmd = (self.zero, self.local_b, self.local_k)
+        self.columns, self.dev_cols = node_columns(ctrl, cfg.side, tuple(self.dev.log_columns), nd)
         col = {c: i for i, c in enumerate(self.columns)}
         self.c_node = col["ran"]
-        self.c_state = col["st." + state.flat_names()[0]] if state.width else len(self.columns)
-        self.c_force = col["f_fb" if self.master else "f_s"]
+        self.c_state = col["st." + state.flat_names()[0] + ("" if ctrl.copies(nd) == 1 else ".0")] if state.width \
+            else len(self.columns)
+        self.c_force = col[("f_fb" if self.master else "f_s") + ("" if nd == 1 else ".0")]
         self.force_sign = -1.0 if self.master else 1.0  # f_fb = -(force applied to the master device)
         # the columns a skipped period holds from the period before: what the half last computed
         own = ctrl.master_signals if self.master else ctrl.slave_signals
         channel = ("T2", "Tdot2") if self.master else ("T1", "Tdot1")
-        self.held_cols = np.array([i for i, c in enumerate(ctrl.columns) if c in own or c in channel],
-                                  dtype=np.int64)
+        self.held_cols = np.array([i for i, c in enumerate(ctrl.columns_for(nd))
+                                   if L.base_column(c) in own or c in channel], dtype=np.int64)
         # the rows: streamed to <out>/<side>.arrows when the node writes files, else kept in memory
         if cfg.out is not None:
             meta = Trace(array=np.zeros((0, len(self.columns))), scenario=sc, controller=cfg.controller,
@@ -219,7 +260,8 @@ class Node:
             self.store = StreamRows(stream, len(self.columns), max(1, round(cfg.flush_s / self.dt)))
         else:
             self.store = MemoryRows(self.n_steps, len(self.columns))
-        self.limit_counts = {"force": 0, "velocity": 0}
+        self.limit_counts = {"force": 0, "velocity": 0, "force_norm": 0, "velocity_norm": 0}
+        self.peer_error = None  # a peer of another dof / passivity mode (session.py): the run stops
         self.stop_reason = None
         self.device_error = None  # what the device raised, if it stopped the run
         self.diverged = False
@@ -274,6 +316,9 @@ class Node:
                 counts[outcome] += 1
                 if reply is not None:
                     self._send(reply)
+                if sess.config_mismatch is not None and self.peer_error is None:
+                    self.peer_error = sess.config_mismatch  # the run stops (session.py, "Axes")
+                    self.stop_reason = "peer-mismatch"
                 if had is not None and sess.keys is not had:
                     # a new session (the peer restarted): its sequence numbers start again
                     self.rx[L.RX_SEQ] = newest = -1.0
@@ -332,31 +377,56 @@ class Node:
         dev = self.dev
         x, v = dev.read(n)
         io = self.io
+        nd = self.nd
         io[IO_T] = now + self.cfg.clock_offset_s
         io[IO_SEQ] = seq
         io[IO_SEND_T] = self.best_send_t if seq >= 0 else 0.0
-        io[IO_X] = x
-        io[IO_V] = v
-        if not self.master:
-            io[IO_E0], io[IO_EC], io[IO_EK] = dev.contact(n)
+        if nd == 1:
+            io[IO_X] = x
+            io[IO_V] = v
+            if not self.master:
+                io[IO_E0], io[IO_EC], io[IO_EK] = dev.contact(n)
+        else:
+            io[IO_X:IO_X + nd] = x
+            io[IO_V:IO_V + nd] = v
+            if not self.master:
+                io[IO_E0:IO_E0 + nd], io[IO_EC:IO_EC + nd], io[IO_EK:IO_EK + nd] = dev.contact(n)
         self.half(self.ws, self.store.row(n))
-        cmd = (float(io[IO_F0]), float(io[IO_C]), float(io[IO_K]))
+        if nd == 1:
+            cmd = (float(io[IO_F0]), float(io[IO_C]), float(io[IO_K]))
+        else:
+            cmd = (io[IO_F0:IO_F0 + nd].copy(), io[IO_C:IO_C + nd].copy(), io[IO_K:IO_K + nd].copy())
         if self.master:
-            safe = (0.0, self.local_b, self.local_k)
+            safe = (self.zero, self.local_b, self.local_k)
         else:
             if just_tripped:
                 self.x_hold = x
             safe = hold_command(self.x_hold, self.hold_k, self.hold_b, self.local_b, self.local_k)
-            if wd.gain < 1.0 and self.tx_force >= 0:
+            if wd.gain < 1.0 and self.tx_force.size:
                 self.tx[self.tx_force] *= wd.gain  # the master feels the slave's force fade with the hold
         cmd = blend(wd.gain, cmd, safe)
         if self.freeze > 0.0:
             cmd = blend(self.freeze, self.frozen_cmd, cmd)
         limited = 0
-        if abs(v) > self.cfg.limits.velocity_m_per_s:
+        lim = self.limits
+        if nd == 1:
+            axis_fast = abs(v) > self.v_limit
+            speed_fast = abs(v) > lim.velocity_norm_m_per_s
+        else:
+            axis_fast, speed_fast = velocity_exceeded(v, self.v_limit, lim.velocity_norm_m_per_s)
+        if axis_fast or speed_fast:
             cmd = brake_command(self.brake_b, self.local_b, self.local_k)
-            limited |= LIMIT_VELOCITY
-            self.limit_counts["velocity"] += 1
+            if axis_fast:
+                limited |= LIMIT_VELOCITY
+                self.limit_counts["velocity"] += 1
+            if speed_fast:
+                limited |= LIMIT_VELOCITY_NORM
+                self.limit_counts["velocity_norm"] += 1
+        if lim.force_norm_N < math.inf:
+            cmd, scale = norm_limit(cmd, x, v, lim.force_norm_N)
+            if scale < 1.0:
+                limited |= LIMIT_FORCE_NORM
+                self.limit_counts["force_norm"] += 1
         flags = pk.FLAG_HOLD if wd.tripped else 0
         sess = self.session
         t_local = self.local()
@@ -368,7 +438,9 @@ class Node:
             self.counts["unsent_no_session"] += 1
         self.cmd = cmd
         f_act = dev.command(n, *cmd)
-        if abs(f_act) >= self.f_limit * (1.0 - 1e-12):
+        at_limit = abs(f_act) >= self.f_limit * (1.0 - 1e-12) if nd == 1 else \
+            bool(np.any(np.abs(f_act) >= self.f_limit * (1.0 - 1e-12)))
+        if at_limit:
             limited |= LIMIT_FORCE
             self.limit_counts["force"] += 1
         self._log(n, 1.0, now - (self.t0 + n * self.dt), limited, f_act)
@@ -378,15 +450,30 @@ class Node:
         rx = self.rx
         row = self.store.row(n)
         row[L.C_T] = n * self.dt
-        for name, value in zip(self.dev.log_columns, self.dev.log_values()):
-            row[self.dev_cols[name]] = value
-        row[self.c_force] = self.force_sign * f_act
         wd = self.watchdog
         c = self.c_node
-        row[c:c + len(NODE_COLUMNS)] = (
-            ran, late, rx[L.RX_SEQ] if rx[L.RX_N_ACCEPTED] > 0.0 else math.nan,
-            1.0 if wd.tripped else 0.0, wd.gain, 1.0 if self.peer_flags & pk.FLAG_HOLD else 0.0, limited,
-            self.cmd[0], self.cmd[1], self.cmd[2], f_act, self.session.clock.offset, self.session.clock.uncertainty)
+        rx_seq = rx[L.RX_SEQ] if rx[L.RX_N_ACCEPTED] > 0.0 else math.nan
+        peer_hold = 1.0 if self.peer_flags & pk.FLAG_HOLD else 0.0
+        nd = self.nd
+        if nd == 1:
+            for name, value in zip(self.dev.log_columns, self.dev.log_values()):
+                row[self.dev_cols[name]] = value
+            row[self.c_force] = self.force_sign * f_act
+            row[c:c + len(NODE_COLUMNS)] = (
+                ran, late, rx_seq, 1.0 if wd.tripped else 0.0, wd.gain, peer_hold, limited,
+                self.cmd[0], self.cmd[1], self.cmd[2], f_act, self.session.clock.offset, self.session.clock.uncertainty)
+        else:
+            for name, value in zip(self.dev.log_columns, self.dev.log_values()):
+                j = self.dev_cols[name]
+                row[j:j + nd] = value
+            row[self.c_force:self.c_force + nd] = self.force_sign * np.asarray(f_act)
+            row[c:c + 7] = (ran, late, rx_seq, 1.0 if wd.tripped else 0.0, wd.gain, peer_hold, limited)
+            j = c + 7
+            for part in (self.cmd[0], self.cmd[1], self.cmd[2], f_act):
+                row[j:j + nd] = part
+                j += nd
+            row[j] = self.session.clock.offset
+            row[j + 1] = self.session.clock.uncertainty
         row[self.c_state:self.c_state + self.st.shape[0]] = self.st
 
     def _coast(self, n: int) -> None:
@@ -402,8 +489,13 @@ class Node:
         if st is None:
             return False
         x, v = st
-        ok = math.isfinite(x) and math.isfinite(v) and abs(x) <= self.p[L.P_X_BOUND] and abs(v) <= self.p[L.P_V_BOUND]
-        return not ok
+        xb, vb = self.p[L.P_X_BOUND], self.p[L.P_V_BOUND]
+        if self.nd == 1:
+            ok = math.isfinite(x) and math.isfinite(v) and abs(x) <= xb and abs(v) <= vb
+            return not ok
+        x, v = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+        return not bool(np.isfinite(x).all() and np.isfinite(v).all() and (np.abs(x) <= xb).all()
+                        and (np.abs(v) <= vb).all())
 
     # --- the loop --------------------------------------------------------------------------------
     def begin(self, t0: float) -> None:
@@ -415,7 +507,7 @@ class Node:
         self.frozen_cmd = self.cmd
         if self.session is None:
             self.session = Session(self.cfg.side, self.cfg.key, t0 + self.cfg.clock_offset_s, self.dt,
-                                   self.cfg.seq_window_s)
+                                   self.cfg.seq_window_s, config=config_word(self.nd, self.ctrl.axes))
 
     def run(self, start_at_unix: float | None = None) -> dict:
         """Run until the duration is over, a signal arrives or the device leaves its bounds."""
@@ -498,9 +590,15 @@ class Node:
             "packets": dict(self.counts),
             "watchdog": {"timeout_s": wd.timeout_s, "ramp_s": wd.ramp_s, "trips": wd.trips,
                          "tripped_s": wd.tripped_time_s, "tripped_at_end": wd.tripped},
-            "limits": {"force_N": self.f_limit if math.isfinite(self.f_limit) else None, "velocity_m_per_s": _finite(self.cfg.limits.velocity_m_per_s),
+            "limits": {"force_N": _finite_axes(self.f_limit), "velocity_m_per_s": _finite_axes(self.v_limit),
+                       "force_norm_N": _finite(self.limits.force_norm_N),
+                       "velocity_norm_m_per_s": _finite(self.limits.velocity_norm_m_per_s),
                        "force_limited_periods": self.limit_counts["force"],
-                       "velocity_limited_periods": self.limit_counts["velocity"]},
+                       "velocity_limited_periods": self.limit_counts["velocity"],
+                       "force_norm_limited_periods": self.limit_counts["force_norm"],
+                       "velocity_norm_limited_periods": self.limit_counts["velocity_norm"]},
+            "axes": {"dof": self.nd, "passivity_mode": self.mode},
+            "peer_error": self.peer_error,
             "scheduling": {"spin_s": self.cfg.spin_s, "timer_slack_1ns": slack, "policy": sched},
             "t0_monotonic": self.t0 + self.cfg.clock_offset_s,
             "session": self.session.report(),
@@ -538,6 +636,13 @@ def _finite(x):
     return float(x) if math.isfinite(x) else None
 
 
+def _finite_axes(x):
+    """A limit for the report: a number (one axis) or a list of one per axis; None for none (inf)."""
+    if np.ndim(x) == 0:
+        return _finite(float(x))
+    return [_finite(float(a)) for a in x]
+
+
 def _json_default(x):
     if isinstance(x, (np.floating, np.integer)):
         return x.item()
@@ -563,5 +668,6 @@ def format_report(rep: dict) -> str:
         f"compute p99 {us(cp['p99'])}\n"
         f"  packets accepted {pkts['accepted']}; dropped: {drops}\n"
         f"  watchdog trips {rep['watchdog']['trips']} ({rep['watchdog']['tripped_s']:.3f} s tripped); "
-        f"limited periods: force {lim['force_limited_periods']}, velocity {lim['velocity_limited_periods']}"
+        f"limited periods: force {lim['force_limited_periods']}, velocity {lim['velocity_limited_periods']}, "
+        f"force norm {lim['force_norm_limited_periods']}, velocity norm {lim['velocity_norm_limited_periods']}"
     )

@@ -85,12 +85,21 @@ class OperatorFeed:
 
 class FeedMasterPlant(SimMasterPlant):
     """The built-in simulated master device (SimMasterPlant), its operator's inputs from an
-    OperatorFeed instead of whole-run arrays."""
+    OperatorFeed instead of whole-run arrays. On n axes the inputs are the 1-DOF ones along
+    operator.direction, each value times the unit direction's component: the products
+    engine/prepare.operator_inputs forms (np.outer), so bit for bit the same."""
 
     def __init__(self, p, feed: OperatorFeed):
-        empty = np.zeros(1)
+        sc = feed.sc
+        nd = sc.simulation.dof
+        empty = np.zeros(nd)
         super().__init__(p, empty, empty, empty)
         self.feed = feed
+        self._u = None if nd == 1 and sc.operator.direction is None else np.asarray(sc.operator.unit_direction(nd))
 
     def _inputs(self, k):
-        return self.feed.at(k)
+        if self._u is None:
+            return self.feed.at(k)
+        f, x, v = self.feed.at(k)
+        u = self._u
+        return f * u, x * u, v * u

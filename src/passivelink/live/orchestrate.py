@@ -41,14 +41,13 @@ import numpy as np
 import tomli_w
 
 from ..analysis.metrics import metrics
-from ..controllers import get_controller
 from ..core import layout as L
 from ..core.io import stage_outputs, write_json, write_text
 from ..scenario import config as cfg
 from ..scenario.loader import to_toml
 from ..trace.trace import Trace, read_trace
 from .keys import write_key_file
-from .merge import AGES, EXTRA_COLUMNS, _EXTRA_NODE, NodeFile, merge_node_files, read_for_analysis, session_index
+from .merge import AGES, EXTRA_COLUMNS, _EXTRA_NODE, NodeFile, merge_node_files, read_for_analysis, run_columns, session_index
 from .proxy import FATE_RELAYED, LOG_DIGEST_KEY, LOG_META_KEY, ProxyLogError, open_proxy_log
 from .stream import STREAM_SUFFIX, stream_summary, stream_to_parquet
 
@@ -106,7 +105,7 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
     """
     if ages not in AGES:
         raise ValueError(f"ages {ages!r}: expected one of {', '.join(AGES)}")
-    columns = get_controller(controller).columns + EXTRA_COLUMNS
+    columns = run_columns(controller, sc) + EXTRA_COLUMNS
     n = min(master.array.shape[0], slave.array.shape[0])
     arr = np.full((n, len(columns)), np.nan)
 
@@ -114,23 +113,25 @@ def merge_traces(master, slave, proxy_log: np.ndarray | None, sc: cfg.Scenario, 
         return tr[name][:n] if name in tr.columns else np.full(n, np.nan)
 
     for i, name in enumerate(columns[:len(columns) - len(EXTRA_COLUMNS)]):
-        owner = L.column_owner(name) if name in L.TRACE else ("master" if name in master.columns else "slave")
+        owner = L.column_owner(name) if L.base_column(name) in L.TRACE else \
+            ("master" if name in master.columns else "slave")
         arr[:, i] = take(slave if owner == "slave" else master, name)
     col = {c: i for i, c in enumerate(columns)}
+    c_t1, c_t2 = col["T1"], col["T2"]
     if ages == "steps":
         dt = sc.simulation.dt_s
-        arr[:, L.C_T2] = (np.arange(n) - take(master, "rx_seq")) * dt
-        arr[:, L.C_T1] = (np.arange(n) - take(slave, "rx_seq")) * dt
+        arr[:, c_t2] = (np.arange(n) - take(master, "rx_seq")) * dt
+        arr[:, c_t1] = (np.arange(n) - take(slave, "rx_seq")) * dt
     elif ages == "offset":
-        arr[:, L.C_T2] += take(master, "clock_offset")
-        arr[:, L.C_T1] += take(slave, "clock_offset")
+        arr[:, c_t2] += take(master, "clock_offset")
+        arr[:, c_t1] += take(slave, "clock_offset")
     for name in _EXTRA_NODE:
         arr[:, col[name + "_m"]] = take(master, name)
         arr[:, col[name + "_s"]] = take(slave, name)
     if proxy_log is not None and proxy_log.size:
         session = session_index(proxy_sessions, master.info)
-        arr[:, L.C_DELAY_FWD] = applied_delays(proxy_log, 0, n, session)
-        arr[:, L.C_DELAY_BWD] = applied_delays(proxy_log, 1, n, session)
+        arr[:, col["delay_fwd"]] = applied_delays(proxy_log, 0, n, session)
+        arr[:, col["delay_bwd"]] = applied_delays(proxy_log, 1, n, session)
     diverged = bool(master.diverged or slave.diverged)
     return Trace(array=arr, scenario=sc, controller=controller, diverged=diverged, source="live",
                  columns=columns, info=info or {})

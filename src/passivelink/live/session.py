@@ -30,6 +30,16 @@ another session and is dropped (`session`). The master repeats HELLO every HELLO
 data packet of the session arrives from the slave, then every PROBE_S (clock samples during the
 run; the slave answers probes of its current session with the same nonce_s).
 
+Axes. Every handshake message carries its sender's configuration word (the u32 after the type,
+`config_word`): the devices' number of axes (simulation.dof) and the passivity mode's variant of the
+controller (per-axis or vector). The payload of a data packet is the controller's blocks for that
+configuration; two vector-mode payloads of 2 and 3 axes have the same width, so the receiver's width
+check alone cannot tell them apart. A node whose peer's word differs derives no keys and records the
+mismatch (`config_mismatch`, one line naming both configurations; counted as `config`); the slave
+answers such a HELLO with an ACCEPT of its own word and no nonce, so the master learns it too. Both
+nodes then stop (`passivelink node` exits 2). A 1-DOF per-axis node's word is 0, the value the field
+had before.
+
 Clock offset (NTP, RFC 5905 8): of a round trip with send t_a, peer receive t_b, peer send t_c and
 receive t_d (each on its sender's clock),
 
@@ -61,7 +71,7 @@ from dataclasses import dataclass
 from . import packets as pk
 
 HELLO, ACCEPT, CONFIRM = 3, 4, 5
-HS_BODY = struct.Struct("<2sBBIQ16s16sdddd4x")  # magic, version, type, reserved u32, sid, nonces, 4 times
+HS_BODY = struct.Struct("<2sBBIQ16s16sdddd4x")  # magic, version, type, config u32, sid, nonces, 4 times
 HS_SIZE = HS_BODY.size + pk.TAG_LEN  # 116: 4 mod 8, while every data packet is 0 mod 8
 NONCE_LEN = 16
 HELLO_RETRY_S = 0.02  # master: HELLO period until the slave's data arrives
@@ -72,6 +82,19 @@ WINDOW_S = 0.1  # default sequence window [s] ahead of the sender's step now
 REPLIES_PER_DRAIN = 8  # slave: at most this many ACCEPTs per period (a HELLO flood costs little)
 NO_NONCE = bytes(NONCE_LEN)
 _INFO = b"passivelink/1 "
+AXES_MODES = ("per-axis", "vector")
+
+
+def config_word(ndof: int, axes: str) -> int:
+    """The configuration word of the handshake: (ndof - 1) | mode << 8 (mode 0 per-axis, 1 vector),
+    so a 1-DOF per-axis node's word is 0."""
+    return (int(ndof) - 1) | (AXES_MODES.index(axes) << 8)
+
+
+def describe_config(word: int) -> str:
+    """'simulation.dof = 3, passivity mode vector' for a configuration word (or what is unknown)."""
+    nd, mode = (word & 0xFF) + 1, word >> 8
+    return f"simulation.dof = {nd}, passivity mode {AXES_MODES[mode] if mode < len(AXES_MODES) else f'#{mode}'}"
 
 
 def hkdf_extract(salt: bytes, ikm: bytes) -> bytes:
@@ -118,29 +141,31 @@ class Handshake:
     def __init__(self, ltk: bytes):
         self.codec = pk.Codec(ltk)
 
-    def encode(self, mtype, sid, nonce_m, nonce_s, ta, tb, tc, t0) -> bytes:
-        body = HS_BODY.pack(pk.MAGIC, pk.VERSION, mtype, 0, sid, nonce_m, nonce_s, ta, tb, tc, t0)
+    def encode(self, mtype, sid, nonce_m, nonce_s, ta, tb, tc, t0, config: int = 0) -> bytes:
+        body = HS_BODY.pack(pk.MAGIC, pk.VERSION, mtype, config, sid, nonce_m, nonce_s, ta, tb, tc, t0)
         return body + self.codec._tag(body)
 
-    def decode(self, data):
-        """(type, sid, nonce_m, nonce_s, ta, tb, tc, t0) or a drop reason. Never raises; the tag is
-        checked before any field is read."""
+    def decode(self, data, with_config: bool = False):
+        """(type, sid, nonce_m, nonce_s, ta, tb, tc, t0) (and the sender's configuration word last
+        if with_config) or a drop reason. Never raises; the tag is checked before any field is read."""
         try:
             if len(data) != HS_SIZE:
                 return pk.size_reason(data) or "malformed"
             if not self.codec.tag_ok(data):
                 # named for the counters only: a handshake header with a bad tag is "auth"
-                if data[:3] == pk.MAGIC + bytes([pk.VERSION]) and data[3] in (HELLO, ACCEPT, CONFIRM) and not any(data[4:8]):
+                if data[:3] == pk.MAGIC + bytes([pk.VERSION]) and data[3] in (HELLO, ACCEPT, CONFIRM) and not any(data[6:8]):
                     return "auth"
                 return pk._diagnose(data)
-            magic, version, mtype, reserved, sid, nm, ns, ta, tb, tc, t0 = HS_BODY.unpack_from(data, 0)
+            magic, version, mtype, config, sid, nm, ns, ta, tb, tc, t0 = HS_BODY.unpack_from(data, 0)
             if version != pk.VERSION:
                 return "version"
-            if magic != pk.MAGIC or reserved or mtype not in (HELLO, ACCEPT, CONFIRM) or sid == 0:
+            # the configuration word: axes - 1 in its low byte, the mode in the next, the rest 0
+            if magic != pk.MAGIC or config >> 16 or mtype not in (HELLO, ACCEPT, CONFIRM) or sid == 0:
                 return "malformed"
             if not all(math.isfinite(x) for x in (ta, tb, tc, t0)):
                 return "malformed"
-            return (mtype, sid, nm, ns, ta, tb, tc, t0)
+            msg = (mtype, sid, nm, ns, ta, tb, tc, t0)
+            return msg + (config,) if with_config else msg
         except Exception:
             return "malformed"
 
@@ -178,8 +203,10 @@ class Session:
     Times are the node's local clock [s]; `t0` is its step-0 instant on it, `dt` the period."""
 
     def __init__(self, role: str, ltk: bytes, t0: float, dt: float, window_s: float = WINDOW_S,
-                 sid: int | None = None, nonce: bytes | None = None):
+                 sid: int | None = None, nonce: bytes | None = None, config: int = 0):
         self.role = role
+        self.config = config  # this node's configuration word (config_word: axes, passivity mode)
+        self.config_mismatch: str | None = None  # set when a peer of another configuration answered
         self.master = role == "master"
         self.ltk = bytes(ltk)
         self.hs = Handshake(ltk)
@@ -227,17 +254,27 @@ class Session:
     def hello(self, now: float) -> bytes:
         self.last_hello = now
         self.hellos_sent += 1
-        return self.hs.encode(HELLO, self.sid, self.nonce_m, NO_NONCE, now, 0.0, 0.0, self.t0)
+        return self.hs.encode(HELLO, self.sid, self.nonce_m, NO_NONCE, now, 0.0, 0.0, self.t0, self.config)
 
     # --- both ------------------------------------------------------------------------------------
     def on_handshake(self, data, t_recv: float, clock):
         """Handle one handshake-sized datagram received at local time t_recv. Returns (outcome,
         reply): outcome "handshake" or a drop reason; reply the datagram to send back (or None).
         `clock()` gives the local time for the reply's send stamp."""
-        msg = self.hs.decode(data)
+        msg = self.hs.decode(data, with_config=True)
         if msg.__class__ is str:
             return msg, None
-        mtype, sid, nm, ns, ta, tb, tc, t0 = msg
+        mtype, sid, nm, ns, ta, tb, tc, t0, config = msg
+        if config != self.config:
+            # a peer of another dof / passivity mode: its payloads are not ours (module docstring)
+            if self.config_mismatch is None:
+                self.config_mismatch = (f"the peer runs {describe_config(config)}; this {self.role} node runs "
+                                        f"{describe_config(self.config)} (both nodes need the same scenario)")
+            reply = None
+            if not self.master and mtype == HELLO and self.replies < REPLIES_PER_DRAIN:
+                self.replies += 1  # tell the master our configuration: an ACCEPT that starts no session
+                reply = self.hs.encode(ACCEPT, sid, nm, NO_NONCE, ta, t_recv, clock(), self.t0, self.config)
+            return "config", reply
         budget = self.replies < REPLIES_PER_DRAIN  # a flood of (replayed) handshakes: answered up to a per-period budget
         if self.master:
             if mtype != ACCEPT:
@@ -251,7 +288,7 @@ class Session:
             if not budget:
                 return "handshake", None  # no CONFIRM now: the next HELLO's answer gets one
             self.replies += 1
-            return "handshake", self.hs.encode(CONFIRM, sid, nm, ns, tc, t_recv, clock(), self.t0)
+            return "handshake", self.hs.encode(CONFIRM, sid, nm, ns, tc, t_recv, clock(), self.t0, self.config)
         if mtype == HELLO:
             if not budget:
                 return "session", None  # beyond this period's answers (the master asks again)
@@ -266,7 +303,7 @@ class Session:
                         self._pending.pop(next(iter(self._pending)))
                 ns = self._pending[key][0]
             self.replies += 1
-            return "handshake", self.hs.encode(ACCEPT, sid, nm, ns, ta, t_recv, clock(), self.t0)
+            return "handshake", self.hs.encode(ACCEPT, sid, nm, ns, ta, t_recv, clock(), self.t0, self.config)
         if mtype == CONFIRM:
             k = self.keys
             if not (k is not None and (sid, nm, ns) == (k.sid, k.nonce_m, k.nonce_s)):

@@ -565,6 +565,38 @@ class Metrics(Strict):
     hf_cutoff_hz: bounded(0, FREQ_MAX_HZ, "Hz", low_open=True) = 50.0
 
 
+# --- live nodes (live/) -----------------------------------------------------------------------------
+def _per_axis_limit(unit: str):
+    """One positive value for every axis, or a list of one per axis (1 to MAX_DOF; the Scenario
+    checks it has simulation.dof of them). inf: no limit."""
+
+    def check(v):
+        vals = v if isinstance(v, list) else [v]
+        if not 1 <= len(vals) <= MAX_DOF:
+            raise ValueError(f"must be a number > 0 {unit} or a list of 1 to {MAX_DOF} of them (got {len(vals)} values)")
+        for x in vals:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not (x > 0 and x <= 1e9 or x == math.inf):
+                raise ValueError(f"must be a number in (0, 1e+09] {unit} or inf, or a list of one per axis")
+        return [float(x) for x in v] if isinstance(v, list) else float(v)
+
+    number = Annotated[float, Field(allow_inf_nan=True)]
+    return Annotated[Union[number, list[number]], BeforeValidator(check)]
+
+
+class LiveSafety(Strict):
+    """The live nodes' limits (live/safety.py; docs/live.md, docs/ndof.md): per axis and as a norm.
+    `passivelink node`/`live` options --force-limit etc. replace them."""
+
+    force_limit_N: _per_axis_limit("N") = 50.0  # actuator force limit of each axis, on top of the devices' force_limit_N: one value in (0, 1e9] or inf for every axis, or a list of one per axis
+    velocity_limit_m_per_s: _per_axis_limit("m/s") = 2.0  # brake while an axis's measured speed exceeds it: one value in (0, 1e9] or inf for every axis, or a list of one per axis
+    force_norm_limit_N: bounded(0, 1e9, "N", low_open=True, inf_ok=True) = math.inf  # |F| above it: the force vector scaled to it, its direction kept
+    velocity_norm_limit_m_per_s: bounded(0, 1e9, "m/s", low_open=True, inf_ok=True) = math.inf  # brake while |v| exceeds it
+
+
+class Live(Strict):
+    safety: LiveSafety = LiveSafety()  # the nodes' force and velocity limits, per axis and as a norm (docs/live.md)
+
+
 # --- device drivers (a live node's plant; devices/) ------------------------------------------------
 class Calibration(Strict):
     """One axis of a driver: device units -> SI. x = sign position_scale_m p + position_offset_m,
@@ -609,6 +641,7 @@ class Scenario(Strict):
     passivity: Passivity = Passivity()  # n-DOF: per-axis or vector observers and passivity controllers
     metrics: Metrics = Metrics()
     devices: Devices = Devices()  # the live nodes' devices (ignored by the simulated engines)
+    live: Live = Live()  # the live nodes' safety limits (ignored by the simulated engines)
 
     @model_validator(mode="after")
     def _excitation_below_nyquist(self):
@@ -631,6 +664,11 @@ class Scenario(Strict):
                                  f"simulation.dof = {nd} needs {nd}")
             if w.normal is None and w.axis >= nd:
                 raise ValueError(f"environment.walls.{i}.axis = {w.axis} must be below simulation.dof = {nd}")
+        for key in ("force_limit_N", "velocity_limit_m_per_s"):
+            v = getattr(self.live.safety, key)
+            if isinstance(v, list) and len(v) not in (1, nd):
+                raise ValueError(f"live.safety.{key} has {len(v)} values; simulation.dof = {nd} needs {nd} (or one "
+                                 "value for every axis)")
         if nd > 1 and self.environment.kind == "mujoco":
             raise ValueError(f"environment.kind 'mujoco' drives one axis; simulation.dof = {nd} is not supported with it yet")
         return self
