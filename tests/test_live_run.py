@@ -595,3 +595,64 @@ def test_live_merge_rebuilds_the_trace_from_node_files_without_a_shared_clock(lo
     skew, send_max = timing["start_skew_s"], timing["master"]["timing"]["compute_s"]["max"]
     assert np.all(diff <= ref["late_s"][ok] + skew + 1e-9)
     assert np.all(diff >= -ref["late_m"][j] - send_max - skew - 1e-9)
+
+
+# --- n-DOF: the oblique wall live ---------------------------------------------------------------------
+OBLIQUE_1KHZ = [  # oblique-wall-200ms as a 1 kHz rig (the gains of live_scenario), 3 s: reach x into the wall
+    "simulation.duration_s=3", "simulation.dt_s=0.001", "simulation.physics_substeps=5",
+    "gains.k_pr_Ns_per_m=16.0", "gains.zeta_m2_per_s2=0.03", "passivity.mode=vector",
+    'channel.forward.loss={kind="bernoulli", probability=0.05}', 'channel.backward.loss={kind="bernoulli", probability=0.05}',
+    'operator.reference={kind="moves", segments=[{duration_s=0.3}, {duration_s=1.2, to_m=0.015}, {duration_s=1.5}]}']
+
+
+def test_live_oblique_wall_on_three_axes_through_the_proxy_with_loss(tmp_path):
+    """`passivelink live oblique-wall-200ms` (3 axes, vector mode, 200 ms each way, 5 % loss): the
+    run completes and merges into the simulator's n-D columns, and is judged by what it recorded:
+    the proxy lost packets exactly where the simulation does and delayed the others by >= 200 ms;
+    the wall force is along the wall's normal on every row (a frictionless wall, whatever the
+    timing); bounded and synchronised when the run's own timing record shows no long stall."""
+    import passivelink as pl
+    from passivelink.live.merge import EXTRA_COLUMNS, run_columns
+
+    sets = [a for s in OBLIQUE_1KHZ for a in ("--set", s)]
+    r = subprocess.run([str(BIN / "passivelink"), "live", "oblique-wall-200ms", "-c", "proposed", *sets,
+                        "--out", str(tmp_path / "out"), "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    sc = pl.scenario("oblique-wall-200ms", *OBLIQUE_1KHZ)
+    out = tmp_path / "out"
+    tr = read_trace(out / "trace.parquet")
+    assert tr.columns == run_columns("proposed", sc) + EXTRA_COLUMNS and "x_s.2" in tr.columns
+    assert tr.source == "live" and tr.array.shape[0] == sc.n_steps or tr.diverged
+    timing = json.loads((out / "timing.json").read_text())
+    for side in ("master", "slave"):
+        assert timing[side]["axes"] == {"dof": 3, "passivity_mode": "vector"}
+        assert timing[side]["packets"]["config"] == 0 and timing[side]["peer_error"] is None
+        assert_took_packets(timing[side])
+    assert {"f0.0", "f0.2", "f_act.1", "st.f.2", "st.beta"} <= set(read_trace(out / "nodes" / "slave.parquet").columns)
+    # the channel: lost where the simulation loses packet k, else delayed by at least its 200 ms
+    ref = simulate(sc, "proposed", engine="reference")
+    log, _ = read_proxy_log(out / "nodes" / "proxy.parquet")
+    for leg, col in enumerate(("delay_fwd", "delay_bwd")):
+        rows_ = log[log[:, 0] == leg]
+        seq, fate = rows_[:, 2].astype(np.int64), rows_[:, 6]
+        seq_ok = seq < tr.array.shape[0]
+        assert np.array_equal(fate[seq_ok] == FATE_LOST, np.isnan(ref[col][seq[seq_ok]])) and np.any(fate == FATE_LOST)
+        d = tr[col][np.isfinite(tr[col])]
+        assert d.size > 100 and np.all(d >= 0.2 - 1e-9)
+    # the wall pushes along its normal: f_e x n = 0 on every row. Tolerance: 1e-9 relative plus
+    # 1e-12 N, the rounding of k d n_i with the penetration d from positions of ~1e-2 m (eps k |x| ~ 1e-14 N)
+    n = np.array([0.8660254037844387, 0.5, 0.0])
+    f_e = np.column_stack([tr[f"f_e.{i}"] for i in range(3)])
+    touching = np.linalg.norm(f_e, axis=1) > 1e-6
+    assert np.all(np.isfinite(f_e[touching]))
+    cross = np.linalg.norm(np.cross(f_e[touching], n), axis=1)
+    assert np.all(cross <= 1e-9 * np.linalg.norm(f_e[touching], axis=1) + 1e-12)
+    skipped = max(timing[s]["timing"]["steps_skipped"] / timing[s]["timing"]["steps"] for s in ("master", "slave"))
+    stall = longest_stall_s(timing)
+    print(f"oblique live: skipped {skipped:.1%} of the steps, longest stall {stall * 1e3:.1f} ms, "
+          f"contact rows {int(touching.sum())}, diverged {tr.diverged}")
+    if skipped < 0.05 and stall < 0.05:  # a run the record shows on time: it must behave like the simulation
+        assert not tr.diverged and touching.sum() > 100
+        x_m = np.column_stack([tr[f"x_m.{i}"] for i in range(3)])
+        x_s = np.column_stack([tr[f"x_s.{i}"] for i in range(3)])
+        assert np.max(np.linalg.norm(x_m - x_s, axis=1)) < 0.01 + 0.02 * stall / 0.05  # the simulation: 6.3 mm

@@ -186,8 +186,12 @@ def format_dry_run(rep: dict) -> str:
         f"differs from simulate() by up to {d['max_abs_difference_to_simulate']:.3g}"
     cp = rep["timing"]["compute_s"]
     us = lambda v: "-" if v is None else f"{v * 1e6:.0f} us"  # noqa: E731
+    lim = rep["limits"]
     return (f"dry run of the {rep['side']} node ({rep['controller']}): {d['steps']} steps in lockstep against "
             f"the simulated plants, stopped by {rep['stopped_by']}; device config: {d['device']}\n"
             f"  merged trace {same} (watchdog periods {d['watchdog_periods']})\n"
+            f"  {rep['side']} limited periods: force {lim['force_limited_periods']}, velocity "
+            f"{lim['velocity_limited_periods']}, force norm {lim['force_norm_limited_periods']}, velocity norm "
+            f"{lim['velocity_norm_limited_periods']}\n"
             f"  {rep['side']} period compute (half, safety, device; not real time) p50 {us(cp.get('p50'))} "
             f"p99 {us(cp.get('p99'))} max {us(cp.get('max'))}")

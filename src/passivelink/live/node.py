@@ -203,6 +203,7 @@ class Node:
         self.half = half_jit(ctrl.name, cfg.side, nd, self.mode)
         self.f_limit = float(p[d + L.D_FMAX]) if nd == 1 else np.array([p[a + L.D_FMAX] for a in axes])
         self.v_limit = self.v_limits[0] if nd == 1 else np.array(self.v_limits)
+        self.f_at_limit = [float(f) * (1.0 - 1e-12) for f in np.atleast_1d(self.f_limit)]  # "at the limit" per axis
         self.sock = sock if sock is not None else open_socket(cfg.listen, cfg.listen_fd)
         self.clock = clock  # send-time clock; a test may drive the node on simulated time
         self.peer = resolve(cfg.peer)
@@ -413,7 +414,7 @@ class Node:
             axis_fast = abs(v) > self.v_limit
             speed_fast = abs(v) > lim.velocity_norm_m_per_s
         else:
-            axis_fast, speed_fast = velocity_exceeded(v, self.v_limit, lim.velocity_norm_m_per_s)
+            axis_fast, speed_fast = velocity_exceeded(v, self.v_limits, lim.velocity_norm_m_per_s)
         if axis_fast or speed_fast:
             cmd = brake_command(self.brake_b, self.local_b, self.local_k)
             if axis_fast:
@@ -439,7 +440,7 @@ class Node:
         self.cmd = cmd
         f_act = dev.command(n, *cmd)
         at_limit = abs(f_act) >= self.f_limit * (1.0 - 1e-12) if nd == 1 else \
-            bool(np.any(np.abs(f_act) >= self.f_limit * (1.0 - 1e-12)))
+            any(abs(a) >= b for a, b in zip(np.asarray(f_act).tolist(), self.f_at_limit))
         if at_limit:
             limited |= LIMIT_FORCE
             self.limit_counts["force"] += 1
@@ -493,9 +494,9 @@ class Node:
         if self.nd == 1:
             ok = math.isfinite(x) and math.isfinite(v) and abs(x) <= xb and abs(v) <= vb
             return not ok
-        x, v = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
-        return not bool(np.isfinite(x).all() and np.isfinite(v).all() and (np.abs(x) <= xb).all()
-                        and (np.abs(v) <= vb).all())
+        # plain floats: NumPy's reductions on 3 values cost more than the comparisons (per period)
+        x, v = np.asarray(x, dtype=float).ravel().tolist(), np.asarray(v, dtype=float).ravel().tolist()
+        return not (all(abs(a) <= xb for a in x) and all(abs(a) <= vb for a in v))  # NaN fails <=
 
     # --- the loop --------------------------------------------------------------------------------
     def begin(self, t0: float) -> None:

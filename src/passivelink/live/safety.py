@@ -119,10 +119,12 @@ def norm_limit(cmd: tuple, x, v, force_norm_N: float) -> tuple[tuple, float]:
 
 
 def velocity_exceeded(v, per_axis, norm: float) -> tuple[bool, bool]:
-    """(some axis above its limit, the speed |v| above the norm limit) for velocity v (n axes)."""
-    a = np.abs(np.atleast_1d(np.asarray(v, dtype=float)))
-    axis = bool(np.any(a > np.asarray(per_axis, dtype=float)))
-    speed = math.isfinite(norm) and math.sqrt(float(np.dot(a, a))) > norm
+    """(some axis above its limit, the speed |v| above the norm limit) for velocity v (n axes).
+    Plain floats: a node calls it every period, and NumPy's reductions cost ~10 us each on 3 values."""
+    vs = [float(a) for a in v]
+    lims = [float(a) for a in per_axis]
+    axis = any(abs(a) > b for a, b in zip(vs, lims))
+    speed = norm < math.inf and math.sqrt(math.fsum(a * a for a in vs)) > norm
     return axis, speed
 
 
