@@ -208,3 +208,32 @@ def test_a_corrupt_proxy_log_is_a_one_line_error_of_live_merge(files, tmp_path, 
     assert exc.value.code == 2 and len(err.strip().splitlines()) == 1 and err.startswith("error: "), err
     assert not (tmp_path / "o").exists()
     assert tuple(pq.read_table(bad, page_checksum_verification=False).column_names) == LOG_COLUMNS  # unverified it reads
+
+
+def test_the_streamed_merge_of_three_axis_node_files_equals_the_in_memory_merge_and_the_simulation(tmp_path):
+    """n-DOF: the node files of a 3-axis vector-mode pair merge (in batches of 97 rows) into the
+    simulator's n-D columns, equal to merge_traces bit for bit, the plant and controller columns
+    equal to simulate()'s; the proxy's delays go to the one delay_fwd/delay_bwd column."""
+    from passivelink.engine.simulate import simulate
+    from passivelink.live.merge import EXTRA_COLUMNS, run_columns
+    from test_live_lockstep import oblique_scenario
+
+    sc = oblique_scenario("vector", duration_s=0.2)
+    m, s = node_files(sc, "tdpa", tmp_path)
+    plog_path = proxy_log_file(tmp_path / "proxy.parquet", sc.n_steps)
+    mt, st = read_trace(m), read_trace(s)
+    sessions = ["old", mt.info["session"]["session_id"]]
+    plog, _ = read_proxy_log(plog_path)
+    want = merge_traces(mt, st, plog, sc, "tdpa", ages="steps", proxy_sessions=sessions)
+    rows, _ = open_proxy_log(plog_path)
+    merge_node_files(NodeFile(m), NodeFile(s), tmp_path / "trace.parquet", rows, ages="steps",
+                     proxy_sessions=sessions, batch_rows=97)
+    tr = read_trace(tmp_path / "trace.parquet")
+    _same(tr, want)
+    assert tr.columns == run_columns("tdpa", sc) + EXTRA_COLUMNS and "f_e.2" in tr.columns
+    sim = simulate(sc, "tdpa", engine="reference")
+    for c in sim.columns:
+        if c not in ("delay_fwd", "delay_bwd", "T1", "T2"):  # the proxy's / the step ages
+            assert np.array_equal(tr[c], sim[c], equal_nan=True), c
+    assert np.isfinite(tr["delay_fwd"]).sum() > 0.5 * sc.n_steps
+    assert metrics(read_for_analysis(tmp_path / "trace.parquet", "tdpa", batch_rows=113)) == metrics(want)

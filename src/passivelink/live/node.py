@@ -253,6 +253,9 @@ class Node:
         channel = ("T2", "Tdot2") if self.master else ("T1", "Tdot1")
         self.held_cols = np.array([i for i, c in enumerate(ctrl.columns_for(nd))
                                    if L.base_column(c) in own or c in channel], dtype=np.int64)
+        # Numba compiles (or loads from its disk cache) on the first call: made here, on copies, so
+        # that it does not stall step 0 by seconds (measured 2.1 s for a 3-axis half, cache warm)
+        self.half(self.ws.copy(), np.full(len(self.columns), math.nan))
         # the rows: streamed to <out>/<side>.arrows when the node writes files, else kept in memory
         if cfg.out is not None:
             meta = Trace(array=np.zeros((0, len(self.columns))), scenario=sc, controller=cfg.controller,

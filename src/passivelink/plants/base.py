@@ -28,7 +28,9 @@ as above. A plant of `ndof` = n > 1 axes (the built-in plants of an n-DOF scenar
 physics-engine slave) takes and returns NumPy arrays of n values wherever a quantity is per axis:
 x, v, e0, ec, ek, f0, c, k_ and the force F (the command is per axis: F_i = f0_i - c_i v_i - k_i x_i,
 engine/period.py), and `log_values()` holds an array of n for each per-axis column. The runner
-refuses a plant whose `ndof` is not the scenario's.
+refuses a plant whose `ndof` is not the scenario's. The runners: engine/objects.run_with_plants and
+the live node (live/node.py), which drives any such plant object the same way (columns of its own
+beyond the trace's, on n axes, are logged per axis as name.0 ... name.{n-1}).
 
 What a plant declares:
 - `port_model`: True if the scenario's device parameters (mass, viscosity) are a nominal model of
