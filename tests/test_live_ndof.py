@@ -297,3 +297,20 @@ def test_bad_limits_are_one_line_exit_2(tmp_path, monkeypatch, capsys, extra, na
     err = err.strip()
     assert exc.value.code == 2 and err.startswith("error: ") and "\n" not in err and names in err, err
     assert "Traceback" not in err + out and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("mode", ["--dry-run", "real"])
+def test_a_one_axis_driver_for_a_three_axis_scenario_is_refused_before_it_is_opened(tmp_path, monkeypatch, capsys,
+                                                                                     mode):
+    from passivelink.cli.main import main as cli_main
+    from passivelink.live.keys import write_key_file
+
+    monkeypatch.chdir(tmp_path)
+    write_key_file(tmp_path / "K")
+    args = ["--dry-run"] if mode == "--dry-run" else ["--peer", "127.0.0.1:9", "--key-file", "K", "--listen", "127.0.0.1:0"]
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["node", "slave", "oblique-wall-200ms", "--device", "sim-force", "--out", "out", *args])
+    out, err = capsys.readouterr()
+    err = err.strip()
+    assert exc.value.code == 2 and "\n" not in err and "drives 1 axis(es)" in err and "simulation.dof = 3" in err, err
+    assert out == "" and sorted(p.name for p in tmp_path.iterdir()) == ["K"]

@@ -20,7 +20,7 @@ import importlib
 import numpy as np
 
 from ..core import layout as L
-from ..devices import driver_names, make_driver
+from ..devices import driver_names, load_driver, make_driver
 from ..plants.base import ForceDevice, Plant, PlantConfigError
 from ..plants.builtin import SimMasterPlant, SimSlavePlant
 from ..plants.scenario_plants import slave_plant
@@ -64,7 +64,12 @@ def make_device(spec: str, side: str, scenario, inputs, force_limit_N, device_ar
         if spec not in driver_names():
             raise DeviceSpecError(f"--device {spec!r}: no such driver (registered: {', '.join(driver_names())}; "
                                   f"or 'sim', or package.module:factory)")
+        nd = scenario.simulation.dof
         try:
+            axes = getattr(load_driver(spec, f"devices.{side}.driver"), "ndof", 1)
+            if axes != nd:  # refused before the device is opened
+                raise DeviceSpecError(f"devices.{side} driver {spec!r} drives {axes} axis(es); the scenario has "
+                                      f"simulation.dof = {nd}")
             return make_driver(spec, device_args, section.calibration, force_limit_N, where=f"devices.{side}",
                                period_s=scenario.simulation.dt_s)
         except PlantConfigError as exc:

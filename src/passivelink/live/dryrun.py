@@ -84,6 +84,9 @@ def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
         return f"factory {name} (not loaded in a dry run)"
     try:
         cls = load_driver(name, f"{where} driver")
+        if getattr(cls, "ndof", 1) != sc.simulation.dof:
+            raise ValueError(f"{'--device' if where == '--device-arg' else where + ' driver'} {name!r} drives {getattr(cls, 'ndof', 1)} axis(es); the scenario has "
+                             f"simulation.dof = {sc.simulation.dof}")
         valid = validate_options(cls, opts, f"{where}.options" if where != "--device-arg" else where)
         check_period(cls, valid, sc.simulation.dt_s, f"{where} {name!r}")
     except ValueError as exc:

@@ -403,8 +403,8 @@ class Node:
         if self.master:
             safe = (self.zero, self.local_b, self.local_k)
         else:
-            if just_tripped:
-                self.x_hold = x
+            if just_tripped:  # (a copy: a plant may hand out the array it keeps integrating)
+                self.x_hold = x if nd == 1 else np.array(x, dtype=float)
             safe = hold_command(self.x_hold, self.hold_k, self.hold_b, self.local_b, self.local_k)
             if wd.gain < 1.0 and self.tx_force.size:
                 self.tx[self.tx_force] *= wd.gain  # the master feels the slave's force fade with the hold

@@ -32,7 +32,8 @@ per axis. There are two kinds of limit:
             at the sample instant, F = f0 - c v - k x, exceeds F_max in norm (eq: |s F| = F_max,
             s F parallel to F: the direction is kept); velocity_norm_m_per_s brakes when
             |v| exceeds it, whatever the axes do one by one.
-On one axis both kinds coincide with the 1-DOF limits (|F| = |F_0|).
+On one axis both kinds bound the same |F| and |v| (the norm limit at the sample instant, by scaling
+the command; the per-axis one as the actuator's saturation over the period).
 """
 
 from __future__ import annotations
