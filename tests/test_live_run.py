@@ -656,3 +656,42 @@ def test_live_oblique_wall_on_three_axes_through_the_proxy_with_loss(tmp_path):
         x_m = np.column_stack([tr[f"x_m.{i}"] for i in range(3)])
         x_s = np.column_stack([tr[f"x_s.{i}"] for i in range(3)])
         assert np.max(np.linalg.norm(x_m - x_s, axis=1)) < 0.01 + 0.02 * stall / 0.05  # the simulation: 6.3 mm
+
+
+def test_watchdog_holds_every_axis_on_a_cut_link_in_three_dof(tmp_path):
+    """The oblique wall on 3 axes (vector mode), a 1 s proxy outage from 1.0 s: both watchdogs trip,
+    the felt force is zero on every axis, the slave holds on every axis the position it had at the
+    trip while the master moves on, and the run recovers -- judged on the rows the run recorded (a
+    stall moves the instants; a hold shorter than 0.2 s is accepted only with a stall that explains it)."""
+    import passivelink as pl
+
+    sets = [s for s in OBLIQUE_1KHZ if "loss" not in s and "duration" not in s and "reference" not in s]
+    # the hand moves obliquely in x-y, so that the slave moves on two axes when its watchdog trips
+    sc = pl.scenario("oblique-wall-200ms", *sets, "simulation.duration_s=3.5", "operator.direction=[0.8, 0.6, 0.0]")
+    res = run_live(sc, "proposed", tmp_path / "out", LiveOptions(outage="1.0:1.0"))
+    tr, timing = res.trace, res.timing
+    log, _ = read_proxy_log(res.out / "nodes" / "proxy.parquet")
+    assert np.array_equal(log[:, 6] == FATE_OUTAGE, (log[:, 3] >= 1.0) & (log[:, 3] < 2.0))
+    for side in ("master", "slave"):
+        s = side[0]
+        trips = assert_watchdog_follows_the_node_clock(tr.t, tr[f"ran_{s}"], tr[f"late_{s}"], tr[f"rx_seq_{s}"],
+                                                       tr[f"watchdog_{s}"], tr[f"gain_{s}"])
+        assert trips == timing[side]["watchdog"]["trips"] >= 1, side
+    both = np.concatenate(([0], ((tr["gain_m"] == 0.0) & (tr["gain_s"] == 0.0)).astype(int), [0]))
+    edges = np.flatnonzero(np.diff(both))
+    start, stop = max(zip(edges[::2], edges[1::2]), key=lambda ab: ab[1] - ab[0])
+    long_hold = (stop - start) * sc.simulation.dt_s >= 0.2
+    assert long_hold or longest_stall_s(timing) >= 0.2
+    for i in range(3):  # the operator feels nothing on any axis (no local loop in this scenario)
+        assert np.max(np.abs(tr[f"f_fb.{i}"][start:stop])) < 1e-9
+    trip_s = max(k for k in range(1, start + 1) if tr["watchdog_s"][k] == 1 and tr["watchdog_s"][k - 1] == 0)
+    if long_hold:
+        settled = slice(start + int(round(0.1 / sc.simulation.dt_s)), stop)
+        for i in range(3):  # the same hold PD on every axis, to the position of that axis at the trip
+            assert np.ptp(tr[f"x_s.{i}"][settled]) < 0.2e-3, i
+            assert abs(tr[f"x_s.{i}"][stop - 1] - tr[f"x_s.{i}"][trip_s]) < 0.05e-3, i
+        assert np.ptp(tr["x_m.0"][start:stop]) > 1.5e-3 and np.ptp(tr["x_m.1"][start:stop]) > 1e-3  # the hand moves on
+        assert np.ptp(tr["x_s.1"][trip_s - 200:trip_s]) > 0.2e-3  # the slave was moving on y before the trip
+    after = np.arange(len(tr.t)) >= stop
+    normal = (tr["watchdog_m"] == 0) & (tr["gain_m"] == 1.0) & (tr["watchdog_s"] == 0) & (tr["gain_s"] == 1.0)
+    assert np.any(normal & after) and not tr.diverged
