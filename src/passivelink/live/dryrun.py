@@ -84,6 +84,9 @@ def check_driver_config(sc, side: str, device: str, device_args: dict) -> str:
         return f"factory {name} (not loaded in a dry run)"
     try:
         cls = load_driver(name, f"{where} driver")
+        if getattr(cls, "ndof", 1) != sc.simulation.dof:
+            raise ValueError(f"{'--device' if where == '--device-arg' else where + ' driver'} {name!r} drives {getattr(cls, 'ndof', 1)} axis(es); the scenario has "
+                             f"simulation.dof = {sc.simulation.dof}")
         valid = validate_options(cls, opts, f"{where}.options" if where != "--device-arg" else where)
         check_period(cls, valid, sc.simulation.dt_s, f"{where} {name!r}")
     except ValueError as exc:
@@ -157,7 +160,8 @@ def dry_run(sc, controller: str, side: str, out: Path | None, device: str = "sim
         nd.dev.close()
     merged = merge_traces(nodes["master"].trace(), nodes["slave"].trace(), None, sc, controller)
     sim = simulate(sc, controller)
-    cols = [c for c in L.TRACE_COLUMNS if c not in ("delay_fwd", "delay_bwd") and c in sim.columns]
+    # every column simulate() writes (x_m.0 ... on n axes) but the channel delays, which the proxy fills live
+    cols = [c for c in sim.columns if c not in ("delay_fwd", "delay_bwd")]
     n = min(sim.array.shape[0], merged.array.shape[0])
     diff = 0.0
     for c in cols:
@@ -185,8 +189,12 @@ def format_dry_run(rep: dict) -> str:
         f"differs from simulate() by up to {d['max_abs_difference_to_simulate']:.3g}"
     cp = rep["timing"]["compute_s"]
     us = lambda v: "-" if v is None else f"{v * 1e6:.0f} us"  # noqa: E731
+    lim = rep["limits"]
     return (f"dry run of the {rep['side']} node ({rep['controller']}): {d['steps']} steps in lockstep against "
             f"the simulated plants, stopped by {rep['stopped_by']}; device config: {d['device']}\n"
             f"  merged trace {same} (watchdog periods {d['watchdog_periods']})\n"
+            f"  {rep['side']} limited periods: force {lim['force_limited_periods']}, velocity "
+            f"{lim['velocity_limited_periods']}, force norm {lim['force_norm_limited_periods']}, velocity norm "
+            f"{lim['velocity_norm_limited_periods']}\n"
             f"  {rep['side']} period compute (half, safety, device; not real time) p50 {us(cp.get('p50'))} "
             f"p99 {us(cp.get('p99'))} max {us(cp.get('max'))}")
