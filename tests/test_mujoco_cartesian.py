@@ -304,3 +304,25 @@ def test_crosscheck_against_the_analytic_oblique_wall_and_the_doc_table_is_curre
     doc = (ROOT / "docs" / "plants.md").read_text()
     section = re.search(r"<!-- BEGIN crosscheck-3dof -->\n(.*?)<!-- END crosscheck-3dof -->", doc, re.S)
     assert section is not None and section.group(1) == doc_section(results)
+
+
+def test_a_sweep_of_the_3d_mujoco_slave_gives_the_ndof_metrics_of_single_runs():
+    # The batch engine cannot call MuJoCo: sweep runs such chunks through engine/object_sweep, which
+    # must fill the same n-DOF metric vector (NDOF_METRIC_NAMES) as the batch kernel does.
+    from passivelink.analysis.metrics import NDOF_METRIC_NAMES, trace_ndof_metric_vector
+    from passivelink.engine.object_sweep import run_chunk_objects
+    from passivelink.scenario.loader import load_raw
+    from passivelink.sweep.grid import parse_grids
+    from passivelink.sweep.runner import chunk_spec, plan_sweep
+
+    raw = load_raw(str(EXAMPLE), ["simulation.duration_s=0.5", "operator.reference.segments.0.duration_s=0.01",
+                                  "operator.reference.segments.1.duration_s=0.3",
+                                  "channel.forward.delay.value_s=0.02", "channel.backward.delay.value_s=0.02"])
+    plan = plan_sweep(raw, parse_grids(["passivity.mode=per-axis,vector"]), ["proposed"], 1)
+    assert plan.plant_objects and plan.metric_names == NDOF_METRIC_NAMES
+    res = run_chunk_objects(chunk_spec(plan, 0, plan.n_runs))
+    assert res.metrics.shape == (2, len(NDOF_METRIC_NAMES))
+    for i in range(plan.n_runs):
+        tr = simulate(plan.run_scenario(i), "proposed", engine="compiled")
+        np.testing.assert_array_equal(res.metrics[i], trace_ndof_metric_vector(tr))
+    assert np.isfinite(res.metrics[:, NDOF_METRIC_NAMES.index("rms_position_error_m")]).all()
