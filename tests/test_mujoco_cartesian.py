@@ -326,3 +326,14 @@ def test_a_sweep_of_the_3d_mujoco_slave_gives_the_ndof_metrics_of_single_runs():
         tr = simulate(plan.run_scenario(i), "proposed", engine="compiled")
         np.testing.assert_array_equal(res.metrics[i], trace_ndof_metric_vector(tr))
     assert np.isfinite(res.metrics[:, NDOF_METRIC_NAMES.index("rms_position_error_m")]).all()
+
+
+def test_the_live_slave_node_drives_the_3d_mujoco_slave_in_a_dry_run(tmp_path):
+    # The node's n-DOF loop (live/node.py) around this plant, in lockstep: the dry run compares the
+    # merged trace with simulate() to the last bit and says so.
+    r = subprocess.run([sys.executable, "-m", "passivelink", "node", "slave", str(EXAMPLE), "--dry-run",
+                        "--set", "simulation.duration_s=0.4", "--set", "operator.reference.segments.0.duration_s=0.01",
+                        "--out", str(tmp_path / "dry")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "merged trace equal to simulate() to the last bit" in r.stdout
+    assert (tmp_path / "dry" / "slave.parquet").exists()
