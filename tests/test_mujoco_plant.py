@@ -16,6 +16,7 @@ from passivelink.core import layout as L  # noqa: E402
 from passivelink.engine.prepare import pack_params  # noqa: E402
 from passivelink.engine.simulate import simulate  # noqa: E402
 from passivelink.plants import mujoco as pm  # noqa: E402
+from passivelink.plants.mujoco_cartesian import MujocoSlavePlant  # noqa: E402
 from passivelink.plants.base import PlantConfigError  # noqa: E402
 from passivelink.scenario import config as cfg  # noqa: E402
 
@@ -26,7 +27,7 @@ K_WALL, B_WALL, X_WALL = 2000.0, 2.0, 0.010  # the wall-contact scenario's analy
 
 def plant(substeps=10, **spec):
     sc = cfg.Scenario(environment=cfg.Environment(kind="mujoco", mujoco=cfg.MujocoModel(model=SLIDE_WALL, **spec)))
-    return pm.MujocoSlavePlant(sc.environment.mujoco, pack_params(sc), substeps)
+    return MujocoSlavePlant(sc.environment.mujoco, pack_params(sc), substeps)
 
 
 def test_shipped_wall_solref_is_the_matched_kelvin_voigt_wall():
@@ -46,8 +47,8 @@ def test_wall_static_stiffness_and_damping_match_the_analytic_wall():
     x, v = p.state()
     assert x - X_WALL == pytest.approx(1.0 / K_WALL, rel=2e-3)
     assert p.force_sensor(0) == pytest.approx(1.0, rel=2e-3)
-    d.qpos[p.qadr], d.qvel[p.dof] = X_WALL + 1e-3, 0.05
-    d.qfrc_applied[p.dof] = 0.0
+    d.qpos[p.qadr[0]], d.qvel[p.dofs[0]] = X_WALL + 1e-3, 0.05
+    d.qfrc_applied[p.dofs[0]] = 0.0
     p._fresh = False
     assert p.force_sensor(0) == pytest.approx(K_WALL * 1e-3 + B_WALL * 0.05, rel=2e-3)
 
@@ -57,15 +58,15 @@ def test_force_sensor_reads_the_force_the_slave_applies_along_plus_x():
     tool) equals the constraint force on the joint; out of contact both are 0."""
     p = plant()
     d = p.data
-    d.qpos[p.qadr] = X_WALL + 5e-4
+    d.qpos[p.qadr[0]] = X_WALL + 5e-4
     p._fresh = False
     f_sensor = p.force_sensor(0)
-    assert f_sensor > 0 and f_sensor == pytest.approx(-d.qfrc_constraint[p.dof], rel=1e-9)
+    assert f_sensor > 0 and f_sensor == pytest.approx(-d.qfrc_constraint[p.dofs[0]], rel=1e-9)
     q = plant(force_sensor="")
-    q.data.qpos[q.qadr] = X_WALL + 5e-4
+    q.data.qpos[q.qadr[0]] = X_WALL + 5e-4
     q._fresh = False
     assert q.force_sensor(0) == pytest.approx(f_sensor, rel=1e-9)
-    d.qpos[p.qadr] = X_WALL - 1e-3
+    d.qpos[p.qadr[0]] = X_WALL - 1e-3
     p._fresh = False
     assert p.force_sensor(0) == 0.0
 
@@ -73,7 +74,7 @@ def test_force_sensor_reads_the_force_the_slave_applies_along_plus_x():
 def test_free_motion_reaches_the_terminal_velocity_of_the_joint_damping():
     """Oracle: in free motion a constant force F on mass m with viscosity b gives v -> F / b."""
     p = plant()
-    p.data.qpos[p.qadr] = -0.5  # far from the wall
+    p.data.qpos[p.qadr[0]] = -0.5  # far from the wall
     for k in range(200):
         p.read(k)
         p.command(k, 0.1, 0.0, 0.0)
@@ -84,7 +85,7 @@ def test_free_motion_reaches_the_terminal_velocity_of_the_joint_damping():
 def test_command_saturates_at_the_force_limit():
     sc = cfg.Scenario(slave=cfg.Device(force_limit_N=0.5),
                       environment=cfg.Environment(kind="mujoco", mujoco=cfg.MujocoModel(model=SLIDE_WALL)))
-    p = pm.MujocoSlavePlant(sc.environment.mujoco, pack_params(sc), 5)
+    p = MujocoSlavePlant(sc.environment.mujoco, pack_params(sc), 5)
     assert p.command(0, 3.0, 0.0, 0.0) == 0.5
     assert p.command(1, -3.0, 0.0, 0.0) == -0.5
     assert p.command(2, math.nan, 0.0, 0.0) == 0.0
@@ -111,7 +112,7 @@ def test_mujoco_slave_writes_the_columns_of_the_analytic_slave(scenario_factory)
 def test_bad_names_are_one_line_errors_naming_the_field(spec, field):
     sc = cfg.Scenario(environment=cfg.Environment(kind="mujoco", mujoco=cfg.MujocoModel(**spec)))
     with pytest.raises(PlantConfigError) as exc:
-        pm.MujocoSlavePlant(sc.environment.mujoco, pack_params(sc), 1)
+        MujocoSlavePlant(sc.environment.mujoco, pack_params(sc), 1)
     msg = str(exc.value)
     assert msg.startswith(field) and "\n" not in msg
 

@@ -1,9 +1,11 @@
-"""A slave plant simulated by MuJoCo: one joint of an MJCF model is the slave axis.
+"""Slave plants simulated by MuJoCo: what they share, and the MJCF values the cross-check needs.
 
-Needs the optional extra `passivelink[mujoco]` (the `mujoco-core` package, imported as `mujoco`);
-this module imports it only when a plant is built, so the core install does not need it.
+The plants: one slide joint per slave axis (plants/mujoco_cartesian.py: MujocoCartesianPlant, and
+MujocoSlavePlant, its 1-DOF case on environment.mujoco.joint), an arm's tool
+(plants/mujoco_arm.py). Needs the optional extra `passivelink[mujoco]` (the `mujoco-core` package,
+imported as `mujoco`); it is imported only when a plant is built, so the core install does not need
+it. What the joint plants do per period (the Plant contract, plants/base.py), on each joint:
 
-Per control period (the Plant contract, plants/base.py):
 - `read`: mj_forward at the current state, then the joint's position and velocity through the
   slave's encoder model (plants/builtin.device_read, the built-in slave's sensing);
 - `force_sensor` / `contact`: what the rig's force sensor reads at the sample instant -- the named
@@ -31,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.layout import D_FMAX, P_DT, P_SAMPLED, P_SLAVE, SE_WIDTH
+from ..core.layout import P_SLAVE
 from .base import Plant, PlantConfigError
 from .builtin import device_read_1dof
 
@@ -180,101 +182,3 @@ class MujocoPlant(Plant):
 
     def log_values(self):
         return self._row
-
-
-class MujocoSlavePlant(MujocoPlant):
-    """The slave axis as one joint of a MuJoCo model (see the module docstring)."""
-
-    log_columns = ("x", "v", "f_e")
-    port_model = True  # the scenario's slave device (mass, viscosity) is the nominal model of the joint
-
-    def __init__(self, spec, p: np.ndarray, substeps: int):
-        """spec: scenario.config.MujocoModel; p: the run's parameters (core/layout.PARAMS);
-        substeps: physics steps per control period."""
-        mujoco = self._mj = import_mujoco()
-        self.spec = spec
-        self.p = p
-        self.model = model = load_model(spec.model)
-        self.jid = jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, spec.joint)
-        if jid < 0:
-            raise PlantConfigError(f"environment.mujoco.joint {spec.joint!r}: not in {spec.model!r} "
-                                   f"(joints: {', '.join(_names(model, mujoco.mjtObj.mjOBJ_JOINT)) or 'none'})")
-        if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_SLIDE:
-            raise PlantConfigError(f"environment.mujoco.joint {spec.joint!r}: must be a slide joint (the 1-DOF slave axis)")
-        self.qadr = int(model.jnt_qposadr[jid])
-        self.dof = int(model.jnt_dofadr[jid])
-        self.joint_damping = float(model.dof_damping[self.dof])  # the joint's own viscosity [N s/m]
-        if model.opt.integrator not in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, mujoco.mjtIntegrator.mjINT_IMPLICIT):
-            raise PlantConfigError(f"environment.mujoco.model {spec.model!r}: needs integrator=\"implicitfast\" or "
-                                   f"\"implicit\" (the servo's damping is integrated implicitly)")
-        self.sensor = force_sensor_id(model, spec, "'' reads the constraint force on the joint")
-        if self.sensor >= 0:
-            self.s_adr = int(model.sensor_adr[self.sensor])
-            self.s_site = int(model.sensor_objid[self.sensor])
-        self.substeps = int(substeps)
-        self.dt = float(p[P_DT])
-        model.opt.timestep = self.dt / self.substeps
-        self.sampled = p[P_SAMPLED] > 0.0
-        self.f_max = float(p[P_SLAVE + D_FMAX])
-        self.data = mujoco.MjData(model)
-        mujoco.mj_forward(model, self.data)
-        self.se = np.zeros(SE_WIDTH)
-        self._periods_since_read = 1
-        self._cmd = (0.0, 0.0, 0.0)
-        self._row = ()
-        self._fresh = True  # mj_forward has run at the current state
-
-    # --- sensing ---------------------------------------------------------------------------------
-    def _true(self) -> tuple[float, float]:
-        return float(self.data.qpos[self.qadr]), float(self.data.qvel[self.dof])
-
-    def force_sensor(self, k):
-        """The force [N] the slave applies to its environment along +x, at the current state."""
-        self._forward()
-        d = self.data
-        if self.sensor < 0:
-            return float(-d.qfrc_constraint[self.dof])
-        f_site = d.sensordata[self.s_adr:self.s_adr + 3]
-        f_world = d.site_xmat[self.s_site].reshape(3, 3) @ f_site
-        return float(f_world @ d.xaxis[self.jid])
-
-    # --- actuation -------------------------------------------------------------------------------
-    def command(self, k, f0, c, k_):
-        mj, m, d = self._mj, self.model, self.data
-        self._cmd = (f0, c, k_)
-        self._periods_since_read += 1
-        x0, v0 = self._true()
-        fa_sum = 0.0
-        fe_sum = 0.0
-        dof, b0 = self.dof, self.joint_damping
-        for _ in range(self.substeps):
-            x, v = self._true()
-            f = f0 - c * v - k_ * x
-            if c != 0.0 and math.isfinite(f) and abs(f) <= self.f_max:
-                # the servo's damping acts on the end-of-step velocity, as in the built-in plants'
-                # backward Euler: as joint damping, which MuJoCo's implicit integrators integrate
-                # implicitly (an explicit c = 31 N s/m on 10 g is unstable at 1 ms steps)
-                m.dof_damping[dof] = b0 + c
-                d.qfrc_applied[dof] = f0 - k_ * x
-                mj.mj_step(m, d)
-                f = f0 - k_ * x - c * d.qvel[dof]
-            else:
-                f = self._saturate(f)
-                m.dof_damping[dof] = b0
-                d.qfrc_applied[dof] = f
-                mj.mj_step(m, d)
-            fa_sum += f
-            fe_sum += -d.qfrc_constraint[dof]  # the constraint force of the step just taken
-        m.dof_damping[dof] = b0
-        self._fresh = False
-        n = self.substeps
-        self._row = (x0, v0, fe_sum / n)
-        self._last_force = fa_sum / n
-        return self._last_force
-
-    def state(self):
-        return self._true()
-
-    def close(self):
-        self.data.qfrc_applied[self.dof] = 0.0
-        self.model.dof_damping[self.dof] = self.joint_damping

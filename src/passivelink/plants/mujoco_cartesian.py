@@ -44,6 +44,9 @@ class MujocoCartesianPlant(MujocoPlant):
     log_columns = ("x", "v", "f_e")
     port_model = True  # the scenario's slave device (mass, viscosity per axis) is the nominal model of each joint
 
+    # the scenario field naming the joints (errors name it): the list, or MujocoSlavePlant's one joint
+    joints_field = "environment.mujoco.joints"
+
     def __init__(self, spec, p: np.ndarray, substeps: int):
         """spec: scenario.config.MujocoModel (its `joints`); p: the run's parameters
         (core/layout.PARAMS); substeps: physics steps per control period."""
@@ -51,19 +54,21 @@ class MujocoCartesianPlant(MujocoPlant):
         self.spec = spec
         self.p = p
         self.ndof = nd = int(p[P_NDOF])
-        if len(spec.joints) != nd:
-            raise PlantConfigError(f"environment.mujoco.joints has {len(spec.joints)} names; the scenario has {nd} axes")
+        joints = self._joints(spec)
+        if len(joints) != nd:
+            raise PlantConfigError(f"{self.joints_field} has {len(joints)} names; the scenario has {nd} axes")
         self.model = model = load_model(spec.model)
         jids = []
-        for i, name in enumerate(spec.joints):
+        for i, name in enumerate(joints):
+            field = self._field(i)
             jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
             if jid < 0:
-                raise PlantConfigError(f"environment.mujoco.joints.{i} {name!r}: not in {spec.model!r} "
+                raise PlantConfigError(f"{field} {name!r}: not in {spec.model!r} "
                                        f"(joints: {', '.join(joint_names(model)) or 'none'})")
             if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_SLIDE:
-                raise PlantConfigError(f"environment.mujoco.joints.{i} {name!r}: must be a slide joint (a Cartesian axis)")
+                raise PlantConfigError(f"{field} {name!r}: must be a slide joint (a Cartesian axis)")
             if jid in jids:
-                raise PlantConfigError(f"environment.mujoco.joints.{i} {name!r}: already axis {jids.index(jid)}")
+                raise PlantConfigError(f"{field} {name!r}: already axis {jids.index(jid)}")
             jids.append(jid)
         self.jids = np.array(jids)
         self.qadr = model.jnt_qposadr[self.jids].astype(np.intp)
@@ -90,6 +95,12 @@ class MujocoCartesianPlant(MujocoPlant):
         self._cmd = (zeros, zeros, zeros)
         self._row = ()
         self._fresh = True  # mj_forward has run at the current state
+
+    def _joints(self, spec) -> list[str]:
+        return list(spec.joints)
+
+    def _field(self, i: int) -> str:
+        return f"{self.joints_field}.{i}"
 
     def _axes(self, a: np.ndarray):
         """What the Plant interface hands out for per-axis values `a`: a float on one axis, an
@@ -179,3 +190,17 @@ class MujocoCartesianPlant(MujocoPlant):
     def close(self):
         self.data.qfrc_applied[self.dofs] = 0.0
         self.model.dof_damping[self.dofs] = self.joint_damping
+
+
+class MujocoSlavePlant(MujocoCartesianPlant):
+    """The 1-DOF slave: one slide joint of a MuJoCo model (environment.mujoco.joint, default
+    "slide" of `slide-wall`) is the slave axis -- the Cartesian stage of one axis, the same per-axis
+    period (the module docstring)."""
+
+    joints_field = "environment.mujoco.joint"
+
+    def _joints(self, spec) -> list[str]:
+        return [spec.joint]
+
+    def _field(self, i: int) -> str:
+        return self.joints_field

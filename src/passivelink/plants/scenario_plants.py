@@ -26,7 +26,7 @@ def slave_plant(sc, p: np.ndarray) -> Plant:
             from .mujoco_arm import MujocoArmPlant  # lazy: MuJoCo is an optional extra
 
             return MujocoArmPlant(env.mujoco, p, n)
-        from .mujoco import MujocoSlavePlant
+        from .mujoco_cartesian import MujocoSlavePlant  # lazy: MuJoCo is an optional extra
 
         return MujocoSlavePlant(env.mujoco, p, n)
     return SimSlavePlant(p)
