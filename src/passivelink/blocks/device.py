@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..core.jit import jitable
-from ..core.layout import D_MASS, D_PORT_MODEL, D_VISC
+from ..core.layout import D_LOC_B, D_MASS, D_PORT_MODEL, D_VISC, DEVICE_STRIDE
 
 
 @jitable
@@ -72,25 +72,33 @@ def solve_spd(nd, a00, a01, a02, a11, a12, a22, b0, b1, b2):
 
 @jitable
 def _row(nd, i, x, v, mass, damping, stiffness, force, dt):
-    """Row i of coupled_step's system: (a_ii, a_i,i+1, a_i,i+2, b_i) (entries beyond nd are 0)."""
+    """Row i of coupled_step's system: (a_ii, a_i,i+1, a_i,i+2, b_i) (entries beyond nd are 0).
+    The diagonal terms come first and the off-diagonal ones are added after, so that a diagonal
+    mass and a diagonal damping give the doubles of device_step (adding an exact 0.0 is exact)."""
     sx = stiffness[i, 0] * x[0]
     for j in range(1, nd):
         sx += stiffness[i, j] * x[j]
-    b = mass[i] * v[i] + dt * (force[i] - sx)
-    a_ii = mass[i] + dt * damping[i, i] + dt * dt * stiffness[i, i]
-    a_1 = dt * damping[i, i + 1] + dt * dt * stiffness[i, i + 1] if i + 1 < nd else 0.0
-    a_2 = dt * damping[i, i + 2] + dt * dt * stiffness[i, i + 2] if i + 2 < nd else 0.0
+    mv = mass[i, i] * v[i]
+    for j in range(nd):
+        if j != i:
+            mv += mass[i, j] * v[j]
+    b = mv + dt * (force[i] - sx)
+    a_ii = mass[i, i] + dt * damping[i, i] + dt * dt * stiffness[i, i]
+    a_1 = mass[i, i + 1] + dt * damping[i, i + 1] + dt * dt * stiffness[i, i + 1] if i + 1 < nd else 0.0
+    a_2 = mass[i, i + 2] + dt * damping[i, i + 2] + dt * dt * stiffness[i, i + 2] if i + 2 < nd else 0.0
     return a_ii, a_1, a_2, b
 
 
 @jitable
 def coupled_step(nd, x, v, mass, damping, stiffness, force, dt, x1, v1):
-    """device_step in nd <= 3 axes with coupling: advance one period with F = force - D v' - S x'
-    on a diagonal mass. damping D and stiffness S: symmetric positive semidefinite (3 x 3 arrays,
-    the first nd x nd used); mass, force, x, v: arrays of nd (SI). Writes x1, v1.
+    """device_step in nd <= 3 axes with coupling (eq 22 with a mass matrix): advance one period
+    with M v' = force - D v' - S x'. mass M: symmetric positive definite; damping D and stiffness
+    S: symmetric positive semidefinite (3 x 3 arrays, the first nd x nd used); force, x, v: arrays
+    of nd (SI). Writes x1, v1.
 
     Solves (M + dt D + dt^2 S) v' = M v + dt (force - S x), x' = x + dt v' (backward Euler, as
-    device_step; for nd = 1 the same arithmetic in the same order, so the same doubles)."""
+    device_step; for nd = 1, and for diagonal M, D and S, the same arithmetic in the same order,
+    so the same doubles)."""
     a00, a01, a02, b0 = _row(nd, 0, x, v, mass, damping, stiffness, force, dt)
     a11 = a12 = a22 = b1 = b2 = 0.0
     if nd > 1:
@@ -166,6 +174,63 @@ def zoh_damping_limit(mass, viscosity, dt):
         return 2.0 * mass / dt
     a = math.exp(-viscosity * dt / mass)
     return viscosity * (1.0 + a) / (1.0 - a)
+
+
+def device_zoh_damping_limit(mass, viscosity, dt):
+    """zoh_damping_limit of a device given its mass and viscosity matrices (n x n, lists or arrays):
+    a diagonal device's axes are independent, so the smallest closed-form limit of its axes (for an
+    isotropic device exactly zoh_damping_limit of its scalars); a full one zoh_damping_limit_matrix."""
+    m = np.atleast_2d(np.asarray(mass, dtype=float))
+    b = np.atleast_2d(np.asarray(viscosity, dtype=float))
+    off = ~np.eye(m.shape[0], dtype=bool)
+    if not (np.any(m[off]) or np.any(b[off])):
+        return min(zoh_damping_limit(float(m[i, i]), float(b[i, i]), dt) for i in range(m.shape[0]))
+    return zoh_damping_limit_matrix(m, b, dt)
+
+
+@jitable
+def largest_local_damping(devs, nd):
+    """The largest eq 24 local damping B_i [N s/m] over the nd axes of a device's DEVICE blocks
+    (devs: axis after axis): what a vector-mode PC, one gain on every axis, must leave room above."""
+    b = devs[D_LOC_B]
+    for i in range(1, nd):
+        if devs[i * DEVICE_STRIDE + D_LOC_B] > b:
+            b = devs[i * DEVICE_STRIDE + D_LOC_B]
+    return b
+
+
+def zoh_damping_limit_matrix(mass, viscosity, dt, rel_tol=1e-12):
+    """zoh_damping_limit for a device of n axes with mass matrix M and viscosity matrix B (n x n,
+    SPD and symmetric PSD): the largest scalar velocity gain c, rendered on every axis (c I) from
+    the sampled velocity through a zero-order hold of period dt, that keeps the sampled loop
+    stable. Over a period the device M v' = -B v - c v_k maps v_k to v_{k+1} = (Phi - c Gamma) v_k,
+    (Phi, Gamma) the exact zero-order-hold discretisation of v' = -M^-1 B v + M^-1 u (the matrix
+    exponential of [[-M^-1 B, M^-1], [0, 0]] dt); the limit is where the spectral radius of
+    Phi - c Gamma reaches 1, found by bisection (relative tolerance rel_tol).
+    For n = 1 it is the closed form zoh_damping_limit; for M and B with a common eigenbasis (a
+    rotated diagonal device) it is the smallest limit of the eigen-axes (tests/test_ndof_devices.py)."""
+    from scipy.linalg import expm
+
+    m = np.atleast_2d(np.asarray(mass, dtype=float))
+    b = np.atleast_2d(np.asarray(viscosity, dtype=float))
+    n = m.shape[0]
+    minv = np.linalg.inv(m)
+    big = np.zeros((2 * n, 2 * n))
+    big[:n, :n] = -minv @ b * dt
+    big[:n, n:] = minv * dt
+    e = expm(big)
+    phi, gamma = e[:n, :n], e[:n, n:]  # v_{k+1} = phi v_k + gamma u_k for a held force u_k
+
+    def radius(c):
+        return float(np.max(np.abs(np.linalg.eigvals(phi - c * gamma))))
+
+    lo, hi = 0.0, 2.0 * float(np.max(np.linalg.eigvalsh(m))) / dt + 1.0
+    while radius(hi) < 1.0:
+        hi *= 2.0
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if radius(mid) < 1.0 else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def sampled_wall_loop(mass, viscosity, dt, substeps, stiffness, damping):

@@ -37,7 +37,7 @@ from typing import Callable
 
 import math
 
-from ..blocks.device import zoh_damping_limit
+from ..blocks.device import device_zoh_damping_limit, zoh_damping_limit
 from ..core.layout import TRACE, TRACE_COLUMNS, trace_block
 from ..core.schema import Block, Field
 
@@ -164,7 +164,12 @@ def master_damping_cap(sc) -> float:
     if sc.control.rendering != "sampled":
         return math.inf
     m = sc.master
-    return sc.gains.alpha_zoh_fraction * zoh_damping_limit(m.mass_kg, m.viscosity_Ns_per_m, sc.simulation.dt_s)
+    nd = sc.simulation.dof
+    if m.isotropic:
+        return sc.gains.alpha_zoh_fraction * zoh_damping_limit(m.mass_kg, m.viscosity_Ns_per_m, sc.simulation.dt_s)
+    # per-axis or full matrices: the smallest limit over the device's axes / modes (docs/ndof.md)
+    return sc.gains.alpha_zoh_fraction * device_zoh_damping_limit(m.mass_matrix(nd), m.viscosity_matrix(nd),
+                                                                  sc.simulation.dt_s)
 
 
 def state_signal_map(signals: dict[str, str], state: Block, columns: tuple[str, ...]):

@@ -23,6 +23,7 @@ grows without bound as u -> 0, and a sampled actuator that renders more damping 
 limit b (1 + a)/(1 - a), a = exp(-b dt/m), diverges (docs/paper.md, "Sampled control").
 """
 
+from ..blocks.device import largest_local_damping
 from ..blocks.passivity import master_impedance_pc, master_pc_bound
 from ..core.jit import jitable
 from ..core.layout import D_LOC_B, D_LOC_K, DEVICE_STRIDE
@@ -80,7 +81,8 @@ def vector_master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd):
     for i in range(nd):
         u = v[i] + pc[PORT_LAMBDA] * x[i]
         uu += u * u
-    alpha = master_impedance_pc(p_obs, uu, pc[U_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP], devs[D_LOC_B]))
+    alpha = master_impedance_pc(p_obs, uu, pc[U_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP],
+                                                                    largest_local_damping(devs, nd)))
     st[VM_ALPHA] = alpha
     rp.vector_master_book(dt, st, p_obs + alpha * uu)
     for i in range(nd):

@@ -6,7 +6,7 @@ velocity the channel delivers). The channel sends velocity, so positions drift
 (docs/tdpa-drift.md). `passivity = energy`: the observed energies E_m, E_s stay >= 0.
 """
 
-from ..blocks.device import port_response, saturate
+from ..blocks.device import largest_local_damping, port_response, saturate
 from ..blocks.observers import split_energy
 import math
 
@@ -168,7 +168,7 @@ def vector_master_step(dt, pc, devs, st, rx, tdot, nd, x, v, tx, cmd):
         st[VM_R + i] = v[i] + pc[LAM] * x[i]
         tx[VFW_V + i] = v[i]
     e_avail = pc[E0] + rx[VBW_E_IN] - st[VM_E_OUT]
-    b_loc = devs[D_LOC_B]  # isotropic devices: every axis has axis 0's local feedback
+    b_loc = largest_local_damping(devs, nd)  # one alpha on every axis: room above the largest B_i
     alpha = tdpa_master_pc(fv, vv, e_avail, dt, pc[V_EPS], master_pc_bound(pc[ALPHA_MAX], pc[ALPHA_CAP], b_loc))
     p_post = 0.0
     for i in range(nd):

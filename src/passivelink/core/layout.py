@@ -72,12 +72,25 @@ ENVIRONMENT = Block(
     Field("walls", "", "MAX_WALLS wall blocks (core/layout.WALL)", shape=(MAX_WALLS * WALL.width,)),
 )
 
+# The off-diagonal entries of a device's full mass and viscosity matrices (the diagonal is the mass
+# and viscosity of each axis's DEVICE block). Appended after the other blocks so that no earlier
+# offset moved when full matrices were added.
+COUPLING = Block(
+    "coupling",
+    Field("coupled", "", "1: the device's mass or viscosity matrix has off-diagonal entries (its axes "
+          "are integrated together, plants/builtin.coupled_actuated_step); 0: diagonal, axis by axis"),
+    Field("mass_offdiag", "kg", "mass matrix entries M01, M02, M12 (symmetric)", shape=(3,)),
+    Field("viscosity_offdiag", "N s/m", "viscosity matrix entries B01, B02, B12 (symmetric)", shape=(3,)),
+)
+
 PARAMS = Layout(
     ("simulation", SIMULATION),
     ("master", DEVICES),
     ("slave", DEVICES),
     ("operator", OPERATOR),
     ("environment", ENVIRONMENT),
+    ("master_coupling", COUPLING),
+    ("slave_coupling", COUPLING),
 )
 N_PARAMS = PARAMS.width
 
@@ -88,11 +101,15 @@ P_SLAVE = PARAMS.start("slave")
 DEVICE_STRIDE = DEVICE.width  # axis i's DEVICE block starts at P_MASTER + i * DEVICE_STRIDE
 P_OP_HAND, P_OP_K, P_OP_B = (PARAMS.at("operator", f) for f in OPERATOR.names)
 P_N_WALLS = PARAMS.at("environment", "n_walls")
+P_MASTER_COUPLING = PARAMS.start("master_coupling")
+P_SLAVE_COUPLING = PARAMS.start("slave_coupling")
 P_WALL0 = PARAMS.at("environment", "walls")
 WALL_STRIDE = WALL.width
 
 # offsets inside a DEVICE block (the same block for master and slave)
 D_MASS, D_VISC, D_LOC_B, D_LOC_K, D_FMAX, D_ENC_RES, D_VEL_ALPHA, D_PORT_MODEL = DEVICE.offsets(*DEVICE.names)
+# offsets inside a COUPLING block
+DC_COUPLED, DC_MASS_OFF, DC_VISC_OFF = COUPLING.offsets(*COUPLING.names)
 # offsets inside a WALL block
 W_POINT, W_NORMAL, W_K, W_B, W_MODEL, W_EXP = WALL.offsets(*WALL.names)
 

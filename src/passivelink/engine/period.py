@@ -286,7 +286,7 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
         held_*: newest packet arrived by step n (channel/schedule.py); the ring buffers store the
         payloads in flight (row k % ring length holds packet k). f_script, x_ref, v_ref: the
         operator's inputs, nd per period (period n's at [n nd, (n + 1) nd)). pw: the period's
-        scratch (PERIOD_WORK x MAX_DOF), plw: the slave plant's (plants/builtin.plant_work).
+        scratch (PERIOD_WORK x MAX_DOF), plw: the plants' (plants/builtin.plant_work).
         Returns True if the new state is non-finite or out of the divergence bounds.
         """
         dt = p[P_DT]
@@ -315,7 +315,7 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
         # 4-5. operator and plants over the period
         o = n * nd
         master_advance(p, nd, x_m, v_m, f_script[o:o + nd], x_ref[o:o + nd], v_ref[o:o + nd], cmd_m[0], cmd_m[1],
-                       cmd_m[2], x_m1, v_m1, fa_m, f_h)
+                       cmd_m[2], x_m1, v_m1, fa_m, f_h, plw)
         slave_advance(p, nd, x_s, v_s, cmd_s[0], cmd_s[1], cmd_s[2], x_s1, v_s1, fa_s, f_e, plw)
         # 6. the halves' signals (after the plants: no store into the row between the loads of the
         # period's arithmetic, which the compiler could not otherwise keep in registers), then the

@@ -10,6 +10,7 @@ import numpy as np
 from ..blocks.device import r_passivity_margin
 from ..blocks.operator import multisine_force
 from ..blocks.sensors import encoder_resolution, lowpass_alpha
+from ..blocks.trajectory import sinusoids, waypoints
 from ..channel.models import ChannelInputError, direction_delays, read_csv_columns
 from ..channel.receiver import TDOT_ESTIMATORS
 from ..controllers import Controller, get_controller, pack_controller_params
@@ -64,22 +65,34 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     p[L.P_SAMPLED] = 1.0 if sampled else 0.0
     nd = sc.simulation.dof
     p[L.P_NDOF] = nd
-    for (dev, o0), axis in ((pair, i) for pair in ((sc.master, L.P_MASTER), (sc.slave, L.P_SLAVE)) for i in range(nd)):
-        # isotropic devices: every axis has the device's parameters
-        o = o0 + axis * L.DEVICE_STRIDE
+    for dev, o0, oc in ((sc.master, L.P_MASTER, L.P_MASTER_COUPLING), (sc.slave, L.P_SLAVE, L.P_SLAVE_COUPLING)):
+        # each axis its DEVICE block: the scenario's device parameters (isotropic), its per-axis
+        # values, or the diagonal of its mass and viscosity matrices
+        mass, visc = dev.mass_matrix(nd), dev.viscosity_matrix(nd)
+        loc_b, loc_k = dev.local_damping(nd), dev.local_stiffness(nd)
         enc = dev.encoder
-        block = L.DEVICE.view(p[o:o + L.DEVICE.width])
-        block["mass"] = dev.mass_kg
-        block["viscosity"] = dev.viscosity_Ns_per_m
-        block["local_damping"] = dev.local_damping_Ns_per_m
-        block["local_stiffness"] = dev.local_stiffness_N_per_m
-        block["force_limit"] = dev.force_limit_N
-        block["encoder_resolution"] = encoder_resolution(enc.counts_per_rev, enc.pulley_radius_m) if enc.enabled else 0.0
-        block["velocity_alpha"] = lowpass_alpha(enc.velocity_cutoff_hz, dt)
-        # The built-in plants are exactly the scenario's devices: under ideal-servo rendering the
-        # half predicts with that model; a sampled actuator evaluates the command at the sample
-        # instant, which is then the half's exact prediction (blocks/device.port_response).
-        block["port_model"] = 0.0 if sampled else 1.0
+        for axis in range(nd):
+            o = o0 + axis * L.DEVICE_STRIDE
+            block = L.DEVICE.view(p[o:o + L.DEVICE.width])
+            block["mass"] = mass[axis][axis]
+            block["viscosity"] = visc[axis][axis]
+            block["local_damping"] = loc_b[axis]
+            block["local_stiffness"] = loc_k[axis]
+            block["force_limit"] = dev.force_limit_N
+            block["encoder_resolution"] = encoder_resolution(enc.counts_per_rev, enc.pulley_radius_m) if enc.enabled else 0.0
+            block["velocity_alpha"] = lowpass_alpha(enc.velocity_cutoff_hz, dt)
+            # The built-in plants are exactly the scenario's devices: under ideal-servo rendering the
+            # half predicts with that model (a full matrix: its diagonal, docs/ndof.md); a sampled
+            # actuator evaluates the command at the sample instant, which is then the half's exact
+            # prediction (blocks/device.port_response).
+            block["port_model"] = 0.0 if sampled else 1.0
+        coupling = L.COUPLING.view(p[oc:oc + L.COUPLING.width])
+        pairs = [(i, j) for i in range(nd) for j in range(i + 1, nd)]  # (0, 1), (0, 2), (1, 2) for nd = 3
+        m_off = [mass[i][j] for i, j in pairs] + [0.0] * (3 - len(pairs))
+        b_off = [visc[i][j] for i, j in pairs] + [0.0] * (3 - len(pairs))
+        coupling["mass_offdiag"] = m_off
+        coupling["viscosity_offdiag"] = b_off
+        coupling["coupled"] = 1.0 if any(m_off) or any(b_off) else 0.0
     op = sc.operator
     p[L.P_OP_HAND] = 1.0 if op.kind == "hand" else 0.0
     p[L.P_OP_K] = op.stiffness_N_per_m
@@ -140,7 +153,15 @@ def check_r_passivity(sc: cfg.Scenario, controller: str) -> list[str]:
         return []
     lam = sc.gains.lambda_per_s
     out = []
+    nd = sc.simulation.dof
     for side, dev in (("master", sc.master), ("slave", sc.slave)):
+        if not dev.isotropic:  # matrices: b + B >= lambda m as B_phys + diag(B_i) - lambda M >= 0
+            a = np.asarray(dev.viscosity_matrix(nd)) + np.diag(dev.local_damping(nd)) - lam * np.asarray(dev.mass_matrix(nd))
+            low = float(np.min(np.linalg.eigvalsh(a)))
+            if low < 0:
+                out.append(f"{side}: the smallest eigenvalue of b + B - lambda m is {low:g} N s/m < 0; "
+                           f"the device is not r-passive")
+            continue
         margin = r_passivity_margin(dev.mass_kg, dev.viscosity_Ns_per_m, dev.local_damping_Ns_per_m, lam)
         if margin < 0:
             out.append(
@@ -152,14 +173,60 @@ def check_r_passivity(sc: cfg.Scenario, controller: str) -> list[str]:
 
 def operator_inputs(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x_ref [m], v_ref [m/s], f_script [N]) of the operator at every control instant; with
-    simulation.dof = n > 1, n values per instant (instant after instant), the 1-DOF reference and
-    forces along operator.direction."""
+    simulation.dof = n > 1, n values per instant (instant after instant): a 1-D reference and the
+    forces along operator.direction, a per-axis reference (sinusoids, waypoints, csv-path) as it is."""
     x_ref, v_ref, f_script = _operator_path(sc)
     nd = sc.simulation.dof
-    if nd == 1 and sc.operator.direction is None:
+    path = sc.operator.kind == "hand" and isinstance(sc.operator.reference, cfg.PATH_REFERENCES)
+    if nd == 1 and sc.operator.direction is None and not path:
         return x_ref, v_ref, f_script
     u = np.asarray(sc.operator.unit_direction(nd))
-    return tuple(np.ascontiguousarray(np.outer(a, u)).reshape(-1) for a in (x_ref, v_ref, f_script))
+    along = [np.ascontiguousarray(np.outer(a, u)).reshape(-1) for a in (x_ref, v_ref, f_script)]
+    if path:
+        along[0], along[1] = (np.ascontiguousarray(a).reshape(-1) for a in reference_path(sc))
+    return tuple(along)
+
+
+def reference_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(x_ref [m], v_ref [m/s]) of a per-axis reference at every control instant, each of shape
+    (n_steps, dof) (blocks/trajectory.py; a CSV path interpolated, its velocity given or the
+    difference of x_ref)."""
+    ref = sc.operator.reference
+    nd = sc.simulation.dof
+    dt = sc.simulation.dt_s
+    t = np.arange(sc.n_steps) * dt
+    if isinstance(ref, cfg.Sinusoids):
+        zero = [0.0] * nd
+        return sinusoids(t, ref.amplitude_m, ref.frequency_hz, ref.phase_rad or zero, ref.offset_m or zero)
+    if isinstance(ref, cfg.Waypoints):
+        w = ref.waypoints
+        return waypoints(t, ref.start_m or [0.0] * nd, [p.to_m for p in w], [p.move_s for p in w],
+                         [p.hold_s for p in w])
+    if isinstance(ref, cfg.CsvPath):
+        return read_path_csv(ref.path, nd, t, dt)
+    raise TypeError(ref)
+
+
+def read_path_csv(path, nd: int, t: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """A csv-path reference at times t: columns t, x0 .. x{nd-1} interpolated; v0 .. v{nd-1} if all
+    are given, else np.gradient of x_ref. ChannelInputError (one line) if a column is missing or t
+    does not increase."""
+    xs = tuple(f"x{i}" for i in range(nd))
+    vs = tuple(f"v{i}" for i in range(nd))
+    cols = read_csv_columns(path, "operator.reference.path", ("t",) + xs, vs)
+    tt = cols["t"]
+    if np.any(np.diff(tt) <= 0):
+        raise ChannelInputError(f"operator.reference.path {str(path)!r}: t must increase")
+    given = [c for c in vs if c in cols]
+    if given and len(given) != nd:
+        raise ChannelInputError(f"operator.reference.path {str(path)!r}: give all of the velocity columns "
+                                f"{', '.join(vs)} or none (found {', '.join(given)})")
+    x = np.stack([np.interp(t, tt, cols[c]) for c in xs], axis=1)
+    if given:
+        v = np.stack([np.interp(t, tt, cols[c]) for c in vs], axis=1)
+    else:
+        v = np.gradient(x, dt, axis=0) if t.size > 1 else np.zeros_like(x)
+    return x, v
 
 
 def _operator_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -168,7 +235,7 @@ def _operator_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray
     n = sc.n_steps
     t = np.arange(n) * dt
     op = sc.operator
-    if op.kind == "hand":
+    if op.kind == "hand" and not isinstance(op.reference, cfg.PATH_REFERENCES):
         x_ref = reference_trajectory(op.reference, t)
         v_ref = np.gradient(x_ref, dt) if n > 1 else np.zeros(n)
     else:

@@ -22,20 +22,49 @@ from ..blocks.operator import hand_step
 from ..blocks.sensors import sense
 from ..core.jit import jitable
 from ..core.layout import (
-    D_ENC_RES, D_FMAX, D_MASS, D_VEL_ALPHA, D_VISC, DEVICE, DEVICE_STRIDE, MAX_DOF, P_DT, P_MASTER, P_OP_B,
-    P_OP_HAND, P_OP_K, P_SLAVE, P_SUBSTEPS, SE_WIDTH,
+    D_ENC_RES, D_FMAX, D_MASS, D_VEL_ALPHA, D_VISC, DC_COUPLED, DC_MASS_OFF, DC_VISC_OFF, DEVICE, DEVICE_STRIDE,
+    MAX_DOF, P_DT, P_MASTER, P_MASTER_COUPLING, P_OP_B, P_OP_HAND, P_OP_K, P_SLAVE, P_SLAVE_COUPLING, P_SUBSTEPS,
+    SE_WIDTH,
 )
 from .base import Plant
 
 
-# Scratch of the n-DOF slave step (no allocation inside a period): PLANT_WORK 3 x 3 planes.
-PLANT_WORK = 7
-WK_C, WK_K, WK_D, WK_S, WK_VEC, WK_STATE, WK_OUT = range(PLANT_WORK)  # planes; vectors are rows of a plane
+# Scratch of the n-DOF plant steps (no allocation inside a period): PLANT_WORK 3 x 3 planes.
+PLANT_WORK = 8
+WK_C, WK_K, WK_D, WK_S, WK_VEC, WK_STATE, WK_OUT, WK_M = range(PLANT_WORK)  # planes; vectors are rows of a plane
 
 
 def plant_work() -> np.ndarray:
-    """The scratch array the slave plant's functions take (PLANT_WORK planes of 3 x 3)."""
+    """The scratch array the plant's n-DOF functions take (PLANT_WORK planes of 3 x 3)."""
     return np.zeros((PLANT_WORK, MAX_DOF, MAX_DOF))
+
+
+@jitable
+def coupling_offset(d):
+    """Start of the COUPLING block (core/layout) of the device whose axis-0 DEVICE block is p[d]."""
+    return P_MASTER_COUPLING if d == P_MASTER else P_SLAVE_COUPLING
+
+
+@jitable
+def device_coupled(p, d):
+    """True if the device at p[d] has a full (non-diagonal) mass or viscosity matrix."""
+    return p[coupling_offset(d) + DC_COUPLED] > 0.0
+
+
+@jitable
+def device_matrices(p, d, nd, mass, viscosity):
+    """The mass matrix M [kg] and viscosity matrix B [N s/m] of eq 22 of the device at p[d] into
+    the nd x nd corners of `mass` and `viscosity`: the diagonal from each axis's DEVICE block, the
+    off-diagonal entries from its COUPLING block (zero for a diagonal device)."""
+    o = coupling_offset(d)
+    for i in range(nd):
+        mass[i, i] = p[d + i * DEVICE_STRIDE + D_MASS]
+        viscosity[i, i] = p[d + i * DEVICE_STRIDE + D_VISC]
+    for i in range(nd):
+        for j in range(i + 1, nd):
+            k = i + j - 1  # (0, 1) -> 0, (0, 2) -> 1, (1, 2) -> 2
+            mass[i, j] = mass[j, i] = p[o + DC_MASS_OFF + k]
+            viscosity[i, j] = viscosity[j, i] = p[o + DC_VISC_OFF + k]
 
 
 @jitable
@@ -64,21 +93,22 @@ def slave_contact(p, x, v, nd, e0, ec, ek):
 @jitable
 def coupled_actuated_step(p, d, nd, x, v, c_ext, k_ext, f_ext, f0, c, k, dt, x1, v1, fa, w):
     """actuated_step in nd axes coupled by the passive external terms f_ext - C_ext v' - K_ext x'
-    (nd x nd, a wall's normal normal^T): the actuator renders F_i = f0_i - c_i v'_i - k_i x'_i on
-    each axis of the device at p[d] (diagonal mass and viscosity). An axis whose |F_i| would exceed
-    its force limit is held at +-limit and the step redone once (as actuated_step does in 1-DOF).
-    Writes x1, v1 and the actuator forces fa [N]."""
+    (nd x nd, e.g. a wall's normal normal^T) and by the device's own mass and viscosity matrices
+    (device_matrices): the actuator renders F_i = f0_i - c_i v'_i - k_i x'_i on each axis of the
+    device at p[d]. An axis whose |F_i| would exceed its force limit is held at +-limit and the
+    step redone once (as actuated_step does in 1-DOF). Writes x1, v1 and the actuator forces fa [N]."""
+    mass = w[WK_M]
     dmp = w[WK_D]
     stf = w[WK_S]
     force = w[WK_VEC, 2]
     held = w[WK_OUT, 2]
-    mass = p[d + D_MASS:d + D_MASS + nd * DEVICE_STRIDE:DEVICE_STRIDE]
+    device_matrices(p, d, nd, mass, dmp)
     for i in range(nd):
-        o = d + i * DEVICE_STRIDE
         for j in range(nd):
-            dmp[i, j] = c_ext[i, j]
+            if j != i:
+                dmp[i, j] = dmp[i, j] + c_ext[i, j]
             stf[i, j] = k_ext[i, j]
-        dmp[i, i] = p[o + D_VISC] + c_ext[i, i] + c[i]
+        dmp[i, i] = dmp[i, i] + c_ext[i, i] + c[i]
         stf[i, i] = k_ext[i, i] + k[i]
         force[i] = f_ext[i] + f0[i]
         held[i] = 0.0
@@ -116,7 +146,7 @@ def slave_contact_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w):
     cw = w[WK_C]
     kw = w[WK_K]
     if not wall_terms(p, x, v, nd, ef0, cw, kw, normal):
-        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe)
+        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w)
         return
     f_ext = w[WK_OUT, 1]
     for i in range(nd):
@@ -132,12 +162,26 @@ def slave_contact_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w):
         fe[i] = ef0[i] + cv + kx
         pull += normal[i] * fe[i]
     if pull < 0.0:
-        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe)
+        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w)
 
 
 @jitable
-def _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe):
-    """The slave out of contact: each axis its own actuated_step (no coupling), f_e = 0."""
+def _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w):
+    """The slave out of contact, f_e = 0: each axis its own actuated_step (a diagonal device), or
+    all axes together through the device's mass and viscosity matrices (a full one)."""
+    if nd > 1 and device_coupled(p, P_SLAVE):
+        cz = w[WK_C]
+        kz = w[WK_K]
+        fz = w[WK_OUT, 1]
+        for i in range(nd):
+            fz[i] = 0.0
+            for j in range(nd):
+                cz[i, j] = 0.0
+                kz[i, j] = 0.0
+        coupled_actuated_step(p, P_SLAVE, nd, x, v, cz, kz, fz, f0, c, k, dt, x1, v1, fa, w)
+        for i in range(nd):
+            fe[i] = 0.0
+        return
     for i in range(nd):
         o = P_SLAVE + i * DEVICE_STRIDE
         x1[i], v1[i], fa[i] = actuated_step(x[i], v[i], p[o + D_MASS], p[o + D_VISC], 0.0, 0.0, 0.0, f0[i],
@@ -171,13 +215,59 @@ def master_axis_advance(p, o, x, v, f_script, x_ref, v_ref, f0, c, k):
 
 
 @jitable
-def master_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_h):
+def master_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_h, w=None):
     """The master (nd axes) over one control period, held by the operator hand, command (f0, c,
     k) held: writes x1, v1, the actuator force fa and the hand force f_h (forces averaged over the
-    period). f_script, x_ref, v_ref: this period's operator inputs, one per axis."""
+    period). f_script, x_ref, v_ref: this period's operator inputs, one per axis. w: plant_work(),
+    needed only by a device with a full mass or viscosity matrix (its axes are integrated
+    together, master_coupled_advance); a diagonal device's axes are independent."""
+    if nd > 1 and device_coupled(p, P_MASTER):
+        master_coupled_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_h, w)
+        return
     for i in range(nd):
         x1[i], v1[i], fa[i], f_h[i] = master_axis_advance(p, P_MASTER + i * DEVICE_STRIDE, x[i], v[i], f_script[i],
                                                           x_ref[i], v_ref[i], f0[i], c[i], k[i])
+
+
+@jitable
+def master_coupled_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_h, w):
+    """master_advance for a device whose axes are coupled by its mass or viscosity matrix: the
+    isotropic hand (K_h I, B_h I) is a passive external term of coupled_actuated_step, f_h =
+    f_script + K_h (x_ref - x') + B_h (v_ref - v') per axis (blocks/operator.hand_step in nd axes;
+    for a diagonal matrix the same doubles as the per-axis hand_step)."""
+    n_sub = int(p[P_SUBSTEPS])
+    h = p[P_DT] / n_sub
+    hand = p[P_OP_HAND]
+    k_h = p[P_OP_K] * hand
+    b_h = p[P_OP_B] * hand
+    c_ext = w[WK_C]
+    k_ext = w[WK_K]
+    f_ext = w[WK_OUT, 1]
+    xt = w[WK_STATE, 0]
+    vt = w[WK_STATE, 1]
+    fa_t = w[WK_STATE, 2]
+    for i in range(nd):
+        for j in range(nd):
+            c_ext[i, j] = 0.0
+            k_ext[i, j] = 0.0
+        c_ext[i, i] = b_h
+        k_ext[i, i] = k_h
+        f_ext[i] = f_script[i] + k_h * x_ref[i] + b_h * v_ref[i]
+        x1[i] = x[i]
+        v1[i] = v[i]
+        fa[i] = 0.0
+        f_h[i] = 0.0
+    for _ in range(n_sub):
+        coupled_actuated_step(p, P_MASTER, nd, x1, v1, c_ext, k_ext, f_ext, f0, c, k, h, xt, vt, fa_t, w)
+        for i in range(nd):
+            x1[i] = xt[i]
+            v1[i] = vt[i]
+            fa[i] += fa_t[i]
+            f_h[i] += f_script[i] + k_h * (x_ref[i] - xt[i]) + b_h * (v_ref[i] - vt[i])
+    if n_sub > 1:
+        for i in range(nd):
+            fa[i] = fa[i] / n_sub
+            f_h[i] = f_h[i] / n_sub
 
 
 @jitable

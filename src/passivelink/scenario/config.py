@@ -144,15 +144,133 @@ class Encoder(Strict):
     velocity_cutoff_hz: bounded(0, FREQ_MAX_HZ, "Hz", low_open=True, inf_ok=True) = 100.0  # first-order low-pass on the backward difference (inf: none)
 
 
-class Device(Strict):
-    """A 1-DOF device, eq 22-24."""
+Mass = bounded(1e-9, 1e6, "kg")
+PerAxis = lambda item: Annotated[list[item], Field(min_length=1, max_length=MAX_DOF)]  # noqa: E731
+Matrix = Annotated[list[Annotated[list[bounded(-1e9, 1e9)], Field(min_length=1, max_length=MAX_DOF)]],
+                   Field(min_length=1, max_length=MAX_DOF)]
+SYMMETRY_RTOL = 1e-12  # |a_ij - a_ji| allowed, relative to the largest entry (the matrix used is (A + A^T)/2)
 
-    mass_kg: bounded(1e-9, 1e6, "kg") = 0.01
+
+def _cholesky_pivots(a: list[list[float]]) -> list[float]:
+    """The pivots of the Cholesky factorisation of the symmetric matrix a (all > 0 iff a is
+    positive definite; a pivot <= 0 stops the factorisation and is returned last)."""
+    n = len(a)
+    low = [[0.0] * n for _ in range(n)]
+    pivots = []
+    for j in range(n):
+        d = a[j][j] - math.fsum(low[j][k] ** 2 for k in range(j))
+        pivots.append(d)
+        if d <= 0.0:
+            return pivots
+        low[j][j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            low[i][j] = (a[i][j] - math.fsum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
+    return pivots
+
+
+def _symmetric(name: str, a: list[list[float]]) -> list[list[float]]:
+    """a as a symmetric matrix ((a + a^T)/2); ValueError naming `name` unless square and symmetric."""
+    n = len(a)
+    if any(len(row) != n for row in a):
+        raise ValueError(f"{name} must be square: {n} rows of {n} numbers, got rows of {[len(r) for r in a]}")
+    scale = max(abs(x) for row in a for x in row)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(a[i][j] - a[j][i]) > SYMMETRY_RTOL * scale:
+                raise ValueError(f"{name} must be symmetric: entry [{i}][{j}] = {a[i][j]:g}, [{j}][{i}] = {a[j][i]:g}")
+    return [[0.5 * (a[i][j] + a[j][i]) for j in range(n)] for i in range(n)]
+
+
+_DEVICE_PER_AXIS = ("mass_per_axis_kg", "viscosity_per_axis_Ns_per_m", "local_damping_per_axis_Ns_per_m",
+                    "local_stiffness_per_axis_N_per_m")
+_DEVICE_MATRICES = ("mass_matrix_kg", "viscosity_matrix_Ns_per_m")
+
+
+class Device(Strict):
+    """A device, eq 22-24: isotropic (every axis has mass_kg, viscosity_Ns_per_m, ...), diagonal
+    (per-axis values) or with full mass and viscosity matrices (docs/ndof.md)."""
+
+    mass_kg: Mass = 0.01
     viscosity_Ns_per_m: Damping = 10.0  # physical b_i of eq 22
     local_damping_Ns_per_m: Damping = 0.0  # B_i of eq 24 (local feedback)
     local_stiffness_N_per_m: Stiffness = 0.0  # K_i of eq 24 (local feedback)
     force_limit_N: bounded(0, FORCE_MAX_N, "N", low_open=True, inf_ok=True) = math.inf  # actuator saturation
     encoder: Encoder = Encoder()
+    # n-DOF, a diagonal device: the mass of each axis (simulation.dof values), instead of mass_kg on every axis
+    mass_per_axis_kg: PerAxis(Mass) | None = None
+    # n-DOF: the physical viscosity of each axis, instead of viscosity_Ns_per_m on every axis
+    viscosity_per_axis_Ns_per_m: PerAxis(Damping) | None = None
+    # n-DOF: the eq 24 local damping of each axis, instead of local_damping_Ns_per_m on every axis
+    local_damping_per_axis_Ns_per_m: PerAxis(Damping) | None = None
+    # n-DOF: the eq 24 local stiffness of each axis, instead of local_stiffness_N_per_m on every axis
+    local_stiffness_per_axis_N_per_m: PerAxis(Stiffness) | None = None
+    # n-DOF: a full mass matrix M of eq 22 (simulation.dof rows of simulation.dof numbers; symmetric
+    # positive definite), instead of mass_kg / mass_per_axis_kg; its off-diagonal entries couple the axes
+    mass_matrix_kg: Matrix | None = None
+    # n-DOF: a full viscosity matrix B of eq 22 (symmetric positive semidefinite), instead of
+    # viscosity_Ns_per_m / viscosity_per_axis_Ns_per_m
+    viscosity_matrix_Ns_per_m: Matrix | None = None
+
+    @model_validator(mode="after")
+    def _matrices(self):
+        for per_axis, matrix in (("mass_per_axis_kg", "mass_matrix_kg"),
+                                 ("viscosity_per_axis_Ns_per_m", "viscosity_matrix_Ns_per_m")):
+            if getattr(self, per_axis) is not None and getattr(self, matrix) is not None:
+                raise ValueError(f"give {per_axis} or {matrix}, not both")
+        if self.mass_matrix_kg is not None:
+            m = _symmetric("mass_matrix_kg", self.mass_matrix_kg)
+            piv = _cholesky_pivots(m)
+            if piv[-1] <= 0.0 or any(m[i][i] < 1e-9 for i in range(len(m))):
+                raise ValueError("mass_matrix_kg must be positive definite (every eigenvalue > 0, "
+                                 "diagonal entries >= 1e-09 kg)")
+        if self.viscosity_matrix_Ns_per_m is not None:
+            b = _symmetric("viscosity_matrix_Ns_per_m", self.viscosity_matrix_Ns_per_m)
+            scale = max(abs(x) for row in b for x in row) or 1.0
+            # positive semidefinite: B + eps I positive definite for a rounding-sized eps
+            shifted = [[b[i][j] + (1e-12 * scale if i == j else 0.0) for j in range(len(b))] for i in range(len(b))]
+            if _cholesky_pivots(shifted)[-1] <= 0.0:
+                raise ValueError("viscosity_matrix_Ns_per_m must be positive semidefinite (no eigenvalue < 0)")
+        if self.mass_matrix_kg is not None and self.viscosity_matrix_Ns_per_m is not None and \
+                len(self.mass_matrix_kg) != len(self.viscosity_matrix_Ns_per_m):
+            raise ValueError(f"mass_matrix_kg is {len(self.mass_matrix_kg)} x {len(self.mass_matrix_kg)}, "
+                             f"viscosity_matrix_Ns_per_m {len(self.viscosity_matrix_Ns_per_m)} x "
+                             f"{len(self.viscosity_matrix_Ns_per_m)}")
+        return self
+
+    @property
+    def isotropic(self) -> bool:
+        """Every axis has the scalar parameters (no per-axis values, no matrices)."""
+        return all(getattr(self, f) is None for f in _DEVICE_PER_AXIS + _DEVICE_MATRICES)
+
+    def mass_matrix(self, ndof: int) -> list[list[float]]:
+        """M [kg] of eq 22, ndof x ndof."""
+        return self._matrix(ndof, "mass_matrix_kg", "mass_per_axis_kg", self.mass_kg)
+
+    def viscosity_matrix(self, ndof: int) -> list[list[float]]:
+        """B [N s/m] of eq 22, ndof x ndof."""
+        return self._matrix(ndof, "viscosity_matrix_Ns_per_m", "viscosity_per_axis_Ns_per_m", self.viscosity_Ns_per_m)
+
+    def local_damping(self, ndof: int) -> list[float]:
+        """B_i [N s/m] of eq 24, one per axis."""
+        return self._axes(ndof, "local_damping_per_axis_Ns_per_m", self.local_damping_Ns_per_m)
+
+    def local_stiffness(self, ndof: int) -> list[float]:
+        """K_i [N/m] of eq 24, one per axis."""
+        return self._axes(ndof, "local_stiffness_per_axis_N_per_m", self.local_stiffness_N_per_m)
+
+    def _axes(self, ndof, per_axis, scalar) -> list[float]:
+        values = getattr(self, per_axis)
+        return [float(x) for x in values] if values is not None else [float(scalar)] * ndof
+
+    def _matrix(self, ndof, matrix, per_axis, scalar) -> list[list[float]]:
+        if getattr(self, matrix) is not None:
+            return _symmetric(matrix, getattr(self, matrix))
+        diag = self._axes(ndof, per_axis, scalar)
+        return [[diag[i] if i == j else 0.0 for j in range(ndof)] for i in range(ndof)]
+
+    def axis_sizes(self) -> dict[str, int]:
+        """The number of axes of each per-axis list and matrix given (checked against simulation.dof)."""
+        return {f: len(getattr(self, f)) for f in _DEVICE_PER_AXIS + _DEVICE_MATRICES if getattr(self, f) is not None}
 
 
 # --- operator ----------------------------------------------------------------------------------
@@ -185,7 +303,75 @@ class CsvReference(Strict):
     path: FilePath
 
 
-Reference = Annotated[Union[Sinusoid, Moves, CsvReference], Field(discriminator="kind")]
+class Sinusoids(Strict):
+    """n-DOF: one sinusoid per axis, x_ref_i = offset_i + amplitude_i sin(2 pi f_i t + phase_i)
+    (each list has simulation.dof values; v_ref is its exact derivative)."""
+
+    kind: Literal["sinusoids"] = "sinusoids"
+    amplitude_m: PerAxis(Length)  # amplitude of each axis
+    frequency_hz: PerAxis(FreqHz)  # frequency of each axis
+    phase_rad: PerAxis(bounded(-1e6, 1e6, "rad")) | None = None  # phase of each axis at t = 0 (default 0)
+    offset_m: PerAxis(Length) | None = None  # centre of each axis (default 0)
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        n = len(self.amplitude_m)
+        for name in ("frequency_hz", "phase_rad", "offset_m"):
+            v = getattr(self, name)
+            if v is not None and len(v) != n:
+                raise ValueError(f"{name} has {len(v)} values, amplitude_m {n}")
+        return self
+
+    def axes(self) -> int:
+        return len(self.amplitude_m)
+
+
+class Waypoint(Strict):
+    """Reach `to_m` in `move_s` along a straight line (minimum jerk), then hold it for `hold_s`."""
+
+    to_m: PerAxis(Length)  # the waypoint, one coordinate per axis
+    move_s: bounded(0, TIME_MAX_S, "s", low_open=True)  # duration of the move to it (zero velocity and acceleration at both ends)
+    hold_s: bounded(0, TIME_MAX_S, "s") = 0.0  # time it is held after the move
+
+
+class Waypoints(Strict):
+    """n-DOF reach-hold-return moves: from `start_m` (default the origin) through the waypoints in
+    order, each a minimum-jerk straight line, x = a + (b - a) (10 s^3 - 15 s^4 + 6 s^5), s = t/move_s;
+    after the last one the reference holds."""
+
+    kind: Literal["waypoints"] = "waypoints"
+    start_m: PerAxis(Length) | None = None  # where the reference starts (default the origin; the devices start at 0)
+    waypoints: Annotated[list[Waypoint], Field(min_length=1, max_length=100_000)]  # the waypoints, in order
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        n = self.axes()
+        for i, w in enumerate(self.waypoints):
+            if len(w.to_m) != n:
+                raise ValueError(f"waypoints.{i}.to_m has {len(w.to_m)} coordinates, "
+                                 f"{'start_m' if self.start_m is not None else 'waypoints.0.to_m'} {n}")
+        return self
+
+    def axes(self) -> int:
+        return len(self.start_m) if self.start_m is not None else len(self.waypoints[0].to_m)
+
+
+class CsvPath(Strict):
+    """n-DOF reference from a CSV file with columns `t` [s] and `x0` ... `x{n-1}` [m], one per axis
+    of simulation.dof (linear interpolation), and optionally `v0` ... `v{n-1}` [m/s] (else v_ref
+    is the difference of x_ref, as for the 1-D references). Checked when the run is prepared."""
+
+    kind: Literal["csv-path"] = "csv-path"
+    path: FilePath
+
+    def axes(self) -> None:
+        return None  # the file's: read when the run is prepared
+
+
+# References of one value per axis (the others are 1-D, moved along operator.direction).
+PATH_REFERENCES = (Sinusoids, Waypoints, CsvPath)
+
+Reference = Annotated[Union[Sinusoid, Moves, CsvReference, Sinusoids, Waypoints, CsvPath], Field(discriminator="kind")]
 
 
 class ForceStep(Strict):
@@ -226,8 +412,9 @@ class Operator(Strict):
     forces: list[ForceStep] = Field(default=[], max_length=10_000)
     # optional known force excitation, added to the scripted forces (none by default)
     excitation: Multisine | None = None
-    # n-DOF: the direction (one component per axis, normalised here) along which the reference
-    # moves and the scripted forces and excitation push; default: the x axis
+    # n-DOF: the direction (one component per axis, normalised here) along which a 1-D reference
+    # (sinusoid, moves, csv) moves and the scripted forces and excitation push; default: the x axis.
+    # A per-axis reference (sinusoids, waypoints, csv-path) gives every axis itself.
     direction: Annotated[list[bounded(-1e6, 1e6)], Field(min_length=1, max_length=MAX_DOF)] | None = None
 
     @model_validator(mode="after")
@@ -631,6 +818,16 @@ class Scenario(Strict):
                                  f"simulation.dof = {nd} needs {nd}")
             if w.normal is None and w.axis >= nd:
                 raise ValueError(f"environment.walls.{i}.axis = {w.axis} must be below simulation.dof = {nd}")
+        for side in ("master", "slave"):
+            for f, n in getattr(self, side).axis_sizes().items():
+                if n != nd:
+                    raise ValueError(f"{side}.{f} has {n} {'rows' if 'matrix' in f else 'values'}; "
+                                     f"simulation.dof = {nd} needs {nd}")
+        ref = self.operator.reference
+        if isinstance(ref, PATH_REFERENCES):
+            n = ref.axes()
+            if n is not None and n != nd:
+                raise ValueError(f"operator.reference ({ref.kind}) gives {n} axes; simulation.dof = {nd} needs {nd}")
         if nd > 1 and self.environment.kind == "mujoco":
             raise ValueError(f"environment.kind 'mujoco' drives one axis; simulation.dof = {nd} is not supported with it yet")
         return self

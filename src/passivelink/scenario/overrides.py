@@ -201,4 +201,4 @@ def format_error(exc: ValidationError, root: type[BaseModel]) -> str:
 
 
 _UNION_TAGS = {"constant", "sinusoidal", "uniform", "normal", "exponential", "trace", "none", "bernoulli",
-               "gilbert-elliott", "sinusoid", "moves", "csv"}
+               "gilbert-elliott", "sinusoid", "moves", "csv", "sinusoids", "waypoints", "csv-path"}
