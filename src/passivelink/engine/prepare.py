@@ -199,7 +199,7 @@ def reference_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray]:
         zero = [0.0] * nd
         return sinusoids(t, ref.amplitude_m, ref.frequency_hz, ref.phase_rad or zero, ref.offset_m or zero)
     if isinstance(ref, cfg.Waypoints):
-        w = ref.waypoints
+        w = ref.points
         return waypoints(t, ref.start_m or [0.0] * nd, [p.to_m for p in w], [p.move_s for p in w],
                          [p.hold_s for p in w])
     if isinstance(ref, cfg.CsvPath):

@@ -335,25 +335,25 @@ class Waypoint(Strict):
 
 
 class Waypoints(Strict):
-    """n-DOF reach-hold-return moves: from `start_m` (default the origin) through the waypoints in
+    """n-DOF reach-hold-return moves: from `start_m` (default the origin) through the `points` in
     order, each a minimum-jerk straight line, x = a + (b - a) (10 s^3 - 15 s^4 + 6 s^5), s = t/move_s;
     after the last one the reference holds."""
 
     kind: Literal["waypoints"] = "waypoints"
     start_m: PerAxis(Length) | None = None  # where the reference starts (default the origin; the devices start at 0)
-    waypoints: Annotated[list[Waypoint], Field(min_length=1, max_length=100_000)]  # the waypoints, in order
+    points: Annotated[list[Waypoint], Field(min_length=1, max_length=100_000)]  # the waypoints, in order
 
     @model_validator(mode="after")
     def _lengths(self):
         n = self.axes()
-        for i, w in enumerate(self.waypoints):
+        for i, w in enumerate(self.points):
             if len(w.to_m) != n:
-                raise ValueError(f"waypoints.{i}.to_m has {len(w.to_m)} coordinates, "
-                                 f"{'start_m' if self.start_m is not None else 'waypoints.0.to_m'} {n}")
+                raise ValueError(f"points.{i}.to_m has {len(w.to_m)} coordinates, "
+                                 f"{'start_m' if self.start_m is not None else 'points.0.to_m'} {n}")
         return self
 
     def axes(self) -> int:
-        return len(self.start_m) if self.start_m is not None else len(self.waypoints[0].to_m)
+        return len(self.start_m) if self.start_m is not None else len(self.points[0].to_m)
 
 
 class CsvPath(Strict):
@@ -362,7 +362,7 @@ class CsvPath(Strict):
     is the difference of x_ref, as for the 1-D references). Checked when the run is prepared."""
 
     kind: Literal["csv-path"] = "csv-path"
-    path: FilePath
+    path: FilePath  # CSV file with header t,x0,...[,v0,...] (t increasing); relative paths are relative to the scenario file
 
     def axes(self) -> None:
         return None  # the file's: read when the run is prepared
