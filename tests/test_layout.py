@@ -48,7 +48,9 @@ def test_parameter_layout_master_and_slave_share_one_device_block_per_axis():
     assert L.PARAMS.block("master") is L.PARAMS.block("slave") is L.DEVICES
     assert L.DEVICES.width == L.MAX_DOF * L.DEVICE.width == L.MAX_DOF * L.DEVICE_STRIDE
     assert L.P_SLAVE - L.P_MASTER == L.DEVICES.width
-    assert L.P_WALL0 + L.MAX_WALLS * L.WALL_STRIDE == L.N_PARAMS
+    assert L.P_WALL0 + L.MAX_WALLS * L.WALL_STRIDE == L.P_MASTER_COUPLING  # the device matrices' off-diagonals last
+    assert L.P_SLAVE_COUPLING - L.P_MASTER_COUPLING == L.COUPLING.width
+    assert L.P_SLAVE_COUPLING + L.COUPLING.width == L.N_PARAMS
 
 
 def _norm(s):
