@@ -44,7 +44,7 @@ NAMED_UNITS = {
     "physics_substeps": "-", "rendering": "-", "virtual_wall_unilateral": "-", "tdot_estimator": "-",
     "power_pc_port": "-", "alpha_zoh_fraction": "-", "mode": "-",
     "joint": "-", "force_sensor": "-", "site": "-", "driver": "-", "options": "-", "sign": "-",
-    "dof": "-", "axis": "-", "normal": "-", "direction": "-", "points": "-",
+    "dof": "-", "axis": "-", "normal": "-", "direction": "-", "points": "-", "obstacles": "-", "shape": "-",
 }
 # Descriptions for fields that have no comment in config.py (kept short; prefer adding a comment
 # there). The test requires every field to have one or the other.

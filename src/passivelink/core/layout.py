@@ -64,11 +64,14 @@ WALL = Block(
     Field("damping", "N s/m", "wall damping"),
     Field("model", "", "0 Kelvin-Voigt, 1 Hunt-Crossley"),
     Field("exponent", "-", "Hunt-Crossley exponent n"),
+    Field("shape", "", "0 plane (point, normal), 1 sphere, 2 axis-aligned box (both centred at point; "
+          "blocks/environment.contact_frame)"),
+    Field("size", "m", "sphere: its radius in size[0]; box: its half-extent along each axis", shape=(MAX_DOF,)),
 )
 MAX_WALLS = 4
 ENVIRONMENT = Block(
     "environment",
-    Field("n_walls", "", "walls in use"),
+    Field("n_walls", "", "walls in use (planes, then the obstacles: spheres and boxes)"),
     Field("walls", "", "MAX_WALLS wall blocks (core/layout.WALL)", shape=(MAX_WALLS * WALL.width,)),
 )
 
@@ -111,7 +114,8 @@ D_MASS, D_VISC, D_LOC_B, D_LOC_K, D_FMAX, D_ENC_RES, D_VEL_ALPHA, D_PORT_MODEL =
 # offsets inside a COUPLING block
 DC_COUPLED, DC_MASS_OFF, DC_VISC_OFF = COUPLING.offsets(*COUPLING.names)
 # offsets inside a WALL block
-W_POINT, W_NORMAL, W_K, W_B, W_MODEL, W_EXP = WALL.offsets(*WALL.names)
+W_POINT, W_NORMAL, W_K, W_B, W_MODEL, W_EXP, W_SHAPE, W_SIZE = WALL.offsets(*WALL.names)
+SHAPE_PLANE, SHAPE_SPHERE, SHAPE_BOX = 0.0, 1.0, 2.0
 
 # --- receiver state (one per half; channel/receiver.py) -------------------------------------------
 RECEIVER = Block(

@@ -98,7 +98,8 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
     p[L.P_OP_K] = op.stiffness_N_per_m
     p[L.P_OP_B] = op.damping_Ns_per_m
     walls = sc.environment.walls
-    p[L.P_N_WALLS] = len(walls)
+    obstacles = sc.environment.obstacles
+    p[L.P_N_WALLS] = len(walls) + len(obstacles)
     for i, w in enumerate(walls):
         o = L.P_WALL0 + L.WALL_STRIDE * i
         block = L.WALL.view(p[o:o + L.WALL.width])
@@ -109,6 +110,18 @@ def pack_params(sc: cfg.Scenario) -> np.ndarray:
         block["damping"] = w.damping_Ns_per_m
         block["model"] = 1.0 if w.model == "hunt-crossley" else 0.0
         block["exponent"] = w.exponent
+        block["shape"] = L.SHAPE_PLANE
+    for i, ob in enumerate(obstacles, start=len(walls)):
+        o = L.P_WALL0 + L.WALL_STRIDE * i
+        block = L.WALL.view(p[o:o + L.WALL.width])
+        block["point"] = list(ob.center_m) + [0.0] * (L.MAX_DOF - nd)
+        block["shape"] = L.SHAPE_SPHERE if ob.shape == "sphere" else L.SHAPE_BOX
+        size = [ob.radius_m] * nd if ob.shape == "sphere" else list(ob.half_size_m)
+        block["size"] = size + [0.0] * (L.MAX_DOF - nd)
+        block["stiffness"] = ob.stiffness_N_per_m
+        block["damping"] = ob.damping_Ns_per_m
+        block["model"] = 1.0 if ob.model == "hunt-crossley" else 0.0
+        block["exponent"] = ob.exponent
     return p
 
 

@@ -510,18 +510,49 @@ class MujocoModel(Strict):
     axis: Annotated[list[bounded(-1, 1)], Field(min_length=3, max_length=3), AfterValidator(_direction)] = [1.0, 0.0, 0.0]
 
 
+class Obstacle(Strict):
+    """A solid obstacle the slave's tool point cannot enter (n-DOF): a sphere (a disc in 2-DOF) or an
+    axis-aligned box. At the slave's position it is the wall tangent to it there: a sphere's normal
+    is radial, so its contact couples the axes as an oblique wall's does; a box's is the face the
+    slave is least deep behind (blocks/environment.contact_frame). The contact law is a wall's."""
+
+    shape: Literal["sphere", "box"] = "sphere"  # a sphere (center_m, radius_m) or an axis-aligned box (center_m, half_size_m)
+    center_m: Coordinate  # its centre, one coordinate per axis
+    radius_m: bounded(0, LENGTH_MAX_M, "m", low_open=True) | None = None  # sphere: its radius
+    half_size_m: PerAxis(bounded(0, LENGTH_MAX_M, "m", low_open=True)) | None = None  # box: half its extent along each axis
+    stiffness_N_per_m: Stiffness = 2000.0  # contact stiffness k (Hunt-Crossley: N/m^n)
+    damping_Ns_per_m: Damping = 2.0  # contact damping c (Hunt-Crossley: multiplies d^n)
+    model: Literal["kelvin-voigt", "hunt-crossley"] = "kelvin-voigt"  # the contact law, as a wall's
+    exponent: bounded(0, 10, low_open=True) = 1.5  # Hunt-Crossley exponent n
+
+    @model_validator(mode="after")
+    def _size(self):
+        if self.shape == "sphere" and (self.radius_m is None or self.half_size_m is not None):
+            raise ValueError("a sphere needs radius_m (and no half_size_m)")
+        if self.shape == "box":
+            if self.half_size_m is None or self.radius_m is not None:
+                raise ValueError("a box needs half_size_m (and no radius_m)")
+            if len(self.half_size_m) != len(self.center_m):
+                raise ValueError(f"half_size_m has {len(self.half_size_m)} values, center_m {len(self.center_m)}")
+        return self
+
+
 class Environment(Strict):
-    # "walls": the analytic walls below (blocks/environment.py); "mujoco": the MJCF model of `mujoco`
+    # "walls": the analytic walls and obstacles below (blocks/environment.py); "mujoco": the MJCF model of `mujoco`
     kind: Literal["walls", "mujoco"] = "walls"
     walls: list[Wall] = Field(default=[], max_length=4)
+    # n-DOF: spheres and axis-aligned boxes (at most 4 walls and obstacles together)
+    obstacles: list[Obstacle] = Field(default=[], max_length=4)
     mujoco: MujocoModel | None = None
 
     @model_validator(mode="after")
     def _one_environment(self):
         if self.kind == "mujoco" and self.mujoco is None:
             raise ValueError("kind 'mujoco' needs an [environment.mujoco] table (model = ...)")
-        if self.kind == "mujoco" and self.walls:
-            raise ValueError("kind 'mujoco' takes its walls from the MJCF model; remove environment.walls")
+        if self.kind == "mujoco" and (self.walls or self.obstacles):
+            raise ValueError("kind 'mujoco' takes its walls from the MJCF model; remove environment.walls and obstacles")
+        if len(self.walls) + len(self.obstacles) > 4:
+            raise ValueError(f"{len(self.walls)} walls and {len(self.obstacles)} obstacles: at most 4 together")
         if self.kind == "walls" and self.mujoco is not None:
             raise ValueError("[environment.mujoco] needs kind = 'mujoco'")
         return self
@@ -818,6 +849,10 @@ class Scenario(Strict):
                                  f"simulation.dof = {nd} needs {nd}")
             if w.normal is None and w.axis >= nd:
                 raise ValueError(f"environment.walls.{i}.axis = {w.axis} must be below simulation.dof = {nd}")
+        for i, ob in enumerate(self.environment.obstacles):
+            if len(ob.center_m) != nd:
+                raise ValueError(f"environment.obstacles.{i}.center_m has {len(ob.center_m)} coordinates; "
+                                 f"simulation.dof = {nd} needs {nd}")
         for side in ("master", "slave"):
             for f, n in getattr(self, side).axis_sizes().items():
                 if n != nd:
