@@ -103,7 +103,10 @@ def _base_type(tp):
 
 # a minimal valid table for list items and union members whose fields are required
 _REQUIRED = {cfg.Move: {"duration_s": 1.0}, cfg.Moves: {"segments": [{"duration_s": 1.0}]},
-             cfg.CsvReference: {"path": "ref.csv"}, cfg.TraceDelay: {"path": "delay.csv"}}
+             cfg.CsvReference: {"path": "ref.csv"}, cfg.TraceDelay: {"path": "delay.csv"},
+             cfg.Sinusoids: {"amplitude_m": [0.01], "frequency_hz": [0.5]},
+             cfg.Waypoints: {"points": [{"to_m": [0.01], "move_s": 1.0}]}, cfg.Waypoint: {"to_m": [0.01], "move_s": 1.0},
+             cfg.CsvPath: {"path": "ref.csv"}, cfg.Obstacle: {"center_m": [0.5], "radius_m": 0.01}}
 
 
 def _kind_of(model) -> str | None:
@@ -157,10 +160,29 @@ def bad_numbers(r: cfg.Range, is_int: bool) -> list[object]:
     return vals
 
 
+def _list_depth(tp) -> int:
+    """How many lists deep the numbers of a field are (0 scalar, 1 a vector, 2 a matrix)."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _list_depth(typing.get_args(tp)[0])
+    if origin is list:
+        return 1 + _list_depth(typing.get_args(tp)[0])
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _list_depth(args[0]) if len(args) == 1 else 0
+    return 0
+
+
 def bad_values(spot: FieldSpot) -> list[object]:
     name = spot.path.rsplit(".", 1)[-1]
     r = cfg.field_range(spot.model, name) or _range_in(spot.annotation)
     base = _base_type(spot.annotation)
+    depth = _list_depth(spot.annotation)
+    if r is not None and depth:  # a vector or matrix of numbers: one bad entry, or not a list
+        vals = bad_numbers(r, False)
+        for _ in range(depth):
+            vals = [[v] for v in vals]
+        return vals + [1.0]
     if r is not None:
         return bad_numbers(r, base is int)
     if base is bool:
