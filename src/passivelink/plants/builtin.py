@@ -137,51 +137,55 @@ def slave_contact_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w):
     """Advance the slave (nd axes) by dt against the walls, the contact integrated implicitly.
 
     Writes x1, v1, the actuator force fa and f_e applied over the step (arrays of nd). Out of
-    contact the axes are independent (actuated_step per axis). If the linear wall model would pull
-    the slave along the normal of the wall in contact (it leaves the wall during the step), the
-    step is redone without the wall, as actuated_step does for saturation: a wall only pushes.
+    contact the axes of a diagonal device are independent (actuated_step per axis); a device with
+    a full mass or viscosity matrix, and any device in contact, takes coupled_actuated_step. If the
+    linear wall model would pull the slave along the normal of the wall in contact (it leaves the
+    wall during the step), the step is redone without the wall, as actuated_step does for
+    saturation: a wall only pushes. (One call of coupled_actuated_step, in the loop: every copy of
+    it the compiler inlines into the period costs the n-DOF period speed.)
     """
     ef0 = w[WK_VEC, 0]
     normal = w[WK_VEC, 1]
     cw = w[WK_C]
     kw = w[WK_K]
-    if not wall_terms(p, x, v, nd, ef0, cw, kw, normal):
-        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w)
+    contact = wall_terms(p, x, v, nd, ef0, cw, kw, normal)
+    coupled = nd > 1 and device_coupled(p, P_SLAVE)
+    if not contact and not coupled:
+        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe)
         return
     f_ext = w[WK_OUT, 1]
-    for i in range(nd):
-        f_ext[i] = -ef0[i]
-    coupled_actuated_step(p, P_SLAVE, nd, x, v, cw, kw, f_ext, f0, c, k, dt, x1, v1, fa, w)
-    pull = 0.0
-    for i in range(nd):
-        cv = cw[i, 0] * v1[0]
-        kx = kw[i, 0] * x1[0]
-        for j in range(1, nd):
-            cv += cw[i, j] * v1[j]
-            kx += kw[i, j] * x1[j]
-        fe[i] = ef0[i] + cv + kx
-        pull += normal[i] * fe[i]
-    if pull < 0.0:
-        _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w)
+    for _ in range(2):  # the second pass: the coupled device without the wall that would pull
+        for i in range(nd):
+            f_ext[i] = -ef0[i]
+        coupled_actuated_step(p, P_SLAVE, nd, x, v, cw, kw, f_ext, f0, c, k, dt, x1, v1, fa, w)
+        pull = 0.0
+        for i in range(nd):
+            cv = cw[i, 0] * v1[0]
+            kx = kw[i, 0] * x1[0]
+            for j in range(1, nd):
+                cv += cw[i, j] * v1[j]
+                kx += kw[i, j] * x1[j]
+            fe[i] = ef0[i] + cv + kx
+            pull += normal[i] * fe[i]
+        if not contact or pull >= 0.0:
+            if not contact:
+                for i in range(nd):
+                    fe[i] = 0.0
+            return
+        if not coupled:
+            _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe)
+            return
+        contact = False
+        for i in range(nd):
+            ef0[i] = 0.0
+            for j in range(nd):
+                cw[i, j] = 0.0
+                kw[i, j] = 0.0
 
 
 @jitable
-def _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe, w):
-    """The slave out of contact, f_e = 0: each axis its own actuated_step (a diagonal device), or
-    all axes together through the device's mass and viscosity matrices (a full one)."""
-    if nd > 1 and device_coupled(p, P_SLAVE):
-        cz = w[WK_C]
-        kz = w[WK_K]
-        fz = w[WK_OUT, 1]
-        for i in range(nd):
-            fz[i] = 0.0
-            for j in range(nd):
-                cz[i, j] = 0.0
-                kz[i, j] = 0.0
-        coupled_actuated_step(p, P_SLAVE, nd, x, v, cz, kz, fz, f0, c, k, dt, x1, v1, fa, w)
-        for i in range(nd):
-            fe[i] = 0.0
-        return
+def _free_step(p, nd, x, v, f0, c, k, dt, x1, v1, fa, fe):
+    """A diagonal slave out of contact: each axis its own actuated_step (no coupling), f_e = 0."""
     for i in range(nd):
         o = P_SLAVE + i * DEVICE_STRIDE
         x1[i], v1[i], fa[i] = actuated_step(x[i], v[i], p[o + D_MASS], p[o + D_VISC], 0.0, 0.0, 0.0, f0[i],
