@@ -99,3 +99,19 @@ def test_a_plant_of_the_wrong_number_of_axes_is_refused(scenario_factory):
     with pytest.raises(ValueError, match="slave plant has 1 axes; the scenario has 3"):
         run_with_plants(inp3, SimMasterPlant(inp3.params, inp3.x_ref, inp3.v_ref, inp3.f_script),
                         SimSlavePlant(inp1.params))
+
+
+@pytest.mark.parametrize("mode", ["per-axis", "vector"])
+def test_plant_objects_of_full_matrix_devices_on_a_3d_path_reproduce_the_reference_engine(mode):
+    # The shipped anisotropic example (full mass and viscosity matrices, a 3-D reference): the
+    # objects step the coupled devices with the same functions as the simulated engines.
+    from pathlib import Path
+
+    from passivelink.scenario.loader import load_scenario
+
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "anisotropic-3d.toml"
+    sc = load_scenario(str(example), ["simulation.duration_s=0.4", f"passivity.mode={mode}"])
+    inp = prepare(sc, "proposed")
+    ref, _ = simulate_arrays(inp)
+    obj, _ = run_with_plants(inp, *_objects(inp))
+    assert np.array_equal(ref, obj, equal_nan=True)
