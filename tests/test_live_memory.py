@@ -99,3 +99,40 @@ def test_a_node_start_up_allocates_the_same_for_30_s_and_1_h(side, tmp_path):
     # 3.6e6 periods: one float64 per period would be 29 MB, the operator's three arrays 86 MB
     for a, b, what in ((short[0], long[0], "held"), (short[1], long[1], "peak")):
         assert abs(b - a) < 1_000_000, (what, a, b)
+
+
+def _path_scenarios(tmp_path):
+    """A 3-axis scenario per kind of per-axis reference (sinusoids, waypoints, csv-path)."""
+    from pathlib import Path
+
+    example = str(Path(__file__).resolve().parents[1] / "docs" / "examples" / "anisotropic-3d.toml")
+    t = np.linspace(0.0, 1.2, 31)
+    csv = tmp_path / "path.csv"
+    csv.write_text("t,x0,x1,x2\n" + "".join(f"{float(a)!r},{float(0.01 * np.sin(3 * a))!r},"
+                                            f"{float(0.004 * a)!r},{float(-0.002 * a * a)!r}\n" for a in t))
+    base = ["simulation.duration_s=1.0", "simulation.dt_s=0.001"]
+    return {
+        "waypoints": load_scenario(example, base),
+        "sinusoids": load_scenario(example, base + [
+            'operator.reference={kind="sinusoids", amplitude_m=[0.01, 0.01, 0.002], frequency_hz=[0.5, 0.5, 1.0], '
+            'phase_rad=[0.0, 1.5707963267948966, 0.0]}']),
+        "csv-path": load_scenario(example, base + [f'operator.reference={{kind="csv-path", path="{csv}"}}']),
+    }
+
+
+@pytest.mark.parametrize("kind", ["waypoints", "sinusoids", "csv-path"])
+def test_the_operator_feed_of_a_per_axis_reference_equals_the_whole_run_arrays(tmp_path, kind):
+    # A live master of a 3-D reference gets per-axis x_ref, v_ref rows a block at a time: bit for
+    # bit the rows of operator_inputs (n values per period), across block edges.
+    from passivelink.engine.prepare import pack_params
+    from passivelink.live.operator_feed import FeedMasterPlant
+
+    sc = _path_scenarios(tmp_path)[kind]
+    nd, n = sc.simulation.dof, sc.n_steps
+    x_ref, v_ref, f_script = (a.reshape(n, nd) for a in operator_inputs(sc))
+    assert np.count_nonzero(np.ptp(x_ref, axis=0)) >= 2  # the reference moves in more than one axis
+    for block in (1, 7, 333, 4096):
+        plant = FeedMasterPlant(pack_params(sc), OperatorFeed(sc, block))
+        for k in range(n):
+            f, x, v = plant._inputs(k)
+            assert np.array_equal(x, x_ref[k]) and np.array_equal(v, v_ref[k]) and np.array_equal(f, f_script[k]), (block, k)

@@ -200,14 +200,19 @@ def operator_inputs(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return tuple(along)
 
 
-def reference_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """(x_ref [m], v_ref [m/s]) of a per-axis reference at every control instant, each of shape
-    (n_steps, dof) (blocks/trajectory.py; a CSV path interpolated, its velocity given or the
-    difference of x_ref)."""
+def reference_path(sc: cfg.Scenario, t: np.ndarray | None = None, csv_columns: dict | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(x_ref [m], v_ref [m/s]) of a per-axis reference at every control instant (or at the times
+    t [s]: a live node's block of periods), each of shape (len(t), dof) (blocks/trajectory.py; a CSV
+    path interpolated, its velocity given or the difference of x_ref; csv_columns: the file's
+    columns read once by read_path_columns, else it is read here). Every value depends only on its
+    own instant (and, for a CSV path's differenced velocity, its neighbours), so a block computed
+    with one instant of margin on each side is bit for bit the whole run's."""
     ref = sc.operator.reference
     nd = sc.simulation.dof
     dt = sc.simulation.dt_s
-    t = np.arange(sc.n_steps) * dt
+    if t is None:
+        t = np.arange(sc.n_steps) * dt
     if isinstance(ref, cfg.Sinusoids):
         zero = [0.0] * nd
         return sinusoids(t, ref.amplitude_m, ref.frequency_hz, ref.phase_rad or zero, ref.offset_m or zero)
@@ -216,17 +221,26 @@ def reference_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray]:
         return waypoints(t, ref.start_m or [0.0] * nd, [p.to_m for p in w], [p.move_s for p in w],
                          [p.hold_s for p in w])
     if isinstance(ref, cfg.CsvPath):
-        return read_path_csv(ref.path, nd, t, dt)
+        return read_path_csv(ref.path, nd, t, dt, csv_columns)
     raise TypeError(ref)
 
 
-def read_path_csv(path, nd: int, t: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """A csv-path reference at times t: columns t, x0 .. x{nd-1} interpolated; v0 .. v{nd-1} if all
-    are given, else np.gradient of x_ref. ChannelInputError (one line) if a column is missing or t
-    does not increase."""
+def read_path_columns(path, nd: int) -> dict:
+    """The columns of a csv-path file: t, x0 .. x{nd-1} and the velocities v0 .. if given."""
     xs = tuple(f"x{i}" for i in range(nd))
     vs = tuple(f"v{i}" for i in range(nd))
-    cols = read_csv_columns(path, "operator.reference.path", ("t",) + xs, vs)
+    return read_csv_columns(path, "operator.reference.path", ("t",) + xs, vs)
+
+
+def read_path_csv(path, nd: int, t: np.ndarray, dt: float, cols: dict | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """A csv-path reference at times t: columns t, x0 .. x{nd-1} interpolated; v0 .. v{nd-1} if all
+    are given, else np.gradient of x_ref. ChannelInputError (one line) if a column is missing or t
+    does not increase. cols: the file's columns if already read (read_path_columns)."""
+    xs = tuple(f"x{i}" for i in range(nd))
+    vs = tuple(f"v{i}" for i in range(nd))
+    if cols is None:
+        cols = read_path_columns(path, nd)
     tt = cols["t"]
     if np.any(np.diff(tt) <= 0):
         raise ChannelInputError(f"operator.reference.path {str(path)!r}: t must increase")

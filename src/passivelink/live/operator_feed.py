@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..blocks.operator import multisine_force
-from ..engine.prepare import read_reference_csv, reference_trajectory
+from ..engine.prepare import read_path_columns, read_reference_csv, reference_path, reference_trajectory
 from ..plants.builtin import SimMasterPlant
 from ..scenario import config as cfg
 
@@ -37,6 +37,11 @@ class OperatorFeed:
         self.hand = op.kind == "hand"
         # a CSV reference is read once (its size is the file's, not the run's)
         self._csv = read_reference_csv(op.reference.path) if self.hand and isinstance(op.reference, cfg.CsvReference) else None
+        # a per-axis reference (sinusoids, waypoints, csv-path): x_ref and v_ref have dof columns
+        self.path = self.hand and isinstance(op.reference, cfg.PATH_REFERENCES)
+        nd = sc.simulation.dof
+        self._path_cols = (read_path_columns(op.reference.path, nd)
+                           if self.path and isinstance(op.reference, cfg.CsvPath) else None)
         self._lo = self._hi = 0
         self._f = self._x = self._v = np.zeros(0)
 
@@ -50,7 +55,12 @@ class OperatorFeed:
         dt, n = self.dt, self.n
         k = np.arange(lo, hi)
         t = k * dt  # as operator_inputs: np.arange(n) * dt, element by element
-        if self.hand:
+        if self.path:  # engine/prepare.reference_path on the block's instants, with the same margin
+            a, b = max(0, lo - 1), min(n, hi + 1)
+            x_ext, v_ext = reference_path(self.sc, np.arange(a, b) * dt, self._path_cols)
+            x_ref = x_ext[lo - a:lo - a + (hi - lo)].copy()
+            v_ref = v_ext[lo - a:lo - a + (hi - lo)].copy()
+        elif self.hand:
             a, b = max(0, lo - 1), min(n, hi + 1)  # one period of margin for the central difference
             x_ext = self._x_ref(np.arange(a, b) * dt)
             x_ref = x_ext[lo - a:lo - a + (hi - lo)].copy()
@@ -76,6 +86,8 @@ class OperatorFeed:
             self._lo, self._hi = lo, min(self.n, lo + self.block)
             self._f, self._x, self._v = self.compute(self._lo, self._hi)
         i = j - self._lo
+        if self.path:  # x_ref, v_ref per axis (f_script stays along operator.direction)
+            return float(self._f[i]), self._x[i], self._v[i]
         return float(self._f[i]), float(self._x[i]), float(self._v[i])
 
     def held_bytes(self) -> int:
@@ -102,4 +114,6 @@ class FeedMasterPlant(SimMasterPlant):
             return self.feed.at(k)
         f, x, v = self.feed.at(k)
         u = self._u
+        if self.feed.path:  # operator_inputs: a per-axis reference as it is, the forces along u
+            return f * u, x, v
         return f * u, x * u, v * u
