@@ -14,14 +14,29 @@ from .device import actuated_step
 
 
 @jitable
+def hand_offset(k_h, b_h, f_script, x_ref, v_ref):
+    """The hand's force f_h = f_script + K_h (x_ref - x') + B_h (v_ref - v') as a passive external
+    term of the implicit device step: its offset f_script + K_h x_ref + B_h v_ref [N] (the step
+    adds -B_h v' - K_h x')."""
+    return f_script + k_h * x_ref + b_h * v_ref
+
+
+@jitable
+def hand_force(k_h, b_h, f_script, x_ref, v_ref, x1, v1):
+    """The hand's force [N] on the master at the end-of-step state (x', v'):
+    f_h = f_script + K_h (x_ref - x') + B_h (v_ref - v')."""
+    return f_script + k_h * (x_ref - x1) + b_h * (v_ref - v1)
+
+
+@jitable
 def hand_step(x, v, mass, viscosity, k_h, b_h, f_script, x_ref, v_ref, f0, c, k, f_max, dt):
     """Master device over one period held by the hand, with the actuator command (f0, c, k).
 
     f_h = f_script + K_h (x_ref - x') + B_h (v_ref - v') [N]. Returns (x', v', F_act, f_h).
     """
-    f_ext = f_script + k_h * x_ref + b_h * v_ref
+    f_ext = hand_offset(k_h, b_h, f_script, x_ref, v_ref)
     x1, v1, fa = actuated_step(x, v, mass, viscosity, k_h, b_h, f_ext, f0, c, k, f_max, dt)
-    return x1, v1, fa, f_script + k_h * (x_ref - x1) + b_h * (v_ref - v1)
+    return x1, v1, fa, hand_force(k_h, b_h, f_script, x_ref, v_ref, x1, v1)
 
 
 def multisine_tones(f_min_hz, f_max_hz, period_s):

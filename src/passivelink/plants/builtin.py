@@ -18,7 +18,7 @@ import numpy as np
 
 from ..blocks.device import actuated_step, coupled_step
 from ..blocks.environment import environment_force, wall_terms
-from ..blocks.operator import hand_step
+from ..blocks.operator import hand_force, hand_offset, hand_step
 from ..blocks.sensors import sense
 from ..core.jit import jitable
 from ..core.layout import (
@@ -237,8 +237,8 @@ def master_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_
 def master_coupled_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1, fa, f_h, w):
     """master_advance for a device whose axes are coupled by its mass or viscosity matrix: the
     isotropic hand (K_h I, B_h I) is a passive external term of coupled_actuated_step, f_h =
-    f_script + K_h (x_ref - x') + B_h (v_ref - v') per axis (blocks/operator.hand_step in nd axes;
-    for a diagonal matrix the same doubles as the per-axis hand_step)."""
+    f_script + K_h (x_ref - x') + B_h (v_ref - v') per axis (blocks/operator.hand_offset and
+    hand_force, the terms of hand_step: for a diagonal matrix the same doubles as per axis)."""
     n_sub = int(p[P_SUBSTEPS])
     h = p[P_DT] / n_sub
     hand = p[P_OP_HAND]
@@ -256,7 +256,7 @@ def master_coupled_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1
             k_ext[i, j] = 0.0
         c_ext[i, i] = b_h
         k_ext[i, i] = k_h
-        f_ext[i] = f_script[i] + k_h * x_ref[i] + b_h * v_ref[i]
+        f_ext[i] = hand_offset(k_h, b_h, f_script[i], x_ref[i], v_ref[i])
         x1[i] = x[i]
         v1[i] = v[i]
         fa[i] = 0.0
@@ -267,7 +267,7 @@ def master_coupled_advance(p, nd, x, v, f_script, x_ref, v_ref, f0, c, k, x1, v1
             x1[i] = xt[i]
             v1[i] = vt[i]
             fa[i] += fa_t[i]
-            f_h[i] += f_script[i] + k_h * (x_ref[i] - xt[i]) + b_h * (v_ref[i] - vt[i])
+            f_h[i] += hand_force(k_h, b_h, f_script[i], x_ref[i], v_ref[i], xt[i], vt[i])
     if n_sub > 1:
         for i in range(nd):
             fa[i] = fa[i] / n_sub
