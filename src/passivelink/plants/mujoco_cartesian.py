@@ -31,11 +31,49 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
+from ..core.jitcache import configure_cache
 from ..core.layout import D_FMAX, DEVICE_STRIDE, P_DT, P_NDOF, P_SAMPLED, P_SLAVE, SE_WIDTH
 from .base import PlantConfigError
 from .builtin import device_read
 from .mujoco import MujocoPlant, force_sensor_id, import_mujoco, joint_names, load_model
+
+
+configure_cache()
+
+
+# The arithmetic of a command's sub-step, compiled: per axis a handful of flops, which as NumPy
+# operations on arrays of 1-3 elements cost ~25 temporaries (~15 us) per sub-step against MuJoCo's
+# own ~7 us step. The same IEEE operations in the same order as element-wise NumPy, so the same
+# doubles (the cross-check and dry-run tests compare traces bit for bit).
+@njit(cache=True, nogil=True)
+def servo_load(f0, c, k, qpos, qvel, qadr, dofs, f_max, b0, dof_damping, qfrc_applied, sub):
+    """Before a sub-step: each axis's impedance command F = f0 - c v - k x at the sub-step's start.
+    An axis whose damping is integrated implicitly (c != 0, F finite, |F| within the force limit)
+    gets c added to its joint damping b0 and its spring f0 - k x applied; the others hold their
+    force clamped at the limit (a non-finite F: zero). sub[0] = implicit?, sub[1] = the held force,
+    sub[2] = the spring, per axis, for servo_accumulate."""
+    for i in range(dofs.shape[0]):
+        x, v = qpos[qadr[i]], qvel[dofs[i]]
+        f = f0[i] - c[i] * v - k[i] * x
+        finite = math.isfinite(f)
+        implicit = c[i] != 0.0 and finite and abs(f) <= f_max[i]
+        held = min(max(f, -f_max[i]), f_max[i]) if finite else 0.0
+        spring = f0[i] - k[i] * x
+        dof_damping[dofs[i]] = b0[i] + (c[i] if implicit else 0.0)
+        qfrc_applied[dofs[i]] = spring if implicit else held
+        sub[0, i], sub[1, i], sub[2, i] = 1.0 if implicit else 0.0, held, spring
+
+
+@njit(cache=True, nogil=True)
+def servo_accumulate(c, qvel, qfrc_constraint, dofs, sub, sums):
+    """After the sub-step: add the force the servo applied over it to sums[0] (the spring minus c
+    times the end-of-step velocity, or the held force) and the constraint force on each axis,
+    -qfrc_constraint, to sums[1] [N]."""
+    for i in range(dofs.shape[0]):
+        sums[0, i] += sub[2, i] - c[i] * qvel[dofs[i]] if sub[0, i] != 0.0 else sub[1, i]
+        sums[1, i] += -qfrc_constraint[dofs[i]]
 
 
 class MujocoCartesianPlant(MujocoPlant):
@@ -91,6 +129,8 @@ class MujocoCartesianPlant(MujocoPlant):
         self.se = np.zeros(SE_WIDTH * nd)
         self._meas = np.zeros((2, nd))
         self._periods_since_read = 1
+        self._f0, self._c, self._k = np.zeros(nd), np.zeros(nd), np.zeros(nd)  # the command, per axis
+        self._substep = np.zeros((3, nd))  # servo_load -> servo_accumulate
         zeros = 0.0 if nd == 1 else np.zeros(nd)
         self._cmd = (zeros, zeros, zeros)
         self._row = ()
@@ -149,39 +189,27 @@ class MujocoCartesianPlant(MujocoPlant):
 
     # --- actuation -------------------------------------------------------------------------------
     def command(self, k, f0, c, k_):
-        mj, m, d = self._mj, self.model, self.data
-        nd = self.ndof
-        if nd == 1:
-            f0a, ca, ka = np.array([f0], dtype=float), np.array([c], dtype=float), np.array([k_], dtype=float)
-        else:
-            f0a, ca, ka = np.asarray(f0, dtype=float), np.asarray(c, dtype=float), np.asarray(k_, dtype=float)
+        m, d = self.model, self.data
+        f0a, ca, ka = self._f0, self._c, self._k
+        f0a[:], ca[:], ka[:] = f0, c, k_
         self._cmd = (f0, c, k_)
         self._periods_since_read += 1
-        qadr, dofs, b0, f_max = self.qadr, self.dofs, self.joint_damping, self.f_max_axes
         x0, v0 = self._true_axes()
-        fa_sum = np.zeros(nd)
-        fe_sum = np.zeros(nd)
+        x0, v0 = self._axes(x0), self._axes(v0)  # copies: qpos/qvel move on below
+        sums = np.zeros((2, self.ndof))  # the sub-steps' applied and constraint forces [N]
+        ax = (self.qadr, self.dofs, self.f_max_axes, self.joint_damping)
+        sub = self._substep  # implicit?, held force, spring per axis
+        qpos, qvel, damping, applied, constraint = d.qpos, d.qvel, m.dof_damping, d.qfrc_applied, d.qfrc_constraint
+        mj_step = self._mj.mj_step
         for _ in range(self.substeps):
-            x, v = d.qpos[qadr], d.qvel[dofs]
-            f = f0a - ca * v - ka * x
-            with np.errstate(invalid="ignore"):
-                finite = np.isfinite(f)
-                # the axes whose servo damping acts on the end-of-step velocity (as joint damping, which
-                # MuJoCo's implicit integrators integrate implicitly: an explicit c = 31 N s/m on 10 g is
-                # unstable at 1 ms steps); the others hold their clamped force over the sub-step
-                implicit = (ca != 0.0) & finite & (np.abs(f) <= f_max)
-                held = np.where(finite, np.clip(f, -f_max, f_max), 0.0)
-            spring = f0a - ka * x
-            m.dof_damping[dofs] = b0 + np.where(implicit, ca, 0.0)
-            d.qfrc_applied[dofs] = np.where(implicit, spring, held)
-            mj.mj_step(m, d)
-            fa_sum += np.where(implicit, spring - ca * d.qvel[dofs], held)
-            fe_sum += -d.qfrc_constraint[dofs]  # the constraint force of the step just taken
-        m.dof_damping[dofs] = b0
+            servo_load(f0a, ca, ka, qpos, qvel, *ax, damping, applied, sub)
+            mj_step(m, d)
+            servo_accumulate(ca, qvel, constraint, self.dofs, sub, sums)
+        m.dof_damping[self.dofs] = self.joint_damping
         self._fresh = False
         n = self.substeps
-        self._row = (self._axes(x0), self._axes(v0), self._axes(fe_sum / n))
-        self._last_force = self._axes(fa_sum / n)
+        self._row = (x0, v0, self._axes(sums[1] / n))
+        self._last_force = self._axes(sums[0] / n)
         return self._last_force
 
     def state(self):
