@@ -289,13 +289,16 @@ def test_cli_a_one_axis_model_on_three_axes_exits_2_and_writes_nothing(tmp_path)
 
 
 @pytest.mark.slow
-def test_crosscheck_against_the_analytic_oblique_wall_and_the_doc_table_is_current():
+# the table's runs in two halves, so that they run on two workers (each ~20 s of CPU)
+@pytest.mark.parametrize("half", [0, 1])
+def test_crosscheck_against_the_analytic_oblique_wall_and_the_doc_table_is_current(half):
     """The cross-check of docs/plants.md (paper/plant_check_ndof.py): per controller and mode the
     MuJoCo plane and the analytic wall agree (onsets within 2 ms, rms |f_e| difference < 5 % of its
     peak, f_e along the normal within 1 deg), and the doc shows these numbers."""
-    from passivelink.paper.plant_check_ndof import crosscheck, doc_section
+    from passivelink.paper.plant_check_ndof import RUNS, crosscheck, doc_section
 
-    results = crosscheck()
+    runs = RUNS[:3] if half == 0 else RUNS[3:]
+    results = crosscheck(runs)
     for key, r in results.items():
         assert not r["diverged"], (key, r)
         assert r["holds_above_grazing"], (key, r)
@@ -303,7 +306,14 @@ def test_crosscheck_against_the_analytic_oblique_wall_and_the_doc_table_is_curre
         assert r["direction_error_mujoco_deg"] < 1.0 and r["direction_error_analytic_deg"] < 1.0, (key, r)
     doc = (ROOT / "docs" / "plants.md").read_text()
     section = re.search(r"<!-- BEGIN crosscheck-3dof -->\n(.*?)<!-- END crosscheck-3dof -->", doc, re.S)
-    assert section is not None and section.group(1) == doc_section(results)
+    assert section is not None
+    # the doc's table is doc_section of all RUNS: its header, then one row per run in RUNS' order
+    mine = doc_section(results).splitlines()
+    table = section.group(1).splitlines()
+    head = len(mine) - len(runs)
+    assert table[:head] == mine[:head] and len(table) == head + len(RUNS)
+    first = 0 if half == 0 else 3
+    assert table[head + first:head + first + len(runs)] == mine[head:]
 
 
 def test_a_sweep_of_the_3d_mujoco_slave_gives_the_ndof_metrics_of_single_runs():

@@ -136,24 +136,35 @@ def test_mujoco_kind_validation():
 
 
 @pytest.mark.slow
-def test_crosscheck_against_the_analytic_wall_holds_and_the_doc_table_is_current():
+def _crosscheck_labels():
+    from passivelink.paper.plant_check import SETTINGS
+
+    return list(SETTINGS)
+
+
+# one test per settings (the doc's two tables), so that the two ~20 s halves run on two workers
+@pytest.mark.parametrize("label", _crosscheck_labels())
+def test_crosscheck_against_the_analytic_wall_holds_and_the_doc_table_is_current(label):
     """The issue's criterion per controller (paper/plant_check.py), and docs/plants.md shows these
     numbers (scripts/make_plants_doc.py writes them)."""
-    from passivelink.paper.plant_check import crosscheck_all, doc_section
+    from passivelink.paper.plant_check import SETTINGS, crosscheck, doc_section
 
-    results = crosscheck_all()
-    for label, by_controller in results.items():
-        for name, r in by_controller.items():
-            # the MuJoCo twin diverges exactly where the analytic run does; where neither does the
-            # criterion holds (grazing touches at the 1 mN threshold aside, listed in the table)
-            assert r["diverged_analytic"] == r["diverged_mujoco"], (label, name, r)
-            if not r["diverged"]:
-                assert r["holds_above_grazing"], (label, name, r)
-                assert r["max_onset_difference_s"] <= 0.002 and r["rms_over_peak"] < 0.05, (label, name, r)
-    assert not any(r["diverged"] for r in results[next(iter(results))].values())  # ideal-servo: none
+    by_controller = crosscheck(settings=SETTINGS[label])
+    for name, r in by_controller.items():
+        # the MuJoCo twin diverges exactly where the analytic run does; where neither does the
+        # criterion holds (grazing touches at the 1 mN threshold aside, listed in the table)
+        assert r["diverged_analytic"] == r["diverged_mujoco"], (label, name, r)
+        if not r["diverged"]:
+            assert r["holds_above_grazing"], (label, name, r)
+            assert r["max_onset_difference_s"] <= 0.002 and r["rms_over_peak"] < 0.05, (label, name, r)
+    if label == next(iter(SETTINGS)):
+        assert not any(r["diverged"] for r in by_controller.values())  # ideal-servo: none
     doc = (ROOT / "docs" / "plants.md").read_text()
     section = re.search(r"<!-- BEGIN crosscheck -->\n(.*?)<!-- END crosscheck -->", doc, re.S)
-    assert section is not None and section.group(1) == doc_section(results)
+    assert section is not None
+    # the section is one table per settings, in SETTINGS' order (doc_section); this one is current
+    assert re.findall(r"^\*\*(.+)\*\*$", section.group(1), re.M) == list(SETTINGS)
+    assert doc_section({label: by_controller}) in section.group(1)
 
 
 def _mujoco_raw():
