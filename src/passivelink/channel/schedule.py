@@ -5,18 +5,18 @@ control instant at or after its arrival, and never in the step it was sent (one 
 transport minimum, the same in both directions). The receiver keeps the newest packet by sequence
 that has arrived, so at step n it holds max{k : a_k <= n}; a late, older packet is ignored --
 as channel/receiver.accept does live. `arrival_step` is the one definition of that rule;
-`fill_held` applies it to a run (compiled for prepare and for the batch engine alike).
+`fill_held` applies it to a run (compiled for prepare and for the batch engine alike; interpreted
+for a short run in a process without Numba, see held_sequence).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
-from numba import njit
 
 from ..core.jit import jitable
-from ..core.jitcache import configure_cache
 from ..scenario.config import ring_size  # noqa: F401  (defined with the scenario's buffer bound)
 
 
@@ -56,8 +56,23 @@ def fill_held(delays_s, dt, ring_n, out):
         out[i] = newest
 
 
-configure_cache()
-fill_held_jit = njit(cache=True, nogil=True)(fill_held)
+# Up to this many packets, held_sequence interprets fill_held when Numba is not loaded yet: ~2 us
+# per packet interpreted, against ~0.5 s to import Numba and load the compiled pass (the
+# interpreted engine needs no Numba at all, engine/choice.py).
+INTERPRET_HELD_MAX_STEPS = 100_000
+_FILL_HELD_JIT: list = []
+
+
+def fill_held_jit():
+    """fill_held compiled (cached on disk), made on first use."""
+    if not _FILL_HELD_JIT:
+        from numba import njit  # lazy: Numba (~0.5 s), only when the pass is worth compiling
+
+        from ..core.jitcache import configure_cache
+
+        configure_cache()
+        _FILL_HELD_JIT.append(njit(cache=True, nogil=True)(fill_held))
+    return _FILL_HELD_JIT[0]
 
 
 def arrival_steps(delays_s: np.ndarray, dt: float, ring_n: int) -> np.ndarray:
@@ -65,8 +80,15 @@ def arrival_steps(delays_s: np.ndarray, dt: float, ring_n: int) -> np.ndarray:
     return np.array([arrival_step(k, float(d), dt, ring_n) for k, d in enumerate(delays_s)], dtype=np.int64)
 
 
-def held_sequence(delays_s: np.ndarray, dt: float, ring_n: int) -> np.ndarray:
-    """held[n] = newest sequence number arrived by step n (-1 before the first arrival)."""
+def held_sequence(delays_s: np.ndarray, dt: float, ring_n: int, compiled: bool | None = None) -> np.ndarray:
+    """held[n] = newest sequence number arrived by step n (-1 before the first arrival).
+
+    compiled=None: the compiled pass if Numba is loaded already or the run is longer than
+    INTERPRET_HELD_MAX_STEPS, else fill_held interpreted (the same function; integers, so the same
+    result: tests/test_channel.py)."""
     out = np.empty(delays_s.shape[0], dtype=np.int64)
-    fill_held_jit(np.ascontiguousarray(delays_s, dtype=np.float64), dt, ring_n, out)
+    delays = np.ascontiguousarray(delays_s, dtype=np.float64)
+    if compiled is None:
+        compiled = "numba" in sys.modules or delays.shape[0] > INTERPRET_HELD_MAX_STEPS
+    (fill_held_jit() if compiled else fill_held)(delays, float(dt), int(ring_n), out)
     return out

@@ -51,12 +51,13 @@ def _root(
 ):
     """Delayed bilateral teleoperation with passivity-based control: simulate, compare, reproduce."""
 
-ENGINE_HELP = "compiled (Numba, default) or reference (the same loop interpreted; the oracle)."
+ENGINE_HELP = ("auto (default: the interpreter for a run too short to be worth loading or compiling Numba's loop, "
+               "else compiled), compiled (Numba) or reference (the same loop interpreted; the oracle). "
+               "All give the same trace.")
+ENGINES = ("auto", "compiled", "reference")  # engine/simulate.ENGINES, without importing the engine
 
 
 def _engine(name: str) -> str:
-    from ..engine.simulate import ENGINES  # lazy: the engine loads Numba
-
     if name not in ENGINES:
         raise CliError(f"--engine {name!r} is unknown; allowed: {', '.join(ENGINES)}")
     return name
@@ -70,24 +71,41 @@ def _load(scenario: str, overrides: list[str] | None):
 
 def _started(sc, names: list[str], engine: str) -> None:
     """One status line on stderr before a simulation starts (a long run is not silent; stdout stays
-    the table or the JSON)."""
-    status_line(f"simulating {sc.name} ({sc.simulation.duration_s:g} s) with {', '.join(names)} ({engine} engine)")
+    the table or the JSON): which engine runs and, chosen by auto, why."""
+    status_line(f"simulating {sc.name} ({sc.simulation.duration_s:g} s) with {', '.join(names)} ({engine})")
 
 
 def _simulate_checked(sc, controllers: list[str], engine: str):
-    """Validate every input before anything is written, then run."""
-    from ..engine.prepare import prepare  # lazy: Numba
-    from ..engine.simulate import simulate  # lazy: Numba
+    """Validate every input before anything is written, then run (on the engine auto picks once for
+    all the controllers, engine/choice.py)."""
+    from ..engine.prepare import prepare  # lazy: the scenario's arrays (NumPy; Numba only if compiled)
+    from ..engine.simulate import simulate  # lazy: as prepare
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         # raises on unknown controller / unreadable CSV before any output; the runs use these inputs
         prepared = [prepare(sc, c) for c in controllers]
     warn_lines(caught)
-    _started(sc, controllers, engine)
+    choice = None
+    if engine == "auto":
+        from ..engine.choice import choose_for  # lazy: reads the cache directory, imports no Numba
+
+        choice = choose_for(sc, prepared)
+        _started(sc, controllers, f"{choice.engine} engine: {choice.reason}")
+    else:
+        _started(sc, controllers, f"{engine} engine")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return [simulate(sc, c, engine=engine, inputs=inp) for c, inp in zip(controllers, prepared)]
+        return [simulate(sc, c, engine=engine, inputs=inp, choice=choice) for c, inp in zip(controllers, prepared)]
+
+
+def _with_engine(prov: dict, traces) -> dict:
+    """Provenance plus the engine that ran the simulations (and why, if auto chose it)."""
+    info = traces[0].info
+    prov["engine"] = info["engine"]
+    if "engine_choice" in info:
+        prov["engine_choice"] = info["engine_choice"]
+    return prov
 
 
 EXPORTS = ("csv", "mat", "mcap")
@@ -146,14 +164,14 @@ def run(
     out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default out/<scenario>/<controller>)."),
     as_json: bool = typer.Option(False, "--json", help=_json_help(
         "metrics", "trace.parquet, metrics.json, figure.png (unless --no-figure), --export's")),
-    engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
+    engine: str = typer.Option("auto", "--engine", metavar="ENGINE", help=ENGINE_HELP),
     export: Optional[str] = typer.Option(None, "--export", metavar="FORMATS", help="Also write the trace as csv, mat and/or mcap (comma-separated)."),
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
     fmt: str = format_option(),
     style: Optional[str] = style_option(),
 ):
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
-    from ..analysis.metrics import metrics  # lazy: Numba
+    from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
 
     sc = _load(scenario, set_)
     name = controller or sc.controller
@@ -164,7 +182,7 @@ def run(
     out = out or Path("out") / sc.name / name
     check_output_dir(out)  # a folder that cannot be made fails before the run, not after
     (tr,) = _simulate_checked(sc, [name], engine)
-    doc = document(provenance([sc]), "metrics", metrics(tr))
+    doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
     written = ["trace.parquet", "metrics.json"]
     with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
         tr.to_parquet(tmp / "trace.parquet")
@@ -203,12 +221,12 @@ def compare(
     out: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Output folder (default out/<scenario>/compare)."),
     as_json: bool = typer.Option(False, "--json", help=_json_help(
         "metrics keyed by controller", "metrics.json, compare.png, <controller>.parquet per simulated controller")),
-    engine: str = typer.Option("compiled", "--engine", metavar="ENGINE", help=ENGINE_HELP),
+    engine: str = typer.Option("auto", "--engine", metavar="ENGINE", help=ENGINE_HELP),
     fmt: str = format_option(),
     style: Optional[str] = style_option(),
 ):
     """Run several controllers on one scenario: table, overlay figure, metrics.json keyed by controller."""
-    from ..analysis.metrics import metrics  # lazy: Numba
+    from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
     from ..analysis.plots import compare_figure  # lazy: matplotlib
     from ..trace.trace import read_trace  # lazy: Numba (the controller registry)
 
@@ -225,7 +243,7 @@ def compare(
         labels.append(f"{tr.controller} ({tr.source}: {p.stem})")
         traces.append(tr)
     rows = {lab: metrics(tr) for lab, tr in zip(labels, traces)}
-    prov = provenance([sc])
+    prov = _with_engine(provenance([sc]), traces)
     if trace:
         prov["traces"] = [str(p) for p in trace]
     doc = document(prov, "metrics", rows)

@@ -4,6 +4,15 @@
 plants call it as is) and lets Numba compile it inline when a jitted function calls it (the
 compiled and batch engines, the live node's compiled half). So each equation exists once.
 
+Registration with Numba is deferred: importing a block imports no Numba (~0.5 s of a short
+interpreted `run`). ``jitable`` records the function; ``register_all()`` hands every recorded
+function to numba.extending.register_jitable (which returns the function itself, so nothing
+the interpreter calls changes) and sets the LLVM option below. Whatever compiles calls it first:
+core/jitcache.configure_cache(), which every compiling module calls before its njit. Once it ran
+(or when Numba is already imported, e.g. by a test that jits a block itself), ``jitable``
+registers at once. A jitted function calling a block that was never registered fails to type
+("Untyped global name"), loudly; it cannot run other code.
+
 Blocks are compiled without Numba's reference counting (``_nrt=False``): they only read and
 write arrays they are given, and the atomic reference-count updates on every array argument were
 more than half of the compiled step time (docs/benchmarks.md). Functions that
@@ -12,9 +21,7 @@ allocate arrays (the loop, the metrics) use ``jitable_alloc``.
 
 import os
 import re
-
-import llvmlite.binding as llvm
-from numba.extending import register_jitable
+import sys
 
 # LLVM inlines a call only if the callee's cost is under a threshold (225 at Numba's -O3). The
 # functions of a control period (engine/period.py: the halves, `step`) are far above it, and one
@@ -26,13 +33,53 @@ from numba.extending import register_jitable
 # the same code). So the threshold is raised for this process, before anything is compiled
 # (PASSIVELINK_INLINE_THRESHOLD; 0 keeps LLVM's default): at 10,000 the whole period is inlined
 # into the loop whatever was compiled before. It is part of the cache key (core/jitcache.py) and
-# applies to every Numba compilation in the process.
+# applies to every Numba compilation in the process (set by register_all, before any).
 INLINE_THRESHOLD = int(os.environ.get("PASSIVELINK_INLINE_THRESHOLD", "10000"))
-if INLINE_THRESHOLD > 0:
-    llvm.set_option("passivelink", f"-inline-threshold={INLINE_THRESHOLD}")
 
-jitable = register_jitable(_nrt=False)
-jitable_alloc = register_jitable
+# (function, register_jitable keyword arguments), in the order the modules defined them
+_PENDING: list[tuple[object, dict]] = []
+_REGISTERED = False
+
+
+def register_all() -> None:
+    """Register every recorded block with Numba (once per process; later ones register at once)
+    and set the LLVM inline threshold. Call before compiling anything that inlines blocks."""
+    global _REGISTERED
+    if not _REGISTERED:
+        import llvmlite.binding as llvm
+
+        if INLINE_THRESHOLD > 0:
+            llvm.set_option("passivelink", f"-inline-threshold={INLINE_THRESHOLD}")
+        _REGISTERED = True
+    if _PENDING:
+        from numba.extending import register_jitable
+
+        pending = list(_PENDING)
+        _PENDING.clear()
+        for fn, options in pending:  # as the decorators were written before: @register_jitable(_nrt=False), @register_jitable
+            register_jitable(**options)(fn) if options else register_jitable(fn)
+
+
+def registered() -> bool:
+    """Whether register_all() has run in this process."""
+    return _REGISTERED
+
+
+def _mark(fn, options: dict):
+    _PENDING.append((fn, options))
+    if _REGISTERED or "numba" in sys.modules:
+        register_all()
+    return fn
+
+
+def jitable(fn):
+    """A block: plain Python, inlined into compiled callers without reference counting."""
+    return _mark(fn, {"_nrt": False})
+
+
+def jitable_alloc(fn):
+    """As jitable, for functions that allocate arrays (reference counting kept)."""
+    return _mark(fn, {})
 
 
 def specialise(tag: str):
@@ -54,4 +101,4 @@ def specialise(tag: str):
     return rename
 
 
-__all__ = ["INLINE_THRESHOLD", "jitable", "jitable_alloc", "specialise"]
+__all__ = ["INLINE_THRESHOLD", "jitable", "jitable_alloc", "register_all", "registered", "specialise"]

@@ -8,24 +8,49 @@ Files that can hold no compiled code (figures, the warm-up driver) are left out 
 editing a figure does not throw away every compiled loop (tests/test_startup_imports.py checks
 they define and import no jit-compiled code). The hash is computed once per process (it reads
 every source file; the engine modules each ask for it at import).
+
+This module imports Numba only in configure_cache(): `is_cached` tells whether a function's
+machine code is in the cache directory without it (the engine choice, engine/choice.py, asks
+before deciding whether Numba is worth loading).
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
+import inspect
+import io
+import json
 import os
+import pickle
+import re
+import sys
 from pathlib import Path
 
-import numba
-
-from .jit import INLINE_THRESHOLD
+from .jit import INLINE_THRESHOLD, register_all
 
 _PKG = Path(__file__).resolve().parent.parent
 # Folders whose code can end up inside a compiled function.
 _JIT_DIRS = ("core", "blocks", "controllers", "plants", "channel", "engine", "analysis")
-# ... except these, which only draw or drive compilation (relative to the package)
-NOT_JIT = ("analysis/plots.py", "engine/warmup.py")
+# ... except these, which only draw, drive compilation or choose the engine (relative to the package)
+NOT_JIT = ("analysis/plots.py", "engine/warmup.py", "engine/choice.py")
+
+
+@functools.lru_cache(maxsize=None)
+def numba_version() -> str:
+    """numba.__version__ without importing Numba (~0.3 s): read from the generated numba/_version.py
+    that numba.__version__ itself comes from; imported if that file is not there or not readable."""
+    if "numba" in sys.modules:
+        return sys.modules["numba"].__version__
+    spec = importlib.util.find_spec("numba")
+    try:
+        text = (Path(spec.origin).parent / "_version.py").read_text()
+        return json.loads(re.search(r"version_json = '''(.*?)'''", text, re.S).group(1))["version"]
+    except (AttributeError, OSError, TypeError, ValueError, KeyError):
+        import numba
+
+        return numba.__version__
 
 
 @functools.lru_cache(maxsize=None)
@@ -36,17 +61,81 @@ def source_hash() -> str:
     for path in sorted(paths):
         h.update(path.relative_to(_PKG).as_posix().encode())
         h.update(path.read_bytes())
-    h.update(numba.__version__.encode())
+    h.update(numba_version().encode())
     h.update(f"inline-threshold={INLINE_THRESHOLD}".encode())
     return h.hexdigest()[:16]
 
 
-def configure_cache() -> Path:
-    """Set numba.config.CACHE_DIR (unless the user set NUMBA_CACHE_DIR) and return it."""
+def cache_dir() -> Path:
+    """The directory Numba's cache of this source version is (or will be) in; nothing is created."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return Path(os.environ["NUMBA_CACHE_DIR"])
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "passivelink" / "numba"
-    path = base / source_hash()
+    return base / source_hash()
+
+
+def configure_cache() -> Path:
+    """Register the blocks with Numba (core/jit.register_all), set numba.config.CACHE_DIR (unless
+    the user set NUMBA_CACHE_DIR) and return it. Every module that compiles calls it first."""
+    register_all()
+    path = cache_dir()
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return path
+    import numba
+
     path.mkdir(parents=True, exist_ok=True)
     numba.config.CACHE_DIR = str(path)
     return path
+
+
+class _Opaque:
+    """Stands for any object of the cache index that is not the stamp (Numba's types), so the
+    index can be read without importing Numba."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __setstate__(self, state):
+        pass
+
+    def __call__(self, *args, **kwargs):
+        return _Opaque()
+
+
+class _IndexReader(pickle.Unpickler):
+    def find_class(self, module, name):
+        if module == "builtins":
+            return super().find_class(module, name)
+        return _Opaque
+
+
+def is_cached(py_func) -> bool:
+    """Whether Numba would load `py_func` (a plain function given to njit(cache=True)) from the cache
+    directory instead of compiling it: its index file exists, written by this Numba version, for this
+    content of its source file, and names at least one compiled signature whose data file is there.
+
+    The same file names and checks as numba/core/caching.py (UserProvidedCacheLocator,
+    IndexDataCacheFile: "<module>.<qualname>-<first line>.py<major><minor>.nbi" in
+    "<folder>_<sha1 of the folder path>", a pickled version string, then (sha256 of the source,
+    overloads)). Whether the signature is the one a run calls is not checked (a run calls one):
+    a wrong answer costs time (a compile or an interpretation), never a different result."""
+    try:
+        source = Path(os.path.abspath(inspect.getfile(py_func)))
+        folder = os.path.dirname(str(source))
+        sub = f"{os.path.basename(folder)}_{hashlib.sha1(folder.encode()).hexdigest()}"
+        full = f"{source.stem}.{py_func.__qualname__}".replace("<", "").replace(">", "")
+        base = f"{full}-{py_func.__code__.co_firstlineno}.py{sys.version_info[0]}{sys.version_info[1]}" \
+               f"{getattr(sys, 'abiflags', '')}"
+        index = cache_dir() / sub / f"{base}.nbi"
+        with open(index, "rb") as f:
+            version = pickle.load(f)
+            data = f.read()
+        if version != numba_version():
+            return False
+        stamp, overloads = _IndexReader(io.BytesIO(data)).load()
+        if stamp != hashlib.sha256(source.read_bytes()).digest() or not isinstance(overloads, dict):
+            return False
+        # the values are the data files' names
+        return any(isinstance(name, str) and (index.parent / name).is_file() for name in overloads.values())
+    except (OSError, pickle.UnpicklingError, ValueError, TypeError, EOFError, AttributeError):
+        return False

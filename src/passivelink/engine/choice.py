@@ -1,0 +1,106 @@
+"""engine="auto": interpret a run that is over before Numba would be ready, compile a long one.
+
+The reference engine interprets the very loop the compiled engine runs (engine/loop.py), bit for
+bit the same trace (tests/test_engines.py), at tens of microseconds per control period. The
+compiled engine runs a period in a fraction of a microsecond but first has to import Numba and load
+its loop from the on-disk cache (about half a second in a fresh process), or compile it when the
+cache does not hold it (seconds per controller). So the cheaper engine of a run follows from
+its length and from the cache's state, both known before anything is loaded:
+
+    interpreting:  steps x controllers x REFERENCE_S_PER_STEP
+    compiling:     NUMBA_IMPORT_S (0 if Numba is loaded already)
+                   + per controller LOAD_S if its loop is cached, else COMPILE_S
+                   + steps x controllers x COMPILED_S_PER_STEP
+
+and `choose` takes the smaller (a tie compiles). The constants are measured by
+`benchmarks/run.py --startup-only` (keys auto_*: fitted from `run` in fresh processes on both
+engines at two lengths, and an empty cache), which also reports the break-even these constants
+give against the measured one; the README's first-run section shows both. Whether a loop is
+cached is read from the cache directory without importing Numba (core/jitcache.is_cached).
+
+A wrong estimate costs time, never a different result: both engines give the same trace.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+# Measured on the 2-core VM (benchmarks/run.py --startup-only, auto_* keys; see the README's
+# first-run section for the run that measured them and for the break-even they give).
+REFERENCE_S_PER_STEP = 60e-6  # one control period interpreted, in a fresh process (first run)
+COMPILED_S_PER_STEP = 0.3e-6  # one control period compiled (the single-run loop, 1 axis)
+NUMBA_IMPORT_S = 0.45  # import Numba (and the SciPy BLAS check it makes), register the blocks
+LOAD_S = 0.12  # load one cached loop
+COMPILE_S = 10.0  # compile one loop into an empty cache (includes Numba's first-compile overhead)
+
+
+@dataclass(frozen=True)
+class Costs:
+    reference_s_per_step: float = REFERENCE_S_PER_STEP
+    compiled_s_per_step: float = COMPILED_S_PER_STEP
+    numba_import_s: float = NUMBA_IMPORT_S
+    load_s: float = LOAD_S
+    compile_s: float = COMPILE_S
+
+    def break_even_steps(self, cached: bool) -> int:
+        """Steps of one controller in a fresh process above which the compiled engine is cheaper."""
+        fixed = self.numba_import_s + (self.load_s if cached else self.compile_s)
+        return int(fixed / (self.reference_s_per_step - self.compiled_s_per_step))
+
+
+COSTS = Costs()
+
+
+@dataclass(frozen=True)
+class Choice:
+    engine: str  # "reference" or "compiled"
+    reason: str  # one line for the status line and the trace's info
+
+
+def choose(steps: int, cached: list[bool], numba_loaded: bool, costs: Costs = COSTS) -> Choice:
+    """The engine for `steps` control periods of each of len(cached) controllers, whose compiled
+    loops are (True) or are not (False) in the on-disk cache, in a process that has (or has not)
+    imported Numba."""
+    n = len(cached)
+    total = steps * n
+    interpret = total * costs.reference_s_per_step
+    compile_ = ((0.0 if numba_loaded else costs.numba_import_s)
+                + sum(costs.load_s if c else costs.compile_s for c in cached)
+                + total * costs.compiled_s_per_step)
+    state = ("cached" if all(cached) else "not cached" if not any(cached)
+             else f"{sum(cached)} of {n} cached")
+    loops = "compiled loop" if n == 1 else "compiled loops"
+    count = f"{steps:,} steps" + (f" x {n} controllers" if n > 1 else "")
+    if interpret < compile_:
+        return Choice("reference", f"{count}, {loops} {state}: interpreting ~{interpret:.2g} s "
+                                   f"< loading ~{compile_:.2g} s")
+    return Choice("compiled", f"{count}, {loops} {state}: ~{compile_:.2g} s to load and run "
+                              f"<= ~{interpret:.2g} s interpreted")
+
+
+def choose_for(sc, inputs, costs: Costs = COSTS) -> Choice:
+    """The engine for running scenario `sc` with each prepared RunInputs of `inputs`."""
+    from ..core.jitcache import is_cached
+    from ..plants.scenario_plants import object_plants_needed
+
+    objects = object_plants_needed(sc)
+    per_run = []
+    for inp in inputs:
+        per_run.append(all(is_cached(f) for f in compiled_functions(inp, objects)))
+    return choose(sc.n_steps, per_run, "numba" in sys.modules, costs)
+
+
+def compiled_functions(inp, objects: bool) -> list:
+    """The plain functions the compiled engine would load for one prepared run: the loop of
+    engine/loop.py (engine/compiled.run_loop_jit), or the two packed halves of a run around plant
+    objects (engine/compiled.half_jit)."""
+    from ..controllers import get_controller
+    from .loop import make_run_loop
+    from .period import make_period
+
+    ctrl = get_controller(inp.controller.name).for_mode(inp.controller.axes)
+    if objects:
+        period = make_period(ctrl, inp.ndof)
+        return [period.master_packed, period.slave_packed]
+    return [make_run_loop(ctrl, inp.ndof)]
