@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-HEAVY = ("numba", "pydantic", "matplotlib", "matplotlib.pyplot", "pyarrow", "pandas", "scipy", "scipy.io",
+HEAVY = ("numba", "llvmlite", "pydantic", "matplotlib", "matplotlib.pyplot", "pyarrow", "pandas", "scipy", "scipy.io",
          "distributed", "dask")
 
 PROBE = r"""
@@ -38,8 +38,13 @@ def test_the_cli_module_imports_none_of_the_heavy_libraries():
 
 
 def test_run_without_figure_loads_no_plotting_pandas_scipy_io_or_dask(tmp_path):
+    # 250 steps: --engine auto interprets them (engine/choice.py), so no Numba either
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
                        "--no-figure", "--json")
+    assert {"pydantic", "pyarrow"} <= got  # the scenario, the trace
+    assert not got & {"numba", "llvmlite", "scipy", "matplotlib", "pandas", "distributed", "dask"}, got
+    got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path / "c"),
+                       "--no-figure", "--json", "--engine", "compiled")
     assert {"numba", "pydantic", "pyarrow"} <= got  # the engine, the scenario, the trace
     assert not got & {"matplotlib", "pandas", "scipy.io", "distributed", "dask"}, got
 

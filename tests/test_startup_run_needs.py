@@ -4,9 +4,10 @@ benchmarks/run.py and the README's first-run section).
 
 - No library or package of another command: Dask, pandas, xarray, SciPy's signal/stats/io/optimize,
   the sweep, live, paper and map packages, the batch engine; no matplotlib with --no-figure.
-- One compiled loop: the cached Numba functions holding machine code afterwards are the run's own
-  loop and the held-sequence pass of its channel (what an empty cache compiles, and all it
-  compiles; the blocks they inline are compiled inside them).
+- An interpreted run (what --engine auto picks for a short one) imports no Numba or llvmlite.
+- One compiled loop: with --engine compiled, the cached Numba functions holding machine code
+  afterwards are the run's own loop and the held-sequence pass of its channel (what an empty
+  cache compiles, and all it compiles; the blocks they inline are compiled inside them).
 - A warm-up compiles exactly the signatures `run` then uses (no compilation left for the first run).
 - The files left out of the compiled cache's source hash (core/jitcache.NOT_JIT) hold no compiled code.
 """
@@ -28,12 +29,15 @@ try:
     main(sys.argv[1:])
 except SystemExit as exc:
     assert exc.code in (0, None), exc.code
-from numba.core.dispatcher import Dispatcher
-# the functions compiled on their own (cached on disk); the blocks they inline are compiled inside them
-held = sorted({o.py_func.__name__ for o in gc.get_objects()
-               if isinstance(o, Dispatcher) and o.signatures and type(o._cache).__name__ != "NullCache"})
+modules = sorted(sys.modules)
+held = []
+if "numba" in modules:
+    from numba.core.dispatcher import Dispatcher
+    # the functions compiled on their own (cached on disk); the blocks they inline are compiled inside them
+    held = sorted({o.py_func.__name__ for o in gc.get_objects()
+                   if isinstance(o, Dispatcher) and o.signatures and type(o._cache).__name__ != "NullCache"})
 print("COMPILED " + ",".join(held))
-print("MODULES " + ",".join(sorted(sys.modules)))
+print("MODULES " + ",".join(modules))
 """
 
 # what `run` never needs (the figure's own libraries are checked separately)
@@ -58,7 +62,8 @@ def _loaded(modules: set[str], names) -> set[str]:
 @pytest.fixture(scope="module")
 def no_figure(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    return _run("free-motion", "--set", "simulation.duration_s=0.05", "--out", str(out), "--no-figure", "--json")
+    return _run("free-motion", "--set", "simulation.duration_s=0.05", "--out", str(out), "--no-figure", "--json",
+                "--engine", "compiled")
 
 
 def test_run_without_figure_imports_nothing_another_command_needs(no_figure):
@@ -72,9 +77,20 @@ def test_run_holds_only_its_own_compiled_loop(no_figure):
     assert compiled == {"run_loop__proposed", "fill_held"}, compiled
 
 
+def test_an_interpreted_run_imports_no_numba(tmp_path):
+    # 250 steps: auto interprets (engine/choice.py; 250 x 60 us is far below Numba's import), and the
+    # blocks are not registered with Numba until something compiles (core/jit.register_all)
+    for args in (["--engine", "reference"], []):
+        compiled, modules = _run("wall-contact", "-c", "tdpa", "--set", "simulation.duration_s=0.05", "--out",
+                                 str(tmp_path / str(len(args))), "--no-figure", *args)
+        assert not _loaded(modules, ("numba", "llvmlite", "scipy")), _loaded(modules, ("numba", "llvmlite", "scipy"))
+        assert not _loaded(modules, NOT_NEEDED + FIGURE), _loaded(modules, NOT_NEEDED + FIGURE)
+        assert compiled == set()
+
+
 def test_run_with_figure_adds_only_the_figure(tmp_path):
     compiled, modules = _run("wall-contact", "-c", "tdpa", "--set", "simulation.duration_s=0.05", "--out",
-                             str(tmp_path), "--json")
+                             str(tmp_path), "--json", "--engine", "compiled")
     assert (tmp_path / "figure.png").stat().st_size > 0 and "matplotlib" in modules
     assert not _loaded(modules, NOT_NEEDED), _loaded(modules, NOT_NEEDED)
     assert compiled == {"run_loop__tdpa", "fill_held"}, compiled

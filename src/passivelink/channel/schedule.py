@@ -25,11 +25,15 @@ def arrival_step(k, d, dt, ring_n):
     """Arrival step of packet k with delay d [s]; -1 if lost (NaN) or delayed beyond the ring.
 
     The hop count is compared as a float before the integer conversion, so absurd delays are
-    dropped instead of overflowing.
+    dropped instead of overflowing (compiled, math.ceil returns an int64: ceil(1e303) wrapped to
+    a negative count and the packet arrived the next step; tests/test_engine_auto.py).
     """
     if not math.isfinite(d):
         return -1
-    hops = math.ceil(d / dt - 1e-9)
+    q = d / dt - 1e-9
+    if q >= ring_n - 1:
+        return -1
+    hops = math.ceil(q)
     if hops < 1.0:
         hops = 1.0
     if hops >= ring_n - 1:

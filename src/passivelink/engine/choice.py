@@ -79,16 +79,19 @@ def choose(steps: int, cached: list[bool], numba_loaded: bool, costs: Costs = CO
                               f"<= ~{interpret:.2g} s interpreted")
 
 
-def choose_for(sc, inputs, costs: Costs = COSTS) -> Choice:
-    """The engine for running scenario `sc` with each prepared RunInputs of `inputs`."""
-    from ..core.jitcache import is_cached
+def choose_for(sc, inputs, costs: Costs = COSTS, numba_loaded: bool | None = None) -> Choice:
+    """The engine for running scenario `sc` with each prepared RunInputs of `inputs` (numba_loaded:
+    default, whether this process has imported Numba)."""
+    from ..core import jitcache
     from ..plants.scenario_plants import object_plants_needed
 
     objects = object_plants_needed(sc)
     per_run = []
     for inp in inputs:
-        per_run.append(all(is_cached(f) for f in compiled_functions(inp, objects)))
-    return choose(sc.n_steps, per_run, "numba" in sys.modules, costs)
+        per_run.append(all(jitcache.is_cached(f) for f in compiled_functions(inp, objects)))
+    if numba_loaded is None:
+        numba_loaded = "numba" in sys.modules
+    return choose(sc.n_steps, per_run, numba_loaded, costs)
 
 
 def compiled_functions(inp, objects: bool) -> list:
