@@ -6,8 +6,9 @@ benchmarks/run.py and the README's first-run section).
   the sweep, live, paper and map packages, the batch engine; no matplotlib with --no-figure.
 - An interpreted run (what --engine auto picks for a short one) imports no Numba or llvmlite.
 - One compiled loop: with --engine compiled, the cached Numba functions holding machine code
-  afterwards are the run's own loop and the held-sequence pass of its channel (what an empty
-  cache compiles, and all it compiles; the blocks they inline are compiled inside them).
+  afterwards are the run's own loop (what an empty cache compiles, and all it compiles; the blocks
+  it inlines are compiled inside it). The held-sequence pass of a short run's channel is
+  interpreted: it runs before Numba is loaded (channel/schedule.held_sequence).
 - A warm-up compiles exactly the signatures `run` then uses (no compilation left for the first run).
 - The files left out of the compiled cache's source hash (core/jitcache.NOT_JIT) hold no compiled code.
 """
@@ -74,7 +75,7 @@ def test_run_without_figure_imports_nothing_another_command_needs(no_figure):
 
 def test_run_holds_only_its_own_compiled_loop(no_figure):
     compiled, _ = no_figure
-    assert compiled == {"run_loop__proposed", "fill_held"}, compiled
+    assert compiled == {"run_loop__proposed"}, compiled
 
 
 def test_an_interpreted_run_imports_no_numba(tmp_path):
@@ -93,7 +94,7 @@ def test_run_with_figure_adds_only_the_figure(tmp_path):
                              str(tmp_path), "--json", "--engine", "compiled")
     assert (tmp_path / "figure.png").stat().st_size > 0 and "matplotlib" in modules
     assert not _loaded(modules, NOT_NEEDED), _loaded(modules, NOT_NEEDED)
-    assert compiled == {"run_loop__tdpa", "fill_held"}, compiled
+    assert compiled == {"run_loop__tdpa"}, compiled
 
 
 def test_warm_up_compiles_the_signatures_a_run_then_uses():
