@@ -353,18 +353,33 @@ def _timed(cmd, env) -> tuple[float, float]:
 
 
 STARTUP_RUN = ["run", "free-motion", "--set", "simulation.duration_s=1"]
+# the engine choice's fit (engine/choice.py): `run --no-figure` on each engine at two lengths
+AUTO_DURATIONS_S = (1.0, 4.0)
+AUTO_STEPS_PER_S = 5000  # free-motion's control rate
+
+
+def _best(cmd, env, reps=2) -> tuple[float, float]:
+    runs = [_timed(cmd, env) for _ in range(reps)]
+    return min(w for w, _ in runs), min(c for _, c in runs)
 
 
 def bench_startup(out):
     """Wall and CPU time of a short `passivelink run` in a fresh process (trace, metrics, figure written).
 
-    Cold: an empty Numba cache directory (NUMBA_CACHE_DIR), so the loop is compiled. Python's
-    bytecode caches are left as they are (PYTHONPYCACHEPREFIX would be the way to empty them, but
-    it also defeats Numba's own cache of its internal functions and makes every run ~3.5 s slower,
-    so it measures the wrong thing). Warm: the same command again (best of 2; best of 2 without
-    the figure). Each `*_s` key has a `*_cpu_s` twin: the best CPU time of the same runs.
-    Then, in a second empty cache, the compile-ahead the README recommends for one controller
-    (`passivelink warmup -c proposed --parts run`) and the first `run` after it.
+    Cold: an empty Numba cache directory (NUMBA_CACHE_DIR); `run`'s default engine (auto) then
+    interprets this 5,000-step run instead of compiling, and `--engine compiled` compiles the loop
+    (startup_cold_compiled_s). Python's bytecode caches are left as they are (PYTHONPYCACHEPREFIX
+    would be the way to empty them, but it also defeats Numba's own cache of its internal functions
+    and makes every run ~3.5 s slower, so it measures the wrong thing). Warm: the same command again
+    (best of 2; best of 2 without the figure). Each `*_s` key has a `*_cpu_s` twin: the best CPU
+    time of the same runs. Then, in a second empty cache, the compile-ahead the README recommends
+    for one controller (`passivelink warmup -c proposed --parts run`) and the first `run` after it.
+
+    The engine choice (auto_* keys, CPU seconds): `run --no-figure` on each engine at 5,000 and
+    20,000 steps with the loop cached, fitted as fixed + steps x per-step; the compiled engine's extra
+    fixed cost over the interpreter's is importing Numba and loading the cached loop, its cost on an
+    empty cache adds the compile. The measured break-even (steps above which compiling is cheaper)
+    is reported next to the one engine/choice.py's constants give.
     """
     exe = Path(sys.executable).parent / "passivelink"
     out["startup_command"] = "passivelink " + " ".join(STARTUP_RUN)
@@ -382,26 +397,55 @@ def bench_startup(out):
         out["startup_warm_no_figure_s"] = min(w for w, _ in nofig)
         out["startup_warm_no_figure_cpu_s"] = min(c for _, c in nofig)
         out["cli_help_s"], out["cli_help_cpu_s"] = _timed([str(exe), "--help"], env)
+        # the compiled engine: compile into the (still empty of loops) cache, then the fit
+        base = [str(exe), "run", "free-motion", "--no-figure", "--out", str(Path(d) / "a")]
+        lengths = [["--set", f"simulation.duration_s={t:g}"] for t in AUTO_DURATIONS_S]
+        out["startup_cold_compiled_s"], out["startup_cold_compiled_cpu_s"] = _timed(
+            base + lengths[0] + ["--engine", "compiled"], env)
+        fit = {}
+        for engine in ("reference", "compiled"):
+            fit[engine] = [_best(base + n + ["--engine", engine], env)[1] for n in lengths]
+        steps = [t * AUTO_STEPS_PER_S for t in AUTO_DURATIONS_S]
+        slope = {e: (c[1] - c[0]) / (steps[1] - steps[0]) for e, c in fit.items()}
+        fixed = {e: c[0] - slope[e] * steps[0] for e, c in fit.items()}
+        out["auto_reference_cpu_s_per_step"] = slope["reference"]
+        out["auto_compiled_cpu_s_per_step"] = slope["compiled"]
+        out["auto_numba_load_cpu_s"] = fixed["compiled"] - fixed["reference"]  # import + cached loop
+        out["auto_compile_cpu_s"] = out["startup_cold_compiled_cpu_s"] - fit["compiled"][0]
+        gain = slope["reference"] - slope["compiled"]
+        out["auto_break_even_steps_cached"] = out["auto_numba_load_cpu_s"] / gain
+        out["auto_break_even_steps_not_cached"] = (out["auto_numba_load_cpu_s"] + out["auto_compile_cpu_s"]) / gain
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
         out["warmup_run_one_controller_s"], out["warmup_run_one_controller_cpu_s"] = _timed(
             [str(exe), "warmup", "-c", "proposed", "--parts", "run"], env)
         out["startup_first_run_after_warmup_s"], out["startup_first_run_after_warmup_cpu_s"] = _timed(
             [str(exe), *STARTUP_RUN, "--out", str(Path(d) / "o")], env)
+    from passivelink.engine.choice import COSTS  # the constants the rule uses (imports no Numba)
+
+    out["auto_rule_break_even_steps_cached"] = COSTS.break_even_steps(True)
+    out["auto_rule_break_even_steps_not_cached"] = COSTS.break_even_steps(False)
 
 
 README = HERE.parent / "README.md"
 README_BEGIN = "<!-- benchmarks/run.py --startup-only --write-readme: begin (generated; do not edit by hand) -->"
 README_END = "<!-- benchmarks/run.py --startup-only --write-readme: end -->"
-README_KEYS = ("startup_cold_s", "startup_cold_cpu_s", "warmup_run_one_controller_s", "warmup_run_one_controller_cpu_s",
+README_KEYS = ("startup_cold_s", "startup_cold_cpu_s", "startup_cold_compiled_s", "startup_cold_compiled_cpu_s",
+               "warmup_run_one_controller_s", "warmup_run_one_controller_cpu_s",
                "startup_first_run_after_warmup_s", "startup_first_run_after_warmup_cpu_s", "startup_warm_s",
                "startup_warm_cpu_s", "startup_warm_no_figure_s", "startup_warm_no_figure_cpu_s")
+# the engine choice: measured (CPU) and the rule's (engine/choice.py), steps of one controller
+README_AUTO_KEYS = ("auto_reference_cpu_s_per_step", "auto_numba_load_cpu_s", "auto_compile_cpu_s",
+                    "auto_break_even_steps_cached", "auto_break_even_steps_not_cached",
+                    "auto_rule_break_even_steps_cached", "auto_rule_break_even_steps_not_cached")
 
 
 def render_readme(out: dict) -> str:
     """README's first-run section from one run's startup numbers; the numbers are kept beside it
     (an HTML comment) so tests/test_first_run_doc.py can check the text is this rendering of them."""
     rec = {k: round(out[k], 2) for k in README_KEYS}
+    rec.update({k: (round(out[k] * 1e6, 1) if k.endswith("_per_step") else round(out[k], 2) if k.endswith("_s")
+                    else int(round(out[k]))) for k in README_AUTO_KEYS})
     rec.update(date_utc=out["date_utc"], load_average_before=round(out["load_average_before"], 2),
                load_average_after=round(out["load_average_after"], 2), machine=out["machine"],
                bytecode_cache_written=out["startup_bytecode_cache_written"])
@@ -410,6 +454,7 @@ def render_readme(out: dict) -> str:
 
 def render_readme_text(rec: dict) -> str:
     cpu = {k: rec[k] for k in README_KEYS}
+    a = {k: rec[k] for k in README_AUTO_KEYS}  # auto_reference_cpu_s_per_step recorded in us
     return "\n".join([
         README_BEGIN,
         f"<!-- measured: {json.dumps(rec, sort_keys=True)} -->",
@@ -419,7 +464,10 @@ def render_readme_text(rec: dict) -> str:
         "",
         "| | wall | CPU |",
         "| --- | ---: | ---: |",
-        f"| first run, empty cache (compiles `proposed`'s loop) | {cpu['startup_cold_s']:.1f} s | {cpu['startup_cold_cpu_s']:.1f} s |",
+        f"| first run, empty cache (`--engine auto` interprets it) | {cpu['startup_cold_s']:.1f} s | "
+        f"{cpu['startup_cold_cpu_s']:.1f} s |",
+        f"| first run, empty cache, `--engine compiled --no-figure` (compiles `proposed`'s loop) | "
+        f"{cpu['startup_cold_compiled_s']:.1f} s | {cpu['startup_cold_compiled_cpu_s']:.1f} s |",
         f"| `passivelink warmup -c proposed --parts run`, empty cache | {cpu['warmup_run_one_controller_s']:.1f} s | "
         f"{cpu['warmup_run_one_controller_cpu_s']:.1f} s |",
         f"| first run after that warm-up | {cpu['startup_first_run_after_warmup_s']:.1f} s | "
@@ -435,6 +483,17 @@ def render_readme_text(rec: dict) -> str:
         + ("" if rec.get("bytecode_cache_written", True) else
            " Python wrote no bytecode cache in this environment (PYTHONDONTWRITEBYTECODE), so passivelink's "
            "own modules were compiled from source in every process."),
+        "",
+        "`run` and `compare` default to `--engine auto` (engine/choice.py): the interpreter runs the very loop "
+        "Numba compiles, bit for bit the same trace, so a run too short to pay for loading Numba runs interpreted "
+        "and a longer one compiled. Measured in the same session (CPU, fresh processes, `run --no-figure` on both "
+        f"engines at {AUTO_DURATIONS_S[0]:g} s and {AUTO_DURATIONS_S[1]:g} s of free-motion): the interpreter costs "
+        f"{a['auto_reference_cpu_s_per_step']:.0f} us per control step, importing Numba and loading the cached "
+        f"loop {a['auto_numba_load_cpu_s']:.2f} s, compiling it {a['auto_compile_cpu_s']:.1f} s; so compiling pays "
+        f"off above {a['auto_break_even_steps_cached']:,} steps (x controllers) when the loop is cached and above "
+        f"{a['auto_break_even_steps_not_cached']:,} when it is not. The rule's constants put these at "
+        f"{a['auto_rule_break_even_steps_cached']:,} and {a['auto_rule_break_even_steps_not_cached']:,} steps. The "
+        "status line says which engine ran and why; metrics.json's provenance and the trace's info record it.",
         README_END])
 
 
