@@ -411,8 +411,14 @@ def bench_startup(out):
         out["auto_reference_cpu_s_per_step"] = slope["reference"]
         out["auto_compiled_cpu_s_per_step"] = slope["compiled"]
         out["auto_numba_load_cpu_s"] = fixed["compiled"] - fixed["reference"]  # import + cached loop
+        # of which importing Numba and registering the blocks (engine/choice.NUMBA_IMPORT_S; the rest is LOAD_S)
+        probe = ("import time; t = time.process_time(); from passivelink.core.jitcache import configure_cache; "
+                 "configure_cache(); import numba.core.registry; print(time.process_time() - t)")
+        out["auto_numba_import_cpu_s"] = min(float(subprocess.run([sys.executable, "-c", probe], env=env, check=True,
+                                                                  capture_output=True, text=True).stdout)
+                                             for _ in range(2))
         out["auto_compile_cpu_s"] = out["startup_cold_compiled_cpu_s"] - fit["compiled"][0]
-        gain = slope["reference"] - slope["compiled"]
+        gain = out["auto_interpret_extra_cpu_s_per_step"] = slope["reference"] - slope["compiled"]
         out["auto_break_even_steps_cached"] = out["auto_numba_load_cpu_s"] / gain
         out["auto_break_even_steps_not_cached"] = (out["auto_numba_load_cpu_s"] + out["auto_compile_cpu_s"]) / gain
     with tempfile.TemporaryDirectory() as d:
@@ -435,7 +441,7 @@ README_KEYS = ("startup_cold_s", "startup_cold_cpu_s", "startup_cold_compiled_s"
                "startup_first_run_after_warmup_s", "startup_first_run_after_warmup_cpu_s", "startup_warm_s",
                "startup_warm_cpu_s", "startup_warm_no_figure_s", "startup_warm_no_figure_cpu_s")
 # the engine choice: measured (CPU) and the rule's (engine/choice.py), steps of one controller
-README_AUTO_KEYS = ("auto_reference_cpu_s_per_step", "auto_numba_load_cpu_s", "auto_compile_cpu_s",
+README_AUTO_KEYS = ("auto_interpret_extra_cpu_s_per_step", "auto_numba_load_cpu_s", "auto_compile_cpu_s",
                     "auto_break_even_steps_cached", "auto_break_even_steps_not_cached",
                     "auto_rule_break_even_steps_cached", "auto_rule_break_even_steps_not_cached")
 
@@ -454,7 +460,7 @@ def render_readme(out: dict) -> str:
 
 def render_readme_text(rec: dict) -> str:
     cpu = {k: rec[k] for k in README_KEYS}
-    a = {k: rec[k] for k in README_AUTO_KEYS}  # auto_reference_cpu_s_per_step recorded in us
+    a = {k: rec[k] for k in README_AUTO_KEYS}  # auto_interpret_extra_cpu_s_per_step recorded in us
     return "\n".join([
         README_BEGIN,
         f"<!-- measured: {json.dumps(rec, sort_keys=True)} -->",
@@ -487,8 +493,9 @@ def render_readme_text(rec: dict) -> str:
         "`run` and `compare` default to `--engine auto` (engine/choice.py): the interpreter runs the very loop "
         "Numba compiles, bit for bit the same trace, so a run too short to pay for loading Numba runs interpreted "
         "and a longer one compiled. Measured in the same session (CPU, fresh processes, `run --no-figure` on both "
-        f"engines at {AUTO_DURATIONS_S[0]:g} s and {AUTO_DURATIONS_S[1]:g} s of free-motion): the interpreter costs "
-        f"{a['auto_reference_cpu_s_per_step']:.0f} us per control step, importing Numba and loading the cached "
+        f"engines at {AUTO_DURATIONS_S[0]:g} s and {AUTO_DURATIONS_S[1]:g} s of free-motion): interpreting costs "
+        f"{a['auto_interpret_extra_cpu_s_per_step']:.0f} us per control step more than the compiled loop (the trace, "
+        "metrics and file cost the same on both), importing Numba and loading the cached "
         f"loop {a['auto_numba_load_cpu_s']:.2f} s, compiling it {a['auto_compile_cpu_s']:.1f} s; so compiling pays "
         f"off above {a['auto_break_even_steps_cached']:,} steps (x controllers) when the loop is cached and above "
         f"{a['auto_break_even_steps_not_cached']:,} when it is not. The rule's constants put these at "

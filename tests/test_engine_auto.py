@@ -23,8 +23,7 @@ from passivelink.engine.prepare import prepare
 from passivelink.engine.simulate import simulate
 from passivelink.scenario.loader import load_scenario
 
-COSTS = C.Costs(reference_s_per_step=50e-6, compiled_s_per_step=0.2e-6, numba_import_s=0.4, load_s=0.1,
-                compile_s=10.0)
+COSTS = C.Costs(interpret_s_per_step=50e-6, numba_import_s=0.4, load_s=0.1, compile_s=10.0)
 
 
 def test_a_short_run_is_interpreted_a_long_cached_one_compiled():

@@ -39,7 +39,7 @@ def test_first_run_section_is_the_rendering_of_its_recorded_measurement():
 def test_rendering_a_run_keeps_every_number_it_states():
     run = _bench()
     out = {k: 1.0 + i / 7 for i, k in enumerate(run.README_KEYS)}
-    auto = dict(auto_reference_cpu_s_per_step=52e-6, auto_numba_load_cpu_s=0.61, auto_compile_cpu_s=11.3,
+    auto = dict(auto_interpret_extra_cpu_s_per_step=52e-6, auto_numba_load_cpu_s=0.61, auto_compile_cpu_s=11.3,
                 auto_break_even_steps_cached=11_800.4, auto_break_even_steps_not_cached=230_001,
                 auto_rule_break_even_steps_cached=9_000, auto_rule_break_even_steps_not_cached=175_000)
     out.update(auto)

@@ -7,10 +7,9 @@ its loop from the on-disk cache (about half a second in a fresh process), or com
 cache does not hold it (seconds per controller). So the cheaper engine of a run follows from
 its length and from the cache's state, both known before anything is loaded:
 
-    interpreting:  steps x controllers x REFERENCE_S_PER_STEP
+    interpreting:  steps x controllers x INTERPRET_S_PER_STEP
     compiling:     NUMBA_IMPORT_S (0 if Numba is loaded already)
                    + per controller LOAD_S if its loop is cached, else COMPILE_S
-                   + steps x controllers x COMPILED_S_PER_STEP
 
 and `choose` takes the smaller (a tie compiles). The constants are measured by
 `benchmarks/run.py --startup-only` (keys auto_*: fitted from `run` in fresh processes on both
@@ -19,6 +18,10 @@ give against the measured one; the README's first-run section shows both. Whethe
 cached is read from the cache directory without importing Numba (core/jitcache.is_cached).
 
 A wrong estimate costs time, never a different result: both engines give the same trace.
+Approximations, stated: the per-step costs are those of the 1-axis built-in loop (a 3-axis or a
+MuJoCo run costs more per step on both engines; for a plant-object run the halves' cache state is
+read, the plant's own Python time is not modelled), and a loop already loaded in this process is
+counted as a cached one still to load.
 """
 
 from __future__ import annotations
@@ -26,19 +29,21 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 
-# Measured on the 2-core VM (benchmarks/run.py --startup-only, auto_* keys; see the README's
-# first-run section for the run that measured them and for the break-even they give).
-REFERENCE_S_PER_STEP = 60e-6  # one control period interpreted, in a fresh process (first run)
-COMPILED_S_PER_STEP = 0.3e-6  # one control period compiled (the single-run loop, 1 axis)
-NUMBA_IMPORT_S = 0.45  # import Numba (and the SciPy BLAS check it makes), register the blocks
-LOAD_S = 0.12  # load one cached loop
-COMPILE_S = 10.0  # compile one loop into an empty cache (includes Numba's first-compile overhead)
+# Measured on the 2-core VM by benchmarks/run.py --startup-only (2026-12-16 20:44 UTC, load average
+# 5.6-6.9, CPU seconds; the README's first-run section shows the latest such run and the break-even
+# these constants give next to the measured one).
+INTERPRET_S_PER_STEP = 33e-6  # what interpreting one control period costs over running it compiled
+# (auto_reference_cpu_s_per_step - auto_compiled_cpu_s_per_step: the rest of a step's cost, the
+# trace, metrics and file it adds, is the same on both engines)
+NUMBA_IMPORT_S = 0.27  # import Numba and register the blocks (auto_numba_import_cpu_s)
+LOAD_S = 0.30  # load one cached loop (auto_numba_load_cpu_s - auto_numba_import_cpu_s)
+COMPILE_S = 10.8  # compile one loop into an empty cache, Numba's first-compile overhead included
+# (auto_compile_cpu_s)
 
 
 @dataclass(frozen=True)
 class Costs:
-    reference_s_per_step: float = REFERENCE_S_PER_STEP
-    compiled_s_per_step: float = COMPILED_S_PER_STEP
+    interpret_s_per_step: float = INTERPRET_S_PER_STEP
     numba_import_s: float = NUMBA_IMPORT_S
     load_s: float = LOAD_S
     compile_s: float = COMPILE_S
@@ -46,7 +51,7 @@ class Costs:
     def break_even_steps(self, cached: bool) -> int:
         """Steps of one controller in a fresh process above which the compiled engine is cheaper."""
         fixed = self.numba_import_s + (self.load_s if cached else self.compile_s)
-        return int(fixed / (self.reference_s_per_step - self.compiled_s_per_step))
+        return int(fixed / self.interpret_s_per_step)
 
 
 COSTS = Costs()
@@ -64,10 +69,9 @@ def choose(steps: int, cached: list[bool], numba_loaded: bool, costs: Costs = CO
     imported Numba."""
     n = len(cached)
     total = steps * n
-    interpret = total * costs.reference_s_per_step
+    interpret = total * costs.interpret_s_per_step
     compile_ = ((0.0 if numba_loaded else costs.numba_import_s)
-                + sum(costs.load_s if c else costs.compile_s for c in cached)
-                + total * costs.compiled_s_per_step)
+                + sum(costs.load_s if c else costs.compile_s for c in cached))
     state = ("cached" if all(cached) else "not cached" if not any(cached)
              else f"{sum(cached)} of {n} cached")
     loops = "compiled loop" if n == 1 else "compiled loops"
@@ -75,8 +79,8 @@ def choose(steps: int, cached: list[bool], numba_loaded: bool, costs: Costs = CO
     if interpret < compile_:
         return Choice("reference", f"{count}, {loops} {state}: interpreting ~{interpret:.2g} s "
                                    f"< loading ~{compile_:.2g} s")
-    return Choice("compiled", f"{count}, {loops} {state}: ~{compile_:.2g} s to load and run "
-                              f"<= ~{interpret:.2g} s interpreted")
+    return Choice("compiled", f"{count}, {loops} {state}: loading ~{compile_:.2g} s "
+                              f"<= interpreting ~{interpret:.2g} s")
 
 
 def choose_for(sc, inputs, costs: Costs = COSTS, numba_loaded: bool | None = None) -> Choice:
