@@ -28,8 +28,11 @@ In fresh processes:
                                run, unless --no-100k) a 100,000-run one (flatness: _small, _big)
   startup_cold_s / _warm_s     wall time of `passivelink run free-motion --set
                                simulation.duration_s=1` (trace, metrics and figure written).
-                               Cold: empty Numba cache (fresh NUMBA_CACHE_DIR), so the loop is
-                               compiled; warm: the same command again (see bench_startup).
+                               Cold: empty Numba cache (fresh NUMBA_CACHE_DIR): --engine auto
+                               interprets this run; startup_cold_compiled_s compiles the loop
+                               (--engine compiled); warm: the same command again (see
+                               bench_startup). auto_*: the engine choice's measured costs and
+                               break-even, next to engine/choice.py's (auto_rule_*).
                                Each start-up key has a *_cpu_s twin (the child's CPU time);
                                warmup_run_one_controller_s and startup_first_run_after_warmup_s
                                are the compile-ahead and the run after it (README's first-run
