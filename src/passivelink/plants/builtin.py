@@ -441,8 +441,14 @@ def slave_contact_step_1dof(p, x, v, f0, c, k, dt, work=None):
     return float(a[5, 0]), float(a[6, 0]), float(a[7, 0]), float(a[8, 0])
 
 
-def device_read_1dof(p, d, se, x, v, span):
-    """device_read of axis 0 with Python floats: the measured (x [m], v [m/s])."""
-    a = np.array([[x], [v], [0.0], [0.0]])
-    device_read(p, d, se, a[0], a[1], span, 1, a[2], a[3])
-    return float(a[2, 0]), float(a[3, 0])
+def device_read_1dof(p, d, se, x, v, span, work=None):
+    """device_read of axis 0 with Python floats: the measured (x [m], v [m/s]). `work`: an optional
+    tuple of four 1-value arrays to use instead of allocating them (a plant's per-period read)."""
+    if work is None:
+        a = np.array([[x], [v], [0.0], [0.0]])
+        work = (a[0], a[1], a[2], a[3])
+    xt, vt, xm, vm = work
+    xt[0] = x
+    vt[0] = v
+    device_read(p, d, se, xt, vt, span, 1, xm, vm)
+    return float(xm[0]), float(vm[0])

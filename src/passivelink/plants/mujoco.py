@@ -158,17 +158,24 @@ class MujocoPlant(Plant):
     arm's tool): forwarding the model once per state, reading the axis through the encoder model,
     saturation, coasting, the logged row. A subclass gives _true(), force_sensor and command."""
 
+    _read_work = None  # device_read_1dof's arrays, made on the first read
+    _xv = None  # what a subclass caches per forwarded state (plants/mujoco_arm.py): dropped on forwarding
+
     def _forward(self):
         if not self._fresh:
             self._mj.mj_forward(self.model, self.data)
             self._fresh = True
+            self._xv = None
 
     def read(self, k):
         self._forward()
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
         x, v = self._true()
-        self._last_read = device_read_1dof(self.p, P_SLAVE, self.se, x, v, span)
+        work = self._read_work
+        if work is None:
+            work = self._read_work = tuple(np.zeros((4, 1)))
+        self._last_read = device_read_1dof(self.p, P_SLAVE, self.se, x, v, span, work)
         return self._last_read
 
     def _saturate(self, f: float) -> float:

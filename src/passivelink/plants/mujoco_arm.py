@@ -58,12 +58,19 @@ def task_frame(axis) -> np.ndarray:
     return np.vstack([a, e2, np.cross(a, e2)])
 
 
-def orientation_error(R: np.ndarray, R_home: np.ndarray) -> np.ndarray:
+def orientation_error(R: np.ndarray, R_home: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Rotation vector (small-angle) that takes R_home to R, in the world frame [rad]:
     1/2 sum_j R_home[:, j] x R[:, j], i.e. the vee of the skew part of A = R R_home^T (for
-    R = exp([w]) R_home, A = I + [w] + O(w^2)). (np.cross costs 15 us a call; this 2 us.)"""
-    A = R @ R_home.T
-    return 0.5 * np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
+    R = exp([w]) R_home, A = I + [w] + O(w^2)). Written into `out` (3 values) if given.
+    (np.cross costs 15 us a call; this about 1 us: the six entries as Python floats, the same
+    IEEE subtractions and halvings as on NumPy scalars.)"""
+    a = (R @ R_home.T).ravel().tolist()
+    if out is None:
+        out = np.empty(3)
+    out[0] = 0.5 * (a[7] - a[5])
+    out[1] = 0.5 * (a[2] - a[6])
+    out[2] = 0.5 * (a[3] - a[1])
+    return out
 
 
 def _custom(model, mujoco, name: str, n: int, where: str) -> np.ndarray:
@@ -157,34 +164,67 @@ class MujocoArmPlant(MujocoPlant):
         self._cmd = (0.0, 0.0, 0.0)
         self._row = ()
         self._fresh = True
+        # Per-period work space (docs/plants.md, "The arm node's period"): the period's arithmetic
+        # writes into these instead of allocating temporaries -- the same NumPy operations on the
+        # same operands, so the same doubles.
+        nv = model.nv
+        self._xv = None  # (x, v) along the axis at the current forwarded state; jacp, jacr, _dp at it
+        self._dp = np.zeros(3)  # site position - home
+        self._err = np.zeros(6)  # the pose error e of (A2)
+        self._Jqd = np.zeros(6)  # J qdot
+        self._F = np.zeros(6)  # the task wrench of (A2)
+        self._tau_d = np.zeros(nv)  # -D_null qdot
+        self._y = np.zeros(6)
+        self._y_rhs = np.zeros(6)
+        self._tau_held = np.zeros(nv)
+        self._tau_tmp = np.zeros(nv)
+        self._j1 = self.J[COMMANDED_ROWS[0]]  # a view: the commanded row of J
+        self._neg_k = -self.k_task
+        self._neg_d_null = -self.d_null
+        self._fs_site = self._fs_R = None
+        if self.sensor >= 0:  # views into MjData (its buffers are allocated once per MjData)
+            self._fs_site = d.sensordata[self.s_adr:self.s_adr + 3]
+            self._fs_R = d.site_xmat[self.s_site].reshape(3, 3)
+        self._tool_geom = [g in self.tool_geoms for g in range(model.ngeom)]
+        self._warnings = d.warning.number  # a view: mj_checkPos/mj_checkVel count their resets here
+        self._w_qpos, self._w_qvel = int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL)
 
     # --- kinematics ----------------------------------------------------------------------------
     def _jacobian(self) -> np.ndarray:
         """The task Jacobian J (6 x nv) at the current (forwarded) state: rows of (A1)."""
-        self._mj.mj_jacSite(self.model, self.data, self.jacp, self.jacr, self.site)
-        self.J[:3] = self.E @ self.jacp
-        self.J[3:] = self.jacr
-        return self.J
+        self._true()  # jacp, jacr at this state
+        J = self.J
+        np.matmul(self.E, self.jacp, out=J[:3])
+        J[3:] = self.jacr
+        return J
 
     def _true(self) -> tuple[float, float]:
-        """(x, v) of the site along the axis at the current (forwarded) state."""
-        x = float(self.axis @ (self._xpos - self.p_home))
-        self._mj.mj_jacSite(self.model, self.data, self.jacp, None, self.site)
-        return x, float(self.axis @ (self.jacp @ self._qvel))
+        """(x, v) of the site along the axis at the current (forwarded) state; computed once per
+        state (read and command of a period ask at the same state), with the site's Jacobians."""
+        xv = self._xv
+        if xv is None or not self._fresh:
+            dp = self._dp
+            np.subtract(self._xpos, self.p_home, out=dp)
+            x = float(self.axis @ dp)
+            self._mj.mj_jacSite(self.model, self.data, self.jacp, self.jacr, self.site)
+            xv = self._xv = (x, float(self.axis @ (self.jacp @ self._qvel)))
+        return xv
 
     def _contact_force(self) -> float:
         """Sum of the contact forces the tool's geoms apply to the world along +axis [N] (last step)."""
         d, mj = self.data, self._mj
+        tool = self._tool_geom
+        cf = self._cf
         f = 0.0
         for i in range(d.ncon):
             c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if (g1 in self.tool_geoms) == (g2 in self.tool_geoms):
+            t1, t2 = tool[c.geom1], tool[c.geom2]
+            if t1 == t2:
                 continue
-            mj.mj_contactForce(self.model, d, i, self._cf)
+            mj.mj_contactForce(self.model, d, i, cf)
             # the force on geom2 from geom1, along the contact normal (frame row 0, geom1 -> geom2)
-            f_world = np.asarray(c.frame).reshape(3, 3).T @ self._cf[:3]
-            f += float(self.axis @ f_world) * (1.0 if g1 in self.tool_geoms else -1.0)
+            f_world = np.asarray(c.frame).reshape(3, 3).T @ cf[:3]
+            f += float(self.axis @ f_world) * (1.0 if t1 else -1.0)
         return f
 
     def force_sensor(self, k):
@@ -192,29 +232,40 @@ class MujocoArmPlant(MujocoPlant):
         self._forward()
         if self.sensor < 0:
             return self._contact_force()
-        d = self.data
-        f_site = d.sensordata[self.s_adr:self.s_adr + 3]
-        return float(self.axis @ (d.site_xmat[self.s_site].reshape(3, 3) @ f_site))
+        return float(self.axis @ (self._fs_R @ self._fs_site))
 
     # --- actuation -----------------------------------------------------------------------------
     def held_torques(self) -> tuple[np.ndarray, np.ndarray]:
         """(tau_held, J_1): the torques of (A1) without the commanded rows, and the commanded
-        row's Jacobian, at the current (forwarded) state."""
+        row's Jacobian, at the current (forwarded) state. Both are the plant's work arrays (valid
+        until the state changes): copy them to keep them."""
         J = self._jacobian()
         qd = self._qvel
-        err = np.empty(6)
-        err[:3] = self.E @ (self._xpos - self.p_home)
-        err[3:] = orientation_error(self._xmat, self.R_home)
-        F = -self.k_task * err - self.b_task * (J @ qd)  # (A2), held rows
-        F[COMMANDED_ROWS_INDEX] = 0.0
+        err, F, Jqd = self._err, self._F, self._Jqd
+        np.matmul(self.E, self._dp, out=err[:3])  # _dp: site - home at this state (_true)
+        orientation_error(self._xmat, self.R_home, err[3:])
+        np.matmul(J, qd, out=Jqd)
+        np.multiply(self.b_task, Jqd, out=Jqd)
+        np.multiply(self._neg_k, err, out=F)
+        np.subtract(F, Jqd, out=F)  # (A2), held rows: -K e - B (J qdot)
+        for i in COMMANDED_ROWS:
+            F[i] = 0.0
         # null-space damping N^T (-D qd), N = I - J^+ J, J^+ = J^T (J J^T)^-1: tau_d - J^T (J J^T)^-1 J tau_d
         # (Cholesky with a floor on the diagonal: near a singular pose J J^T is damped, not inverted)
-        tau_d = -self.d_null * qd
+        tau_d, y, rhs = self._tau_d, self._y, self._y_rhs
+        np.multiply(self._neg_d_null, qd, out=tau_d)
         JJt = J @ J.T
         self._mj.mju_cholFactor(JJt, 1e-10)
-        y = J @ tau_d
-        self._mj.mju_cholSolve(y, JJt, y.copy())
-        return J.T @ F + self._bias + tau_d - J.T @ y, J[COMMANDED_ROWS[0]].copy()
+        np.matmul(J, tau_d, out=rhs)
+        self._mj.mju_cholSolve(y, JJt, rhs)
+        Jt = J.T
+        tau, tmp = self._tau_held, self._tau_tmp
+        np.matmul(Jt, F, out=tau)
+        np.add(tau, self._bias, out=tau)
+        np.add(tau, tau_d, out=tau)
+        np.matmul(Jt, y, out=tmp)
+        np.subtract(tau, tmp, out=tau)  # J^T F + qfrc_bias + tau_d - J^T y, left to right
+        return tau, self._j1
 
     def command(self, k, f0, c, k_):
         mj, m, d = self._mj, self.model, self.data
@@ -224,24 +275,47 @@ class MujocoArmPlant(MujocoPlant):
         x0, v0 = self._true()
         tau_held, j1 = self.held_torques()
         qpos, qvel, applied = self._qpos, self._qvel, self._applied
-        q0 = qpos.copy()
+        servo = not (c == 0.0 and k_ == 0.0)
+        q0 = qpos.copy() if servo else None
+        push = self._tau_tmp  # j1 f (tau_held's scratch is free now)
+        f = self._saturate(f0)
         fa_sum = 0.0
         fe_sum = 0.0
-        for _ in range(self.substeps):
-            if c == 0.0 and k_ == 0.0:
-                f = self._saturate(f0)
-            else:
+        for i in range(self.substeps):
+            if servo:
                 f = self._saturate(f0 - c * float(j1 @ qvel) - k_ * (x0 + float(j1 @ (qpos - q0))))
-            applied[:] = tau_held + j1 * f
-            mj.mj_step(m, d)
+            if servo or i == 0:  # sampled: the held command's torques stay in qfrc_applied (MuJoCo only reads it)
+                np.multiply(j1, f, out=push)
+                np.add(tau_held, push, out=applied)
+            if i == 0:  # the state is forwarded (self._forward above): its first step needs no forward
+                self._step_forwarded()
+            else:
+                mj.mj_step(m, d)
             fa_sum += f
             if d.ncon:
                 fe_sum += self._contact_force()
         self._fresh = False
+        self._xv = None
         n = self.substeps
         self._row = (x0, v0, fe_sum / n)
         self._last_force = fa_sum / n
         return self._last_force
+
+    def _step_forwarded(self) -> None:
+        """One mj_step from a state that mj_forward has already computed at this qpos, qvel (only
+        qfrc_applied changed since). mj_step is checkPos, checkVel, forward, checkAcc, integrate;
+        forward's position and velocity stages at an unchanged qpos, qvel give the same doubles
+        again, so mj_step2 (actuation, acceleration, constraint, acceleration sensors, checkAcc,
+        integrate) finishes the same step without recomputing them (measured: 2.6 us instead of
+        8.1 us). If the checks reset the data (a NaN or huge qpos/qvel), the reset state is
+        forwarded first, as mj_step would."""
+        mj, m, d, wn = self._mj, self.model, self.data, self._warnings
+        bad = wn[self._w_qpos] + wn[self._w_qvel]
+        mj.mj_checkPos(m, d)
+        mj.mj_checkVel(m, d)
+        if wn[self._w_qpos] + wn[self._w_qvel] != bad:
+            mj.mj_forward(m, d)
+        mj.mj_step2(m, d)
 
     def state(self):
         self._forward()
