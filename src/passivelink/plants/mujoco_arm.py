@@ -159,6 +159,7 @@ class MujocoArmPlant(MujocoPlant):
         self.jacr = np.zeros((3, model.nv))
         self.J = np.zeros((6, model.nv))
         self._cf = np.zeros(6)
+        self._cf3 = self._cf[:3]  # the force part of mj_contactForce's wrench (a view)
         self.se = np.zeros(SE_WIDTH)
         self._periods_since_read = 1
         self._cmd = (0.0, 0.0, 0.0)
@@ -178,7 +179,9 @@ class MujocoArmPlant(MujocoPlant):
         self._y_rhs = np.zeros(6)
         self._tau_held = np.zeros(nv)
         self._tau_tmp = np.zeros(nv)
-        self._j1 = self.J[COMMANDED_ROWS[0]]  # a view: the commanded row of J
+        self._j1 = self.J[COMMANDED_ROWS[0]]  # views: the commanded row of J, its blocks, e's
+        self._J_pos, self._J_rot = self.J[:3], self.J[3:]
+        self._err_pos, self._err_rot = self._err[:3], self._err[3:]
         self._neg_k = -self.k_task
         self._neg_d_null = -self.d_null
         self._fs_site = self._fs_R = None
@@ -193,10 +196,9 @@ class MujocoArmPlant(MujocoPlant):
     def _jacobian(self) -> np.ndarray:
         """The task Jacobian J (6 x nv) at the current (forwarded) state: rows of (A1)."""
         self._true()  # jacp, jacr at this state
-        J = self.J
-        np.matmul(self.E, self.jacp, out=J[:3])
-        J[3:] = self.jacr
-        return J
+        np.matmul(self.E, self.jacp, out=self._J_pos)
+        self._J_rot[:] = self.jacr
+        return self.J
 
     def _true(self) -> tuple[float, float]:
         """(x, v) of the site along the axis at the current (forwarded) state; computed once per
@@ -214,7 +216,7 @@ class MujocoArmPlant(MujocoPlant):
         """Sum of the contact forces the tool's geoms apply to the world along +axis [N] (last step)."""
         d, mj = self.data, self._mj
         tool = self._tool_geom
-        cf = self._cf
+        cf, cf3 = self._cf, self._cf3
         f = 0.0
         for i in range(d.ncon):
             c = d.contact[i]
@@ -223,7 +225,7 @@ class MujocoArmPlant(MujocoPlant):
                 continue
             mj.mj_contactForce(self.model, d, i, cf)
             # the force on geom2 from geom1, along the contact normal (frame row 0, geom1 -> geom2)
-            f_world = np.asarray(c.frame).reshape(3, 3).T @ cf[:3]
+            f_world = c.frame.reshape(3, 3).T @ cf3
             f += float(self.axis @ f_world) * (1.0 if t1 else -1.0)
         return f
 
@@ -242,8 +244,8 @@ class MujocoArmPlant(MujocoPlant):
         J = self._jacobian()
         qd = self._qvel
         err, F, Jqd = self._err, self._F, self._Jqd
-        np.matmul(self.E, self._dp, out=err[:3])  # _dp: site - home at this state (_true)
-        orientation_error(self._xmat, self.R_home, err[3:])
+        np.matmul(self.E, self._dp, out=self._err_pos)  # _dp: site - home at this state (_true)
+        orientation_error(self._xmat, self.R_home, self._err_rot)
         np.matmul(J, qd, out=Jqd)
         np.multiply(self.b_task, Jqd, out=Jqd)
         np.multiply(self._neg_k, err, out=F)
