@@ -286,9 +286,9 @@ class MujocoArmPlant(MujocoPlant):
         for i in range(self.substeps):
             if servo:
                 f = self._saturate(f0 - c * float(j1 @ qvel) - k_ * (x0 + float(j1 @ (qpos - q0))))
-            if servo or i == 0:  # sampled: the held command's torques stay in qfrc_applied (MuJoCo only reads it)
-                np.multiply(j1, f, out=push)
-                np.add(tau_held, push, out=applied)
+            # set every sub-step, also for a held command: MuJoCo's reset of a bad state zeroes qfrc_applied
+            np.multiply(j1, f, out=push)
+            np.add(tau_held, push, out=applied)
             if i == 0:  # the state is forwarded (self._forward above): its first step needs no forward
                 self._step_forwarded()
             else:
