@@ -127,6 +127,28 @@ def test_steady_push_on_the_wall_reads_the_commanded_force(push):
     assert p.force_sensor(0) > 0  # sign: pressing toward +x, the tool applies +f_e
 
 
+@pytest.mark.parametrize("bad", [False, True])
+def test_first_substep_without_a_second_forward_is_mj_step_to_the_bit(bad):
+    """The plant's first physics sub-step (MujocoArmPlant._step_forwarded: mj_step2 on the state
+    read's mj_forward computed) is mj_step from that state to the last bit, pressed into the wall
+    (a contact in the constraint solver); with a NaN in qpos, MuJoCo's reset is reproduced too."""
+    p = arm()
+    periods(p, 1500, 20.0)  # the tip on the wall
+    p.read(1500)
+    assert p.data.ncon > 0
+    p.data.qfrc_applied[:] = np.linspace(-1.0, 1.0, p.model.nv)  # a new command since the forward
+    if bad:
+        p.data.qpos[2] = math.nan
+    ref = mujoco.MjData(p.model)
+    mujoco.mj_copyData(ref, p.model, p.data)
+    mujoco.mj_step(p.model, ref)
+    p._step_forwarded()
+    for name in ("qpos", "qvel", "qacc", "qacc_warmstart", "sensordata", "qfrc_applied"):
+        assert np.array_equal(getattr(p.data, name), getattr(ref, name)), name
+    assert p.data.time == ref.time
+    assert np.all(np.isfinite(p.data.qpos))  # a NaN was reset, as mj_step resets it
+
+
 def test_command_saturates_at_the_force_limit():
     p = arm(force_limit=3.0)
     assert p.command(0, 30.0, 0.0, 0.0) == 3.0
