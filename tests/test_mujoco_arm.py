@@ -128,7 +128,7 @@ def test_steady_push_on_the_wall_reads_the_commanded_force(push):
 
 
 @pytest.mark.parametrize("bad", [False, True])
-def test_first_substep_without_a_second_forward_is_mj_step_to_the_bit(bad):
+def test_first_substep_without_a_second_forward_is_mj_step_to_the_bit(bad, tmp_path, monkeypatch):
     """The plant's first physics sub-step (MujocoArmPlant._step_forwarded: mj_step2 on the state
     read's mj_forward computed) is mj_step from that state to the last bit, pressed into the wall
     (a contact in the constraint solver); with a NaN in qpos, MuJoCo's reset is reproduced too."""
@@ -139,6 +139,7 @@ def test_first_substep_without_a_second_forward_is_mj_step_to_the_bit(bad):
     p.data.qfrc_applied[:] = np.linspace(-1.0, 1.0, p.model.nv)  # a new command since the forward
     if bad:
         p.data.qpos[2] = math.nan
+        monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working directory
     ref = mujoco.MjData(p.model)
     mujoco.mj_copyData(ref, p.model, p.data)
     mujoco.mj_step(p.model, ref)
