@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from passivelink.analysis.metrics import METRIC_NAMES, metrics, metrics_from_vector
+from passivelink.analysis.metrics import METRIC_NAMES, metrics, metrics_from_vector, trace_metric_vector
 from passivelink.core import layout as L
 from passivelink.controllers import CONTROLLERS
 from passivelink.channel.batch import kernel_channel, kernel_run_channel, seeded_channel
 from passivelink.channel.schedule import held_sequence
-from passivelink.engine.batch import ChunkSpec, ensure_schedules, prepare_chunk, run_channel, run_chunk, simulate_batch
+from passivelink.engine.batch import BLOCK_ROWS, WINDOW_ROWS, ChunkSpec, ensure_schedules, prepare_chunk, run_channel, run_chunk, simulate_batch
 from passivelink.engine.compiled import run_loop_jit
 from passivelink.engine.prepare import prepare
 from passivelink.engine.simulate import simulate
@@ -87,6 +87,26 @@ def test_diverging_and_different_length_runs_share_a_chunk(scenario_factory):
     assert res.rows[0] < stiff.n_steps
     assert np.array_equal(res.traces[2], simulate(fine, "tdpa").array, equal_nan=True)
     assert set(res.traces) == {0, 2}  # only the traces asked for are kept
+
+
+def test_runs_longer_than_the_kernels_window_keep_their_metrics_kept_or_not():
+    """A 1-DOF run whose trace is not kept is simulated into a window of rows that slides (engine/
+    batch.py, BLOCK_ROWS, WINDOW_ROWS) with its metrics folded block by block; kept, into its whole
+    trace. Both give simulate()'s metrics, including a run that diverges after the window slid."""
+    lossy = load_scenario("random-delay-loss", ["simulation.duration_s=6", "simulation.dt_s=0.001"])
+    stiff = load_scenario("stiff-wall-200ms", ["simulation.duration_s=12"])
+    window = WINDOW_ROWS + 2 * BLOCK_ROWS + round(lossy.metrics.free_motion_guard_s / lossy.simulation.dt_s)
+    assert lossy.n_steps > 2 * window
+    scs = [with_seed(lossy, 5), with_seed(lossy, 5), with_seed(lossy, 6), stiff, stiff]
+    ctrls = ["proposed", "proposed", "tdpa", "direct", "direct"]
+    res = simulate_batch(scs, ctrls, keep=(1, 4))
+    for i, (sc, c) in enumerate(zip(scs, ctrls)):
+        tr = simulate(sc, c)
+        assert res.rows[i] == tr.array.shape[0]
+        assert_metrics_equal(metrics(tr), metrics_from_vector(res.metrics[i]))
+        assert np.array_equal(res.metrics[i], trace_metric_vector(tr), equal_nan=True), i
+    assert window < res.rows[3] < stiff.n_steps  # diverged, after the window slid
+    assert np.array_equal(res.traces[4], simulate(stiff, "direct").array, equal_nan=True)
 
 
 def test_prepare_chunk_gives_prepares_arrays_run_by_run(scenario_factory, channels):

@@ -47,7 +47,7 @@ import math
 import numpy as np
 
 from ..controllers.base import PASSIVITY_CODES
-from ..core.jit import jitable_alloc
+from ..core.jit import jitable, jitable_alloc
 from ..core import layout as L
 
 METRIC_NAMES = (
@@ -105,56 +105,91 @@ M_CHATTER = METRIC_NAMES.index("free_motion_chatter_steps")
 COUNT_METRICS = ("passivity_violations", "free_motion_chatter_steps", "contact_onsets")
 
 
-@jitable_alloc
-def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_eps, power_eps,
-                  chatter_threshold, hf_cutoff_hz):
-    """All metrics of trace array `tr` (rows x columns, core/layout.TRACE first) as a float vector
-    (METRIC_NAMES order). check: the controller's passivity check (controllers/base.PASSIVITY_CODES).
+# The incremental metric pass. metric_vector (one trace, whole) and the batch kernel (a run's trace
+# block by block while it is simulated, engine/batch.py) call the same three functions, so the
+# values are the same doubles: `metric_columns` extends the contact prefix count and the f_e column
+# over newly written rows, `metric_rows` folds rows into the accumulator state, `metric_finish`
+# turns the state into the vector. A row's metrics need the contact count up to g + 2 rows ahead
+# (the free-motion window), f_fb/x_m/x_s of the next two rows, f_fb of the row before and f_e at
+# the send row of the force packet in use (any age: the whole f_e column is kept); so a row is
+# folded only once those rows exist, and everything else (every sum, in row order) is carried.
+(MS_S2, MS_EMAX, MS_SFT, MS_CNT, MS_PEAK, MS_PEAK_RATE_FREE, MS_PEAK_RATE, MS_EM_MIN, MS_ES_MIN, MS_VIOL,
+ MS_CHATTER, MS_TV, MS_NTV, MS_Y, MS_SHF, MS_NHF, MS_EOP, MS_EOP_MIN, MS_EACT, MS_ECH, MS_ECH_MIN, MS_ONSETS,
+ MS_WAS_CONTACT, MS_FREE_NEXT, MS_DONE) = range(25)
+N_MSTATE = 25
 
-    One in-order pass over the rows (after the contact prefix count): the trace is row-major, so
-    a pass per column would fetch every row's cache lines again, and the batch engine runs this
-    once per run. Every sum runs in row order, so compiled and interpreted metrics are
-    bit-identical (np.mean would sum pairwise).
-    """
-    out = np.full(N_METRICS, math.nan)
-    n = tr.shape[0]
-    if n == 0:
-        out[M_DIVERGED] = 1.0 if diverged else 0.0
-        return out
-    g = int(round(guard_s / dt))
-    # contact[i] = number of contact rows before row i (prefix count): free motion is a window
-    # [i - g, i + g] without contact; the one array the metrics allocate.
-    contact = np.empty(n + 1, dtype=np.int64)
-    contact[0] = 0
-    for i in range(n):
-        contact[i + 1] = contact[i] + (1 if abs(tr[i, L.C_FE]) > contact_threshold else 0)
-    s2 = 0.0
-    emax = 0.0
-    s_ft = 0.0
-    cnt = 0
-    peak = -1.0
-    peak_rate_free = -1.0
-    peak_rate = 0.0
-    em_min = math.inf
-    es_min = math.inf
-    viol = 0
-    chatter = 0
-    tv = 0.0
-    n_tv = 0
+
+@jitable_alloc
+def metric_state():
+    """The accumulators of metric_rows before any row (counts are whole numbers held as doubles)."""
+    st = np.zeros(N_MSTATE)
+    st[MS_PEAK] = -1.0
+    st[MS_PEAK_RATE_FREE] = -1.0
+    st[MS_EM_MIN] = math.inf
+    st[MS_ES_MIN] = math.inf
+    return st
+
+
+@jitable_alloc
+def metric_guard_rows(guard_s, dt):
+    """g: free motion at row i is no contact in rows [i - g, i + g]."""
+    return int(round(guard_s / dt))
+
+
+@jitable
+def metric_columns(tr, off, lo, hi, contact, fe, contact_threshold):
+    """contact[i + 1] = contact rows before row i + 1 (prefix count, contact[0] = 0) and fe[i] = f_e
+    of row i, for rows lo <= i < hi (row i is tr[i - off]); rows below lo already done."""
+    if lo == 0:
+        contact[0] = 0
+    for i in range(lo, hi):
+        f_e = tr[i - off, L.C_FE]
+        fe[i] = f_e
+        contact[i + 1] = contact[i] + (1 if abs(f_e) > contact_threshold else 0)
+
+
+@jitable
+def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_threshold, guard_s, energy_eps,
+                power_eps, chatter_threshold, hf_cutoff_hz):
+    """Fold rows st[MS_DONE] <= i < hi into state st (row i is tr[i - off]; rows i - 1 .. i + 2 must be
+    in tr, contact and fe filled up to row min(n, i + g + 2)). final: n is the trace's row count; else
+    n is a lower bound (the rows written so far) and hi <= n - g - 2, and a row whose force packet
+    was sent at a row not yet written stops the pass there (resumed by a later call)."""
+    g = metric_guard_rows(guard_s, dt)
     a = 1.0 / (1.0 + 2.0 * math.pi * hf_cutoff_hz * dt)
-    y = 0.0
-    s_hf = 0.0
-    n_hf = 0
-    e_op = 0.0
-    e_min = 0.0
-    e_act = 0.0
-    e_ch = 0.0
-    e_ch_min = 0.0
-    onsets = 0
-    was_contact = False
-    free_next = contact[min(n, g + 1)] - contact[0] == 0  # row 0
-    for i in range(n):
-        row = tr[i]
+    s2 = st[MS_S2]
+    emax = st[MS_EMAX]
+    s_ft = st[MS_SFT]
+    cnt = int(st[MS_CNT])
+    peak = st[MS_PEAK]
+    peak_rate_free = st[MS_PEAK_RATE_FREE]
+    peak_rate = st[MS_PEAK_RATE]
+    em_min = st[MS_EM_MIN]
+    es_min = st[MS_ES_MIN]
+    viol = int(st[MS_VIOL])
+    chatter = int(st[MS_CHATTER])
+    tv = st[MS_TV]
+    n_tv = int(st[MS_NTV])
+    y = st[MS_Y]
+    s_hf = st[MS_SHF]
+    n_hf = int(st[MS_NHF])
+    e_op = st[MS_EOP]
+    e_min = st[MS_EOP_MIN]
+    e_act = st[MS_EACT]
+    e_ch = st[MS_ECH]
+    e_ch_min = st[MS_ECH_MIN]
+    onsets = int(st[MS_ONSETS])
+    was_contact = st[MS_WAS_CONTACT] != 0.0
+    free_next = st[MS_FREE_NEXT] != 0.0
+    i = int(st[MS_DONE])
+    while i < hi:
+        row = tr[i - off]
+        t2 = row[L.C_T2]
+        j = i - int(round(t2 / dt)) if t2 == t2 else -1
+        if not final and j >= n:
+            break  # the packet's send row is not written yet (a negative age)
+        if i == 0:
+            free_next = contact[min(n, g + 1)] - contact[0] == 0
         x_m = row[L.C_XM]
         x_s = row[L.C_XS]
         f_fb = row[L.C_FFB]
@@ -163,11 +198,9 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
         s2 += e * e
         if abs(e) > emax:
             emax = abs(e)
-        t2 = row[L.C_T2]
         if t2 == t2:
-            j = i - int(round(t2 / dt))
             if 0 <= j < n:  # a negative age (a clock offset's uncertainty, --ages offset) stays in the trace
-                fa = tr[j, L.C_FE]
+                fa = fe[j]
                 if abs(fa) > contact_threshold:
                     d = f_fb - fa
                     s_ft += d * d
@@ -178,7 +211,7 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
         else:
             free_next = False
         if i + 1 < n:
-            f_fb1 = tr[i + 1, L.C_FFB]
+            f_fb1 = tr[i + 1 - off, L.C_FFB]
             rate = abs(f_fb1 - f_fb) / dt
             if rate > peak_rate:
                 peak_rate = rate
@@ -202,24 +235,24 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
             if row[L.C_PM] < -power_eps or row[L.C_PS] < -power_eps:
                 viol += 1
         if i > 0:
-            y = a * (y + f_fb - tr[i - 1, L.C_FFB])
+            y = a * (y + f_fb - tr[i - 1 - off, L.C_FFB])
         if free:
             s_hf += y * y
             n_hf += 1
             if free_next:
-                d = tr[i + 1, L.C_FFB] - f_fb
+                d = tr[i + 1 - off, L.C_FFB] - f_fb
                 tv += abs(d)
                 n_tv += 1
                 if i + 2 < n and contact[min(n, i + g + 3)] - contact[max(0, i + 2 - g)] == 0:
-                    d1 = tr[i + 2, L.C_FFB] - tr[i + 1, L.C_FFB]
+                    d1 = tr[i + 2 - off, L.C_FFB] - tr[i + 1 - off, L.C_FFB]
                     if abs(d) > chatter_threshold and abs(d1) > chatter_threshold and d * d1 < 0.0:
                         chatter += 1
         if i + 1 < n:
-            dxm = tr[i + 1, L.C_XM] - x_m
+            dxm = tr[i + 1 - off, L.C_XM] - x_m
             e_op += row[L.C_FH] * dxm
             if e_op < e_min:
                 e_min = e_op
-            e_act += -f_fb * dxm + row[L.C_FS] * (tr[i + 1, L.C_XS] - x_s)
+            e_act += -f_fb * dxm + row[L.C_FS] * (tr[i + 1 - off, L.C_XS] - x_s)
         e_ch += (row[L.C_P_CH_M] - row[L.C_P_CH_S]) * dt
         if e_ch < e_ch_min:
             e_ch_min = e_ch
@@ -227,29 +260,92 @@ def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_ep
         if in_contact and not was_contact:
             onsets += 1
         was_contact = in_contact
-    out[0] = math.sqrt(s2 / n)
-    out[1] = abs(tr[n - 1, L.C_XM] - tr[n - 1, L.C_XS])
-    out[2] = emax
-    if cnt > 0:
-        out[3] = math.sqrt(s_ft / cnt)
-    if peak >= 0.0:
-        out[4] = peak
-    out[5] = peak_rate
-    if peak_rate_free >= 0.0:
-        out[6] = peak_rate_free
-    out[7] = em_min if em_min < math.inf else math.nan
-    out[8] = es_min if es_min < math.inf else math.nan
-    out[M_PASSIVITY] = -1 if check == CHECK_NONE else viol
-    out[10] = tr[n - 1, L.C_EBACT]
+        i += 1
+    st[MS_S2] = s2
+    st[MS_EMAX] = emax
+    st[MS_SFT] = s_ft
+    st[MS_CNT] = cnt
+    st[MS_PEAK] = peak
+    st[MS_PEAK_RATE_FREE] = peak_rate_free
+    st[MS_PEAK_RATE] = peak_rate
+    st[MS_EM_MIN] = em_min
+    st[MS_ES_MIN] = es_min
+    st[MS_VIOL] = viol
+    st[MS_CHATTER] = chatter
+    st[MS_TV] = tv
+    st[MS_NTV] = n_tv
+    st[MS_Y] = y
+    st[MS_SHF] = s_hf
+    st[MS_NHF] = n_hf
+    st[MS_EOP] = e_op
+    st[MS_EOP_MIN] = e_min
+    st[MS_EACT] = e_act
+    st[MS_ECH] = e_ch
+    st[MS_ECH_MIN] = e_ch_min
+    st[MS_ONSETS] = onsets
+    st[MS_WAS_CONTACT] = 1.0 if was_contact else 0.0
+    st[MS_FREE_NEXT] = 1.0 if free_next else 0.0
+    st[MS_DONE] = i
+
+
+@jitable
+def metric_finish(st, tr, off, n, diverged, check, dt, out):
+    """Write into out the metric vector (METRIC_NAMES order) of a trace of n rows whose every row
+    has been folded into st (row i is tr[i - off]; only row n - 1 is read)."""
+    for k in range(N_METRICS):
+        out[k] = math.nan
     out[M_DIVERGED] = 1.0 if diverged else 0.0
-    out[12] = tr[n - 1, L.C_T] + dt if diverged else math.nan
-    out[M_CHATTER] = chatter
-    out[M_CHATTER + 1] = tv / (n_tv * dt) if n_tv > 0 else math.nan
-    out[M_CHATTER + 2] = math.sqrt(s_hf / n_hf) if n_hf > 0 else math.nan
-    out[M_CHATTER + 3] = e_min if e_op == e_op else math.nan
-    out[M_CHATTER + 4] = e_act
-    out[M_CHATTER + 5] = onsets
-    out[M_CHATTER + 6] = e_ch_min if e_ch == e_ch else math.nan
+    if n == 0:
+        return
+    cnt = int(st[MS_CNT])
+    n_tv = int(st[MS_NTV])
+    n_hf = int(st[MS_NHF])
+    last = tr[n - 1 - off]
+    out[0] = math.sqrt(st[MS_S2] / n)
+    out[1] = abs(last[L.C_XM] - last[L.C_XS])
+    out[2] = st[MS_EMAX]
+    if cnt > 0:
+        out[3] = math.sqrt(st[MS_SFT] / cnt)
+    if st[MS_PEAK] >= 0.0:
+        out[4] = st[MS_PEAK]
+    out[5] = st[MS_PEAK_RATE]
+    if st[MS_PEAK_RATE_FREE] >= 0.0:
+        out[6] = st[MS_PEAK_RATE_FREE]
+    out[7] = st[MS_EM_MIN] if st[MS_EM_MIN] < math.inf else math.nan
+    out[8] = st[MS_ES_MIN] if st[MS_ES_MIN] < math.inf else math.nan
+    out[M_PASSIVITY] = -1 if check == CHECK_NONE else int(st[MS_VIOL])
+    out[10] = last[L.C_EBACT]
+    out[12] = last[L.C_T] + dt if diverged else math.nan
+    out[M_CHATTER] = int(st[MS_CHATTER])
+    out[M_CHATTER + 1] = st[MS_TV] / (n_tv * dt) if n_tv > 0 else math.nan
+    out[M_CHATTER + 2] = math.sqrt(st[MS_SHF] / n_hf) if n_hf > 0 else math.nan
+    out[M_CHATTER + 3] = st[MS_EOP_MIN] if st[MS_EOP] == st[MS_EOP] else math.nan
+    out[M_CHATTER + 4] = st[MS_EACT]
+    out[M_CHATTER + 5] = int(st[MS_ONSETS])
+    out[M_CHATTER + 6] = st[MS_ECH_MIN] if st[MS_ECH] == st[MS_ECH] else math.nan
+
+
+@jitable_alloc
+def metric_vector(tr, diverged, check, dt, contact_threshold, guard_s, energy_eps, power_eps,
+                  chatter_threshold, hf_cutoff_hz):
+    """All metrics of trace array `tr` (rows x columns, core/layout.TRACE first) as a float vector
+    (METRIC_NAMES order). check: the controller's passivity check (controllers/base.PASSIVITY_CODES).
+
+    The incremental pass above over the whole trace at once (the batch kernel runs it block by
+    block as a run is simulated: the same functions). One in-order pass over the rows (after the
+    contact prefix count): the trace is row-major, so a pass per column would fetch every row's
+    cache lines again. Every sum runs in row order, so compiled and interpreted metrics are
+    bit-identical (np.mean would sum pairwise), and so are whole and block-wise passes.
+    """
+    out = np.empty(N_METRICS)
+    n = tr.shape[0]
+    contact = np.empty(n + 1, dtype=np.int64)
+    fe = np.empty(n)
+    metric_columns(tr, 0, 0, n, contact, fe, contact_threshold)
+    st = metric_state()
+    metric_rows(st, tr, 0, n, n, True, contact, fe, check, dt, contact_threshold, guard_s, energy_eps, power_eps,
+                chatter_threshold, hf_cutoff_hz)
+    metric_finish(st, tr, 0, n, diverged, check, dt, out)
     return out
 
 

@@ -32,8 +32,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..analysis.metrics import (N_METRICS, N_NDOF_METRICS, column_map, compiled_ndof_metric_vector, metric_vector,
-                                wall_geometry)
+from ..analysis.metrics import (MS_DONE, N_METRICS, N_NDOF_METRICS, column_map, compiled_ndof_metric_vector,
+                                metric_columns, metric_finish, metric_guard_rows, metric_rows, metric_state,
+                                metric_vector, wall_geometry)
 from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, RNG_WORK, SEED_WORDS_MAX, channel_is_random,
                              empty_rows, fill_schedules, fixed_rows, kernel_channel, kernel_run_channel,
                              kernel_seed_ok, sample_run_channel, seeded_delays)
@@ -43,7 +44,7 @@ from ..core import layout as L
 from ..core.jit import jitable_alloc, specialise
 from ..core.jitcache import configure_cache
 from ..scenario.config import Scenario
-from .loop import make_run_loop
+from .loop import make_run_loop, run_loop_parts
 from .period import period_tag
 from .prepare import operator_inputs, pack_params
 
@@ -57,6 +58,15 @@ ndof_metric_vector_jit = compiled_ndof_metric_vector()  # the one dispatcher of 
 _LAUNCH = threading.Lock()
 
 N_MCONF = 6  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W, chatter_threshold_N, hf_cutoff_hz
+
+# A 1-DOF run whose trace is not kept is simulated BLOCK_ROWS periods at a time into a window of
+# rows that stays in the core's cache, and each block's rows are folded into the metrics
+# (analysis/metrics.metric_rows) while they are still there: a second pass over a whole 20 s trace
+# (20,000 rows x 36 columns, 5.8 MB) read it back from far memory. The window holds WINDOW_ROWS
+# rows beyond what the metrics still look at (the free-motion guard's rows and two more); when it
+# is full, those rows move to its start.
+BLOCK_ROWS = 256
+WINDOW_ROWS = 2048
 
 
 _KERNELS: dict[tuple[str, int, str], object] = {}
@@ -88,6 +98,69 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
     run_metrics = run_metrics_1dof if nd == 1 else run_metrics_ndof
     cols = column_map(columns) if nd > 1 else np.zeros((1, 2), dtype=np.int64)  # ndof_metric_vector's column map
     tag = period_tag(ctrl, nd)
+    new_run, run_block = run_loop_parts(ctrl, nd)
+
+    @jitable_alloc
+    @specialise(tag)
+    def run_blocks_1dof(pr, pc, x_ref, v_ref, f_script, hf, hb, df, db, ring_n, n, mc, k, m_out, traces_out, walls_p):
+        """One 1-DOF run, block by block, its metrics folded in as it goes (the module's BLOCK_ROWS):
+        the rows and metric vector (into m_out) of loop() and metric_vector() on the whole trace,
+        the same doubles. Kept (k >= 0): its trace is written to traces_out[k] as it is made."""
+        dt = pr[L.P_DT]
+        thr = mc[0]
+        g = metric_guard_rows(mc[1], dt)
+        if k >= 0:
+            buf = traces_out[k]
+        else:
+            buf = np.empty((min(n, g + 8 + 2 * BLOCK_ROWS + WINDOW_ROWS), width))
+        contact = np.empty(n + 1, dtype=np.int64)
+        fe = np.empty(n)
+        st = metric_state()
+        run = new_run(pr, ring_n)
+        written = 0
+        off = 0  # buf[r] is row off + r
+        diverged = False
+        while written < n:
+            n1 = min(n, written + BLOCK_ROWS)
+            if n1 - off > buf.shape[0]:
+                # the rows the metrics still read (from the row before the first unfolded one) to the
+                # window's start; a bigger window if they and a block do not fit
+                first = max(int(st[MS_DONE]) - 1, 0)
+                if written - first + BLOCK_ROWS > buf.shape[0]:
+                    grown = np.empty((2 * (written - first + BLOCK_ROWS), width))
+                    grown[:written - first] = buf[first - off:written - off]
+                    buf = grown
+                else:
+                    for r in range(written - first):
+                        buf[r] = buf[first - off + r]
+                off = first
+            rows, bad = run_block(written, n1, off, run, pr, pc, x_ref, v_ref, f_script, hf, hb, df, db, buf)
+            metric_columns(buf, off, written, rows, contact, fe, thr)
+            written = rows
+            if bad:
+                diverged = True
+                break
+            if written < n:
+                metric_rows(st, buf, off, written - g - 3, written, False, contact, fe, check, dt, thr, mc[1],
+                            mc[2], mc[3], mc[4], mc[5])
+        metric_rows(st, buf, off, written, written, True, contact, fe, check, dt, thr, mc[1], mc[2], mc[3], mc[4],
+                    mc[5])
+        metric_finish(st, buf, off, written, diverged, check, dt, m_out)
+        return written
+
+    @jitable_alloc
+    @specialise(tag)
+    def run_whole(pr, pc, x_ref, v_ref, f_script, hf, hb, df, db, ring_n, n, mc, k, m_out, traces_out, walls_p):
+        """One run in one piece, then its metrics over the whole trace (the n-DOF metric vector)."""
+        buf = np.empty((n, width))
+        rows, diverged = loop(pr, pc, x_ref, v_ref, f_script, hf, hb, df, db, ring_n, buf)
+        tr = buf[:rows]
+        m_out[:] = run_metrics(tr, diverged, check, cols, pr, mc, walls_p)
+        if k >= 0:
+            traces_out[k, :rows, :] = tr
+        return rows
+
+    run_one = run_blocks_1dof if nd == 1 else run_whole
 
     @njit(parallel=True, cache=True, nogil=True)
     @specialise(tag)
@@ -128,15 +201,10 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
             # one cache line between the cores and halve the throughput.
             pr = params[p].copy()
             pc = pcs[p].copy()
-            buf = np.empty((n_steps[p], width))
             o = oidx[p]
-            rows, diverged = loop(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], buf)
-            tr = buf[:rows]
-            metrics_out[i, :] = run_metrics(tr, diverged, check, cols, pr, mconf[p], walls[p, :n_walls[p]])
-            rows_out[i] = rows
             k = keep[i]
-            if k >= 0:
-                traces_out[k, :rows, :] = tr
+            rows_out[i] = run_one(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], n_steps[p],
+                                  mconf[p], k, metrics_out[i], traces_out, walls[p, :n_walls[p]])
 
     _KERNELS[key] = kernel
     return kernel

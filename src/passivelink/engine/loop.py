@@ -18,6 +18,7 @@ from ..plants.builtin import PLANT_WORK
 from .period import PERIOD_WORK, make_period, period_tag
 
 _LOOPS: dict[tuple[str, int, str], object] = {}
+_PARTS: dict[tuple[str, int, str], tuple[object, object]] = {}
 
 
 @jitable_alloc
@@ -46,29 +47,31 @@ def make_run_loop(ctrl: Controller, nd: int = 1):
 
     @jitable
     @specialise(tag)
-    def run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+    def run_steps(n0, n1, off, p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
                   ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out, state, pw,
                   plw):
         # Without reference counting (core/jit.jitable), `step` inlined by LLVM (core/jit.py raises
         # its threshold): called, `step` took ~25 arrays per period and, from the allocating
         # run_loop, its row and ring views cost atomic counter updates (6.9 vs 8.6 M steps/s).
-        # The state at t_n and at t_{n+1}: two sets of rows of `state`, swapped every period.
-        n_steps = out.shape[0]
-        a = 0
-        for n in range(n_steps):
+        # Periods n0 <= n < n1, period n's row written to out[n - off] (a run can be simulated in
+        # blocks, engine/batch.py). The state at t_n and at t_{n+1}: two sets of rows of `state`,
+        # swapped every period, t_n's in rows 0-3 at even n.
+        a = 4 * (n0 % 2)
+        for n in range(n0, n1):
             b = 4 - a
             bad = step(n, p, pc, dev_m, dev_s, state[a], state[a + 1], state[a + 2], state[a + 3], state[b],
                        state[b + 1], state[b + 2], state[b + 3], ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f,
                        tx_b, ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref,
-                       out[n], pw, plw)
+                       out[n - off], pw, plw)
             if bad:
                 return n + 1, True
             a = b
-        return n_steps, False
+        return n1, False
 
     @jitable_alloc
     @specialise(tag)
-    def run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out):
+    def new_run(p, ring_n):
+        """The state of a run before its first period: devices, controller, receivers, rings."""
         dev_m = p[P_MASTER:P_MASTER + w_devs]
         dev_s = p[P_SLAVE:P_SLAVE + w_devs]
         ms = np.zeros(w_ms)
@@ -86,9 +89,32 @@ def make_run_loop(ctrl: Controller, nd: int = 1):
         state = np.zeros((8, MAX_DOF))  # (x_m, v_m, x_s, v_s) at t_n and t_{n+1}
         pw = np.zeros((PERIOD_WORK, MAX_DOF))
         plw = np.zeros((PLANT_WORK, MAX_DOF, MAX_DOF))
-        return run_steps(p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
+        return (dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b, ring_f, ring_b, state, pw, plw)
+
+    @jitable
+    @specialise(tag)
+    def run_block(n0, n1, off, run, p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, out):
+        """Periods n0 <= n < n1 of run state `run` (new_run), period n's row in out[n - off]:
+        (rows valid, diverged) as run_loop's, rows counted from period 0."""
+        (dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b, ring_f, ring_b, state, pw,
+         plw) = run
+        return run_steps(n0, n1, off, p, pc, dev_m, dev_s, ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f, tx_b,
                          ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref, out, state,
                          pw, plw)
 
+    @jitable_alloc
+    @specialise(tag)
+    def run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out):
+        return run_block(0, out.shape[0], 0, new_run(p, ring_n), p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd,
+                         delay_fwd, delay_bwd, out)
+
+    _PARTS[key] = (new_run, run_block)
     _LOOPS[key] = run_loop
     return run_loop
+
+
+def run_loop_parts(ctrl: Controller, nd: int = 1):
+    """(new_run, run_block) of make_run_loop(ctrl, nd): run_loop is new_run then one run_block over
+    all periods; the batch kernel calls run_block on blocks of periods (engine/batch.py)."""
+    make_run_loop(ctrl, nd)
+    return _PARTS[(ctrl.name, nd, ctrl.axes)]
