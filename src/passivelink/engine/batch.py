@@ -4,14 +4,18 @@
 number of axes and passivity mode (the runs of a chunk are grouped by that key, one launch each).
 Each run calls the very same loop (engine/loop.py, the controller's period of engine/period.py) as
 the reference engine -- `make_run_loop(controller, nd)` (the function engine/compiled.run_loop_jit
-compiles for single runs) inlined into the kernel -- and the metrics of `metrics(trace)`: the
-compiled `analysis.metrics.metric_vector` on one axis, `ndof_metric_vector` on nd > 1 axes (the
-n-DOF metric vector, NDOF_METRIC_NAMES: the 1-DOF names on norms, then the n-DOF-only ones) -- so
-there is no second copy of the maths.
+compiles for single runs) inlined into the kernel -- and the metrics of `metrics(trace)`: on one
+axis the incremental pass of `analysis.metrics.metric_vector` (metric_columns, metric_rows,
+metric_finish), folded block by block while the run is simulated (`run_blocks_1dof`: BLOCK_ROWS
+periods at a time into a window of rows that stays in cache, instead of a second pass over a
+whole trace that does not), `ndof_metric_vector` over the whole trace on nd > 1 axes (the n-DOF
+metric vector, NDOF_METRIC_NAMES: the 1-DOF names on norms, then the n-DOF-only ones) -- so there
+is no second copy of the maths.
 
-Memory stays bounded: a run's trace buffer (n_steps x columns) lives only while the run does (at
-most one per thread); only the metric vector of a run is kept, plus the full trace of the few runs
-asked for (`keep`). Inputs are shared where runs share them: the parameter vector and operator
+Memory stays bounded: a run's buffers (the 1-DOF window of rows, or an n-DOF run's trace of
+n_steps x columns, and its contact count and f_e column) live only while the run does (at most
+one set per thread); only the metric vector of a run is kept, plus the full trace of the few runs
+asked for (`keep`), written in place. Inputs are shared where runs share them: the parameter vector and operator
 arrays once per scenario ("point"), the channel arrays once per point of a deterministic channel.
 A random channel is drawn inside the kernel, run by run, from the run's seed (channel/batch.py:
 the same generators and draws as channel/models, compiled) where its models allow, else its
