@@ -130,13 +130,15 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
                 # the rows the metrics still read (from the row before the first unfolded one) to the
                 # window's start; a bigger window if they and a block do not fit
                 first = max(int(st[MS_DONE]) - 1, 0)
+                # (row by row: an array slice assignment compiles Numba's shape-error formatting,
+                # ~100 more functions and seconds of compile per kernel)
+                dst = buf
                 if written - first + BLOCK_ROWS > buf.shape[0]:
-                    grown = np.empty((2 * (written - first + BLOCK_ROWS), width))
-                    grown[:written - first] = buf[first - off:written - off]
-                    buf = grown
-                else:
-                    for r in range(written - first):
-                        buf[r] = buf[first - off + r]
+                    dst = np.empty((2 * (written - first + BLOCK_ROWS), width))
+                for r in range(written - first):
+                    for c in range(width):
+                        dst[r, c] = buf[first - off + r, c]
+                buf = dst
                 off = first
             rows, bad = run_block(written, n1, off, run, pr, pc, x_ref, v_ref, f_script, hf, hb, df, db, buf)
             metric_columns(buf, off, written, rows, contact, fe, thr)
