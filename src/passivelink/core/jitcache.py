@@ -9,6 +9,13 @@ editing a figure does not throw away every compiled loop (tests/test_startup_imp
 they define and import no jit-compiled code). The hash is computed once per process (it reads
 every source file; the engine modules each ask for it at import).
 
+Inside that directory, a function of this package is filed under its folder relative to the
+package (`PackageCacheLocator`), not under a hash of its absolute path as Numba's own locator
+does: the directory is already keyed by the content of every source, so the same sources
+installed, cloned or checked out at another path (a new virtual environment, a CI clone, a wheel
+in site-packages) load the machine code compiled at the first path instead of compiling it all
+again. Functions outside the package (a user's own njit(cache=True) code) keep Numba's locators.
+
 This module imports Numba only in configure_cache(): `is_cached` tells whether a function's
 machine code is in the cache directory without it (the engine choice, engine/choice.py, asks
 before deciding whether Numba is worth loading).
@@ -74,17 +81,73 @@ def cache_dir() -> Path:
     return base / source_hash()
 
 
+def package_subpath(py_file: str) -> str | None:
+    """The folder, inside the cache directory, of the functions defined in `py_file`: its folder
+    relative to the package's parent ("passivelink/engine"), or None if the file is not in this
+    package. Path-independent (see the module docstring); unique, as two folders of the package
+    never share a relative path."""
+    folder = Path(os.path.abspath(py_file)).parent
+    try:
+        rel = folder.relative_to(_PKG.parent)
+    except ValueError:
+        return None
+    return rel.as_posix().replace("/", "_")
+
+
+def _locator_class():
+    """PackageCacheLocator, defined on first use (it subclasses Numba's own locator)."""
+    global PackageCacheLocator
+    if PackageCacheLocator is not None:
+        return PackageCacheLocator
+    from numba.core import caching
+
+    # (public names since Numba 0.61; underscored before)
+    base = getattr(caching, "UserProvidedCacheLocator", None) or caching._UserProvidedCacheLocator
+
+    class _PackageCacheLocator(base):
+        """Numba's locator for numba.config.CACHE_DIR, with the package-relative sub-folder of
+        `package_subpath` instead of a hash of the file's absolute path. Everything else is
+        Numba's: the index's stamp is the sha256 of the file's content, and each entry is keyed
+        by the function's bytecode and closure, so a stale entry cannot be loaded."""
+
+        def __init__(self, py_func, py_file):
+            super().__init__(py_func, py_file)
+            self._cache_path = os.path.join(caching.config.CACHE_DIR, package_subpath(py_file))
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            # a user's NUMBA_CACHE_DIR (set after configure_cache, too) is Numba's to lay out
+            if package_subpath(py_file) is None or os.environ.get("NUMBA_CACHE_DIR"):
+                return None
+            return super().from_function(py_func, py_file)
+
+    _PackageCacheLocator.__qualname__ = _PackageCacheLocator.__name__ = "PackageCacheLocator"
+    PackageCacheLocator = _PackageCacheLocator
+    return PackageCacheLocator
+
+
+PackageCacheLocator = None  # the class, once _locator_class() has defined it (needs Numba)
+
+
 def configure_cache() -> Path:
-    """Register the blocks with Numba (core/jit.register_all), set numba.config.CACHE_DIR (unless
-    the user set NUMBA_CACHE_DIR) and return it. Every module that compiles calls it first."""
+    """Register the blocks with Numba (core/jit.register_all), set numba.config.CACHE_DIR and put
+    PackageCacheLocator first among Numba's cache locators (unless the user set NUMBA_CACHE_DIR:
+    then Numba's own locators in that directory, as Numba documents) and return the directory.
+    Every module that compiles calls it first."""
     register_all()
     path = cache_dir()
     if os.environ.get("NUMBA_CACHE_DIR"):
         return path
     import numba
+    from numba.core import caching
 
     path.mkdir(parents=True, exist_ok=True)
     numba.config.CACHE_DIR = str(path)
+    if PackageCacheLocator is None:
+        cls = _locator_class()
+        impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+        # Numba tries these in order, per function; ours answers only for this package's files.
+        impl._locator_classes = [cls] + [c for c in impl._locator_classes if c.__name__ != cls.__name__]
     return path
 
 
@@ -114,15 +177,17 @@ def is_cached(py_func) -> bool:
     directory instead of compiling it: its index file exists, written by this Numba version, for this
     content of its source file, and names at least one compiled signature whose data file is there.
 
-    The same file names and checks as numba/core/caching.py (UserProvidedCacheLocator,
-    IndexDataCacheFile: "<module>.<qualname>-<first line>.py<major><minor>.nbi" in
-    "<folder>_<sha1 of the folder path>", a pickled version string, then (sha256 of the source,
+    The same file names and checks as numba/core/caching.py (IndexDataCacheFile:
+    "<module>.<qualname>-<first line>.py<major><minor>.nbi" in PackageCacheLocator's folder, or
+    UserProvidedCacheLocator's "<folder>_<sha1 of the folder path>" under NUMBA_CACHE_DIR), a pickled version string, then (sha256 of the source,
     overloads)). Whether the signature is the one a run calls is not checked (a run calls one):
     a wrong answer costs time (a compile or an interpretation), never a different result."""
     try:
         source = Path(os.path.abspath(inspect.getfile(py_func)))
         folder = os.path.dirname(str(source))
-        sub = f"{os.path.basename(folder)}_{hashlib.sha1(folder.encode()).hexdigest()}"
+        sub = package_subpath(str(source)) if not os.environ.get("NUMBA_CACHE_DIR") else None
+        if sub is None:  # Numba's own UserProvidedCacheLocator
+            sub = f"{os.path.basename(folder)}_{hashlib.sha1(folder.encode()).hexdigest()}"
         full = f"{source.stem}.{py_func.__qualname__}".replace("<", "").replace(">", "")
         base = f"{full}-{py_func.__code__.co_firstlineno}.py{sys.version_info[0]}{sys.version_info[1]}" \
                f"{getattr(sys, 'abiflags', '')}"
