@@ -67,3 +67,14 @@ def test_files_outside_the_package_keep_numbas_own_layout(tmp_path):
     assert jitcache.package_subpath(str(PKG / "engine" / "batch.py")) == "passivelink_engine"
     assert jitcache.package_subpath(str(PKG / "controllers" / "base.py")) == "passivelink_controllers"
     assert jitcache.package_subpath(str(tmp_path / "user_code.py")) is None
+
+
+def test_the_closure_key_ignores_the_root_path_and_nothing_else():
+    from numba.core.serialize import dumps
+
+    def key(root, payload=b"x" * 200_000):  # > 64 kB: several protocol-4 frames
+        return jitcache.path_free_hash(dumps((root + "/passivelink/engine/loop.py", 3, payload)), root)
+
+    assert key("/a") == key("/somewhere/much/longer/site-packages")
+    assert key("/a") != key("/a", payload=b"y" * 200_000)  # any other content changes it
+    assert key("/a") != jitcache.path_free_hash(dumps(("/a/passivelink/engine/other.py", 3, b"x" * 200_000)), "/a")

@@ -31,6 +31,7 @@ import io
 import json
 import os
 import pickle
+import pickletools
 import re
 import sys
 from pathlib import Path
@@ -129,6 +130,51 @@ def _locator_class():
 PackageCacheLocator = None  # the class, once _locator_class() has defined it (needs Numba)
 
 
+def path_free_hash(pickled: bytes, root: str) -> str:
+    """sha256 of the pickle `pickled` read op by op, with every string argument that starts with
+    the directory `root` (the package's parent) made relative to it and the protocol's FRAME
+    lengths left out: the same for the same objects pickled at any path."""
+    h = hashlib.sha256()
+    for op, arg, _ in pickletools.genops(pickled):
+        if op.name == "FRAME":
+            continue
+        if isinstance(arg, str) and arg.startswith(root):
+            arg = "<package-root>" + arg[len(root):]
+        h.update(op.name.encode())
+        h.update(repr(arg).encode())
+    return h.hexdigest()
+
+
+def _install_path_free_keys(caching) -> None:
+    """Key this package's cached closures by a path-free hash of their free variables.
+
+    Numba keys each cached entry by (signature, target, sha256 of the bytecode, sha256 of the
+    pickled closure variables). Our compiled loops and kernels are closures over functions, and a
+    pickled function carries its file's absolute path (co_filename, its module's __file__), so
+    the key would differ at every path. `path_free_hash` of the same pickle is used instead,
+    for functions that PackageCacheLocator files; anything else keeps Numba's key."""
+    cache_cls = caching.Cache
+    numbas = cache_cls._index_key
+    if getattr(numbas, "path_free", False):
+        return
+    root = str(_PKG.parent)
+
+    def _index_key(self, sig, codegen):
+        key = numbas(self, sig, codegen)
+        func = self._py_func
+        if func.__closure__ is None or not isinstance(self._impl.locator, PackageCacheLocator):
+            return key
+        try:
+            sig_, magic, (code_hash, _) = key
+            cvars = caching.dumps(tuple(c.cell_contents for c in func.__closure__))
+        except (TypeError, ValueError):  # another Numba's key layout: keep its key
+            return key
+        return sig_, magic, (code_hash, path_free_hash(cvars, root))
+
+    _index_key.path_free = True
+    cache_cls._index_key = _index_key
+
+
 def configure_cache() -> Path:
     """Register the blocks with Numba (core/jit.register_all), set numba.config.CACHE_DIR and put
     PackageCacheLocator first among Numba's cache locators (unless the user set NUMBA_CACHE_DIR:
@@ -148,6 +194,7 @@ def configure_cache() -> Path:
         impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
         # Numba tries these in order, per function; ours answers only for this package's files.
         impl._locator_classes = [cls] + [c for c in impl._locator_classes if c.__name__ != cls.__name__]
+        _install_path_free_keys(caching)
     return path
 
 
