@@ -92,6 +92,19 @@ def longest_stall_s(timing):
     return max(worst)
 
 
+def settled_hold(tr, start, stop, dt, timing):
+    """The rows of a hold (rows start:stop) after the slave's hold PD has had 0.1 s to settle,
+    counted in periods the slave node ran: a period it did not run (its process stalled) did not
+    step its plant either. None if the slave ran less than 0.15 s of the hold, which only a
+    recorded stall may explain."""
+    ran = np.flatnonzero(tr["ran_s"][start:stop] == 1) + start
+    settle = int(round(0.1 / dt))
+    if ran.size <= settle + int(round(0.05 / dt)):
+        assert longest_stall_s(timing) >= 0.05, (ran.size, start, stop)
+        return None
+    return slice(int(ran[settle]), stop)
+
+
 def stall_slack_m(timing):
     """How much further apart a recorded stall can put master and slave: while one side is stalled
     (or its packets are held), the other moves on, at most at the reference's peak speed."""
@@ -295,9 +308,9 @@ def test_watchdog_holds_on_a_cut_link_and_the_run_recovers(tmp_path):
     # measured 1e-8 m off at the end of a quiet hold), while the master keeps moving with the hand
     # (the reference moves > 5 mm in any 0.2 s of 1.4-2.1 s).
     trip_s = max(k for k in range(1, start + 1) if tr["watchdog_s"][k] == 1 and tr["watchdog_s"][k - 1] == 0)
-    if long_hold:
-        settled = slice(start + int(round(0.1 / sc.simulation.dt_s)), stop)
-        assert np.ptp(tr["x_s"][settled]) < 0.2e-3
+    settled = settled_hold(tr, start, stop, sc.simulation.dt_s, timing) if long_hold else None
+    if settled is not None:
+        assert np.ptp(tr["x_s"][settled]) < 0.2e-3, (longest_stall_s(timing), start, stop)
         assert abs(tr["x_s"][stop - 1] - tr["x_s"][trip_s]) < 0.05e-3
         assert np.ptp(tr["x_m"][hold]) > 2e-3
     # Recovery: after the hold both sides are back to normal and the run ends synchronised (the
@@ -685,10 +698,10 @@ def test_watchdog_holds_every_axis_on_a_cut_link_in_three_dof(tmp_path):
     for i in range(3):  # the operator feels nothing on any axis (no local loop in this scenario)
         assert np.max(np.abs(tr[f"f_fb.{i}"][start:stop])) < 1e-9
     trip_s = max(k for k in range(1, start + 1) if tr["watchdog_s"][k] == 1 and tr["watchdog_s"][k - 1] == 0)
-    if long_hold:
-        settled = slice(start + int(round(0.1 / sc.simulation.dt_s)), stop)
+    settled = settled_hold(tr, start, stop, sc.simulation.dt_s, timing) if long_hold else None
+    if settled is not None:
         for i in range(3):  # the same hold PD on every axis, to the position of that axis at the trip
-            assert np.ptp(tr[f"x_s.{i}"][settled]) < 0.2e-3, i
+            assert np.ptp(tr[f"x_s.{i}"][settled]) < 0.2e-3, (i, longest_stall_s(timing), start, stop)
             assert abs(tr[f"x_s.{i}"][stop - 1] - tr[f"x_s.{i}"][trip_s]) < 0.05e-3, i
         assert np.ptp(tr["x_m.0"][start:stop]) > 1.5e-3 and np.ptp(tr["x_m.1"][start:stop]) > 1e-3  # the hand moves on
         assert np.ptp(tr["x_s.1"][trip_s - 200:trip_s]) > 0.2e-3  # the slave was moving on y before the trip
