@@ -124,7 +124,9 @@ def test_cli_run_with_a_missing_joint_exits_2_and_writes_nothing(tmp_path):
                         "--set", "environment.mujoco.model=slide-wall", "--set", "environment.mujoco.joint=elbow",
                         "--set", "simulation.duration_s=0.05"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
-    assert "environment.mujoco.joint 'elbow'" in r.stderr and "Traceback" not in r.stderr
+    # exactly one line: the error, no status line before it (prepare builds the plant first)
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()], r.stderr
+    assert r.stderr.startswith("error: environment.mujoco.joint 'elbow'"), r.stderr
     assert not out.exists() or not any(out.iterdir())
 
 

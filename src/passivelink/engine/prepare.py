@@ -15,6 +15,7 @@ from ..channel.models import ChannelInputError, direction_delays, read_csv_colum
 from ..channel.receiver import TDOT_ESTIMATORS
 from ..controllers import Controller, get_controller, pack_controller_params
 from ..core import layout as L
+from ..plants.scenario_plants import object_plants_needed, slave_plant
 from ..channel.schedule import held_sequence, ring_size
 from ..scenario import config as cfg
 
@@ -278,8 +279,13 @@ def _operator_path(sc: cfg.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
-    """All arrays of one run. Raises UnknownController / ChannelInputError on bad input."""
+    """All arrays of one run. Raises UnknownController / ChannelInputError on bad input, and
+    PlantConfigError for a slave plant object that cannot be built (a MuJoCo model, joint or
+    sensor that is not there, MuJoCo not installed): it is built once and closed here, as a sweep
+    does, so that a command refuses it before its status line."""
     name = controller or sc.controller
+    if object_plants_needed(sc):
+        slave_plant(sc, pack_params(sc)).close()
     ctrl = get_controller(name).for_mode(sc.passivity.mode)
     for msg in check_r_passivity(sc, name):
         warnings.warn(msg, RPassivityWarning, stacklevel=2)
