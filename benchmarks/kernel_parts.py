@@ -3,10 +3,11 @@
     python benchmarks/kernel_parts.py [--runs N] [--workload pinned-1khz|defaults] [--cpu] [--json]
 
 Times, on one Numba thread, with the workload of benchmarks/run.py (proposed, random-delay-loss,
-20 s runs): the whole batch kernel per run (engine/batch.py: channel draws, loop, metrics), and
-its parts called on their own: the run's channel drawn in compiled code (channel/batch.py
-sample_run_channel, through kernel_run_channel), the loop of one run with its trace buffer
-(engine/compiled.py), and the single-pass metrics over that trace (analysis/metrics.metric_vector).
+20 s runs): the whole batch kernel per run (engine/batch.py: channel draws, loop, metrics), the
+same kernel on a channel prepared beforehand (the difference: the channel drawn in the kernel),
+and its parts called on their own: the run's channel drawn in compiled code (channel/batch.py
+sample_run_channel, through kernel_run_channel: its Python call and allocations included), the
+loop of one run with its trace buffer (engine/compiled.py), and the single-pass metrics over that trace (analysis/metrics.metric_vector).
 Then the kernel on every thread, and the reference point of issue 14: a trivial delayed 1-DOF
 loop (a mass-spring-damper coupled to a copy of itself through a ring buffer of delayed
 positions, one multiply-add chain per step) compiled with Numba, per core.
@@ -102,6 +103,15 @@ def main(argv=None) -> int:
     numba.set_num_threads(1)
     t = best(lambda: run_inputs(inputs), args.reps)
     out["kernel_1thread_us_per_run"] = t / args.runs * 1e6
+    # the same kernel on channels prepared beforehand (one row shared by every run, so it stays in
+    # cache like a drawn one): the difference is what drawing the channel costs inside the kernel
+    shared = prepare_chunk(ChunkSpec(points=(sc,), runs=tuple((0, "proposed", 1) for _ in range(args.runs)),
+                                     draw_in_kernel=False))
+    run_inputs(shared)
+    t = best(lambda: run_inputs(shared), args.reps)
+    out["kernel_prepared_channel_1thread_us_per_run"] = t / args.runs * 1e6
+    out["channel_draw_in_kernel_us_per_run"] = (out["kernel_1thread_us_per_run"]
+                                                - out["kernel_prepared_channel_1thread_us_per_run"])
     # the parts, one run each (seed 1), averaged over 20 calls per repetition
     kernel_run_channel(sc, 1, int(inputs.ring_n[0]), n)
     t = best(lambda: [kernel_run_channel(sc, s, int(inputs.ring_n[0]), n) for s in range(20)], args.reps)

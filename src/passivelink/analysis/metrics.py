@@ -142,10 +142,14 @@ def metric_columns(tr, off, lo, hi, contact, fe, contact_threshold):
     of row i, for rows lo <= i < hi (row i is tr[i - off]); rows below lo already done."""
     if lo == 0:
         contact[0] = 0
+    # the count carried in a register: read back from contact[i], it waited on the store of the
+    # previous row every row (the compiler cannot prove contact does not alias tr or fe)
+    c = contact[lo]
     for i in range(lo, hi):
         f_e = tr[i - off, L.C_FE]
         fe[i] = f_e
-        contact[i + 1] = contact[i] + (1 if abs(f_e) > contact_threshold else 0)
+        c += 1 if abs(f_e) > contact_threshold else 0
+        contact[i + 1] = c
 
 
 @jitable

@@ -26,7 +26,7 @@ from ..core.jitcache import configure_cache
 from ..scenario import config as cfg
 from .models import RANDOM_DELAYS, STREAMS, direction_delays, fixed_direction_delays
 from .pcg64 import U32_MASK, fits_words, next_double_state, pcg_seed
-from .schedule import fill_held
+from .schedule import fill_held, held_begin, held_push
 
 configure_cache()
 
@@ -36,6 +36,7 @@ DELAY_FIXED, DELAY_UNIFORM = 0.0, 1.0  # fixed: the point's seed-independent del
 LOSS_NONE, LOSS_BERNOULLI = 0.0, 1.0
 SEED_WORDS_MAX = 4  # a seed below 2^64 is at most two SeedSequence words, + stream + part
 RNG_WORK = 8  # uint64 scratch words of pcg_seed
+RNG_LINKS = 4  # generators of a run: (delay, loss) x (forward, backward), 4 uint64 of state each
 
 
 def link_is_random(link: cfg.Link) -> bool:
@@ -139,61 +140,82 @@ def _key_words(seed, stream, part, words):
 
 
 @jitable
-def _draw_direction(seed, chan, base, delays, st_d, st_l, work, words):
-    """delays[:] = direction_delays of the link described by chan, run with seed (NaN = lost).
-
-    The delay and the loss generators advance in one loop (two independent dependency chains
-    instead of one after the other: the LCG's multiply latency is what a draw costs).
-    """
-    n = delays.shape[0]
+def _seed_link(seed, chan, st_d, st_l, work, words):
+    """Seed the delay (st_d) and loss (st_l) generators of the link described by chan, as
+    channel/models.link_delays does: default_rng([seed, stream, 0]) and ([seed, stream, 1])."""
     stream = int(chan[CH_STREAM])
-    uniform = chan[CH_DELAY_KIND] == DELAY_UNIFORM
-    bern = chan[CH_LOSS_KIND] == LOSS_BERNOULLI
-    low = chan[CH_LOW]
-    span = chan[CH_RANGE]
-    p = chan[CH_LOSS_P]
-    d_max = chan[CH_MAX_DELAY]
-    if uniform:
+    if chan[CH_DELAY_KIND] == DELAY_UNIFORM:
         nw = _key_words(seed, stream, 0, words)
         pcg_seed(words[:nw], st_d, work)
-    if bern:
+    if chan[CH_LOSS_KIND] == LOSS_BERNOULLI:
         nw = _key_words(seed, stream, 1, words)
         pcg_seed(words[:nw], st_l, work)
-    dh, dl, di_h, di_l = st_d[0], st_d[1], st_d[2], st_d[3]
-    lh, ll, li_h, li_l = st_l[0], st_l[1], st_l[2], st_l[3]
-    for k in range(n):
-        if uniform:
-            dh, dl, u = next_double_state(dh, dl, di_h, di_l)
-            d = low + span * u
-        else:
-            d = base[k]
-        if bern:
-            lh, ll, u = next_double_state(lh, ll, li_h, li_l)
-            if u < p:
-                d = math.nan
-        if d > d_max:
+
+
+@jitable
+def _packet_delay(k, uniform, low, span, base, bern, p, d_max, dh, dl, di_h, di_l, lh, ll, li_h, li_l):
+    """The delay [s] of a link's packet k (NaN = lost) and its two generators' new states:
+    (dh, dl, lh, ll, d). base: the seed-independent delays (read only if the delay is not uniform:
+    the row is empty then)."""
+    if uniform:
+        dh, dl, u = next_double_state(dh, dl, di_h, di_l)
+        d = low + span * u
+    else:
+        d = base[k]
+    if bern:
+        lh, ll, u = next_double_state(lh, ll, li_h, li_l)
+        if u < p:
             d = math.nan
-        delays[k] = d
+    if d > d_max:
+        d = math.nan
+    return dh, dl, lh, ll, d
 
 
 @jitable
 def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
                        rng_state, work, words):
     """All four channel arrays of one run drawn in compiled code (length = delay_fwd.shape[0]):
-    what prepare gives for a scenario whose kernel_channel is chan, run with seed.
+    what prepare gives for a scenario whose kernel_channel is chan, run with seed -- the delays
+    of channel/models.direction_delays and the held sequences of channel/schedule.fill_held.
 
-    rng_state: (2, 4) uint64, work: 8 uint64, words: 4 uint64 scratch (blocks allocate nothing).
+    One pass over the packets: both directions' delay and loss generators advance together
+    (four independent dependency chains: the LCG's multiply latency is what a draw costs) and
+    each packet goes into its direction's held sequence as it is drawn (schedule.held_push), so
+    each array is written once, in order.
+    rng_state: (4, 4) uint64, work: 8 uint64, words: 4 uint64 scratch (blocks allocate nothing).
     """
-    _draw_direction(seed, chan[0], base_fwd, delay_fwd, rng_state[0], rng_state[1], work, words)
-    _draw_direction(seed, chan[1], base_bwd, delay_bwd, rng_state[0], rng_state[1], work, words)
-    fill_held(delay_fwd, dt, ring_n, held_fwd)
-    fill_held(delay_bwd, dt, ring_n, held_bwd)
+    n = delay_fwd.shape[0]
+    cf = chan[0]
+    cb = chan[1]
+    _seed_link(seed, cf, rng_state[0], rng_state[1], work, words)
+    _seed_link(seed, cb, rng_state[2], rng_state[3], work, words)
+    uni_f = cf[CH_DELAY_KIND] == DELAY_UNIFORM
+    bern_f = cf[CH_LOSS_KIND] == LOSS_BERNOULLI
+    low_f, span_f, p_f, max_f = cf[CH_LOW], cf[CH_RANGE], cf[CH_LOSS_P], cf[CH_MAX_DELAY]
+    uni_b = cb[CH_DELAY_KIND] == DELAY_UNIFORM
+    bern_b = cb[CH_LOSS_KIND] == LOSS_BERNOULLI
+    low_b, span_b, p_b, max_b = cb[CH_LOW], cb[CH_RANGE], cb[CH_LOSS_P], cb[CH_MAX_DELAY]
+    fdh, fdl, fdi_h, fdi_l = rng_state[0, 0], rng_state[0, 1], rng_state[0, 2], rng_state[0, 3]
+    flh, fll, fli_h, fli_l = rng_state[1, 0], rng_state[1, 1], rng_state[1, 2], rng_state[1, 3]
+    bdh, bdl, bdi_h, bdi_l = rng_state[2, 0], rng_state[2, 1], rng_state[2, 2], rng_state[2, 3]
+    blh, bll, bli_h, bli_l = rng_state[3, 0], rng_state[3, 1], rng_state[3, 2], rng_state[3, 3]
+    newest_f = held_begin(held_fwd, ring_n)
+    newest_b = held_begin(held_bwd, ring_n)
+    for k in range(n):
+        fdh, fdl, flh, fll, d_f = _packet_delay(k, uni_f, low_f, span_f, base_fwd, bern_f, p_f, max_f,
+                                                fdh, fdl, fdi_h, fdi_l, flh, fll, fli_h, fli_l)
+        bdh, bdl, blh, bll, d_b = _packet_delay(k, uni_b, low_b, span_b, base_bwd, bern_b, p_b, max_b,
+                                                bdh, bdl, bdi_h, bdi_l, blh, bll, bli_h, bli_l)
+        delay_fwd[k] = d_f
+        delay_bwd[k] = d_b
+        newest_f = held_push(k, d_f, dt, ring_n, held_fwd, newest_f)
+        newest_b = held_push(k, d_b, dt, ring_n, held_bwd, newest_b)
 
 
 @njit(cache=True, nogil=True)
 def _sample_run_channel_jit(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd):
     sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
-                       np.zeros((2, 4), dtype=np.uint64), np.zeros(RNG_WORK, dtype=np.uint64),
+                       np.zeros((RNG_LINKS, 4), dtype=np.uint64), np.zeros(RNG_WORK, dtype=np.uint64),
                        np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
 
 

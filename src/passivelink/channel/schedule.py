@@ -5,7 +5,7 @@ control instant at or after its arrival, and never in the step it was sent (one 
 transport minimum, the same in both directions). The receiver keeps the newest packet by sequence
 that has arrived, so at step n it holds max{k : a_k <= n}; a late, older packet is ignored --
 as channel/receiver.accept does live. `arrival_step` is the one definition of that rule;
-`fill_held` applies it to a run (compiled for prepare and for the batch engine alike; interpreted
+`held_push` applies it packet by packet and `fill_held` to a whole run (compiled for prepare and for the batch engine alike; interpreted
 for a short run in a process without Numba, see held_sequence).
 """
 
@@ -42,22 +42,53 @@ def arrival_step(k, d, dt, ring_n):
 
 
 @jitable
-def fill_held(delays_s, dt, ring_n, out):
-    """out[n] = newest sequence number arrived by step n (-1 before the first arrival)."""
-    n = delays_s.shape[0]
-    for i in range(n):
+def held_lead(ring_n):
+    """How far ahead of its send step a packet can arrive: a_k <= k + held_lead(ring_n) (hops stay
+    below ring_n - 1; with ring_n <= 2 no packet arrives at all)."""
+    return ring_n - 2 if ring_n > 2 else 0
+
+
+@jitable
+def held_begin(out, ring_n):
+    """Start the held sequence out of a run, packet by packet (held_push); returns the state (the
+    newest sequence number held so far: -1). Marks the steps no packet has been applied to yet."""
+    for i in range(min(out.shape[0], held_lead(ring_n))):
         out[i] = -1
-    for k in range(n):
-        a = arrival_step(k, delays_s[k], dt, ring_n)
-        # k ascends, so the last packet written to a step is the newest arriving there: no need
-        # to read out[a] first (that load, waiting on the previous store, was half the pass's cost)
-        if 0 <= a < n:
-            out[a] = k
-    newest = -1
-    for i in range(n):
-        if out[i] > newest:
-            newest = out[i]
-        out[i] = newest
+    return -1
+
+
+@jitable
+def held_push(k, d, dt, ring_n, out, newest):
+    """Apply packet k (delay d [s]) to the held sequence out, packets 0 .. k - 1 applied before
+    (newest: the state they returned); returns the new state. Afterwards out[k] is final:
+    out[k] = newest sequence number arrived by step k (-1 before the first arrival).
+
+    One pass per packet instead of three over the run (mark every step empty, scatter each packet
+    to its arrival step, running max): packet k arrives at a_k in (k, k + lead], so step k has
+    received every packet that can reach it once packets < k are applied, and step k + lead, the
+    last one packet k can reach, is reached by no earlier packet -- it is marked empty here, just
+    before. k ascends, so the last packet written to a step is the newest arriving there: no need
+    to read out[a] first (that load, waiting on the previous store, was half the old pass's cost).
+    """
+    n = out.shape[0]
+    m = k + held_lead(ring_n)
+    if m < n:
+        out[m] = -1
+    a = arrival_step(k, d, dt, ring_n)
+    if 0 <= a < n:
+        out[a] = k
+    newest = max(newest, out[k])
+    out[k] = newest
+    return newest
+
+
+@jitable
+def fill_held(delays_s, dt, ring_n, out):
+    """out[n] = newest sequence number arrived by step n (-1 before the first arrival): held_push
+    over every packet of the run."""
+    newest = held_begin(out, ring_n)
+    for k in range(delays_s.shape[0]):
+        newest = held_push(k, delays_s[k], dt, ring_n, out, newest)
 
 
 # Up to this many packets, held_sequence interprets fill_held when Numba is not loaded yet: ~2 us

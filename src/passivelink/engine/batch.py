@@ -39,8 +39,8 @@ from numba import njit, prange
 from ..analysis.metrics import (MS_DONE, N_METRICS, N_NDOF_METRICS, column_map, compiled_ndof_metric_vector,
                                 metric_columns, metric_finish, metric_guard_rows, metric_rows, metric_state,
                                 metric_vector, wall_geometry)
-from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, RNG_WORK, SEED_WORDS_MAX, channel_is_random,
-                             empty_rows, fill_schedules, fixed_rows, kernel_channel, kernel_run_channel,
+from ..channel.batch import (CH_DELAY_KIND, CH_WIDTH, DELAY_FIXED, RNG_LINKS, RNG_WORK, SEED_WORDS_MAX,
+                             channel_is_random, empty_rows, fill_schedules, fixed_rows, kernel_channel, kernel_run_channel,
                              kernel_seed_ok, sample_run_channel, seeded_delays)
 from ..channel.schedule import ring_size
 from ..controllers import get_controller, pack_controller_params
@@ -168,6 +168,40 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
 
     run_one = run_blocks_1dof if nd == 1 else run_whole
 
+    @jitable_alloc
+    @specialise(tag)
+    def run_one_drawn(i, pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+                      held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd, base_bwd,
+                      walls, n_walls, keep, metrics_out, traces_out):
+        """Run i of a launch (the kernel's arguments, see `kernel`): its channel (its row, or drawn
+        here from its seed), then the run; writes metrics_out[i] (and its trace if kept) and
+        returns its valid rows. Allocates the run's own buffers (a drawn channel, the trace)."""
+        p = pidx[i]
+        c = cidx[i]
+        if c >= 0:
+            hf = held_fwd[c]
+            hb = held_bwd[c]
+            df = delay_fwd[c]
+            db = delay_bwd[c]
+        else:
+            n = n_steps[p]
+            df = np.empty(n)
+            db = np.empty(n)
+            hf = np.empty(n, dtype=np.int64)
+            hb = np.empty(n, dtype=np.int64)
+            b = bidx[p]
+            sample_run_channel(seeds[i], chan[p], base_fwd[b], base_bwd[b], params[p, L.P_DT], ring_n[p],
+                               df, db, hf, hb, np.zeros((RNG_LINKS, 4), dtype=np.uint64),
+                               np.zeros(RNG_WORK, dtype=np.uint64), np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
+        # Private copies: the compiled blocks take a reference on their array arguments at every
+        # call; on the parameter array shared by all threads those atomic counts would bounce
+        # one cache line between the cores and halve the throughput.
+        pr = params[p].copy()
+        pc = pcs[p].copy()
+        o = oidx[p]
+        return run_one(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], n_steps[p],
+                       mconf[p], keep[i], metrics_out[i], traces_out, walls[p, :n_walls[p]])
+
     @njit(parallel=True, cache=True, nogil=True)
     @specialise(tag)
     def kernel(pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
@@ -178,39 +212,16 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
         Run i uses the rows of point p = pidx[i] (params, pcs, n_steps, ring_n, mconf, walls),
         operator row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i] -- or, if cidx[i] < 0,
         draws its channel here from seeds[i] and the point's link description chan[p] (with base row
-        bidx[p] of seed-independent delays), as channel/batch.sample_run_channel. Runs are
-        independent; the caller schedules them dynamically one at a time (runs that diverge
-        early or are shorter do not leave a core idle). Each run allocates its own buffers
-        (trace, and a drawn channel): at most one set per thread.
+        bidx[p] of seed-independent delays), as channel/batch.sample_run_channel (run_one_drawn:
+        one run). Runs are independent; the caller schedules them dynamically one at a time (runs
+        that diverge early or are shorter do not leave a core idle). Each run allocates its own
+        buffers (trace, and a drawn channel): at most one set per thread.
         """
         n_runs = pidx.shape[0]
         for i in prange(n_runs):
-            p = pidx[i]
-            c = cidx[i]
-            if c >= 0:
-                hf = held_fwd[c]
-                hb = held_bwd[c]
-                df = delay_fwd[c]
-                db = delay_bwd[c]
-            else:
-                n = n_steps[p]
-                df = np.empty(n)
-                db = np.empty(n)
-                hf = np.empty(n, dtype=np.int64)
-                hb = np.empty(n, dtype=np.int64)
-                b = bidx[p]
-                sample_run_channel(seeds[i], chan[p], base_fwd[b], base_bwd[b], params[p, L.P_DT], ring_n[p],
-                                   df, db, hf, hb, np.zeros((2, 4), dtype=np.uint64),
-                                   np.zeros(RNG_WORK, dtype=np.uint64), np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
-            # Private copies: the compiled blocks take a reference on their array arguments at every
-            # call; on the parameter array shared by all threads those atomic counts would bounce
-            # one cache line between the cores and halve the throughput.
-            pr = params[p].copy()
-            pc = pcs[p].copy()
-            o = oidx[p]
-            k = keep[i]
-            rows_out[i] = run_one(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], n_steps[p],
-                                  mconf[p], k, metrics_out[i], traces_out, walls[p, :n_walls[p]])
+            rows_out[i] = run_one_drawn(i, pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n,
+                                        mconf, held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd,
+                                        base_bwd, walls, n_walls, keep, metrics_out, traces_out)
 
     _KERNELS[key] = kernel
     return kernel

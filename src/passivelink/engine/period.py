@@ -103,6 +103,21 @@ def period_tag(ctrl: Controller, nd: int) -> str:
 
 
 @jitable
+def ring_slot(seq, n, slot, ring_n):
+    """seq % ring_n (Python's modulo: -1 gives ring_n - 1), the ring row of packet seq, given
+    slot = n % ring_n of the current step n. Without a division where seq is at most ring_n
+    packets old (the packet in use nearly always is: a held packet is at most ring_n - 2 steps
+    late when it arrives): a 64-bit integer division per ring index was ~3-5 % of a 1-DOF period
+    (benchmarks/kernel_parts.py). Exact for every seq (tests/test_ring_slot.py)."""
+    r = slot - (n - seq)
+    if r < 0:
+        r += ring_n
+    if r < 0 or r >= ring_n:
+        r = seq % ring_n
+    return r
+
+
+@jitable
 def deliver(p, rx, pay, seq, send_t, offered, t):
     """Step 1 of a side at local time t [s]: offer the newest packet that has arrived (seq < 0:
     none) to the receiver, copy its payload into `pay` if it is newer, and return this period's
@@ -302,12 +317,13 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
         device_read(p, P_SLAVE, se_s, x_s, v_s, dt, nd, xs_meas, vs_meas)
         slave_contact(p, x_s, v_s, nd, e[0], e[1], e[2])
         # 1 + 3. delivery and the halves; the packets sent go into the channel store
-        kb = held_bwd[n]
-        master_half(t, p, pc, devs_m, ms, rx_m, pay_m, kb, kb * dt, ring_b[kb % ring_n], xm_meas, vm_meas, tx_f, cmd_m)
-        kf = held_fwd[n]
-        slave_half(t, p, pc, devs_s, ss, rx_s, pay_s, kf, kf * dt, ring_f[kf % ring_n], xs_meas, vs_meas, e, tx_b,
-                   cmd_s)
         slot = n % ring_n
+        kb = held_bwd[n]
+        master_half(t, p, pc, devs_m, ms, rx_m, pay_m, kb, kb * dt, ring_b[ring_slot(kb, n, slot, ring_n)], xm_meas,
+                    vm_meas, tx_f, cmd_m)
+        kf = held_fwd[n]
+        slave_half(t, p, pc, devs_s, ss, rx_s, pay_s, kf, kf * dt, ring_f[ring_slot(kf, n, slot, ring_n)], xs_meas,
+                   vs_meas, e, tx_b, cmd_s)
         for j in range(tx_f.shape[0]):
             ring_f[slot, j] = tx_f[j]
         for j in range(tx_b.shape[0]):
