@@ -5,13 +5,14 @@ Two ways, both equal to prepare's arrays bit for bit (tests/test_batch.py, tests
 * In the kernel (`kernel_channel`, `sample_run_channel`): the common random links -- a uniform or
   seed-independent delay with no or Bernoulli loss -- are drawn inside the compiled batch kernel,
   run by run, from the very generators channel/models.link_delays uses (default_rng([seed,
-  stream, 0|1]), rebuilt in compiled code by channel/pcg64.py). Nothing per run is prepared in
-  Python and nothing per run is stored beyond the run's own buffers.
+  stream, 0|1]), rebuilt in compiled code by channel/pcg64.py), both directions in one pass.
+  Nothing per run is prepared in Python and nothing per run is stored beyond the run's own buffers.
 * Before the kernel (`seeded_delays` + `fill_schedules`): every other model (normal, exponential,
   Gilbert-Elliott, ...) through channel/models.direction_delays in NumPy, one row per seed, and
   deterministic channels once per point; the held sequences of those rows on all cores.
 
-Both end in channel/schedule.fill_held, the one rule for what the receiver holds.
+Both end in channel/schedule.held_push (fill_held: it over a whole run), the one rule for what the
+receiver holds.
 """
 
 from __future__ import annotations

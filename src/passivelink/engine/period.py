@@ -107,8 +107,9 @@ def ring_slot(seq, n, slot, ring_n):
     """seq % ring_n (Python's modulo: -1 gives ring_n - 1), the ring row of packet seq, given
     slot = n % ring_n of the current step n. Without a division where seq is at most ring_n
     packets old (the packet in use nearly always is: a held packet is at most ring_n - 2 steps
-    late when it arrives): a 64-bit integer division per ring index was ~3-5 % of a 1-DOF period
-    (benchmarks/kernel_parts.py). Exact for every seq (tests/test_ring_slot.py)."""
+    late when it arrives): a period took three 64-bit integer divisions for its ring rows (this
+    leaves one, slot), and doing without all three (a power-of-two ring, as an experiment) saved
+    ~3 % of a 1-DOF batch run. Exact for every seq (tests/test_ring_slot.py)."""
     r = slot - (n - seq)
     if r < 0:
         r += ring_n
