@@ -13,6 +13,7 @@ first Ctrl-C into `stop` (the chunk in flight finishes and is kept), a second on
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
@@ -26,6 +27,7 @@ import numba
 import numpy as np
 
 from ..analysis.metrics import METRIC_NAMES, NDOF_METRIC_NAMES, applicable
+from ..channel.batch import channel_is_random, kernel_channel
 from ..controllers import get_controller
 from ..core import layout as L
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
@@ -36,10 +38,15 @@ from ..scenario import config as cfg
 from ..scenario.config import Scenario
 from .grid import GridAxis, GridError, expand
 
-# Steps per chunk: big enough that Python overhead per chunk is noise, small enough that a chunk
-# takes about a second (Ctrl-C latency, progress updates) and its inputs stay tens of MB.
+# Steps per chunk: big enough that the Python work and the kernel launch per chunk are noise, small
+# enough that a chunk takes well under a second (Ctrl-C latency, progress updates) and its inputs stay
+# tens of MB. A run whose random channel is prepared in NumPy (one the kernel cannot draw) carries
+# four rows of n_steps (32 B per step): CHUNK_STEPS of those are 64 MB. Other runs carry no per-run
+# rows (a drawn channel is made inside the kernel, a deterministic one is shared per point): their
+# chunks hold STEPS_PER_THREAD per kernel thread (~0.4 s at ~11 M steps/s per thread).
 CHUNK_STEPS = 2_000_000
-MAX_CHUNK_RUNS = 512
+STEPS_PER_THREAD = 4_000_000
+MAX_CHUNK_RUNS = 4096
 # Budgets of one sweep, checked before anything is built: runs (each holds a metrics row and a plan
 # entry) and scenario-steps in total (1e11 is ~3 h at the batch engine's ~10 M steps/s on one core).
 MAX_RUNS = 1_000_000
@@ -213,17 +220,27 @@ def _check_file_inputs(points, controller: str) -> None:
                 prepare(sc, controller)
 
 
-def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None) -> list[tuple[int, int]]:
-    """[start, stop) run numbers of each chunk."""
+def chunk_bounds(plan: SweepPlan, chunk_runs: int | None = None, threads: int | None = None) -> list[tuple[int, int]]:
+    """[start, stop) run numbers of each chunk (`threads`: the kernel's, see chunk_steps)."""
     n = plan.n_runs
     if chunk_runs is None and plan.plant_objects:
         chunk_runs = 1  # a plant-object run takes seconds: one per task balances the pool
     if chunk_runs is None:
         longest = max(sc.n_steps for _, sc in plan.points)
+        steps = chunk_steps(plan, threads)
         # at least 4 chunks when there is enough work, so preparing the next chunk overlaps
         # running the current one even in small sweeps
-        chunk_runs = max(1, min(MAX_CHUNK_RUNS, CHUNK_STEPS // max(longest, 1), math.ceil(n / 4)))
+        chunk_runs = max(1, min(MAX_CHUNK_RUNS, steps // max(longest, 1), math.ceil(n / 4)))
     return [(a, min(a + chunk_runs, n)) for a in range(0, n, chunk_runs)]
+
+
+def chunk_steps(plan: SweepPlan, threads: int | None = None) -> int:
+    """Scenario steps per chunk (the module's CHUNK_STEPS, STEPS_PER_THREAD): CHUNK_STEPS if a
+    point's runs get their channel arrays from NumPy, else STEPS_PER_THREAD x the kernel's threads
+    (`threads`, default Numba's NUMBA_NUM_THREADS)."""
+    if any(channel_is_random(sc) and kernel_channel(sc) is None for _, sc in plan.points):
+        return CHUNK_STEPS
+    return STEPS_PER_THREAD * max(1, threads or numba.config.NUMBA_NUM_THREADS)
 
 
 def chunk_spec(plan: SweepPlan, start: int, stop: int):
@@ -313,7 +330,22 @@ class _Collector:
             self.progress(self.n_done, self.steps)
 
 
+def _threads_sleep_between_launches() -> None:
+    """OMP_WAIT_POLICY=PASSIVE unless the user set it, before libgomp (Numba's OpenMP threading
+    layer) is loaded by the first parallel launch or numba.get_num_threads().
+
+    By default a libgomp thread that has finished its share of a launch spins (GOMP_SPINCOUNT,
+    ~300,000 turns) before it sleeps. A sweep launches the kernel once per chunk and runs Python
+    between launches (the results writer, the next chunk's inputs): the spinning burnt ~7.5 ms of
+    CPU per launch even for an empty chunk, and on a shared machine took the core from the thread
+    that had work (measured, 1,000 runs of the benchmark workload: the kernel alone 10.6 M steps per
+    CPU-second, a sweep of 100-run chunks 9.8 M; 10.5 M with the threads sleeping). Sleeping
+    threads are woken in microseconds by the next launch. Without effect once libgomp is loaded."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
 def _run_local(plan, bounds, col, stop, workers):
+    _threads_sleep_between_launches()
     before = numba.get_num_threads()
     if workers:
         numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
@@ -361,6 +393,14 @@ def _run_pool(plan, bounds, col, stop, workers):
                 fut.cancel()
 
 
+def _worker_chunk(spec: ChunkSpec):
+    """engine.batch.run_chunk as a Dask worker runs it: its kernel threads, too, sleep between
+    chunks (_threads_sleep_between_launches; in effect if the worker has not launched a parallel
+    kernel yet). The same rows as run_chunk."""
+    _threads_sleep_between_launches()
+    return run_chunk(spec)
+
+
 def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
     from distributed import Client, as_completed  # lazy: dask.distributed (~0.5 s) only with --scheduler
 
@@ -371,7 +411,7 @@ def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
     with client:
         futures = {}
         for a, b in bounds:
-            fn = run_chunk_objects if plan.plant_objects else run_chunk
+            fn = run_chunk_objects if plan.plant_objects else _worker_chunk
             fut = client.submit(fn, chunk_spec(plan, a, b), pure=False, key=f"passivelink-sweep-{a}-{b}-{id(col)}")
             futures[fut] = (a, b)
         remaining = set(futures)
@@ -424,7 +464,7 @@ def run_sweep(plan: SweepPlan, scheduler: str | None = None, workers: int | None
     (sweep/results.ResultsWriter streams them to disk); the result then holds no metric rows, so
     the sweep's memory does not grow with its number of runs."""
     stop = stop or threading.Event()
-    bounds = chunk_bounds(plan, chunk_runs)
+    bounds = chunk_bounds(plan, chunk_runs, None if scheduler else workers)
     col = _Collector(plan, progress, sink)
     t0 = time.perf_counter()
     ctx = _SigintToStop(stop, on_interrupt) if handle_sigint else _Null()
