@@ -53,7 +53,8 @@ def test_streamed_files_equal_the_in_memory_table_and_summary(tmp_path):
     write_results(st, tmp_path / "st")
     assert st.streamed and st.metrics is None and st.steps == int(mem.rows.sum())
     _same_files(tmp_path / "mem", tmp_path / "st")
-    assert pq.ParquetFile(tmp_path / "st" / "results.parquet").metadata.num_row_groups == 5  # 24 runs / 5
+    # the 5 chunks' rows gathered into one row group (ResultsWriter's ROW_GROUP_ROWS)
+    assert pq.ParquetFile(tmp_path / "st" / "results.parquet").metadata.num_row_groups == 1
     sm = json.loads((tmp_path / "mem" / "summary.json").read_text())
     ss = json.loads((tmp_path / "st" / "summary.json").read_text())
     sm.pop("wall_s"), ss.pop("wall_s")
@@ -64,6 +65,26 @@ def test_streamed_files_equal_the_in_memory_table_and_summary(tmp_path):
                               equal_nan=True)
     assert seeds_note(mem) == seeds_note(st)
     assert not list((tmp_path / "st").glob(".*partial"))  # no temporary file left
+
+
+def test_row_groups_gather_chunks_so_their_count_does_not_follow_the_chunks(tmp_path):
+    # The writer holds every row group's metadata until close (and a reader parses all of it): a
+    # row group per chunk grew a 100,000-run sweep's memory by tens of MB. Rows of consecutive
+    # chunks fill row groups of at least row_group_rows; the table is the same.
+    plan = _plan(seeds=4)  # 32 runs
+    mem = run_sweep(plan, chunk_runs=3)
+    write_results(mem, tmp_path / "mem")
+    for group, chunk, sizes in ((7, 3, [9, 9, 9, 5]), (5, 5, [5] * 6 + [2]), (1000, 1, [32])):
+        out = tmp_path / f"g{group}-{chunk}"
+        with ResultsWriter(plan, out, row_group_rows=group) as w:
+            st = run_sweep(plan, chunk_runs=chunk, sink=w)
+            w.close(st)
+        write_results(st, out)
+        meta = pq.ParquetFile(out / "results.parquet").metadata
+        assert [meta.row_group(k).num_rows for k in range(meta.num_row_groups)] == sizes
+        _same_files(tmp_path / "mem", out)
+        assert json.loads((out / "summary.json").read_text())["controllers"] == \
+            json.loads((tmp_path / "mem" / "summary.json").read_text())["controllers"]
 
 
 def test_chunks_finishing_out_of_order_are_written_in_run_order(tmp_path):
@@ -106,11 +127,13 @@ def test_no_finished_run_gives_the_header_only_and_an_error_leaves_no_file(tmp_p
 
 
 def _sweep(plan, out, stream: bool):
+    # chunks and row groups of the same size in both sweeps: what they hold is bounded by those
+    # sizes (MAX_CHUNK_RUNS, ROW_GROUP_ROWS; see the test above), what is left is what grows per run
     if not stream:
-        res = run_sweep(plan)
+        res = run_sweep(plan, chunk_runs=500)
     else:
-        with ResultsWriter(plan, out) as w:
-            res = run_sweep(plan, sink=w)
+        with ResultsWriter(plan, out, row_group_rows=1000) as w:
+            res = run_sweep(plan, sink=w, chunk_runs=500)
             w.close(res)
     summary(res)
 
@@ -143,3 +166,52 @@ def test_streamed_sweep_memory_does_not_grow_with_its_runs(tmp_path):
     mem_small = _traced_peak(2_000, tmp_path, stream=False)
     mem_big = _traced_peak(20_000, tmp_path, stream=False)
     assert mem_big - mem_small > 18_000 * (N_METRICS + 1) * 8 / 2, (mem_small, mem_big)
+
+
+def test_float_values_is_arrows_own_conversion_without_pandas():
+    # float64 / int64 / bool columns with nulls, in several chunks, one of them a slice (an offset
+    # into its buffers): the values pyarrow's cast + to_numpy give, null -> NaN
+    import sys
+
+    import pyarrow as pa
+
+    from passivelink.sweep.results import float_values
+    from passivelink.trace.arrow import numeric_array
+
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=37)
+    null = rng.random(37) < 0.3
+    cols = [numeric_array(pa, v, null=null), numeric_array(pa, np.arange(37, dtype=np.int64) - 5, null=null),
+            numeric_array(pa, v > 0), numeric_array(pa, v > 0, null=null)]
+    for a in cols:
+        chunked = pa.chunked_array([a.slice(3, 11), a.slice(0, 0), a.slice(14)])
+        expected = np.array([np.nan if x is None else float(x) for x in chunked.to_pylist()])
+        assert np.array_equal(float_values(chunked), expected, equal_nan=True)
+        assert np.array_equal(float_values(a), np.array([np.nan if x is None else float(x) for x in a.to_pylist()]),
+                              equal_nan=True)
+    if "pandas" not in sys.modules:  # (another test may have imported it)
+        float_values(cols[0])
+        assert "pandas" not in sys.modules
+
+
+def test_summary_is_the_statistics_of_each_controllers_rows(tmp_path):
+    # one controller (summary skips the per-run index arrays) and two, in memory and streamed
+    for controllers in (["proposed"], ["tdpa", "proposed"]):
+        plan = plan_sweep(_raw(), parse_grids(["channel.forward.loss.probability=0,0.2"]), controllers, 3)
+        mem = run_sweep(plan, chunk_runs=4)
+        with ResultsWriter(plan, tmp_path / "-".join(controllers)) as w:
+            st = run_sweep(plan, chunk_runs=4, sink=w)
+            w.close(st)
+        per_run = plan.controller_index(np.arange(plan.n_runs))
+        for res in (mem, st):
+            s = summary(res)
+            for k, c in enumerate(controllers):
+                rows = mem.metrics[per_run == k]
+                e = s["controllers"][c]
+                assert e["runs"] == rows.shape[0] == 6
+                div = rows[:, plan.metric_names.index("diverged")] > 0.5
+                assert e["diverged_fraction"] == float(div.mean())
+                x = rows[:, plan.metric_names.index("rms_position_error_m")]
+                assert e["rms_position_error_m"] == {"n": 6, "mean": float(np.mean(x)), "median": float(np.median(x)),
+                                                     "p95": float(np.percentile(x, 95)), "min": float(x.min()),
+                                                     "max": float(x.max())}

@@ -111,30 +111,49 @@ def to_arrow(res: SweepResult):
     return chunk_table(res.plan, idx, res.metrics[idx], res.rows[idx])
 
 
+# Rows per Parquet row group of a streamed table. The writer keeps the metadata of every row group
+# it has written until close() puts it in the footer, and a reader parses all of it (measured: 1,000
+# row groups of this table held ~26 MB while writing, ~21 MB more while closing; a 100,000-run
+# sweep written one row group per chunk, 1,000 chunks, peaked 56 MB above a 1,000-run one). Rows of
+# consecutive chunks are therefore gathered into row groups of at least ROW_GROUP_ROWS (~3 MB of
+# metric rows at ~40 columns): a dozen row groups per 100,000 runs, whatever the chunk size.
+ROW_GROUP_ROWS = 8192
+
+
 class ResultsWriter:
-    """results.parquet and results.csv written chunk by chunk as the sweep finishes them, so a
-    sweep's memory does not grow with its runs (run_sweep's `sink`).
+    """results.parquet and results.csv written as the sweep finishes its chunks, so a sweep's memory
+    does not grow with its runs (run_sweep's `sink`).
 
     Rows go out in run-number order: a chunk that finishes before the ones ahead of it (Dask, a
     process pool) waits in memory until they have come; on close the waiting ones follow in
-    order (an interrupted sweep leaves gaps, as the finished runs of the in-memory table do). One
-    Parquet row group per written chunk, a CRC-32 checksum in every data page header (as
-    core/io.write_parquet). Both files are written under temporary names in `out` and renamed to
-    their names by close(); abort() (or an exception in a `with` block) removes them.
+    order (an interrupted sweep leaves gaps, as the finished runs of the in-memory table do). The
+    rows of consecutive chunks are gathered into Parquet row groups of ROW_GROUP_ROWS (`row_group_rows`;
+    the last one shorter), a CRC-32 checksum in every data page header (as core/io.write_parquet).
+    Both files are written under temporary names in `out` and renamed to their names by close();
+    abort() (or an exception in a `with` block) removes them.
     """
 
     PARQUET = "results.parquet"
     CSV = "results.csv"
 
-    def __init__(self, plan: SweepPlan, out: str | Path):
+    def __init__(self, plan: SweepPlan, out: str | Path, row_group_rows: int = ROW_GROUP_ROWS):
         import pyarrow.parquet as pq  # lazy: see core/io.write_parquet
 
         self.plan = plan
+        self.row_group_rows = max(1, int(row_group_rows))
+        # rows in run order not yet written: (runs, metrics, rows) pieces, pending_rows in all
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._pending_rows = 0
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.schema = results_schema(plan)
         self._tmp = {name: self._temp(name) for name in (self.PARQUET, self.CSV)}
-        self._pq = pq.ParquetWriter(self._tmp[self.PARQUET], self.schema, write_page_checksum=True)
+        # Dictionary encoding only for the text columns (controller, text grid axes): on the metric
+        # columns, where nearly every value differs, it saves nothing and its tables grew with the
+        # rows of a row group (measured: +10 MB resident at 8,192 rows, 36 columns; +4 MB without)
+        text = [f.name for f in self.schema if f.type == pa.utf8()]
+        self._pq = pq.ParquetWriter(self._tmp[self.PARQUET], self.schema, write_page_checksum=True,
+                                    use_dictionary=text or False)
         self._csv = pacsv.CSVWriter(self._tmp[self.CSV], self.schema)
         self._next = 0  # the next run number to write, if it is done
         self._waiting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}  # start -> (stop, metrics, rows)
@@ -153,11 +172,22 @@ class ResultsWriter:
             self._write(self._next, *self._waiting.pop(self._next))
 
     def _write(self, start: int, stop: int, metrics: np.ndarray, rows: np.ndarray) -> None:
-        self.write_rows(np.arange(start, stop, dtype=np.int64), metrics, rows)
+        self._pending.append((np.arange(start, stop, dtype=np.int64), metrics, rows))
+        self._pending_rows += stop - start
         self._next = stop
+        if self._pending_rows >= self.row_group_rows:
+            self._flush()
+
+    def _flush(self) -> None:
+        """The pending rows as one row group."""
+        if not self._pending:
+            return
+        parts, self._pending, self._pending_rows = self._pending, [], 0
+        self.write_rows(*(np.concatenate(p) for p in zip(*parts)))
 
     def write_rows(self, runs: np.ndarray, metrics: np.ndarray, rows: np.ndarray) -> None:
         """Rows of the run numbers `runs` (ascending, after any written before) as one row group."""
+        self._flush()  # rows added before come first
         table = chunk_table(self.plan, runs, metrics, rows)
         self._pq.write_table(table)
         self._csv.write_table(table)
@@ -170,6 +200,7 @@ class ResultsWriter:
         metrics can be read back from the Parquet file (SweepResult.metric)."""
         for start in sorted(self._waiting):
             self._write(start, *self._waiting.pop(start))
+        self._flush()
         if self.rows_written == 0:
             self._pq.write_table(self.schema.empty_table())  # a valid file with the columns, no rows
             self._csv.write_table(self.schema.empty_table())
@@ -208,16 +239,44 @@ class ResultsWriter:
 
 def read_metric_column(path: Path, name: str) -> np.ndarray:
     """One metric column of a results.parquet as float64 (null -> NaN), page checksums verified;
-    only that column is read (8 bytes per run)."""
+    only that column is read (8 bytes per run), and converted from its buffers (float_values):
+    pyarrow's to_numpy imports pandas to turn nulls into NaN, which added ~30 MB resident to the
+    sweep's process for the rest of its life (measured after a 1,000-run sweep)."""
     col = read_parquet(path, columns=[name]).column(0)
-    if col.type == pa.bool_():
-        out = np.array(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-    else:
-        out = np.array(col.cast(pa.float64()).to_numpy(zero_copy_only=False), dtype=np.float64)
+    out = float_values(col)
     del col
     # Arrow's allocator keeps what it freed for reuse; one column after another would otherwise
     # leave ~16 MB resident after a 100,000-run summary (measured)
     pa.default_memory_pool().release_unused()
+    return out
+
+
+def _bits(buf, offset: int, n: int) -> np.ndarray:
+    """n bits of an Arrow bitmap (validity or boolean values) from bit `offset`, as bools."""
+    return np.unpackbits(np.frombuffer(buf, dtype=np.uint8), bitorder="little")[offset:offset + n].astype(bool)
+
+
+def float_values(col) -> np.ndarray:
+    """A float64, int64 or bool Arrow column (Array or ChunkedArray) as float64, null -> NaN (bool
+    as 0/1): what `col.cast(float64).to_numpy()` gives, from the buffers, without pandas."""
+    chunks = col.chunks if isinstance(col, pa.ChunkedArray) else [col]
+    kinds = {pa.float64(): np.float64, pa.int64(): np.int64}
+    out = np.empty(len(col), dtype=np.float64)
+    pos = 0
+    for chunk in chunks:
+        n, off = len(chunk), chunk.offset
+        if n == 0:
+            continue
+        validity, data = chunk.buffers()[:2]
+        if chunk.type == pa.bool_():
+            out[pos:pos + n] = _bits(data, off, n)
+        elif chunk.type in kinds:
+            out[pos:pos + n] = np.frombuffer(data, dtype=kinds[chunk.type], count=off + n)[off:]
+        else:
+            raise TypeError(f"float_values: an Arrow column of {chunk.type} (float64, int64 or bool)")
+        if chunk.null_count:
+            out[pos:pos + n][~_bits(validity, off, n)] = np.nan
+        pos += n
     return out
 
 
@@ -244,9 +303,13 @@ def summary(res: SweepResult) -> dict:
         "scenario_steps": res.steps,
         "controllers": {},
     }
-    ctrl = res.controller_index()
-    sel = {c: ctrl == k for k, c in enumerate(plan.controllers)}
-    entries = {c: {"runs": int(s.sum())} for c, s in sel.items()}
+    if len(plan.controllers) > 1:
+        ctrl = res.controller_index()
+        sel = {c: ctrl == k for k, c in enumerate(plan.controllers)}
+        entries = {c: {"runs": int(s.sum())} for c, s in sel.items()}
+    else:  # every finished run: no index arrays, and col[s] is a view (24 B per run less at the peak)
+        sel = {plan.controllers[0]: slice(None)}
+        entries = {plan.controllers[0]: {"runs": res.n_done}}
     for name in plan.metric_names:
         col = res.metric(name)
         for c, s in sel.items():
