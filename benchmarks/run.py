@@ -331,17 +331,34 @@ def bench_sweeps(cfg, out):
     out["monte_carlo_runs"] = big["runs"]
     out["monte_carlo_diverged_runs"] = big["diverged"]
     out["monte_carlo_10k_wall_s"] = big["sweep_wall_s"]
+    out["monte_carlo_10k_wall_cpu_s"] = big["sweep_cpu_s"]  # the table's CPU twin of the wall time
     out["monte_carlo_steps_per_s"] = big["steps"] / big["sweep_wall_s"]
+    out["monte_carlo_steps_per_cpu_s"] = big["steps"] / big["sweep_cpu_s"]
     out["monte_carlo_cpu_s"] = big["sweep_cpu_s"]
     out["monte_carlo_process_wall_s"] = big["process_wall_s"]
+    out["monte_carlo_load_before"] = big["load_before"]
+    out["monte_carlo_load_after"] = big["load_after"]
+    out["monte_carlo_chunks"] = big["chunks"]
+    out["monte_carlo_chunk_runs"] = big["chunk_runs"]
+    out["monte_carlo_omp_wait_policy"] = big["omp_wait_policy"]
     out["sweep_peak_memory_mb"] = big["sweep_peak_rss_mb"]  # peak RSS during the sweep (process total)
     out["sweep_process_maxrss_mb"] = big["peak_rss_mb"]  # including imports and warm-up
     out["sweep_rss_before_mb"] = big["rss_after_warmup_mb"]
     out["sweep_peak_memory_small_mb"] = small["sweep_peak_rss_mb"]
     out["sweep_peak_memory_small_runs"] = small["runs"]
+    sweeps = [small, big] + ([huge] if cfg.get("mem_big_runs") else [])
+    # peak RSS is the process total, ~200 MB of it imports and the loaded kernel: what each sweep
+    # added above its warm-up, its chunks and its Parquet row groups say what grows
     out["sweep_peak_memory_mb_by_runs"] = {str(small["runs"]): small["sweep_peak_rss_mb"]}
+    out["sweep_growth_mb_by_runs"] = {str(r["runs"]): r["sweep_growth_mb"] for r in sweeps}
+    out["sweep_chunks_by_runs"] = {str(r["runs"]): r["chunks"] for r in sweeps}
+    out["sweep_row_groups_by_runs"] = {str(r["runs"]): r["row_groups"] for r in sweeps}
     if cfg.get("mem_big_runs"):
         out["sweep_peak_memory_mb_by_runs"][str(huge["runs"])] = huge["sweep_peak_rss_mb"]
+        # per run added from the 1k to the 100k sweep (the same runs): a done flag, and while the
+        # summary reads one column back, that column and its statistics' copies
+        out["sweep_memory_bytes_per_run"] = ((huge["sweep_peak_rss_mb"] - small["sweep_peak_rss_mb"]) * 2**20
+                                             / (huge["runs"] - small["runs"]))
 
 
 def _timed(cmd, env) -> tuple[float, float]:
@@ -640,8 +657,26 @@ def render_doc(out: dict) -> str:
                   f"Monte Carlo {out['monte_carlo_cpu_s']:.1f} CPU-s. Bit-for-bit checks in this run: "
                   f"compiled = reference {out['compiled_matches_reference']}, python-control = reference "
                   f"{out['python_control_matches_reference']}, kernel-drawn = NumPy-prepared channels "
-                  f"{out['batch_predrawn_matches_drawn']}.", "", end]
+                  f"{out['batch_predrawn_matches_drawn']}.", ""]
+    if "monte_carlo_chunks" in out:
+        lines += [_sweep_note(out), ""]
+    lines.append(end)
     return "\n".join(lines)
+
+
+def _sweep_note(out: dict) -> str:
+    """How the Monte Carlo was cut and what the memory sweeps added (bench_sweeps's extra keys)."""
+    by_runs = out["sweep_growth_mb_by_runs"]
+    grew = ", ".join(f"{int(r):,} runs +{mb:.0f} MB ({out['sweep_chunks_by_runs'][r]} chunks, "
+                     f"{out['sweep_row_groups_by_runs'][r]} row groups)" for r, mb in by_runs.items())
+    note = (f"Monte Carlo: {out['monte_carlo_chunks']} chunks of {out['monte_carlo_chunk_runs']} runs, "
+            f"{_mega(out['monte_carlo_steps_per_cpu_s'])} steps per CPU-second, load {out['monte_carlo_load_before']:.2f} "
+            f"before, {out['monte_carlo_load_after']:.2f} after. Sweep memory above the process after its warm-up "
+            f"(imports, loaded kernel): {grew}")
+    if "sweep_memory_bytes_per_run" in out:
+        note += (f"; from {out['sweep_peak_memory_small_runs']:,} to {out['sweep_peak_memory_big_runs']:,} runs "
+                 f"the peak grew {out['sweep_memory_bytes_per_run']:.0f} B per run")
+    return note + "."
 
 
 def write_doc(out: dict) -> None:

@@ -12,6 +12,7 @@ results streamed to OUT_DIR as `passivelink sweep` does (sweep/results.ResultsWr
 from __future__ import annotations
 
 import json
+import os
 import resource
 import sys
 import time
@@ -38,10 +39,11 @@ def _reset_peak() -> bool:
 def main() -> None:
     runs, duration, name, out = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3], Path(sys.argv[4])
     t_start = time.perf_counter()
+    load_before = os.getloadavg()[0]
     from run import WORKLOADS
     from passivelink.scenario.loader import load_raw
     from passivelink.sweep.results import ResultsWriter, write_results
-    from passivelink.sweep.runner import plan_sweep, run_sweep
+    from passivelink.sweep.runner import chunk_bounds, plan_sweep, run_sweep
 
     raw = load_raw("random-delay-loss", WORKLOADS[name])
     # Warm-up: load (or, if the sources changed, compile) the kernel before anything is timed.
@@ -59,10 +61,20 @@ def main() -> None:
     write_results(res, out)  # summary.json (read back from the file)
     total = time.perf_counter() - t_start
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
+    import pyarrow.parquet as pq
+
+    bounds = chunk_bounds(plan)  # as run_sweep cut this sweep (all threads)
+    peak = _vm("VmHWM") / 1024.0 if reset else None
     print(json.dumps({"runs": res.n_done, "steps": res.steps, "sweep_wall_s": res.wall_s, "sweep_cpu_s": cpu,
                       "process_wall_s": total, "peak_rss_mb": rss_kb / 1024.0,
                       "rss_after_warmup_mb": rss_warm / 1024.0,
-                      "sweep_peak_rss_mb": _vm("VmHWM") / 1024.0 if reset else None,
+                      "sweep_peak_rss_mb": peak,
+                      # what the sweep itself added to the process (imports and the kernel are in the warm-up)
+                      "sweep_growth_mb": None if peak is None else peak - rss_warm / 1024.0,
+                      "chunks": len(bounds), "chunk_runs": bounds[0][1] - bounds[0][0],
+                      "row_groups": pq.ParquetFile(out / "results.parquet").metadata.num_row_groups,
+                      "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+                      "load_before": load_before, "load_after": os.getloadavg()[0],
                       "diverged": int(res.metric("diverged").sum())}))
 
 
