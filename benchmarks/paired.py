@@ -98,24 +98,32 @@ def main(argv=None) -> int:
         base = make_runner(BASE_NAME, args.runs, args.end_to_end)
         this = make_runner("passivelink", args.runs, args.end_to_end)
         rates = {"base": [], "this": []}
+        cpu_rates = {"base": [], "this": []}  # steps per CPU-second of the process (all its threads)
+        load0 = os.getloadavg()[0]
         for i in range(args.rounds):
             order = (("base", base), ("this", this)) if i % 2 == 0 else (("this", this), ("base", base))
             for name, fn in order:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 res = fn()
                 rates[name].append(res.steps / (time.perf_counter() - t0))
+                cpu_rates[name].append(res.steps / (time.process_time() - c0))
     b, t = np.array(rates["base"]), np.array(rates["this"])
+    bc, tc = np.array(cpu_rates["base"]), np.array(cpu_rates["this"])
     out = {"base": args.base, "end_to_end": args.end_to_end, "runs": args.runs, "rounds": args.rounds, "threads": numba.get_num_threads(),
            "base_best_steps_per_s": float(b.max()), "base_median_steps_per_s": float(np.median(b)),
            "this_best_steps_per_s": float(t.max()), "this_median_steps_per_s": float(np.median(t)),
-           "ratio_median": float(np.median(t / b)), "ratio_of_best": float(t.max() / b.max())}
+           "ratio_median": float(np.median(t / b)), "ratio_of_best": float(t.max() / b.max()),
+           "base_median_steps_per_cpu_s": float(np.median(bc)), "this_median_steps_per_cpu_s": float(np.median(tc)),
+           "cpu_ratio_median": float(np.median(tc / bc)), "load_before": load0, "load_after": os.getloadavg()[0]}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         what = "batch incl. input preparation" if args.end_to_end else "batch kernel"
         print(f"{what}, {out['threads']} threads, {args.runs} runs x {args.rounds} rounds: base {args.base} best "
               f"{b.max() / 1e6:.2f} M steps/s (median {np.median(b) / 1e6:.2f}); this tree best {t.max() / 1e6:.2f} "
-              f"(median {np.median(t) / 1e6:.2f}); paired ratio this/base median {out['ratio_median']:.3f}")
+              f"(median {np.median(t) / 1e6:.2f}); paired ratio this/base median {out['ratio_median']:.3f}; per "
+              f"CPU-s median base {np.median(bc) / 1e6:.2f} M, this {np.median(tc) / 1e6:.2f} M, ratio "
+              f"{out['cpu_ratio_median']:.3f}; load {load0:.1f}-{out['load_after']:.1f}")
     return 0
 
 

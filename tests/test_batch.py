@@ -277,3 +277,94 @@ def test_python_control_benchmark_model_is_the_same_model(scenario_factory, chan
     inp = prepare(sc, "proposed")
     ref, _ = simulate_arrays(inp)
     assert pycontrol_model.check_against_reference(inp, ref)
+
+
+def _mixed_chunk():
+    """24 runs on threads: two controllers, different lengths, a random channel drawn in the kernel
+    and one prepared in NumPy (its held sequences by fill_schedules), runs that diverge, two kept."""
+    lossy = load_scenario("random-delay-loss", ["simulation.duration_s=0.4"])
+    normal = lossy.with_({"channel.forward.delay": {"kind": "normal", "mean_s": 0.05, "std_s": 0.01}})
+    stiff = load_scenario("stiff-wall-200ms", ["simulation.duration_s=12"])  # direct diverges on it
+    points = (lossy, normal, stiff)
+    runs = tuple((i % 3, ("proposed", "direct")[i % 2], 100 + i) for i in range(24))
+    return ChunkSpec(points=points, runs=runs, keep=(4, 21))
+
+
+def test_a_chunk_dealt_out_to_threads_equals_one_thread_and_single_runs():
+    """run_inputs cuts each kernel's runs into ranges taken by numba.get_num_threads() threads
+    (engine/threads.py): metrics, rows and kept traces do not depend on the threads, bit for bit,
+    and are simulate()'s."""
+    import numba
+
+    from passivelink.engine import batch
+
+    spec = _mixed_chunk()
+    inp = prepare_chunk(spec)
+    assert len(batch.split_ranges(inp.n_steps[inp.pidx], 2, batch.RANGE_STEPS)) > 2  # several ranges per thread
+    assert (inp.cidx < 0).any() and inp.crow.shape[0] > 1  # drawn in the kernel, and rows for fill_schedules
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = batch.run_inputs(prepare_chunk(spec))
+    finally:
+        numba.set_num_threads(before)
+    two = batch.run_inputs(inp)
+    assert np.array_equal(one.metrics, two.metrics, equal_nan=True) and np.array_equal(one.rows, two.rows)
+    assert set(two.traces) == {4, 21}
+    for i in (4, 21):
+        assert np.array_equal(one.traces[i], two.traces[i], equal_nan=True)
+    for i in (0, 1, 2, 4, 21):
+        p, c, seed = spec.runs[i]
+        tr = simulate(with_seed(spec.points[p], seed), c)
+        assert two.rows[i] == tr.array.shape[0]
+        assert np.array_equal(two.metrics[i], trace_metric_vector(tr), equal_nan=True), i
+        if i in two.traces:
+            assert np.array_equal(two.traces[i], tr.array, equal_nan=True)
+    assert any(metrics_from_vector(two.metrics[i])["diverged"] for i in range(2, 24, 3))
+
+
+def test_ctrl_c_during_a_chunk_ends_it_with_no_thread_left_running(monkeypatch):
+    """A real SIGINT while the threads run a chunk's kernel: run_inputs raises KeyboardInterrupt
+    once every kernel call in flight has returned, no batch thread is left, and the same inputs
+    then run whole to the uninterrupted result (nothing was left half-written in shared state)."""
+    import os
+    import signal
+    import threading
+
+    from passivelink.engine import batch
+
+    spec = _mixed_chunk()
+    expected = run_chunk(spec)
+    real = batch.batch_kernel
+    calls, interrupt_at = [], [0]
+
+    def interrupting_kernel(*key):
+        kernel = real(*key)
+
+        def call(lo, hi, *args):
+            calls.append((lo, hi))
+            if len(calls) == interrupt_at[0]:
+                os.kill(os.getpid(), signal.SIGINT)
+            return kernel(lo, hi, *args)
+        return call
+
+    monkeypatch.setattr(batch, "batch_kernel", interrupting_kernel)
+    inp = prepare_chunk(spec)
+    batch.run_inputs(inp)  # counting the calls of a whole chunk
+    whole = len(calls)
+    calls.clear()
+    interrupt_at[0] = 3
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            batch.run_inputs(inp)
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert [t for t in threading.enumerate() if t.name.startswith("passivelink-batch")] == []
+    assert 3 <= len(calls) < whole
+    n_calls = len(calls)
+    monkeypatch.setattr(batch, "batch_kernel", real)
+    again = batch.run_inputs(inp)
+    assert len(calls) == n_calls  # no call of the interrupted chunk ran on
+    assert np.array_equal(again.metrics, expected.metrics, equal_nan=True)
+    assert np.array_equal(again.rows, expected.rows)

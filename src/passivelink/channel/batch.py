@@ -9,7 +9,7 @@ Two ways, both equal to prepare's arrays bit for bit (tests/test_batch.py, tests
   Python and nothing per run is stored beyond the run's own buffers.
 * Before the kernel (`seeded_delays` + `fill_schedules`): every other model (normal, exponential,
   Gilbert-Elliott, ...) through channel/models.direction_delays in NumPy, one row per seed, and
-  deterministic channels once per point; the held sequences of those rows on all cores.
+  deterministic channels once per point; the held sequences of those rows on all threads.
 
 Both end in channel/schedule.fill_held, the one rule for what the receiver holds.
 """
@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..core.jit import jitable
 from ..core.jitcache import configure_cache
@@ -56,10 +56,11 @@ def seeded_delays(sc: cfg.Scenario, seed: int, n: int, delay_fwd, delay_bwd) -> 
     delay_bwd[:n] = direction_delays(sc, "backward", seed, n)
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def fill_schedules(delay_fwd, delay_bwd, dt, ring_n, n_steps, held_fwd, held_bwd):
-    """held_*[r, :n_steps[r]] from delay_*[r] for every channel row r, rows in parallel."""
-    for r in prange(delay_fwd.shape[0]):
+@njit(cache=True, nogil=True)
+def fill_schedules(lo, hi, delay_fwd, delay_bwd, dt, ring_n, n_steps, held_fwd, held_bwd):
+    """held_*[r, :n_steps[r]] from delay_*[r] for the channel rows r of [lo, hi) (engine/batch.py
+    calls it on several threads at once, each on its own rows)."""
+    for r in range(lo, hi):
         n = n_steps[r]
         fill_held(delay_fwd[r, :n], dt[r], ring_n[r], held_fwd[r, :n])
         fill_held(delay_bwd[r, :n], dt[r], ring_n[r], held_bwd[r, :n])

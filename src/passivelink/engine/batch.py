@@ -1,7 +1,13 @@
 """Compiled batch engine: many runs across cores, metrics computed in place, traces not kept.
 
-`batch_kernel(controller, nd, mode)` is `njit(parallel=True, cache=True)`, one per controller,
-number of axes and passivity mode (the runs of a chunk are grouped by that key, one launch each).
+`batch_kernel(controller, nd, mode)` is a serial `njit(cache=True, nogil=True)` function of a range
+of runs, one per controller, number of axes and passivity mode (the runs of a chunk are grouped by
+that key). `run_inputs` calls it on numba.get_num_threads() threads, each taking the next range of
+about RANGE_STEPS steps when it is free, the GIL released (engine/threads.py: dynamic scheduling,
+at most NUMBA_NUM_THREADS calls computing at once in the process, Ctrl-C joins the threads), not
+through Numba's parfors, whose second typing and lowering of the loop body was most of the
+kernel's compile time.
+
 Each run calls the very same loop (engine/loop.py, the controller's period of engine/period.py) as
 the reference engine -- `make_run_loop(controller, nd)` (the function engine/compiled.run_loop_jit
 compiles for single runs) inlined into the kernel -- and the metrics of `metrics(trace)`: on one
@@ -29,12 +35,11 @@ functions, which is why their results are identical.
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..analysis.metrics import (MS_DONE, N_METRICS, N_NDOF_METRICS, column_map, compiled_ndof_metric_vector,
                                 metric_columns, metric_finish, metric_guard_rows, metric_rows, metric_state,
@@ -51,15 +56,19 @@ from ..scenario.config import Scenario
 from .loop import make_run_loop, run_loop_parts
 from .period import period_tag
 from .prepare import operator_inputs, pack_params
+from .threads import run_ranges, split_ranges
 
 configure_cache()
 metric_vector_jit = njit(cache=True, nogil=True)(metric_vector)
 ndof_metric_vector_jit = compiled_ndof_metric_vector()  # the one dispatcher of analysis.metrics
 
-# One parallel launch at a time per process: each already uses every Numba thread, and Numba's
-# workqueue threading layer (the fallback when neither OpenMP nor TBB is present) aborts on
-# concurrent launches, e.g. from several Dask worker threads.
-_LAUNCH = threading.Lock()
+# A kernel call runs a range of about RANGE_STEPS control steps (engine/threads.split_ranges):
+# ~4 ms of a 1-DOF run on one core (7 M steps per CPU-s at load 4), against ~2.3 us of CPU for the
+# dispatcher's call with its 28 arguments and a few us of taking the range (measured: < 0.2 %),
+# and small enough that a chunk's ranges balance the threads (at least 4 per thread). For
+# fill_schedules, whose steps cost a few ns, SCHEDULE_RANGE_STEPS.
+RANGE_STEPS = 32_000
+SCHEDULE_RANGE_STEPS = 1_000_000
 
 N_MCONF = 6  # contact_threshold_N, free_motion_guard_s, energy_eps_J, power_eps_W, chatter_threshold_N, hf_cutoff_hz
 
@@ -84,8 +93,8 @@ def kernel_key(controller: str, nd: int = 1, mode: str = "per-axis") -> tuple[st
 
 
 def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
-    """The parallel kernel of one controller on devices of nd axes in one passivity.mode (built and
-    compiled once per process, cached on disk). On one axis in per-axis mode it is the 1-DOF
+    """The kernel of one controller on devices of nd axes in one passivity.mode (built and compiled
+    once per process, cached on disk): kernel(lo, hi, ...) runs the runs of [lo, hi). On one axis in per-axis mode it is the 1-DOF
     kernel (metrics: metric_vector); above, its metrics are ndof_metric_vector's."""
     key = kernel_key(controller, nd, mode)
     if key in _KERNELS:
@@ -168,23 +177,22 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
 
     run_one = run_blocks_1dof if nd == 1 else run_whole
 
-    @njit(parallel=True, cache=True, nogil=True)
+    @njit(cache=True, nogil=True)
     @specialise(tag)
-    def kernel(pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
+    def kernel(lo, hi, pidx, cidx, oidx, params, pcs, x_ref, v_ref, f_script, n_steps, ring_n, mconf,
                held_fwd, held_bwd, delay_fwd, delay_bwd, seeds, chan, bidx, base_fwd, base_bwd,
                walls, n_walls, keep, metrics_out, rows_out, traces_out):
-        """Run every run i; write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
+        """Run every run i of [lo, hi); write metrics_out[i], rows_out[i] and, if keep[i] >= 0, the trace.
 
         Run i uses the rows of point p = pidx[i] (params, pcs, n_steps, ring_n, mconf, walls),
         operator row oidx[p] (x_ref, v_ref, f_script) and channel row cidx[i] -- or, if cidx[i] < 0,
         draws its channel here from seeds[i] and the point's link description chan[p] (with base row
         bidx[p] of seed-independent delays), as channel/batch.sample_run_channel. Runs are
-        independent; the caller schedules them dynamically one at a time (runs that diverge
-        early or are shorter do not leave a core idle). Each run allocates its own buffers
-        (trace, and a drawn channel): at most one set per thread.
+        independent: run_inputs calls this on several threads at once, each on its own ranges
+        (engine/threads.py). Each run allocates its own buffers (trace, and a drawn channel): at
+        most one set per thread.
         """
-        n_runs = pidx.shape[0]
-        for i in prange(n_runs):
+        for i in range(lo, hi):
             p = pidx[i]
             c = cidx[i]
             if c >= 0:
@@ -417,17 +425,22 @@ def run_channel(inp: ChunkInputs, spec: ChunkSpec, i: int):
 
 
 def ensure_schedules(inp: ChunkInputs) -> None:
-    """Fill the held sequences of every channel row from its delays (once; all cores)."""
+    """Fill the held sequences of every channel row from its delays (once; all threads)."""
     if inp.scheduled:
         return
-    with _LAUNCH:
-        fill_schedules(inp.delay_fwd, inp.delay_bwd, inp.params[inp.crow, L.P_DT].copy(),
-                       inp.ring_n[inp.crow].copy(), inp.n_steps[inp.crow].copy(), inp.held_fwd, inp.held_bwd)
+    n_threads = numba.get_num_threads()
+    args = (inp.delay_fwd, inp.delay_bwd, inp.params[inp.crow, L.P_DT].copy(), inp.ring_n[inp.crow].copy(),
+            inp.n_steps[inp.crow].copy(), inp.held_fwd, inp.held_bwd)
+    # compiled (or loaded) here even without rows, so a warm-up's batch run leaves it in the cache
+    fill_schedules(0, 0, *args)
+    run_ranges(lambda lo, hi: fill_schedules(lo, hi, *args), split_ranges(inp.n_steps[inp.crow], n_threads,
+                                                                          SCHEDULE_RANGE_STEPS), n_threads)
     inp.scheduled = True
 
 
 def run_inputs(inp: ChunkInputs) -> ChunkResult:
-    """Run prepared chunk arrays on all Numba threads, one launch per kernel (controller, axes, mode)."""
+    """Run prepared chunk arrays on numba.get_num_threads() threads, kernel by kernel (controller,
+    axes, mode), the runs of each dealt out in ranges as the threads free up (engine/threads.py)."""
     n_runs = len(inp.controllers)
     width_m = N_NDOF_METRICS if inp.ndof else N_METRICS
     metrics = np.full((n_runs, width_m), np.nan)
@@ -435,6 +448,7 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
     kept: dict[int, np.ndarray] = {}
     if n_runs:
         ensure_schedules(inp)
+    n_threads = numba.get_num_threads()
     for key in dict.fromkeys(inp.groups):
         sel = np.array([i for i, g in enumerate(inp.groups) if g == key], dtype=np.int64)
         c, nd, mode = key
@@ -448,11 +462,14 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
         m = np.full((sel.shape[0], N_METRICS if nd == 1 else N_NDOF_METRICS), np.nan)
         r = np.zeros(sel.shape[0], dtype=np.int64)
         kernel = batch_kernel(c, nd, mode)
-        with _LAUNCH, numba.parallel_chunksize(1):
-            kernel(inp.pidx[sel], inp.cidx[sel], inp.oidx, inp.params, inp.pcs[key], inp.x_ref, inp.v_ref,
-                   inp.f_script, inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd,
-                   inp.delay_fwd, inp.delay_bwd, inp.seeds[sel], inp.chan, inp.bidx, inp.base_fwd, inp.base_bwd,
-                   inp.walls, inp.n_walls, slots, m, r, traces)
+        pidx = inp.pidx[sel]
+        args = (pidx, inp.cidx[sel], inp.oidx, inp.params, inp.pcs[key], inp.x_ref, inp.v_ref, inp.f_script,
+                inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd, inp.delay_fwd, inp.delay_bwd,
+                inp.seeds[sel], inp.chan, inp.bidx, inp.base_fwd, inp.base_bwd, inp.walls, inp.n_walls, slots, m,
+                r, traces)
+        kernel(0, 0, *args)  # compiled (or loaded from the cache) here, before the threads start
+        run_ranges(lambda lo, hi: kernel(lo, hi, *args), split_ranges(inp.n_steps[pidx], n_threads, RANGE_STEPS),
+                   n_threads)
         metrics[sel, :m.shape[1]] = m
         rows[sel] = r
         for j in kept_here:
