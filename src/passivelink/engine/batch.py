@@ -35,6 +35,7 @@ functions, which is why their results are identical.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numba
@@ -83,6 +84,7 @@ WINDOW_ROWS = 2048
 
 
 _KERNELS: dict[tuple[str, int, str], object] = {}
+_BUILD = threading.Lock()
 
 
 def kernel_key(controller: str, nd: int = 1, mode: str = "per-axis") -> tuple[str, int, str]:
@@ -93,12 +95,19 @@ def kernel_key(controller: str, nd: int = 1, mode: str = "per-axis") -> tuple[st
 
 
 def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
-    """The kernel of one controller on devices of nd axes in one passivity.mode (built and compiled
-    once per process, cached on disk): kernel(lo, hi, ...) runs the runs of [lo, hi). On one axis in per-axis mode it is the 1-DOF
-    kernel (metrics: metric_vector); above, its metrics are ndof_metric_vector's."""
+    """The kernel of one controller on devices of nd axes in one passivity.mode (built once per
+    process, also when threads -- a Dask worker's -- ask at once; compiled on its first call, cached
+    on disk): kernel(lo, hi, ...) runs the runs of [lo, hi). On one axis in per-axis mode it is the
+    1-DOF kernel (metrics: metric_vector); above, its metrics are ndof_metric_vector's."""
     key = kernel_key(controller, nd, mode)
-    if key in _KERNELS:
-        return _KERNELS[key]
+    if key not in _KERNELS:
+        with _BUILD:
+            if key not in _KERNELS:
+                _KERNELS[key] = _make_kernel(controller, nd, key)
+    return _KERNELS[key]
+
+
+def _make_kernel(controller: str, nd: int, key: tuple[str, int, str]):
     ctrl = get_controller(controller).for_mode(key[2])
     # The plain loop (register_jitable), not its dispatcher run_loop_jit(controller): Numba keys a
     # cached closure by the pickled values of its free variables, and a dispatcher pickles with a
@@ -220,7 +229,6 @@ def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
             rows_out[i] = run_one(pr, pc, x_ref[o], v_ref[o], f_script[o], hf, hb, df, db, ring_n[p], n_steps[p],
                                   mconf[p], k, metrics_out[i], traces_out, walls[p, :n_walls[p]])
 
-    _KERNELS[key] = kernel
     return kernel
 
 
