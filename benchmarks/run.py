@@ -340,7 +340,6 @@ def bench_sweeps(cfg, out):
     out["monte_carlo_load_after"] = big["load_after"]
     out["monte_carlo_chunks"] = big["chunks"]
     out["monte_carlo_chunk_runs"] = big["chunk_runs"]
-    out["monte_carlo_omp_wait_policy"] = big["omp_wait_policy"]
     out["sweep_peak_memory_mb"] = big["sweep_peak_rss_mb"]  # peak RSS during the sweep (process total)
     out["sweep_process_maxrss_mb"] = big["peak_rss_mb"]  # including imports and warm-up
     out["sweep_rss_before_mb"] = big["rss_after_warmup_mb"]

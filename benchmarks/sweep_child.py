@@ -73,7 +73,6 @@ def main() -> None:
                       "sweep_growth_mb": None if peak is None else peak - rss_warm / 1024.0,
                       "chunks": len(bounds), "chunk_runs": bounds[0][1] - bounds[0][0],
                       "row_groups": pq.ParquetFile(out / "results.parquet").metadata.num_row_groups,
-                      "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
                       "load_before": load_before, "load_after": os.getloadavg()[0],
                       "diverged": int(res.metric("diverged").sum())}))
 

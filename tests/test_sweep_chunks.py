@@ -47,31 +47,3 @@ def test_chunks_of_drawn_channels_hold_steps_per_thread_numpy_channels_chunk_ste
     small = plan_sweep(_raw(0.002), [], ["proposed"], 10)
     assert _sizes(chunk_bounds(small)) == [3, 3, 3, 1]
     assert _sizes(chunk_bounds(small, chunk_runs=4)) == [4, 4, 2]  # --chunk wins
-
-
-def test_a_local_sweep_lets_the_kernel_threads_sleep_unless_the_user_chose(monkeypatch):
-    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
-    runner._threads_sleep_between_launches()
-    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
-    monkeypatch.setenv("OMP_WAIT_POLICY", "active")
-    runner._threads_sleep_between_launches()
-    assert os.environ["OMP_WAIT_POLICY"] == "active"
-
-
-@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="needs Linux /proc/self/maps")
-def test_the_wait_policy_is_set_before_the_threading_layer_loads():
-    # In a fresh process: libgomp reads OMP_WAIT_POLICY once, when Numba loads it (the first parallel
-    # launch or thread query). A sweep's first such call is in run_sweep, after the policy is set.
-    code = ("import os\n"
-            "from passivelink.scenario.loader import load_raw\n"
-            "from passivelink.sweep.runner import plan_sweep, run_sweep\n"
-            "raw = load_raw('random-delay-loss'); raw['simulation']['duration_s'] = 0.01\n"
-            "plan = plan_sweep(raw, [], ['proposed'], 2)\n"
-            "maps = open('/proc/self/maps').read()\n"
-            "assert 'libgomp' not in maps and 'omppool' not in maps, 'threading layer loaded before run_sweep'\n"
-            "run_sweep(plan)\n"
-            "print(os.environ.get('OMP_WAIT_POLICY'))\n")
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split()[-1] == "PASSIVE"

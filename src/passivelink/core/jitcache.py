@@ -106,21 +106,30 @@ def _locator_class():
     base = getattr(caching, "UserProvidedCacheLocator", None) or caching._UserProvidedCacheLocator
 
     class _PackageCacheLocator(base):
-        """Numba's locator for numba.config.CACHE_DIR, with the package-relative sub-folder of
-        `package_subpath` instead of a hash of the file's absolute path. Everything else is
-        Numba's: the index's stamp is the sha256 of the file's content, and each entry is keyed
-        by the function's bytecode and closure, so a stale entry cannot be loaded."""
+        """Numba's locator for a cache directory, in this package's source-hash directory
+        (cache_dir(), whatever numba.config.CACHE_DIR is at that moment: a test that swaps it must
+        not send this package's loops to Numba's in-tree __pycache__, which is not keyed by the
+        sources they inline), with the package-relative sub-folder of `package_subpath` instead of
+        a hash of the file's absolute path. Everything else is Numba's: the index's stamp is the
+        sha256 of the file's content, and each entry is keyed by the function's bytecode and
+        closure, so a stale entry cannot be loaded."""
 
         def __init__(self, py_func, py_file):
-            super().__init__(py_func, py_file)
-            self._cache_path = os.path.join(caching.config.CACHE_DIR, package_subpath(py_file))
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = os.path.join(str(cache_dir()), package_subpath(py_file))
 
         @classmethod
         def from_function(cls, py_func, py_file):
             # a user's NUMBA_CACHE_DIR (set after configure_cache, too) is Numba's to lay out
-            if package_subpath(py_file) is None or os.environ.get("NUMBA_CACHE_DIR"):
+            if package_subpath(py_file) is None or os.environ.get("NUMBA_CACHE_DIR") or not os.path.exists(py_file):
                 return None
-            return super().from_function(py_func, py_file)
+            self = cls(py_func, py_file)
+            try:
+                self.ensure_cache_path()
+            except OSError:  # not writable: Numba's next locator
+                return None
+            return self
 
     _PackageCacheLocator.__qualname__ = _PackageCacheLocator.__name__ = "PackageCacheLocator"
     PackageCacheLocator = _PackageCacheLocator

@@ -330,22 +330,7 @@ class _Collector:
             self.progress(self.n_done, self.steps)
 
 
-def _threads_sleep_between_launches() -> None:
-    """OMP_WAIT_POLICY=PASSIVE unless the user set it, before libgomp (Numba's OpenMP threading
-    layer) is loaded by the first parallel launch or numba.get_num_threads().
-
-    By default a libgomp thread that has finished its share of a launch spins (GOMP_SPINCOUNT,
-    ~300,000 turns) before it sleeps. A sweep launches the kernel once per chunk and runs Python
-    between launches (the results writer, the next chunk's inputs): the spinning burnt ~7.5 ms of
-    CPU per launch even for an empty chunk, and on a shared machine took the core from the thread
-    that had work (measured, 1,000 runs of the benchmark workload: the kernel alone 10.6 M steps per
-    CPU-second, a sweep of 100-run chunks 9.8 M; 10.5 M with the threads sleeping). Sleeping
-    threads are woken in microseconds by the next launch. Without effect once libgomp is loaded."""
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-
 def _run_local(plan, bounds, col, stop, workers):
-    _threads_sleep_between_launches()
     before = numba.get_num_threads()
     if workers:
         numba.set_num_threads(min(workers, numba.config.NUMBA_NUM_THREADS))
@@ -393,14 +378,6 @@ def _run_pool(plan, bounds, col, stop, workers):
                 fut.cancel()
 
 
-def _worker_chunk(spec: ChunkSpec):
-    """engine.batch.run_chunk as a Dask worker runs it: its kernel threads, too, sleep between
-    chunks (_threads_sleep_between_launches; in effect if the worker has not launched a parallel
-    kernel yet). The same rows as run_chunk."""
-    _threads_sleep_between_launches()
-    return run_chunk(spec)
-
-
 def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
     from distributed import Client, as_completed  # lazy: dask.distributed (~0.5 s) only with --scheduler
 
@@ -411,7 +388,7 @@ def _run_dask(plan, bounds, col, stop, address, timeout_s=30.0):
     with client:
         futures = {}
         for a, b in bounds:
-            fn = run_chunk_objects if plan.plant_objects else _worker_chunk
+            fn = run_chunk_objects if plan.plant_objects else run_chunk
             fut = client.submit(fn, chunk_spec(plan, a, b), pure=False, key=f"passivelink-sweep-{a}-{b}-{id(col)}")
             futures[fut] = (a, b)
         remaining = set(futures)
