@@ -3,6 +3,7 @@
 Judged on what a fresh interpreter has loaded (sys.modules) after the command, never on time.
 """
 
+import os
 import subprocess
 import sys
 
@@ -26,8 +27,9 @@ print("LOADED " + ",".join(m for m in %r if m in sys.modules))
 """ % (HEAVY,)
 
 
-def loaded_after(*argv):
-    res = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, timeout=600)
+def loaded_after(*argv, env=None):
+    res = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, timeout=600,
+                         env=None if env is None else dict(os.environ, **env))
     assert res.returncode == 0, res.stderr[-2000:]
     line = next(x for x in res.stdout.splitlines() if x.startswith("LOADED "))
     return set(filter(None, line[len("LOADED "):].split(",")))
@@ -50,11 +52,21 @@ def test_run_without_figure_loads_no_plotting_pandas_scipy_io_or_dask(tmp_path):
 
 
 def test_run_with_figure_draws_without_pandas_or_pyplot(tmp_path):
-    # (style contexts and constrained layout on a matplotlib.figure.Figure, analysis/plots.subplots)
+    # (style contexts and constrained layout on a matplotlib.figure.Figure, analysis/plots.subplots);
+    # drawn in this process (PASSIVELINK_FIGURE_PROCESS=0), what the figure process imports too
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
-                       "--json")
+                       "--json", env={"PASSIVELINK_FIGURE_PROCESS": "0"})
     assert "matplotlib" in got and (tmp_path / "figure.png").stat().st_size > 0
     assert not got & {"pandas", "matplotlib.pyplot", "scipy.io", "distributed", "dask"}, got
+
+
+def test_run_with_figure_leaves_matplotlib_to_the_figure_process(tmp_path):
+    # the default on Linux: a forked child draws (cli/figure_worker.py), this process never loads matplotlib
+    if not sys.platform.startswith("linux"):
+        return
+    got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
+                       "--json", env={"PASSIVELINK_FIGURE_PROCESS": "1"})
+    assert "matplotlib" not in got and (tmp_path / "figure.png").stat().st_size > 0
 
 
 def test_a_proxy_log_is_saved_without_pandas(tmp_path):

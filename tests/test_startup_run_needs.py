@@ -15,6 +15,7 @@ benchmarks/run.py and the README's first-run section).
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -49,8 +50,9 @@ NOT_NEEDED = ("dask", "distributed", "pandas", "xarray", "scipy.signal", "scipy.
 FIGURE = ("matplotlib", "PIL")
 
 
-def _run(*args) -> tuple[set[str], set[str]]:
-    res = subprocess.run([sys.executable, "-c", PROBE, "run", *args], capture_output=True, text=True, timeout=900)
+def _run(*args, env=None) -> tuple[set[str], set[str]]:
+    res = subprocess.run([sys.executable, "-c", PROBE, "run", *args], capture_output=True, text=True, timeout=900,
+                         env=None if env is None else dict(os.environ, **env))
     assert res.returncode == 0, res.stderr[-2000:]
     lines = dict(line.split(" ", 1) for line in res.stdout.splitlines() if line.startswith(("COMPILED ", "MODULES ")))
     return set(filter(None, lines["COMPILED"].split(","))), set(lines["MODULES"].split(","))
@@ -90,8 +92,9 @@ def test_an_interpreted_run_imports_no_numba(tmp_path):
 
 
 def test_run_with_figure_adds_only_the_figure(tmp_path):
+    # drawn in this process (the figure process, cli/figure_worker.py, imports the same to draw it)
     compiled, modules = _run("wall-contact", "-c", "tdpa", "--set", "simulation.duration_s=0.05", "--out",
-                             str(tmp_path), "--json", "--engine", "compiled")
+                             str(tmp_path), "--json", "--engine", "compiled", env={"PASSIVELINK_FIGURE_PROCESS": "0"})
     assert (tmp_path / "figure.png").stat().st_size > 0 and "matplotlib" in modules
     assert not _loaded(modules, NOT_NEEDED), _loaded(modules, NOT_NEEDED)
     assert compiled == {"run_loop__tdpa"}, compiled

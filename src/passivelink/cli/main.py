@@ -173,6 +173,24 @@ def run(
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
 
+    # the figure is drawn by a child process on the other core, forked now (before the scenario
+    # models load) so that it imports matplotlib while this one loads and simulates
+    # (cli/figure_worker.py; None: drawn here, after the trace is written)
+    if figure:
+        from .figure_worker import FigureWorker  # lazy: what forking needs (pickle, tempfile)
+
+        worker = FigureWorker.start()
+    else:
+        worker = None
+    try:
+        _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style)
+    finally:
+        if worker is not None:
+            worker.close()
+
+
+def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style):
+    """`run`'s work, with its figure worker (or None)."""
     sc = _load(scenario, set_)
     name = controller or sc.controller
     engine = _engine(engine)
@@ -182,19 +200,28 @@ def run(
     out = out or Path("out") / sc.name / name
     check_output_dir(out)  # a folder that cannot be made fails before the run, not after
     (tr,) = _simulate_checked(sc, [name], engine)
-    doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
     written = ["trace.parquet", "metrics.json"]
     with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
-        tr.to_parquet(tmp / "trace.parquet")
-        write_json(tmp / "metrics.json", doc)
-        if figure:
-            from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
+        try:
+            if worker is not None:
+                worker.draw(tr, tmp / f"figure.{fmt}", style)  # drawn while the rest is written
+            doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
+            tr.to_parquet(tmp / "trace.parquet")
+            write_json(tmp / "metrics.json", doc)
+            if worker is not None:
+                worker.finish()
+            elif figure:
+                from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
-            run_figure(tr, tmp / f"figure.{fmt}", style=style)
-            written.append(f"figure.{fmt}")
-        for kind in exports:
-            _export_to(tr, kind, tmp / f"trace.{kind}")
-            written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
+                run_figure(tr, tmp / f"figure.{fmt}", style=style)
+            if figure:
+                written.append(f"figure.{fmt}")
+            for kind in exports:
+                _export_to(tr, kind, tmp / f"trace.{kind}")
+                written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
+        finally:  # the child ends before the staging folder is removed
+            if worker is not None:
+                worker.close()
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
