@@ -37,6 +37,8 @@ In fresh processes:
                                warmup_run_one_controller_s and startup_first_run_after_warmup_s
                                are the compile-ahead and the run after it (README's first-run
                                section: --startup-only --write-readme measures only these).
+                               startup_warm*_serial_s: the warm runs with every output made in
+                               one process (PASSIVELINK_OUTPUT_PROCESS=0, cli/output_process.py).
   live_node_halves_compiled_us_per_period
                                both halves of a live period (master + slave, engine/period.py,
                                compiled) called from Python as the live node calls them
@@ -373,9 +375,15 @@ def bench_startup(out):
     interprets this 5,000-step run instead of compiling, and `--engine compiled` compiles the loop
     (startup_cold_compiled_s). Python's bytecode caches are left as they are (PYTHONPYCACHEPREFIX
     would be the way to empty them, but it also defeats Numba's own cache of its internal functions
-    and makes every run ~3.5 s slower, so it measures the wrong thing). Warm: the same command again
-    (best of 2; best of 2 without the figure). Each `*_s` key has a `*_cpu_s` twin: the best CPU
-    time of the same runs. Then, in a second empty cache, the compile-ahead the README recommends
+    and makes every run ~3.5 s slower, so it measures the wrong thing), and written: the commands run
+    without PYTHONDONTWRITEBYTECODE (set in some environments, e.g. this VM's shells; with it, and an
+    editable install, passivelink's own modules are compiled from source in every process, ~0.1 s
+    CPU of each start-up, which no installed package pays: pip compiles them at install). Warm: the
+    same command again (best of 2; best of 2 without the figure). Each `*_s` key has a `*_cpu_s` twin:
+    the best CPU time of the same runs. `run` makes its figure (or, without one, its trace file) in
+    a forked child on the other core (cli/output_process.py): the *_serial_s keys are the same warm
+    runs with PASSIVELINK_OUTPUT_PROCESS=0, everything in one process, for the wall time that saves
+    (its CPU time is not saved: the twins say what each costs). Then, in a second empty cache, the compile-ahead the README recommends
     for one controller (`passivelink warmup -c proposed --parts run`) and the first `run` after it.
 
     The engine choice (auto_* keys, CPU seconds): `run --no-figure` on each engine at 5,000 and
@@ -388,9 +396,10 @@ def bench_startup(out):
     out["startup_command"] = "passivelink " + " ".join(STARTUP_RUN)
     # set in some environments (this VM's shells): then our own modules are compiled from source in
     # every process (~0.05 s CPU of each start-up); installed packages keep their .pyc
-    out["startup_bytecode_cache_written"] = not os.environ.get("PYTHONDONTWRITEBYTECODE")
+    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    out["startup_bytecode_cache_written"] = True
     with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
+        env = dict(base_env, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
         cmd = [str(exe), *STARTUP_RUN, "--out", str(Path(d) / "o")]
         runs = [_timed(cmd, env) for _ in range(3)]
         out["startup_cold_s"], out["startup_cold_cpu_s"] = runs[0]
@@ -399,6 +408,10 @@ def bench_startup(out):
         nofig = [_timed(cmd + ["--no-figure"], env) for _ in range(2)]
         out["startup_warm_no_figure_s"] = min(w for w, _ in nofig)
         out["startup_warm_no_figure_cpu_s"] = min(c for _, c in nofig)
+        serial = dict(env, PASSIVELINK_OUTPUT_PROCESS="0")
+        out["startup_warm_serial_s"], out["startup_warm_serial_cpu_s"] = _best(cmd, serial)
+        out["startup_warm_no_figure_serial_s"], out["startup_warm_no_figure_serial_cpu_s"] = _best(
+            cmd + ["--no-figure"], serial)
         out["cli_help_s"], out["cli_help_cpu_s"] = _timed([str(exe), "--help"], env)
         # the compiled engine: compile into the (still empty of loops) cache, then the fit
         base = [str(exe), "run", "free-motion", "--no-figure", "--out", str(Path(d) / "a")]
@@ -425,7 +438,7 @@ def bench_startup(out):
         out["auto_break_even_steps_cached"] = out["auto_numba_load_cpu_s"] / gain
         out["auto_break_even_steps_not_cached"] = (out["auto_numba_load_cpu_s"] + out["auto_compile_cpu_s"]) / gain
     with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
+        env = dict(base_env, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
         out["warmup_run_one_controller_s"], out["warmup_run_one_controller_cpu_s"] = _timed(
             [str(exe), "warmup", "-c", "proposed", "--parts", "run"], env)
         out["startup_first_run_after_warmup_s"], out["startup_first_run_after_warmup_cpu_s"] = _timed(

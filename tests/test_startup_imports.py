@@ -41,32 +41,38 @@ def test_the_cli_module_imports_none_of_the_heavy_libraries():
 
 def test_run_without_figure_loads_no_plotting_pandas_scipy_io_or_dask(tmp_path):
     # 250 steps: --engine auto interprets them (engine/choice.py), so no Numba either
+    # all made in this process (PASSIVELINK_OUTPUT_PROCESS=0; by default a child writes the trace file)
+    off = {"PASSIVELINK_OUTPUT_PROCESS": "0"}
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
-                       "--no-figure", "--json")
+                       "--no-figure", "--json", env=off)
     assert {"pydantic", "pyarrow"} <= got  # the scenario, the trace
     assert not got & {"numba", "llvmlite", "scipy", "matplotlib", "pandas", "distributed", "dask"}, got
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path / "c"),
-                       "--no-figure", "--json", "--engine", "compiled")
+                       "--no-figure", "--json", "--engine", "compiled", env=off)
     assert {"numba", "pydantic", "pyarrow"} <= got  # the engine, the scenario, the trace
     assert not got & {"matplotlib", "pandas", "scipy.io", "distributed", "dask"}, got
 
 
 def test_run_with_figure_draws_without_pandas_or_pyplot(tmp_path):
     # (style contexts and constrained layout on a matplotlib.figure.Figure, analysis/plots.subplots);
-    # drawn in this process (PASSIVELINK_FIGURE_PROCESS=0), what the figure process imports too
+    # drawn in this process (PASSIVELINK_OUTPUT_PROCESS=0), what the output process imports too
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
-                       "--json", env={"PASSIVELINK_FIGURE_PROCESS": "0"})
+                       "--json", env={"PASSIVELINK_OUTPUT_PROCESS": "0"})
     assert "matplotlib" in got and (tmp_path / "figure.png").stat().st_size > 0
     assert not got & {"pandas", "matplotlib.pyplot", "scipy.io", "distributed", "dask"}, got
 
 
-def test_run_with_figure_leaves_matplotlib_to_the_figure_process(tmp_path):
-    # the default on Linux: a forked child draws (cli/figure_worker.py), this process never loads matplotlib
+def test_run_leaves_matplotlib_or_pyarrow_to_the_output_process(tmp_path):
+    # the default on Linux: a forked child draws (cli/output_process.py), this process never loads matplotlib
     if not sys.platform.startswith("linux"):
         return
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
-                       "--json", env={"PASSIVELINK_FIGURE_PROCESS": "1"})
+                       "--json", env={"PASSIVELINK_OUTPUT_PROCESS": "1"})
     assert "matplotlib" not in got and (tmp_path / "figure.png").stat().st_size > 0
+    # and without a figure the child writes the trace file: this process never loads pyarrow
+    got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path / "n"),
+                       "--json", "--no-figure", env={"PASSIVELINK_OUTPUT_PROCESS": "1"})
+    assert "pyarrow" not in got and "pydantic" in got and (tmp_path / "n" / "trace.parquet").stat().st_size > 0
 
 
 def test_a_proxy_log_is_saved_without_pandas(tmp_path):

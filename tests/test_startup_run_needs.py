@@ -65,8 +65,9 @@ def _loaded(modules: set[str], names) -> set[str]:
 @pytest.fixture(scope="module")
 def no_figure(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
+    # every output made in this process (by default a child writes the trace file, cli/output_process.py)
     return _run("free-motion", "--set", "simulation.duration_s=0.05", "--out", str(out), "--no-figure", "--json",
-                "--engine", "compiled")
+                "--engine", "compiled", env={"PASSIVELINK_OUTPUT_PROCESS": "0"})
 
 
 def test_run_without_figure_imports_nothing_another_command_needs(no_figure):
@@ -92,9 +93,9 @@ def test_an_interpreted_run_imports_no_numba(tmp_path):
 
 
 def test_run_with_figure_adds_only_the_figure(tmp_path):
-    # drawn in this process (the figure process, cli/figure_worker.py, imports the same to draw it)
+    # drawn in this process (by default a child draws, cli/output_process.py, importing the same)
     compiled, modules = _run("wall-contact", "-c", "tdpa", "--set", "simulation.duration_s=0.05", "--out",
-                             str(tmp_path), "--json", "--engine", "compiled", env={"PASSIVELINK_FIGURE_PROCESS": "0"})
+                             str(tmp_path), "--json", "--engine", "compiled", env={"PASSIVELINK_OUTPUT_PROCESS": "0"})
     assert (tmp_path / "figure.png").stat().st_size > 0 and "matplotlib" in modules
     assert not _loaded(modules, NOT_NEEDED), _loaded(modules, NOT_NEEDED)
     assert compiled == {"run_loop__tdpa"}, compiled

@@ -173,15 +173,13 @@ def run(
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
 
-    # the figure is drawn by a child process on the other core, forked now (before the scenario
-    # models load) so that it imports matplotlib while this one loads and simulates
-    # (cli/figure_worker.py; None: drawn here, after the trace is written)
-    if figure:
-        from .figure_worker import FigureWorker  # lazy: what forking needs (pickle, tempfile)
+    # a child process on the other core draws the figure (or, without one, writes the trace file):
+    # forked now, before the scenario models load, so that it imports what that needs while this
+    # process loads and simulates (cli/output_process.py; None: all made here, one after the other)
+    from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
 
-        worker = FigureWorker.start()
-    else:
-        worker = None
+    job = "figure" if figure else "trace"
+    worker = OutputProcess.start(job)
     try:
         _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style)
     finally:
@@ -190,7 +188,8 @@ def run(
 
 
 def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style):
-    """`run`'s work, with its figure worker (or None)."""
+    """`run`'s work; `worker`: the output process (or None), whose job is the figure if there is
+    one, else the trace file."""
     sc = _load(scenario, set_)
     name = controller or sc.controller
     engine = _engine(engine)
@@ -201,21 +200,23 @@ def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, expo
     check_output_dir(out)  # a folder that cannot be made fails before the run, not after
     (tr,) = _simulate_checked(sc, [name], engine)
     written = ["trace.parquet", "metrics.json"]
+    figure_file = f"figure.{fmt}"
     with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
         try:
-            if worker is not None:
-                worker.draw(tr, tmp / f"figure.{fmt}", style)  # drawn while the rest is written
+            if worker is not None:  # made while the rest is
+                worker.hand(tr, tmp / (figure_file if worker.job == "figure" else "trace.parquet"), style)
             doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
-            tr.to_parquet(tmp / "trace.parquet")
+            if worker is None or worker.job != "trace":
+                tr.to_parquet(tmp / "trace.parquet")
             write_json(tmp / "metrics.json", doc)
             if worker is not None:
                 worker.finish()
-            elif figure:
+            if figure and (worker is None or worker.job != "figure"):
                 from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
-                run_figure(tr, tmp / f"figure.{fmt}", style=style)
+                run_figure(tr, tmp / figure_file, style=style)
             if figure:
-                written.append(f"figure.{fmt}")
+                written.append(figure_file)
             for kind in exports:
                 _export_to(tr, kind, tmp / f"trace.{kind}")
                 written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
