@@ -50,6 +50,8 @@ from passivelink.engine.simulate import simulate
 
 job, how, out = sys.argv[1], sys.argv[2], Path(sys.argv[3])
 tr = simulate(load_scenario("free-motion", ["simulation.duration_s=0.05"]), engine="reference")
+if how == "too large":
+    op.MAX_HANDED_BYTES = tr.array.nbytes - 1
 if how == "child exits":
     op._child = lambda *a: 3  # the child answers nothing and ends
 w = op.OutputProcess.start(job)
@@ -89,9 +91,10 @@ def test_the_child_makes_the_output_and_the_parent_never_imports_its_library(tmp
     assert _probe(job, "normal", tmp_path)[-4:] == ["RESULT", "True", "False", "True"]
 
 
-@pytest.mark.parametrize("how", ["child exits", "child killed"])
+@pytest.mark.parametrize("how", ["child exits", "child killed", "too large"])
 def test_a_child_that_fails_leaves_the_output_to_the_parent(tmp_path, how):
-    # the parent notices (no answer, or a broken pipe), draws the figure itself, so imports matplotlib
+    # the parent notices (no answer, a broken pipe) or keeps a long trace, draws the figure itself, so
+    # imports matplotlib
     assert _probe("figure", how, tmp_path)[-4:] == ["RESULT", "False", "True", "True"]
 
 

@@ -36,6 +36,9 @@ ENV = "PASSIVELINK_OUTPUT_PROCESS"  # "0": every output made in the parent, one 
 JOBS = ("figure", "trace")
 _HEADER = struct.Struct("<Q")  # the pickle's length, in bytes
 ANSWER_TIMEOUT_S = 300.0  # a child that hangs is ended after this, and the parent does its job
+# a longer trace is not copied to the child (the pickle would double its memory, through a temporary
+# file): its output is made in the parent, whose simulation took far longer than the saving anyway
+MAX_HANDED_BYTES = 64 * 2**20
 
 
 def _read_exactly(fd: int, n: int) -> bytes:
@@ -176,6 +179,10 @@ class OutputProcess:
     def hand(self, trace, path: Path, style: str | None = None) -> None:
         """Give the child the trace to make its output at `path` from (returns at once)."""
         self.request = (trace, path, style)
+        if trace.array.nbytes > MAX_HANDED_BYTES:
+            self.child_error = f"a trace of {trace.array.nbytes / 2**20:.0f} MB is made here, not copied"
+            self.close()
+            return
         blob = pickle.dumps((_sendable(self.job, trace), path, style), protocol=pickle.HIGHEST_PROTOCOL)
         try:
             os.pwrite(self.data.fileno(), blob, 0)
