@@ -22,8 +22,11 @@ def _run(args, tmp_path, name, **env):
     return res, out
 
 
+# main() forks before parsing, guessing the job from the words (cli/main._fork_early); the last case
+# fools the guess (the later flag wins), so run() ends that child and forks the right one
 @pytest.mark.parametrize("scenario,seconds,extra", [("free-motion", 0.2, []), ("free-motion-3d", 0.05, []),
-                                                     ("free-motion", 0.2, ["--no-figure"])])
+                                                     ("free-motion", 0.2, ["--no-figure"]),
+                                                     ("free-motion", 0.05, ["--no-figure", "--figure"])])
 def test_the_child_makes_the_same_files_as_the_parent(tmp_path, scenario, seconds, extra):
     args = [scenario, "--set", f"simulation.duration_s={seconds}", *extra]
     a, out_a = _run(args, tmp_path, "out-forked", PASSIVELINK_OUTPUT_PROCESS="1")
@@ -31,7 +34,7 @@ def test_the_child_makes_the_same_files_as_the_parent(tmp_path, scenario, second
     assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
     names = sorted(p.name for p in out_a.iterdir())
     assert names == sorted(p.name for p in out_b.iterdir())
-    assert ("figure.png" in names) == (not extra)
+    assert ("figure.png" in names) == (extra != ["--no-figure"])
     for n in set(names) - {"metrics.json"}:
         assert (out_a / n).read_bytes() == (out_b / n).read_bytes(), n
     ja, jb = (json.loads((o / "metrics.json").read_text()) for o in (out_a, out_b))
@@ -102,8 +105,10 @@ def test_an_abandoned_child_is_ended_and_reaped(tmp_path):
     assert _probe("figure", "abandoned", tmp_path)[-2:] == ["REAPED", "False"]
 
 
-@pytest.mark.parametrize("extra", [["--style", "no-such-style"], ["--no-figure", "--set", "simulation.dt_s=-1"]])
+@pytest.mark.parametrize("extra", [["--style", "no-such-style"], ["--no-figure", "--set", "simulation.dt_s=-1"],
+                                   ["--no-such-option"]])
 def test_bad_input_after_the_fork_is_one_line_and_leaves_nothing(tmp_path, extra):
+    # the child was forked before the command line was parsed (a usage error) or checked
     res, out = _run(["free-motion", "--set", "simulation.duration_s=0.05", *extra], tmp_path, "bad")
     assert res.returncode == 2 and res.stderr.startswith("error: "), res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not out.exists() and not list(tmp_path.iterdir())

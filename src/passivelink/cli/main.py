@@ -10,6 +10,7 @@ the command that needs it, marked `# lazy:` with what it would load.
 from __future__ import annotations
 
 import json
+import sys
 import warnings
 from pathlib import Path
 from typing import List, Optional
@@ -179,7 +180,12 @@ def run(
     from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
 
     job = "figure" if figure else "trace"
-    worker = OutputProcess.start(job)
+    worker = _EARLY.pop("worker", None)  # forked by main() already
+    if worker is not None and worker.job != job:
+        worker.close()
+        worker = None
+    if worker is None:
+        worker = OutputProcess.start(job)
     try:
         _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style)
     finally:
@@ -383,8 +389,30 @@ warmup_cmd.register(app)
 device_cmd.register(app)
 
 
+# `run`'s output process when main() forked it before parsing (_fork_early); run() takes it
+_EARLY: dict = {}
+
+
+def _fork_early(args: list[str]) -> None:
+    """Fork `run`'s output process before Typer parses the command line (its pydantic coercion and
+    then NumPy cost ~0.15 s that the child, importing matplotlib, need not wait for). A guess from
+    the words alone, which run() checks: a wrong one costs a fork, never a wrong output."""
+    if not args or args[0] != "run" or any(a in ("-h", "--help") for a in args[1:]):
+        return
+    from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
+
+    _EARLY["worker"] = OutputProcess.start("trace" if "--no-figure" in args else "figure")
+
+
 def main(argv=None):
-    run_cli(app, argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    _fork_early(args)
+    try:
+        run_cli(app, args)
+    finally:
+        worker = _EARLY.pop("worker", None)
+        if worker is not None:  # not taken by run() (bad usage, or the guess was wrong): ended
+            worker.close()
 
 
 if __name__ == "__main__":

@@ -90,6 +90,7 @@ def _sendable(job: str, trace):
 def _prepare(job: str) -> None:
     """The child's imports for its job, made while the parent loads and simulates."""
     if job == "figure":  # analysis.plots imports matplotlib's figure and canvas per figure: here, now
+        os.environ["MPLBACKEND"] = "Agg"  # as cli/common.run_cli sets it (the child may fork before)
         import matplotlib.figure  # noqa: F401
         from matplotlib.backends import backend_agg  # noqa: F401
 
