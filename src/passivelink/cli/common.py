@@ -232,6 +232,24 @@ def run_cli(app: typer.Typer, argv=None) -> None:
     sys.exit(0)
 
 
+# The collector's first threshold while a CLI command runs (CPython's default is 700 container
+# allocations). Start-up builds ~10^6 objects that all stay alive (modules, classes, pydantic
+# schemas, Typer's adapters): at 700 the collector ran ~130 times during one short `run` and found
+# nothing, ~0.06 s CPU measured (gc.callbacks; 1 collection at this threshold, 0.014 s). Live
+# nodes switch the collector off in their loop anyway (live/node.py).
+CLI_GC_THRESHOLD = 50_000
+
+
+def raise_gc_threshold() -> tuple[int, int, int]:
+    """Set CLI_GC_THRESHOLD as the collector's first threshold; returns the previous thresholds
+    (for gc.set_threshold once the command is done: main() called in-process gives them back)."""
+    import gc
+
+    previous = gc.get_threshold()
+    gc.set_threshold(max(CLI_GC_THRESHOLD, previous[0]), *previous[1:])
+    return previous
+
+
 def _use_agg():
     """The CLI only writes figure files: matplotlib's Agg backend, whatever the environment names
     (the library never picks a backend, so a notebook keeps its own). Through MPLBACKEND, which costs

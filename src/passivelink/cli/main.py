@@ -23,8 +23,8 @@ from . import device_cmd, live_cmd, maps_cmd, sweep_cmd, warmup_cmd
 from ..core.io import check_output_dir, stage_outputs
 from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
-                     console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
-                     write_json)
+                     console, document, metrics_table, provenance, raise_gc_threshold, run_cli, split_names, status_line,
+                     warn_lines, write_json)
 
 app = typer.Typer(
     add_completion=True,
@@ -174,9 +174,10 @@ def run(
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
 
-    # a child process on the other core draws the figure (or, without one, writes the trace file):
-    # forked now, before the scenario models load, so that it imports what that needs while this
-    # process loads and simulates (cli/output_process.py; None: all made here, one after the other)
+    # a child process on the other core draws the figure (or, without one, writes the trace file),
+    # forked before the scenario models load (the figure's by main(), before parsing), so that it
+    # imports what that needs while this process loads and simulates (cli/output_process.py;
+    # None: all made here, one after the other)
     from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
 
     job = "figure" if figure else "trace"
@@ -394,18 +395,22 @@ _EARLY: dict = {}
 
 
 def _fork_early(args: list[str]) -> None:
-    """Fork `run`'s output process before Typer parses the command line (its pydantic coercion and
-    then NumPy cost ~0.15 s that the child, importing matplotlib, need not wait for). A guess from
-    the words alone, which run() checks: a wrong one costs a fork, never a wrong output."""
-    if not args or args[0] != "run" or any(a in ("-h", "--help") for a in args[1:]):
+    """Fork the figure's output process of `run` before Typer parses the command line (its pydantic
+    coercion and then NumPy cost ~0.15 s that the child, importing NumPy and matplotlib, need not
+    wait for). A guess from the words alone, which run() checks: a wrong one costs a fork, never a
+    wrong output. (The trace file's child is forked by run(), after NumPy: it needs little else.)"""
+    if not args or args[0] != "run" or any(a in ("-h", "--help", "--no-figure") for a in args[1:]):
         return
     from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
 
-    _EARLY["worker"] = OutputProcess.start("trace" if "--no-figure" in args else "figure")
+    _EARLY["worker"] = OutputProcess.start("figure")
 
 
 def main(argv=None):
+    import gc
+
     args = list(sys.argv[1:] if argv is None else argv)
+    previous = raise_gc_threshold()  # before the fork: the child imports as much
     _fork_early(args)
     try:
         run_cli(app, args)
@@ -413,6 +418,7 @@ def main(argv=None):
         worker = _EARLY.pop("worker", None)
         if worker is not None:  # not taken by run() (bad usage, or the guess was wrong): ended
             worker.close()
+        gc.set_threshold(*previous)
 
 
 if __name__ == "__main__":

@@ -7,9 +7,10 @@ job needs while the parent loads the scenario and simulates, then makes its outp
 the parent hands it, into the same staging folder, while the parent computes the metrics and
 writes the rest. The job: the figure (with a figure; the parent then writes the trace in the time
 the drawing takes) or else the trace file. The wall time of `run` comes down; its CPU time does
-not (a little more: the fork, the pickled trace, and for the trace job the scenario models, which
-the child imports to unpickle a Trace). The files are the same either way: the same functions make
-them (analysis.plots.run_figure, Trace.to_parquet); tests/test_output_process.py compares the bytes.
+not (a little more: the fork, the pickled trace, the child's imports). The files are the same
+either way: the same functions make them (analysis.plots.run_figure; the trace file's parts from
+Trace.parquet_parts, written by trace/parquet_file.py, which is all Trace.to_parquet does);
+tests/test_output_process.py compares the bytes.
 
 Robust first: the child is a helper, never a second source of truth. Where fork is not safe (only
 Linux, only a process with one Python thread forks here), where PASSIVELINK_OUTPUT_PROCESS=0, or
@@ -79,10 +80,22 @@ class _TraceView:
         return self["t"]
 
 
+class _TraceFileParts:
+    """What trace.parquet is made of (Trace.parquet_parts, computed by the parent): the child writes
+    it with trace/parquet_file.py, without the scenario models or the controller registry."""
+
+    def __init__(self, trace):
+        self.array, self.columns = trace.array, tuple(trace.columns)
+        self.info, self.meta = trace.parquet_parts()
+
+
 def _sendable(job: str, trace):
-    """The trace as the child gets it: a _TraceView for a 1-DOF run's figure; else the Trace (an
-    n-DOF figure reads more of the scenario: walls, directions; the trace file embeds all of it)."""
-    if job == "figure" and trace.scenario.simulation.dof == 1:
+    """The trace as the child gets it, so that it need not import the pydantic scenario models
+    (~0.1 s) to unpickle a Trace: the trace file's parts, or a _TraceView for a 1-DOF run's figure;
+    an n-DOF figure reads more of the scenario (walls, directions), so its whole Trace."""
+    if job == "trace":
+        return _TraceFileParts(trace)
+    if trace.scenario.simulation.dof == 1:
         return _TraceView(trace.array, trace.columns, trace.controller, trace.diverged, trace.scenario.name)
     return trace
 
@@ -95,10 +108,10 @@ def _prepare(job: str) -> None:
         from matplotlib.backends import backend_agg  # noqa: F401
 
         from ..analysis import plots  # noqa: F401
-    else:  # the trace file: pyarrow, and the scenario models a pickled Trace needs
+    else:  # the trace file: pyarrow (and its writer, which imports no scenario model)
         import pyarrow.parquet  # noqa: F401
 
-        from ..trace import trace  # noqa: F401
+        from ..trace import parquet_file  # noqa: F401
 
 
 def make(job: str, trace, path: Path, style: str | None) -> None:
@@ -107,6 +120,10 @@ def make(job: str, trace, path: Path, style: str | None) -> None:
         from ..analysis.plots import run_figure  # lazy: matplotlib
 
         run_figure(trace, path, style=style)
+    elif isinstance(trace, _TraceFileParts):  # in the child
+        from ..trace.parquet_file import write_trace_parquet
+
+        write_trace_parquet(path, trace.array, trace.columns, trace.info, trace.meta)
     else:
         trace.to_parquet(path)
 

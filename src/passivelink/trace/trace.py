@@ -18,24 +18,19 @@ import numpy as np
 
 from ..controllers import Controller, get_controller
 from ..core import layout as L
-from ..core.io import atomic_write, footer_digest, read_parquet, write_parquet
+from ..core.io import atomic_write, footer_digest, read_parquet
 from ..scenario.config import Scenario
 from ..scenario.loader import ScenarioError, from_toml, to_toml
 from . import frames
-from .arrow import numeric_array
+from .parquet_file import DIGEST_KEY, META_KEY, write_trace_parquet
 from .units import column_info, matlab_name, units_csv_text, units_sidecar
 
 if TYPE_CHECKING:  # type names only (optional packages)
     import pandas
     import xarray
 
-_META_KEY = b"passivelink"
-_DIGEST_KEY = b"passivelink.sha256"
-
-
-def _digest(meta: bytes, table) -> str:
-    """sha256 of a trace file's metadata, column names and types, and row count (core/io.footer_digest)."""
-    return footer_digest(meta, table.schema, table.num_rows)
+_META_KEY = META_KEY
+_DIGEST_KEY = DIGEST_KEY
 
 
 @dataclass
@@ -102,27 +97,16 @@ class Trace:
                 "source": self.source, "scenario_toml": to_toml(self.scenario), "info": self.info}
 
     # --- Parquet -------------------------------------------------------------------------------
+    def parquet_parts(self) -> tuple[dict[str, tuple[str, str]], bytes]:
+        """What to_parquet writes beside the numbers: {column: (unit, description)} and the run
+        facts as JSON bytes (no pyarrow needed; trace/parquet_file.write_trace_parquet writes them)."""
+        return self.column_info(), json.dumps(self.meta()).encode()
+
     def to_parquet(self, path: str | Path) -> Path:
         """Write the trace as Parquet (scenario and run facts in the schema metadata, units in the
         field metadata), atomically; returns the path."""
-        # lazy: pyarrow (~0.1-0.3 s) is paid when a trace is written or read, not by every import
-        # of this module (each simulation, each live node's start-up)
-        import pyarrow as pa
-
-        info = self.column_info()
-        # each column's unit and description as Parquet field metadata (read by pyarrow, pandas, polars...);
-        # arrays built from their buffers (trace/arrow.py: pa.array would import pandas, more than the
-        # rest of `run`'s writing). float64, no nulls: NaN stays NaN.
-        schema = pa.schema([pa.field(c, pa.float64(), metadata={b"unit": info[c][0].encode(),
-                                                                  b"description": info[c][1].encode()})
-                            for c in self.columns])
-        table = pa.table({c: numeric_array(pa, self.array[:, i].astype(np.float64)) for i, c in enumerate(self.columns)},
-                         schema=schema)
-        meta = json.dumps(self.meta()).encode()
-        # page checksums (write_parquet) cover the numbers; this digest covers what the footer says
-        # about them (the embedded scenario and facts, column names and types, the row count)
-        table = table.replace_schema_metadata({_META_KEY: meta, _DIGEST_KEY: _digest(meta, table).encode()})
-        return write_parquet(path, table)  # read_trace verifies both
+        info, meta = self.parquet_parts()
+        return write_trace_parquet(path, self.array, self.columns, info, meta)
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the trace as CSV (a header row of column names, `%.10g`) and its units sidecar
