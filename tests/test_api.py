@@ -227,7 +227,9 @@ except SystemExit as e:
 import matplotlib
 print(matplotlib.get_backend(), os.environ.get("MPLBACKEND"))
 """
-    r = _py(code, MPLBACKEND="svg")
+    # drawn in this process (by default a forked child draws, cli/output_process.py, and this one
+    # never loads matplotlib)
+    r = _py(code, MPLBACKEND="svg", PASSIVELINK_OUTPUT_PROCESS="0")
     assert r.returncode == 0, r.stderr
     assert [w.lower() for w in r.stdout.split()[-2:]] == ["agg", "svg"]
     assert (tmp_path / "figure.png").stat().st_size > 0

@@ -75,7 +75,11 @@ if how == "abandoned":  # the command failed before its output: close() ends and
     raise SystemExit(0)
 path = out / ("figure.png" if job == "figure" else "trace.parquet")
 w.hand(tr, path)
+stray = out / f".{path.name}.half{path.suffix}"  # as a child ended inside core/io.atomic_write leaves it
+if how == "child exits":
+    stray.write_bytes(b"half")
 w.finish()
+assert not stray.exists()
 w.close()
 lib = "matplotlib" if job == "figure" else "pyarrow"
 print("RESULT", w.child_error is None, lib in sys.modules, path.stat().st_size > 0)

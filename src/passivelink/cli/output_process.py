@@ -220,8 +220,11 @@ class OutputProcess:
                 self.child_error = f"no answer from the output process in {ANSWER_TIMEOUT_S:g} s"
                 self.close()
         self._reap()
-        if answer != b"ok" or not Path(self.request[1]).is_file():
+        path = Path(self.request[1])
+        if answer != b"ok" or not path.is_file():
             self.child_error = self.child_error or (answer.decode(errors="replace") or "the output process ended")
+            for stray in path.parent.glob(f".{path.name}.*"):  # a child ended inside core/io.atomic_write
+                stray.unlink(missing_ok=True)
             make(self.job, *self.request)
 
     def _reap(self) -> None:
