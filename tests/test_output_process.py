@@ -116,3 +116,13 @@ def test_bad_input_after_the_fork_is_one_line_and_leaves_nothing(tmp_path, extra
     res, out = _run(["free-motion", "--set", "simulation.duration_s=0.05", *extra], tmp_path, "bad")
     assert res.returncode == 2 and res.stderr.startswith("error: "), res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_the_program_ends_at_once_after_run_with_every_output_and_line(tmp_path):
+    # main() as the program ends the process without the interpreter's teardown once `run` is done
+    # (cli/main._quick_exit): stdout (the JSON, through a pipe) and every file are complete
+    res, out = _run(["free-motion", "--set", "simulation.duration_s=0.05", "--json"], tmp_path, "q")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout) == json.loads((out / "metrics.json").read_text())
+    assert res.stderr.rstrip().splitlines()[-1].startswith("wrote ")
+    assert {"trace.parquet", "metrics.json", "figure.png"} <= {p.name for p in out.iterdir()}

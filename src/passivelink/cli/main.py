@@ -235,6 +235,7 @@ def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, expo
     else:
         console.print(metrics_table({name: doc["metrics"]}, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
     _wrote(out, written, as_json)
+    _DONE["run"] = True
 
 
 def controller_list() -> list[str]:
@@ -406,14 +407,43 @@ def _fork_early(args: list[str]) -> None:
     _EARLY["worker"] = OutputProcess.start("figure")
 
 
+# set by `run` once its outputs are in place and printed (main() may then end the process at once)
+_DONE: dict = {}
+
+
+def _quick_exit(code) -> None:
+    """End the program now that `run` has written and printed everything: the interpreter's own
+    teardown (every module and object freed one by one: ~0.05-0.08 s CPU after a run, measured)
+    does nothing a finished process needs. The atexit handlers still run and the standard streams
+    are flushed; with another thread alive, or a stream that cannot be flushed, the normal exit."""
+    import atexit
+    import os
+    import threading
+
+    if threading.active_count() > 1:
+        return
+    atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(code if isinstance(code, int) else 0 if code is None else 1)
+
+
 def main(argv=None):
     import gc
 
+    entry = argv is None  # the program itself (the console script, python -m passivelink), not a caller
     args = list(sys.argv[1:] if argv is None else argv)
     previous = raise_gc_threshold()  # before the fork: the child imports as much
     _fork_early(args)
     try:
         run_cli(app, args)
+    except SystemExit as exc:
+        if entry and _DONE.pop("run", False) and exc.code in (0, None):
+            _quick_exit(exc.code)
+        raise
     finally:
         worker = _EARLY.pop("worker", None)
         if worker is not None:  # not taken by run() (bad usage, or the guess was wrong): ended
