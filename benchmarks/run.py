@@ -380,10 +380,10 @@ def bench_startup(out):
     editable install, passivelink's own modules are compiled from source in every process, ~0.1 s
     CPU of each start-up, which no installed package pays: pip compiles them at install). Warm: the
     same command again (best of 2; best of 2 without the figure). Each `*_s` key has a `*_cpu_s` twin:
-    the best CPU time of the same runs. `run` makes its figure (or, without one, its trace file) in
-    a forked child on the other core (cli/output_process.py): the *_serial_s keys are the same warm
-    runs with PASSIVELINK_OUTPUT_PROCESS=0, everything in one process, for the wall time that saves
-    (its CPU time is not saved: the twins say what each costs). Then, in a second empty cache, the compile-ahead the README recommends
+    the best CPU time of the same runs. `run` draws its figure in a forked child on the other core
+    (cli/output_process.py): the *_serial_s keys are the same warm runs with
+    PASSIVELINK_OUTPUT_PROCESS=0, everything in one process, for the wall time that saves (its CPU
+    time is not saved: the twins say what each costs; without a figure nothing is forked). Then, in a second empty cache, the compile-ahead the README recommends
     for one controller (`passivelink warmup -c proposed --parts run`) and the first `run` after it.
 
     The engine choice (auto_* keys, CPU seconds): `run --no-figure` on each engine at 5,000 and

@@ -1,7 +1,6 @@
-"""`run`'s output process (cli/output_process.py): a forked child draws the figure (or, without one,
-writes the trace file); the files are the same as made in-process, and every way the child can fail
-ends with the parent making the output. Fresh interpreters (subprocesses): only a single-threaded
-process forks."""
+"""`run`'s output process (cli/output_process.py): a forked child draws the figure; the files are the
+same as made in-process, and every way the child can fail ends with the parent drawing it. Fresh
+interpreters (subprocesses): only a single-threaded process forks."""
 
 import json
 import os
@@ -22,8 +21,8 @@ def _run(args, tmp_path, name, **env):
     return res, out
 
 
-# main() forks before parsing, guessing the job from the words (cli/main._fork_early); the last case
-# fools the guess (the later flag wins), so run() ends that child and forks the right one
+# main() forks before parsing when the words ask for a figure (cli/main._fork_early); the last case
+# fools that guess (the later flag wins), so run() forks the child itself; without a figure, nothing
 @pytest.mark.parametrize("scenario,seconds,extra", [("free-motion", 0.2, []), ("free-motion-3d", 0.05, []),
                                                      ("free-motion", 0.2, ["--no-figure"]),
                                                      ("free-motion", 0.05, ["--no-figure", "--figure"])])
@@ -71,9 +70,9 @@ if how == "abandoned":  # the command failed before its output: close() ends and
         raise SystemExit("child not reaped")
     except ChildProcessError:
         pass
-    print("REAPED", "matplotlib" in sys.modules or "pyarrow" in sys.modules)
+    print("REAPED", "matplotlib" in sys.modules)
     raise SystemExit(0)
-path = out / ("figure.png" if job == "figure" else "trace.parquet")
+path = out / "figure.png"
 w.hand(tr, path)
 stray = out / f".{path.name}.half{path.suffix}"  # as a child ended inside core/io.atomic_write leaves it
 if how == "child exits":
@@ -81,8 +80,7 @@ if how == "child exits":
 w.finish()
 assert not stray.exists()
 w.close()
-lib = "matplotlib" if job == "figure" else "pyarrow"
-print("RESULT", w.child_error is None, lib in sys.modules, path.stat().st_size > 0)
+print("RESULT", w.child_error is None, "matplotlib" in sys.modules, path.stat().st_size > 0)
 """
 
 
@@ -93,9 +91,8 @@ def _probe(job, how, tmp_path):
     return res.stdout.split()
 
 
-@pytest.mark.parametrize("job", ["figure", "trace"])
-def test_the_child_makes_the_output_and_the_parent_never_imports_its_library(tmp_path, job):
-    assert _probe(job, "normal", tmp_path)[-4:] == ["RESULT", "True", "False", "True"]
+def test_the_child_draws_and_the_parent_never_imports_matplotlib(tmp_path):
+    assert _probe("figure", "normal", tmp_path)[-4:] == ["RESULT", "True", "False", "True"]
 
 
 @pytest.mark.parametrize("how", ["child exits", "child killed", "too large"])

@@ -41,8 +41,8 @@ def test_the_cli_module_imports_none_of_the_heavy_libraries():
 
 def test_run_without_figure_loads_no_plotting_pandas_scipy_io_or_dask(tmp_path):
     # 250 steps: --engine auto interprets them (engine/choice.py), so no Numba either
-    # all made in this process (PASSIVELINK_OUTPUT_PROCESS=0; by default a child writes the trace file)
-    off = {"PASSIVELINK_OUTPUT_PROCESS": "0"}
+    # without a figure everything is made in this process, whatever PASSIVELINK_OUTPUT_PROCESS says
+    off = {"PASSIVELINK_OUTPUT_PROCESS": "1"}
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
                        "--no-figure", "--json", env=off)
     assert {"pydantic", "pyarrow"} <= got  # the scenario, the trace
@@ -62,17 +62,13 @@ def test_run_with_figure_draws_without_pandas_or_pyplot(tmp_path):
     assert not got & {"pandas", "matplotlib.pyplot", "scipy.io", "distributed", "dask"}, got
 
 
-def test_run_leaves_matplotlib_or_pyarrow_to_the_output_process(tmp_path):
+def test_run_leaves_matplotlib_to_the_output_process(tmp_path):
     # the default on Linux: a forked child draws (cli/output_process.py), this process never loads matplotlib
     if not sys.platform.startswith("linux"):
         return
     got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path),
                        "--json", env={"PASSIVELINK_OUTPUT_PROCESS": "1"})
     assert "matplotlib" not in got and (tmp_path / "figure.png").stat().st_size > 0
-    # and without a figure the child writes the trace file: this process never loads pyarrow
-    got = loaded_after("run", "free-motion", "--set", "simulation.duration_s=0.05", "--out", str(tmp_path / "n"),
-                       "--json", "--no-figure", env={"PASSIVELINK_OUTPUT_PROCESS": "1"})
-    assert "pyarrow" not in got and "pydantic" in got and (tmp_path / "n" / "trace.parquet").stat().st_size > 0
 
 
 def test_a_proxy_log_is_saved_without_pandas(tmp_path):

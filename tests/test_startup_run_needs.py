@@ -65,7 +65,7 @@ def _loaded(modules: set[str], names) -> set[str]:
 @pytest.fixture(scope="module")
 def no_figure(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    # every output made in this process (by default a child writes the trace file, cli/output_process.py)
+    # without a figure every output is made in this process (cli/output_process.py draws figures only)
     return _run("free-motion", "--set", "simulation.duration_s=0.05", "--out", str(out), "--no-figure", "--json",
                 "--engine", "compiled", env={"PASSIVELINK_OUTPUT_PROCESS": "0"})
 

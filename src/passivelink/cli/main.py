@@ -174,19 +174,19 @@ def run(
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
 
-    # a child process on the other core draws the figure (or, without one, writes the trace file),
-    # forked before the scenario models load (the figure's by main(), before parsing), so that it
-    # imports what that needs while this process loads and simulates (cli/output_process.py;
-    # None: all made here, one after the other)
+    # a child process on the other core draws the figure, forked by main() before parsing (or now),
+    # so that it imports matplotlib while this process loads and simulates (cli/output_process.py;
+    # None: drawn here after the rest). Without a figure, nothing is forked: a child writing the
+    # trace file instead cost more wall time than it saved (benchmarks/run.py, load ~2.4: 0.80-0.87 s
+    # vs 0.69-0.75 s in one process)
     from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
 
-    job = "figure" if figure else "trace"
     worker = _EARLY.pop("worker", None)  # forked by main() already
-    if worker is not None and worker.job != job:
+    if worker is not None and not figure:
         worker.close()
         worker = None
-    if worker is None:
-        worker = OutputProcess.start(job)
+    if worker is None and figure:
+        worker = OutputProcess.start("figure")
     try:
         _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style)
     finally:
@@ -195,8 +195,7 @@ def run(
 
 
 def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style):
-    """`run`'s work; `worker`: the output process (or None), whose job is the figure if there is
-    one, else the trace file."""
+    """`run`'s work; `worker`: the figure's output process (or None)."""
     sc = _load(scenario, set_)
     name = controller or sc.controller
     engine = _engine(engine)
@@ -210,15 +209,14 @@ def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, expo
     figure_file = f"figure.{fmt}"
     with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
         try:
-            if worker is not None:  # made while the rest is
-                worker.hand(tr, tmp / (figure_file if worker.job == "figure" else "trace.parquet"), style)
+            if worker is not None:  # drawn while the rest is made
+                worker.hand(tr, tmp / figure_file, style)
             doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
-            if worker is None or worker.job != "trace":
-                tr.to_parquet(tmp / "trace.parquet")
+            tr.to_parquet(tmp / "trace.parquet")
             write_json(tmp / "metrics.json", doc)
             if worker is not None:
                 worker.finish()
-            if figure and (worker is None or worker.job != "figure"):
+            elif figure:
                 from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
                 run_figure(tr, tmp / figure_file, style=style)
@@ -399,7 +397,7 @@ def _fork_early(args: list[str]) -> None:
     """Fork the figure's output process of `run` before Typer parses the command line (its pydantic
     coercion and then NumPy cost ~0.15 s that the child, importing NumPy and matplotlib, need not
     wait for). A guess from the words alone, which run() checks: a wrong one costs a fork, never a
-    wrong output. (The trace file's child is forked by run(), after NumPy: it needs little else.)"""
+    wrong output."""
     if not args or args[0] != "run" or any(a in ("-h", "--help", "--no-figure") for a in args[1:]):
         return
     from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)

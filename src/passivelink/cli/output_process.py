@@ -1,21 +1,19 @@
-"""One of `run`'s outputs made by a forked child process, on the machine's other core.
+"""`run`'s figure drawn by a forked child process, on the machine's other core.
 
-`run` spends about half its CPU on things nobody needs before the trace exists: importing
-matplotlib (~0.3 s) and drawing the figure (~0.35 s), or, without a figure, importing pyarrow and
-writing trace.parquet (~0.06 s). So `run` forks a child first thing: the child imports what its
-job needs while the parent loads the scenario and simulates, then makes its output from the trace
-the parent hands it, into the same staging folder, while the parent computes the metrics and
-writes the rest. The job: the figure (with a figure; the parent then writes the trace in the time
-the drawing takes) or else the trace file. The wall time of `run` comes down; its CPU time does
-not (a little more: the fork, the pickled trace, the child's imports). The files are the same
-either way: the same functions make them (analysis.plots.run_figure; the trace file's parts from
-Trace.parquet_parts, written by trace/parquet_file.py, which is all Trace.to_parquet does);
-tests/test_output_process.py compares the bytes.
+Drawing the figure costs `run` about as much CPU as everything else it does (importing matplotlib
+~0.3 s, drawing and encoding the PNG ~0.35 s), and none of it is needed before the trace exists.
+So `run` forks a child first thing (cli/main.py forks it before Typer parses): the child imports
+NumPy and matplotlib while the parent parses, loads the scenario and simulates, then draws the
+trace the parent hands it into the same staging folder, while the parent computes the metrics and
+writes the trace file. The wall time of `run` comes down; its CPU time does not (a little more: the
+fork, the pickled trace). The figure is the same file either way (analysis.plots.run_figure draws
+it in both; tests/test_output_process.py compares the bytes). Without a figure nothing is forked:
+a child writing the trace file instead (pyarrow, ~0.06 s) cost more wall time than it saved.
 
 Robust first: the child is a helper, never a second source of truth. Where fork is not safe (only
 Linux, only a process with one Python thread forks here), where PASSIVELINK_OUTPUT_PROCESS=0, or
-whenever the child fails for any reason (an exception, killed, no answer), the parent makes the
-output itself, exactly as without the child, so an error is raised in the parent as it always was.
+whenever the child fails for any reason (an exception, killed, no answer), the parent draws the
+figure itself, exactly as without the child, so an error is raised in the parent as it always was.
 The child never outlives the command: close() ends and reaps it on every path (error, interrupt).
 
 Protocol: the trace goes as a pickle into an anonymous temporary file opened before the fork (a
@@ -34,7 +32,7 @@ import types
 from pathlib import Path
 
 ENV = "PASSIVELINK_OUTPUT_PROCESS"  # "0": every output made in the parent, one after the other
-JOBS = ("figure", "trace")
+JOBS = ("figure",)
 _HEADER = struct.Struct("<Q")  # the pickle's length, in bytes
 ANSWER_TIMEOUT_S = 300.0  # a child that hangs is ended after this, and the parent does its job
 # a longer trace is not copied to the child (the pickle would double its memory, through a temporary
@@ -80,52 +78,30 @@ class _TraceView:
         return self["t"]
 
 
-class _TraceFileParts:
-    """What trace.parquet is made of (Trace.parquet_parts, computed by the parent): the child writes
-    it with trace/parquet_file.py, without the scenario models or the controller registry."""
-
-    def __init__(self, trace):
-        self.array, self.columns = trace.array, tuple(trace.columns)
-        self.info, self.meta = trace.parquet_parts()
-
-
 def _sendable(job: str, trace):
-    """The trace as the child gets it, so that it need not import the pydantic scenario models
-    (~0.1 s) to unpickle a Trace: the trace file's parts, or a _TraceView for a 1-DOF run's figure;
-    an n-DOF figure reads more of the scenario (walls, directions), so its whole Trace."""
-    if job == "trace":
-        return _TraceFileParts(trace)
+    """The trace as the child gets it: a _TraceView of a 1-DOF run, so that the child need not
+    import the pydantic scenario models (~0.1 s) to unpickle a Trace; an n-DOF figure reads more of
+    the scenario (walls, directions), so its whole Trace."""
     if trace.scenario.simulation.dof == 1:
         return _TraceView(trace.array, trace.columns, trace.controller, trace.diverged, trace.scenario.name)
     return trace
 
 
 def _prepare(job: str) -> None:
-    """The child's imports for its job, made while the parent loads and simulates."""
-    if job == "figure":  # analysis.plots imports matplotlib's figure and canvas per figure: here, now
-        os.environ["MPLBACKEND"] = "Agg"  # as cli/common.run_cli sets it (the child may fork before)
-        import matplotlib.figure  # noqa: F401
-        from matplotlib.backends import backend_agg  # noqa: F401
+    """The child's imports for its job, made while the parent loads and simulates: analysis.plots
+    imports matplotlib's figure and canvas per figure; here, now."""
+    os.environ["MPLBACKEND"] = "Agg"  # as cli/common.run_cli sets it (the child forks before)
+    import matplotlib.figure  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401
 
-        from ..analysis import plots  # noqa: F401
-    else:  # the trace file: pyarrow (and its writer, which imports no scenario model)
-        import pyarrow.parquet  # noqa: F401
-
-        from ..trace import parquet_file  # noqa: F401
+    from ..analysis import plots  # noqa: F401
 
 
 def make(job: str, trace, path: Path, style: str | None) -> None:
     """Make output `job` of `trace` at `path`: what the child does, and the parent without one."""
-    if job == "figure":
-        from ..analysis.plots import run_figure  # lazy: matplotlib
+    from ..analysis.plots import run_figure  # lazy: matplotlib
 
-        run_figure(trace, path, style=style)
-    elif isinstance(trace, _TraceFileParts):  # in the child
-        from ..trace.parquet_file import write_trace_parquet
-
-        write_trace_parquet(path, trace.array, trace.columns, trace.info, trace.meta)
-    else:
-        trace.to_parquet(path)
+    run_figure(trace, path, style=style)
 
 
 def _child(job: str, req_r: int, res_w: int, data_fd: int) -> int:
