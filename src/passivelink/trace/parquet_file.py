@@ -1,9 +1,9 @@
 """trace.parquet's bytes from its parts, with no scenario model or controller imported.
 
-Trace.to_parquet (trace/trace.py) computes the parts -- the numbers, the column names, each
-column's unit and description, the run facts as JSON -- and writes them here; `run`'s output
-process (cli/output_process.py) writes a trace from the same parts in a child that never loads
-the pydantic scenario models. One writer, so the same file either way.
+Trace.to_parquet (trace/trace.py) computes the parts (Trace.parquet_parts: the column names, each
+column's unit and description, the run facts as JSON) and writes them, with the numbers, here: a
+process holding only the parts writes the same file without loading the pydantic scenario models
+or the controller registry.
 """
 
 from __future__ import annotations
