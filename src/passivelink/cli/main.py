@@ -10,6 +10,7 @@ the command that needs it, marked `# lazy:` with what it would load.
 from __future__ import annotations
 
 import json
+import sys
 import warnings
 from pathlib import Path
 from typing import List, Optional
@@ -22,8 +23,8 @@ from . import device_cmd, live_cmd, maps_cmd, sweep_cmd, warmup_cmd
 from ..core.io import check_output_dir, stage_outputs
 from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
-                     console, document, metrics_table, provenance, run_cli, split_names, status_line, warn_lines,
-                     write_json)
+                     console, document, metrics_table, provenance, raise_gc_threshold, run_cli, split_names, status_line,
+                     warn_lines, write_json)
 
 app = typer.Typer(
     add_completion=True,
@@ -173,6 +174,28 @@ def run(
     """Simulate one scenario: writes trace.parquet, metrics.json and figure.png (with or without --json)."""
     from ..analysis.metrics import metrics  # lazy: the metrics (NumPy)
 
+    # a child process on the other core draws the figure, forked by main() before parsing (or now),
+    # so that it imports matplotlib while this process loads and simulates (cli/output_process.py;
+    # None: drawn here after the rest). Without a figure, nothing is forked: a child writing the
+    # trace file instead cost more wall time than it saved (benchmarks/run.py, load ~2.4: 0.80-0.87 s
+    # vs 0.69-0.75 s in one process)
+    from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
+
+    worker = _EARLY.pop("worker", None)  # forked by main() already
+    if worker is not None and not figure:
+        worker.close()
+        worker = None
+    if worker is None and figure:
+        worker = OutputProcess.start("figure")
+    try:
+        _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style)
+    finally:
+        if worker is not None:
+            worker.close()
+
+
+def _run(worker, metrics, scenario, controller, set_, out, as_json, engine, export, figure, fmt, style):
+    """`run`'s work; `worker`: the figure's output process (or None)."""
     sc = _load(scenario, set_)
     name = controller or sc.controller
     engine = _engine(engine)
@@ -182,24 +205,35 @@ def run(
     out = out or Path("out") / sc.name / name
     check_output_dir(out)  # a folder that cannot be made fails before the run, not after
     (tr,) = _simulate_checked(sc, [name], engine)
-    doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
     written = ["trace.parquet", "metrics.json"]
+    figure_file = f"figure.{fmt}"
     with stage_outputs(out) as tmp:  # everything is made first, then renamed into `out`
-        tr.to_parquet(tmp / "trace.parquet")
-        write_json(tmp / "metrics.json", doc)
-        if figure:
-            from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
+        try:
+            if worker is not None:  # drawn while the rest is made
+                worker.hand(tr, tmp / figure_file, style)
+            doc = document(_with_engine(provenance([sc]), [tr]), "metrics", metrics(tr))
+            tr.to_parquet(tmp / "trace.parquet")
+            write_json(tmp / "metrics.json", doc)
+            if worker is not None:
+                worker.finish()
+            elif figure:
+                from ..analysis.plots import run_figure  # lazy: matplotlib, skipped with --no-figure
 
-            run_figure(tr, tmp / f"figure.{fmt}", style=style)
-            written.append(f"figure.{fmt}")
-        for kind in exports:
-            _export_to(tr, kind, tmp / f"trace.{kind}")
-            written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
+                run_figure(tr, tmp / figure_file, style=style)
+            if figure:
+                written.append(figure_file)
+            for kind in exports:
+                _export_to(tr, kind, tmp / f"trace.{kind}")
+                written += ["trace.csv", "trace.units.csv"] if kind == "csv" else [f"trace.{kind}"]
+        finally:  # the child ends before the staging folder is removed
+            if worker is not None:
+                worker.close()
     if as_json:
         print(json.dumps(doc, indent=2))
     else:
         console.print(metrics_table({name: doc["metrics"]}, title=f"{sc.name}: {sc.simulation.duration_s:g} s"))
     _wrote(out, written, as_json)
+    _DONE["run"] = True
 
 
 def controller_list() -> list[str]:
@@ -355,8 +389,64 @@ warmup_cmd.register(app)
 device_cmd.register(app)
 
 
+# `run`'s output process when main() forked it before parsing (_fork_early); run() takes it
+_EARLY: dict = {}
+
+
+def _fork_early(args: list[str]) -> None:
+    """Fork the figure's output process of `run` before Typer parses the command line (its pydantic
+    coercion and then NumPy cost ~0.15 s that the child, importing NumPy and matplotlib, need not
+    wait for). A guess from the words alone, which run() checks: a wrong one costs a fork, never a
+    wrong output."""
+    if not args or args[0] != "run" or any(a in ("-h", "--help", "--no-figure") for a in args[1:]):
+        return
+    from .output_process import OutputProcess  # lazy: what forking needs (pickle, tempfile)
+
+    _EARLY["worker"] = OutputProcess.start("figure")
+
+
+# set by `run` once its outputs are in place and printed (main() may then end the process at once)
+_DONE: dict = {}
+
+
+def _quick_exit(code) -> None:
+    """End the program now that `run` has written and printed everything: the interpreter's own
+    teardown (every module and object freed one by one: ~0.05-0.08 s CPU after a run, measured)
+    does nothing a finished process needs. The atexit handlers still run and the standard streams
+    are flushed; with another thread alive, or a stream that cannot be flushed, the normal exit."""
+    import atexit
+    import os
+    import threading
+
+    if threading.active_count() > 1:
+        return
+    atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(code if isinstance(code, int) else 0 if code is None else 1)
+
+
 def main(argv=None):
-    run_cli(app, argv)
+    import gc
+
+    entry = argv is None  # the program itself (the console script, python -m passivelink), not a caller
+    args = list(sys.argv[1:] if argv is None else argv)
+    previous = raise_gc_threshold()  # before the fork: the child imports as much
+    _fork_early(args)
+    try:
+        run_cli(app, args)
+    except SystemExit as exc:
+        if entry and _DONE.pop("run", False) and exc.code in (0, None):
+            _quick_exit(exc.code)
+        raise
+    finally:
+        worker = _EARLY.pop("worker", None)
+        if worker is not None:  # not taken by run() (bad usage, or the guess was wrong): ended
+            worker.close()
+        gc.set_threshold(*previous)
 
 
 if __name__ == "__main__":
