@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -116,9 +117,14 @@ def test_bad_input_after_the_fork_is_one_line_and_leaves_nothing(tmp_path, extra
 
 
 def test_the_program_ends_at_once_after_run_with_every_output_and_line(tmp_path):
-    # main() as the program ends the process without the interpreter's teardown once `run` is done
-    # (cli/main._quick_exit): stdout (the JSON, through a pipe) and every file are complete
-    res, out = _run(["free-motion", "--set", "simulation.duration_s=0.05", "--json"], tmp_path, "q")
+    # the console script ends the process without the interpreter's teardown once `run` is done
+    # (cli/main.program, _quick_exit): stdout (the JSON, through a pipe) and every file are complete
+    script = Path(sys.executable).parent / "passivelink"
+    if not script.exists():
+        pytest.skip("the passivelink console script is not installed next to this Python")
+    out = tmp_path / "q"
+    res = subprocess.run([str(script), "run", "free-motion", "--set", "simulation.duration_s=0.05", "--json",
+                          "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout) == json.loads((out / "metrics.json").read_text())
     assert res.stderr.rstrip().splitlines()[-1].startswith("wrote ")

@@ -429,10 +429,12 @@ def _quick_exit(code) -> None:
     os._exit(code if isinstance(code, int) else 0 if code is None else 1)
 
 
-def main(argv=None):
+def main(argv=None, *, exit_quickly: bool = False):
+    """The CLI on `argv` (default: sys.argv[1:]). exit_quickly (the console script only,
+    `program`): end the process at once after a successful `run` (_quick_exit)."""
     import gc
 
-    entry = argv is None  # the program itself (the console script, python -m passivelink), not a caller
+    entry = exit_quickly and argv is None
     args = list(sys.argv[1:] if argv is None else argv)
     previous = raise_gc_threshold()  # before the fork: the child imports as much
     _fork_early(args)
@@ -447,6 +449,14 @@ def main(argv=None):
         if worker is not None:  # not taken by run() (bad usage, or the guess was wrong): ended
             worker.close()
         gc.set_threshold(*previous)
+
+
+def program():
+    """The `passivelink` console script: main(), ending the process at once after a successful
+    `run` (_quick_exit skips the interpreter's teardown, and with it any `finally` of code that
+    called main() -- so only here, where no such code is around: `python -m passivelink` and
+    callers of main() end normally)."""
+    main(exit_quickly=True)
 
 
 if __name__ == "__main__":
