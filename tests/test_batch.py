@@ -206,18 +206,12 @@ def test_kernel_channel_draws_are_prepares_for_any_seed_and_link(df, lf, db, lb,
 @given(st.lists(st.one_of(st.floats(0.0, 0.05), st.just(math.nan), st.floats(0.05, 1e6)), min_size=1, max_size=300),
        st.sampled_from([0.001, 0.0005, 0.002]), st.integers(3, 60))
 def test_compiled_held_sequence_equals_a_vectorised_oracle(delays, dt, ring_n):
-    # Independent construction: arrival = k + max(1, ceil(d/dt)), dropped when lost or when the hop
-    # count reaches ring_n - 1; held = running max of the newest arrival per step.
+    # the independent construction of tests/test_channel_held.py (arrival = k + max(1, ceil(d/dt)),
+    # dropped when lost or when the hop count reaches ring_n - 1; held = running max)
+    from test_channel_held import oracle
+
     d = np.array(delays)
-    n = d.shape[0]
-    k = np.arange(n)
-    hops = np.maximum(1.0, np.ceil(np.where(np.isfinite(d), d, 0.0) / dt - 1e-9))
-    ok = np.isfinite(d) & (hops < ring_n - 1)
-    a = k + np.where(ok, hops, 0).astype(np.int64)
-    ok &= a < n
-    newest = np.full(n, -1, dtype=np.int64)
-    np.maximum.at(newest, a[ok], k[ok])
-    assert np.array_equal(held_sequence(d, dt, ring_n), np.maximum.accumulate(newest))
+    assert np.array_equal(held_sequence(d, dt, ring_n), oracle(d, dt, ring_n))
 
 
 def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory, channels):

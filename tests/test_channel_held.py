@@ -21,6 +21,8 @@ DELAYS = st.lists(st.one_of(st.floats(0.0, 0.05), st.just(math.nan), st.floats(0
 
 
 def oracle(d, dt, ring_n):
+    """held[n] of delays d built independently of channel/schedule: each packet's arrival step, the
+    newest arrival per step, then its running maximum (NumPy, vectorised)."""
     n = d.shape[0]
     k = np.arange(n)
     hops = np.maximum(1.0, np.ceil(np.where(np.isfinite(d), d, 0.0) / dt - 1e-9))
