@@ -167,7 +167,7 @@ def run(
         "metrics", "trace.parquet, metrics.json, figure.png (unless --no-figure), --export's")),
     engine: str = typer.Option("auto", "--engine", metavar="ENGINE", help=ENGINE_HELP),
     export: Optional[str] = typer.Option(None, "--export", metavar="FORMATS", help="Also write the trace as csv, mat and/or mcap (comma-separated)."),
-    figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib: ~0.8 s)."),
+    figure: bool = typer.Option(True, "--figure/--no-figure", help="Draw figure.png (matplotlib; on Linux in a second process while the run simulates; its cost: README, The first run compiles)."),
     fmt: str = format_option(),
     style: Optional[str] = style_option(),
 ):
