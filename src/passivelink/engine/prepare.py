@@ -15,7 +15,7 @@ from ..channel.models import ChannelInputError, direction_delays, read_csv_colum
 from ..channel.receiver import TDOT_ESTIMATORS
 from ..controllers import Controller, get_controller, pack_controller_params
 from ..core import layout as L
-from ..plants.scenario_plants import object_plants_needed, slave_plant
+from ..plants.scenario_plants import check_slave_plant
 from ..channel.schedule import held_sequence, ring_size
 from ..scenario import config as cfg
 
@@ -284,8 +284,7 @@ def prepare(sc: cfg.Scenario, controller: str | None = None) -> RunInputs:
     sensor that is not there, MuJoCo not installed): it is built once and closed here, as a sweep
     does, so that a command refuses it before its status line."""
     name = controller or sc.controller
-    if object_plants_needed(sc):
-        slave_plant(sc, pack_params(sc)).close()
+    check_slave_plant(sc, pack_params(sc))
     ctrl = get_controller(name).for_mode(sc.passivity.mode)
     for msg in check_r_passivity(sc, name):
         warnings.warn(msg, RPassivityWarning, stacklevel=2)

@@ -32,6 +32,14 @@ def slave_plant(sc, p: np.ndarray) -> Plant:
     return SimSlavePlant(p)
 
 
+def check_slave_plant(sc, p: np.ndarray) -> None:
+    """Build the scenario's slave plant object once and close it, so that a model, joint or sensor
+    that is not there (PlantConfigError) is refused before anything runs; nothing for a built-in
+    slave. What prepare() and a sweep's plan call."""
+    if object_plants_needed(sc):
+        slave_plant(sc, p).close()
+
+
 def master_plant(p: np.ndarray, x_ref, v_ref, f_script) -> Plant:
     """The master plant: the built-in device held by the operator model."""
     return SimMasterPlant(p, x_ref, v_ref, f_script)

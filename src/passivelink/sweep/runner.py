@@ -33,7 +33,7 @@ from ..core import layout as L
 from ..engine.batch import ChunkSpec, prepare_chunk, run_chunk, run_inputs
 from ..engine.object_sweep import run_chunk_objects
 from ..engine.prepare import check_r_passivity, pack_params, prepare
-from ..plants.scenario_plants import object_plants_needed, slave_plant
+from ..plants.scenario_plants import check_slave_plant, object_plants_needed
 from ..scenario import config as cfg
 from ..scenario.config import Scenario
 from .grid import GridAxis, GridError, expand
@@ -188,7 +188,7 @@ def plan_sweep(raw: dict, axes: list[GridAxis], controllers: list[str], seeds: i
                         "(the grid changes environment.kind)")
     if any(objects):  # a missing MJCF file or name is a one-line error now, not in a worker
         for spec in {sc.environment.mujoco.model_dump_json(): sc for _, sc in points}.values():
-            slave_plant(spec, pack_params(spec)).close()
+            check_slave_plant(spec, pack_params(spec))
     _check_file_inputs(points, controllers[0])
     runs = RunOrder(controllers, [sc.simulation.seed for _, sc in points], seeds)
     for i in trace_runs:
