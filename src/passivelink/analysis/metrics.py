@@ -113,6 +113,9 @@ COUNT_METRICS = ("passivity_violations", "free_motion_chatter_steps", "contact_o
 # (the free-motion window), f_fb/x_m/x_s of the next two rows, f_fb of the row before and f_e at
 # the send row of the force packet in use (any age: the whole f_e column is kept); so a row is
 # folded only once those rows exist, and everything else (every sum, in row order) is carried.
+# The peak rates are carried as the largest |f_fb| change between rows and divided by dt at the
+# end: dividing by dt > 0 is monotone, so max(|d|)/dt is the same double as max(|d|/dt), without
+# a division per row.
 (MS_S2, MS_EMAX, MS_SFT, MS_CNT, MS_PEAK, MS_PEAK_RATE_FREE, MS_PEAK_RATE, MS_EM_MIN, MS_ES_MIN, MS_VIOL,
  MS_CHATTER, MS_TV, MS_NTV, MS_Y, MS_SHF, MS_NHF, MS_EOP, MS_EOP_MIN, MS_EACT, MS_ECH, MS_ECH_MIN, MS_ONSETS,
  MS_WAS_CONTACT, MS_FREE_NEXT, MS_DONE) = range(25)
@@ -161,6 +164,7 @@ def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_thres
     was sent at a row not yet written stops the pass there (resumed by a later call)."""
     g = metric_guard_rows(guard_s, dt)
     a = 1.0 / (1.0 + 2.0 * math.pi * hf_cutoff_hz * dt)
+    inv_dt = 1.0 / dt  # ages are whole periods up to rounding: t2 * (1/dt) rounds to the same count
     s2 = st[MS_S2]
     emax = st[MS_EMAX]
     s_ft = st[MS_SFT]
@@ -189,7 +193,7 @@ def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_thres
     while i < hi:
         row = tr[i - off]
         t2 = row[L.C_T2]
-        j = i - int(round(t2 / dt)) if t2 == t2 else -1
+        j = i - int(round(t2 * inv_dt)) if t2 == t2 else -1
         if not final and j >= n:
             break  # the packet's send row is not written yet (a negative age)
         if i == 0:
@@ -216,11 +220,11 @@ def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_thres
             free_next = False
         if i + 1 < n:
             f_fb1 = tr[i + 1 - off, L.C_FFB]
-            rate = abs(f_fb1 - f_fb) / dt
-            if rate > peak_rate:
-                peak_rate = rate
-            if free and rate > peak_rate_free:
-                peak_rate_free = rate
+            step_change = abs(f_fb1 - f_fb)
+            if step_change > peak_rate:
+                peak_rate = step_change
+            if free and step_change > peak_rate_free:
+                peak_rate_free = step_change
         if free and abs(f_fb) > peak:
             peak = abs(f_fb)
         em = row[L.C_EM]
@@ -312,9 +316,9 @@ def metric_finish(st, tr, off, n, diverged, check, dt, out):
         out[3] = math.sqrt(st[MS_SFT] / cnt)
     if st[MS_PEAK] >= 0.0:
         out[4] = st[MS_PEAK]
-    out[5] = st[MS_PEAK_RATE]
+    out[5] = st[MS_PEAK_RATE] / dt
     if st[MS_PEAK_RATE_FREE] >= 0.0:
-        out[6] = st[MS_PEAK_RATE_FREE]
+        out[6] = st[MS_PEAK_RATE_FREE] / dt
     out[7] = st[MS_EM_MIN] if st[MS_EM_MIN] < math.inf else math.nan
     out[8] = st[MS_ES_MIN] if st[MS_ES_MIN] < math.inf else math.nan
     out[M_PASSIVITY] = -1 if check == CHECK_NONE else int(st[MS_VIOL])

@@ -22,8 +22,12 @@ def device_step(x, v, mass, damping, stiffness, force, dt):
 
     Args are SI: x [m], v [m/s], mass [kg], damping [N s/m], stiffness [N/m], force [N], dt [s].
     Returns (x', v'). Solves m (v' - v)/dt = force - damping v' - stiffness (x + dt v').
+    With the reciprocal of the coefficient: for gains that do not change over a run (the slave's
+    r-controller, the port prediction) it does not depend on the state, so the division leaves
+    the period's chain of dependent operations (blocks/observers.py, "Divisions").
     """
-    v1 = (mass * v + dt * (force - stiffness * x)) / (mass + dt * damping + dt * dt * stiffness)
+    inv_coef = 1.0 / (mass + dt * damping + dt * dt * stiffness)
+    v1 = (mass * v + dt * (force - stiffness * x)) * inv_coef
     return x + dt * v1, v1
 
 

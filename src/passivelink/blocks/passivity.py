@@ -16,7 +16,7 @@ def adaptive_damping(p_m, zeta, b_const, b_max):
     B_act [N s/m].
     """
     if p_m < 0.0:
-        b_act = -p_m / zeta
+        b_act = -p_m * (1.0 / zeta)  # the reciprocal: off the period's chain (blocks/observers.py)
     else:
         b_act = b_const
     if b_act > b_max:
@@ -67,10 +67,11 @@ def slave_admittance_pc(f0, r_sd, gain, tdot1, b, f_eps):
     bq = gain * r_sd - f0
     c = 0.5 * b * (1.0 - tdot1) * r_sd * r_sd
     disc = math.sqrt(bq * bq + 4.0 * a * gain * c)
+    inv_2a = 0.5 / a  # a depends on the gains only: off the period's chain (blocks/observers.py)
     if f0 > 0.0:
-        f = (-bq + disc) / (2.0 * a)
+        f = (-bq + disc) * inv_2a
     else:
-        f = (-bq - disc) / (2.0 * a)
+        f = (-bq - disc) * inv_2a
     if abs(f) < f_eps:
         # The port is opened: zero force is passive whatever r_sd is (P(0) = c >= 0).
         return 0.0, 0.0, power_observer_slave(0.0, r_sd, tdot1, b)

@@ -78,8 +78,9 @@ def delay_derivative(delay, y, tick_t, tdot, t, tau, bound):
     h = t - tick_t
     if h <= 0.0:
         return y, tick_t, tdot
+    inv_h = 1.0 / h  # computed beside the low-pass, not after it (blocks/observers.py, "Divisions")
     y1 = y + h / (tau + h) * (delay - y)
-    return y1, t, saturate((y1 - y) / h, bound)
+    return y1, t, saturate((y1 - y) * inv_h, bound)
 
 
 @jitable

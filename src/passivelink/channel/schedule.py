@@ -30,7 +30,7 @@ def arrival_step(k, d, dt, ring_n):
     """
     if not math.isfinite(d):
         return -1
-    q = d / dt - 1e-9
+    q = d * (1.0 / dt) - 1e-9  # 1/dt: the compiler hoists it out of a loop over packets
     if q >= ring_n - 1:
         return -1
     hops = math.ceil(q)

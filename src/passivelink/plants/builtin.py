@@ -279,6 +279,9 @@ def slave_advance(p, nd, x, v, f0, c, k, x1, v1, fa, fe, w):
     """The slave (nd axes) over one control period against the walls, command (f0, c, k) held:
     writes x1, v1, the actuator force fa and f_e (averaged over the period). w: plant_work()."""
     n_sub = int(p[P_SUBSTEPS])
+    if n_sub == 1:  # one sub-step: no sums to average (x / 1 is x); three divisions a period fewer
+        slave_contact_step(p, nd, x, v, f0, c, k, p[P_DT], x1, v1, fa, fe, w)
+        return
     h = p[P_DT] / n_sub
     xt = w[WK_STATE, 0]
     vt = w[WK_STATE, 1]
