@@ -53,25 +53,28 @@ def actuated_step(x, v, mass, viscosity, k_ext, c_ext, f_ext, f0, c_act, k_act, 
 def solve_spd(nd, a00, a01, a02, a11, a12, a22, b0, b1, b2):
     """The solution (y0, y1, y2) of A y = b for a symmetric positive definite A of nd <= 3 axes
     (a_ij upper triangle; entries of axes >= nd are ignored), by Gaussian elimination without
-    pivoting (stable for SPD). nd = 1 is the division b0 / a00 of the 1-DOF step."""
+    pivoting (stable for SPD). nd = 1 is b0 times the reciprocal of a00, as device_step computes
+    v' (the pivots' reciprocals throughout, so that a diagonal system gives device_step's doubles)."""
+    inv00 = 1.0 / a00
     if nd == 1:
-        return b0 / a00, 0.0, 0.0
-    l10 = a01 / a00
+        return b0 * inv00, 0.0, 0.0
+    l10 = a01 * inv00
     a11 = a11 - l10 * a01
     b1 = b1 - l10 * b0
     if nd == 2:
-        y1 = b1 / a11
-        return (b0 - a01 * y1) / a00, y1, 0.0
-    l20 = a02 / a00
+        y1 = b1 * (1.0 / a11)
+        return (b0 - a01 * y1) * inv00, y1, 0.0
+    l20 = a02 * inv00
     a12 = a12 - l10 * a02
     a22 = a22 - l20 * a02
     b2 = b2 - l20 * b0
-    l21 = a12 / a11
+    inv11 = 1.0 / a11
+    l21 = a12 * inv11
     a22 = a22 - l21 * a12
     b2 = b2 - l21 * b1
-    y2 = b2 / a22
-    y1 = (b1 - a12 * y2) / a11
-    return (b0 - a01 * y1 - a02 * y2) / a00, y1, y2
+    y2 = b2 * (1.0 / a22)
+    y1 = (b1 - a12 * y2) * inv11
+    return (b0 - a01 * y1 - a02 * y2) * inv00, y1, y2
 
 
 @jitable
