@@ -28,11 +28,14 @@ def _digest(tr) -> str:
     return hashlib.sha256(a.tobytes()).hexdigest()[:16] + f" {a.shape} {tr.diverged}"
 
 
-def test_one_axis_reproduces_the_traces_of_version_0_2_0_bit_for_bit():
-    # Every built-in 1-DOF scenario x controller, 2 s, compiled: the sha256 of the trace array as
-    # 0.2.0 (before the n-DOF period) wrote it (tests/data/golden_1dof_v0.2.0.json). A deliberate
-    # change of the 1-DOF physics regenerates that file; an accidental one fails here.
-    golden = json.loads((DATA / "golden_1dof_v0.2.0.json").read_text())
+def test_one_axis_reproduces_the_golden_traces_bit_for_bit():
+    # Every built-in 1-DOF scenario x controller, 2 s, compiled: the sha256 of the trace array
+    # (tests/data/golden_1dof.json). Until 2026-12-17 these were the digests 0.2.0 wrote before
+    # the n-DOF period (which reproduced them bit for bit); they were regenerated when the period's
+    # divisions by parameters became products with reciprocals (blocks/observers.py, "Divisions":
+    # the last bits, on purpose). A deliberate change of the 1-DOF arithmetic regenerates the file
+    # (python tests/test_ndof.py --write-golden); an accidental one fails here.
+    golden = json.loads((DATA / "golden_1dof.json").read_text())
     checked = 0
     for name in builtin_names():
         sc = load_scenario(name, ["simulation.duration_s=2"])
@@ -209,3 +212,22 @@ def test_the_oblique_wall_table_of_the_docs_is_current_and_its_reading_holds():
     # "vector mode has fewer at 45 deg (12 k vs 34 k rows)"
     t45 = results[45.0]["tdpa"]
     assert t45["vector"]["passivity_violations"] < t45["per-axis"]["passivity_violations"]
+
+
+def _write_golden() -> None:
+    """Regenerate the digests of tests/data/golden_1dof.json (its 63 scenario/controller keys, the
+    1-DOF pairs of 0.2.0) from the current code: for a deliberate change only."""
+    path = DATA / "golden_1dof.json"
+    out = {}
+    for key in json.loads(path.read_text()):
+        name, c = key.split("/")
+        out[key] = _digest(simulate(load_scenario(name, ["simulation.duration_s=2"]), c))
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {len(out)} digests to {path}")
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] == ["--write-golden"]:
+        _write_golden()
