@@ -35,7 +35,9 @@ _SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 
 
 def sci(x: float, digits: int = 2) -> str:
-    """x in the docs' notation: −1.6·10⁻¹² (unicode minus), `digits` significant digits."""
+    """x in the docs' notation: −1.6·10⁻¹² (unicode minus), `digits` significant digits; 0 as 0."""
+    if x == 0.0:
+        return "0"
     mantissa, exponent = f"{x:.{digits - 1}e}".split("e")
     return f"{mantissa.replace('-', '−')}·10{str(int(exponent)).translate(_SUPERSCRIPT)}"
 
@@ -74,6 +76,22 @@ def table_markdown(rows: dict[str, dict]) -> list[str]:
     return lines
 
 
+def energy_reading(tdpa: dict, eps: float) -> str:
+    """What the TDPA energy minima mean against the violation threshold eps [J]."""
+    below = [side for side in ("master", "slave") if tdpa[f"min_energy_{side}_J"] < -eps]
+    within = [side for side in ("master", "slave") if side not in below]
+    parts = []
+    if within:
+        parts.append(f"the {' and '.join(within)} {'one' if len(within) == 1 else 'ones'} within ε = "
+                     f"{sci(eps, 1)} J, rounding of the energy bookkeeping")
+    if below:
+        parts.append(f"the {' and '.join(below)} below ε: under sampled control the master PC's gain α is capped "
+                     f"at a fraction of the actuator's zero-order-hold damping limit (`gains.alpha_zoh_fraction`), "
+                     f"and the energy falls in the periods where α sits at its cap "
+                     f"([architectures.md](architectures.md)), counted as violations")
+    return "; ".join(parts) + "."
+
+
 def render_section(result=None) -> str:
     """The section from `result` (what runs() returns; run now if None)."""
     sc, traces, rows = result or runs()
@@ -89,8 +107,8 @@ def render_section(result=None) -> str:
             f"{peaks[1]:.0f} N in the second second to {peaks[last_full]:.0f} N in second {last_full + 1} and "
             f"{peaks[-1]:.0f} N before the bound is hit, ×{growth_per_second(direct):.1f} per second (a log-linear "
             f"fit over the full seconds); wave variables and TDPA stay at the wall. The TDPA energies dip to "
-            f"{sci(tdpa['min_energy_master_J'])} J (master) and {sci(tdpa['min_energy_slave_J'])} J (slave), "
-            f"rounding of the energy bookkeeping, well inside ε = {sci(sc.metrics.energy_eps_J, 1)} J.")
+            f"{sci(tdpa['min_energy_master_J'])} J (master) and {sci(tdpa['min_energy_slave_J'])} J (slave); "
+            f"{energy_reading(tdpa, sc.metrics.energy_eps_J)}")
     out = [BEGIN, "", generated_section_para(intro), "", *table_markdown(rows), "", generated_section_para(text),
            "", END]
     return "\n".join(out)

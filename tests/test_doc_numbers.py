@@ -80,4 +80,16 @@ def test_architectures_doc_numbers_are_the_runs(doc, result):
     m = re.search(r"min E_m = (\S+) J, min E_s = (\S+) J", text)
     e_m, e_s = parse_sci(m.group(1)), parse_sci(m.group(2))
     assert e_m == pytest.approx(rows["tdpa"]["min_energy_master_J"], rel=0.05)  # 2 digits quoted
-    assert math.floor(math.log10(-rows["tdpa"]["min_energy_slave_J"])) == math.floor(math.log10(-e_s))
+    if e_s == 0.0:  # quoted as 0: the slave's energy never went below zero
+        assert rows["tdpa"]["min_energy_slave_J"] == 0.0
+    else:  # quoted to its order of magnitude
+        assert math.floor(math.log10(-rows["tdpa"]["min_energy_slave_J"])) == math.floor(math.log10(-e_s))
+
+
+@pytest.mark.slow
+def test_tdpa_drift_doc_numbers_are_the_runs():
+    # docs/tdpa-drift.md's numbers paragraph, rendered from 300 runs of 60 s (100 seeds x 3
+    # controllers, ~25 s): the ensemble numbers a change of the last bits leaves in their bootstrap
+    # interval, and seed 2's trajectory, which it does not (that is why they are generated).
+    mod = _script("make_tdpa_drift_figure")
+    assert mod.main(["--check"]) == 0, "run: .venv/bin/python scripts/make_tdpa_drift_figure.py"
