@@ -1,15 +1,23 @@
 """Figure and numbers for docs/tdpa-drift.md: the position drift of the velocity-based TDPA.
 
 Runs the built-in `drift-60s` scenario (60 s of reach-hold-return moves in free space, uniform
-50-150 ms delay and 5 % loss each way) with tdpa, wave and proposed over SEEDS seeds, and writes
-docs/figures/tdpa-drift.png. Prints the numbers quoted in the doc.
+50-150 ms delay and 5 % loss each way) with tdpa, wave and proposed over SEEDS seeds, writes
+docs/figures/tdpa-drift.png and the doc's numbers paragraph (a generated section).
 
     .venv/bin/python scripts/make_tdpa_drift_figure.py [--out docs/figures/tdpa-drift.png]
+    .venv/bin/python scripts/make_tdpa_drift_figure.py --check    exit 1 if the paragraph is stale
+
+Why 100 seeds: one tdpa run is chaotic in its last bits -- a change of the arithmetic at the
+rounding level (2026-12-17: divisions written as products with reciprocals) moved seed 2's
+end-of-hold offsets by millimetres, and the RMS over 12 seeds at 60 s from 2.27 to 1.40 mm
+(fitted exponent 0.74 -> 0.26). What is reproducible is the ensemble: its RMS, and the exponent
+with its bootstrap interval over the seeds.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
 from pathlib import Path
 
@@ -25,7 +33,10 @@ from passivelink.scenario.loader import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = "drift-60s"
-SEEDS = range(12)
+SEEDS = range(100)
+BOOTSTRAP = 2000  # resamples of the seeds for the exponent's interval
+DOC = ROOT / "docs" / "tdpa-drift.md"
+BEGIN, END = "<!-- BEGIN drift-numbers -->\n", "<!-- END drift-numbers -->"
 CONTROLLERS = ("tdpa", "wave", "proposed")
 MM = 1e3
 
@@ -49,13 +60,67 @@ def decompose(tr, sc):
     return x_m - x_sent, x_sent - integ, pc
 
 
-def main():
+def exponent(t, rms):
+    """p of the least-squares fit rms ~ t^p (a random walk: 1/2; a bounded error: ~0)."""
+    return float(np.polyfit(np.log(t), np.log(rms), 1)[0])
+
+
+def exponent_interval(t, errors, rng):
+    """5th and 95th percentiles of the fitted exponent over BOOTSTRAP resamples of the seeds."""
+    n = errors.shape[0]
+    ps = [exponent(t, np.sqrt(np.mean(errors[rng.integers(0, n, n)] ** 2, axis=0))) for _ in range(BOOTSTRAP)]
+    return tuple(float(v) for v in np.percentile(ps, [5, 95]))
+
+
+def mm_list(values) -> str:
+    return ", ".join(f"{v * MM:.2f}".replace("-", "−") for v in values)
+
+
+def section(ens, errors, tr, channel, pc, wave_violations) -> str:
+    """The doc's numbers paragraph from the runs."""
+    te, rms = ens["tdpa"]
+    p = exponent(te, rms)
+    lo, hi = exponent_interval(te, errors["tdpa"], np.random.default_rng(0))
+    wt, wrms = ens["wave"]
+    ends = rest_hold_ends(tr)
+    n = len(SEEDS)
+    reading = ("consistent with a random walk (exponent 1/2)" if lo <= 0.5 <= hi else
+               "not the random walk's 1/2")
+    text = (f"*Top:* `tdpa` on the built-in `{SCENARIO}` (seed {tr_seed(tr)}: 60 s of reach-hold-return moves in "
+            f"free space, uniform 50–150 ms delay and 5 % Bernoulli loss each way). After every move the slave "
+            f"settles at a different offset and stays there through each 3 s hold: {mm_list((tr['x_m'] - tr['x_s'])[ends])} mm "
+            f"at the ends of the successive holds at x = 0 (one run: its offsets move by millimetres with a change "
+            f"of the arithmetic's last bits). *Middle:* RMS over {n} seeds of x_m − x_s at the end of each hold at "
+            f"x = 0. For `tdpa` it grows from {rms[0] * MM:.2f} mm at {te[0]:.1f} s to {rms[-1] * MM:.2f} mm at "
+            f"{te[-1]:.1f} s, fitted exponent {p:.2f} (5–95 % over {BOOTSTRAP} bootstrap resamples of the seeds: "
+            f"{lo:.2f}–{hi:.2f}; {reading}). `wave`, which sends waves instead of raw velocity, drifts far less on "
+            f"the same channel ({wrms[0] * MM:.3f} → {wrms[-1] * MM:.3f} mm), but on this channel it is not passive: "
+            f"held and skipped waves make its channel energy E_m − E_s negative in {wave_violations:,} of the "
+            f"{tr.array.shape[0]:,} rows (`passivity_violations`). `proposed` sends r = v + λx, which carries "
+            f"position: its RMS stays at or below {max(ens['proposed'][1]) * MM:.3f} mm. *Bottom:* the decomposition above for "
+            f"the top run: at 60 s the channel accounts for {channel[-1] * MM:.2f} mm and the PC for "
+            f"{pc[-1] * MM:.2f} mm.").replace("−0.", "−0.")
+    return BEGIN + "\n".join(wrap(text)) + "\n" + END
+
+
+def wrap(text, width=100):
+    import textwrap
+
+    return textwrap.wrap(text, width=width, break_on_hyphens=False)
+
+
+def tr_seed(tr):
+    return load_scenario(SCENARIO).simulation.seed
+
+
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "figures" / "tdpa-drift.png")
-    args = ap.parse_args()
+    ap.add_argument("--check", action="store_true", help="exit 1 if the doc's paragraph is stale (no figure)")
+    args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
 
-    ens = {}
+    ens, errors = {}, {}
     for c in CONTROLLERS:
         rows = []
         for seed in SEEDS:
@@ -63,13 +128,23 @@ def main():
             ends = rest_hold_ends(tr)
             rows.append((tr["x_m"] - tr["x_s"])[ends])
             t_ends = tr.t[ends]
-        ens[c] = (t_ends, np.sqrt(np.mean(np.array(rows) ** 2, axis=0)))
+        errors[c] = np.array(rows)
+        ens[c] = (t_ends, np.sqrt(np.mean(errors[c] ** 2, axis=0)))
 
     sc = load_scenario(SCENARIO)
     tr = simulate(sc, "tdpa")
     t = tr.t
     flight, channel, pc = decompose(tr, sc)
     assert np.allclose(tr["x_m"] - tr["x_sd"], flight + channel + pc, atol=1e-12)
+    from passivelink.analysis.metrics import metrics
+
+    wave_violations = int(metrics(simulate(sc, "wave"))["passivity_violations"])
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import generated_section
+
+    text = generated_section.render(DOC, BEGIN, END, section(ens, errors, tr, channel, pc, wave_violations))
+    if args.check:
+        return generated_section.main(["--check"], DOC, text, "make_tdpa_drift_figure.py")
 
     fig, ax = plt.subplots(3, 1, figsize=(9, 10))
     ax[0].plot(t, tr["x_m"] * MM, label="master $x_m$")
@@ -102,6 +177,7 @@ def main():
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=100)
     print(f"wrote {args.out}")
+    generated_section.main([], DOC, text, "make_tdpa_drift_figure.py")
 
     for c in CONTROLLERS:
         te, rms = ens[c]
@@ -111,7 +187,8 @@ def main():
     ends = rest_hold_ends(tr)
     print(f"seed {sc.simulation.seed}: channel part at end {channel[-1] * MM:.2f} mm, PC part {pc[-1] * MM:.2f} mm, "
           f"x_m - x_s at rest-hold ends [mm] " + ", ".join(f"{v * MM:.2f}" for v in (tr['x_m'] - tr['x_s'])[ends]))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

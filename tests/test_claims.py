@@ -37,7 +37,11 @@ def test_claim2_proposed_resynchronises_within_3_s_and_does_not_drift_while_tdpa
     assert n["max_settle_time_s"] <= 3.0  # below 0.5 mm within 3 s of every hold
     assert n["proposed_drift_growth_m"] <= 1e-4  # no growth (tolerance 0.1 mm)
     assert n["tdpa_hold_end_error_max_m"] >= 5 * n["proposed_hold_end_error_max_m"]
-    assert n["tdpa_drift_growth_m"] > 0.0
+    # Not asserted: the sign of tdpa's growth on this one run. tdpa's offset is a random walk
+    # (docs/tdpa-drift.md: over 100 seeds its RMS grows ~ t^0.44, interval 0.32-0.55), and a single
+    # run is chaotic in its last bits: writing the period's divisions as products with reciprocals
+    # (2026-12-17) turned this run's growth from +1.15 mm to -0.12 mm and its largest hold-end
+    # error from 6.4 to 5.1 mm, while proposed's numbers did not move.
     assert c.holds
 
 

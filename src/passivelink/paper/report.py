@@ -413,7 +413,9 @@ def _claim_body(c) -> str:
                 f"first to the second half of the run {n['proposed_drift_growth_m'] * 1e3:.3g} mm. tdpa: "
                 f"largest hold-end error {n['tdpa_hold_end_error_max_m'] * 1e3:.3g} mm, growth "
                 f"{n['tdpa_drift_growth_m'] * 1e3:.3g} mm, final {n['tdpa_final_error_m'] * 1e3:.3g} mm "
-                "(velocity is integrated and the slave PC modifies it: drift accumulates).\n\n")
+                "(velocity is integrated and the slave PC modifies it: the offset accumulates as a random walk, "
+                "so on one run its growth may have either sign and moves with the arithmetic's last bits; over "
+                "100 seeds its RMS grows ~ t^0.4-0.5: [tdpa-drift.md](tdpa-drift.md)).\n\n")
     if c.number == 3:
         parts = []
         for k in n:
