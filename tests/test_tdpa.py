@@ -168,10 +168,15 @@ def rest_hold_end_errors(tr):
     return t[ends], (tr["x_m"] - tr["x_s"])[ends]
 
 
+DRIFT_SEEDS = 40
+
+
 @pytest.fixture(scope="module")
 def drift_ensemble():
+    # 40 seeds: one tdpa run is chaotic in its last bits (docs/tdpa-drift.md), so over 12 seeds the
+    # exponent below moved 0.49 -> 0.37 with a rounding-level change of the arithmetic
     rows = []
-    for seed in range(12):
+    for seed in range(DRIFT_SEEDS):
         tr = simulate(drift_scenario(seed), "tdpa")
         assert not tr.diverged
         t, e = rest_hold_end_errors(tr)
@@ -181,9 +186,10 @@ def drift_ensemble():
 
 def test_tdpa_position_drift_grows_with_time_under_random_delay(drift_ensemble):
     # At rest (x_ref = 0, after 3 s holds) x_m - x_s is whatever the velocity channel and the
-    # slave PC have lost so far; nothing restores it, so it random-walks: its RMS over 12 seeds
-    # grows ~ sqrt(t). Measured: 0.84 mm at 7.5 s -> 1.71 mm at 40.5 s (x2.0; sqrt(40.5/7.5) = 2.3),
-    # fitted exponent 0.43. Wave variables on the same runs: 0.03 -> 0.05 mm.
+    # slave PC have lost so far; nothing restores it, so it random-walks: its RMS over the seeds
+    # grows ~ sqrt(t). Measured over 40 seeds: 0.81 mm at 7.5 s -> 1.71 mm at 40.5 s (x2.1;
+    # sqrt(40.5/7.5) = 2.3), fitted exponent 0.44; before the reciprocal arithmetic (the last bits)
+    # x2.9 and 0.63: even 40 runs of a chaotic walk leave the exponent loose, hence the bounds.
     t, e = drift_ensemble
     rms = np.sqrt(np.mean(e**2, axis=0))
     assert len(t) == 6 and t[0] == pytest.approx(7.5, abs=0.01)
