@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import collections
 import ctypes
-import os
 import re
 import shutil
 import subprocess
@@ -47,7 +46,6 @@ def child(runs: int, workload: str, out_dir: Path) -> None:
     inputs = prepare_chunk(ChunkSpec(points=(sc,), runs=tuple((0, "proposed", s) for s in range(1, runs + 1))))
     numba.set_num_threads(1)
     run_inputs(inputs)
-    (out_dir / "start").write_text(str(time.time()))
     c0 = time.process_time()
     run_inputs(inputs)
     (out_dir / "us_per_run").write_text(f"{(time.process_time() - c0) / runs * 1e6:.1f}")

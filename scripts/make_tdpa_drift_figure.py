@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 import warnings
 from pathlib import Path
 
@@ -76,17 +77,17 @@ def mm_list(values) -> str:
     return ", ".join(f"{v * MM:.2f}".replace("-", "−") for v in values)
 
 
-def section(ens, errors, tr, channel, pc, wave_violations) -> str:
-    """The doc's numbers paragraph from the runs."""
+def section(ens, errors, seed, tr, channel, pc, wave_violations) -> str:
+    """The doc's numbers paragraph from the runs (tr, channel, pc: the top panel's run, `seed`)."""
     te, rms = ens["tdpa"]
     p = exponent(te, rms)
     lo, hi = exponent_interval(te, errors["tdpa"], np.random.default_rng(0))
-    wt, wrms = ens["wave"]
+    _, wrms = ens["wave"]
     ends = rest_hold_ends(tr)
     n = len(SEEDS)
     reading = ("consistent with a random walk (exponent 1/2)" if lo <= 0.5 <= hi else
                "not the random walk's 1/2")
-    text = (f"*Top:* `tdpa` on the built-in `{SCENARIO}` (seed {tr_seed(tr)}: 60 s of reach-hold-return moves in "
+    text = (f"*Top:* `tdpa` on the built-in `{SCENARIO}` (seed {seed}: 60 s of reach-hold-return moves in "
             f"free space, uniform 50–150 ms delay and 5 % Bernoulli loss each way). After every move the slave "
             f"settles at a different offset and stays there through each 3 s hold: {mm_list((tr['x_m'] - tr['x_s'])[ends])} mm "
             f"at the ends of the successive holds at x = 0 (one run: its offsets move by millimetres with a change "
@@ -99,18 +100,8 @@ def section(ens, errors, tr, channel, pc, wave_violations) -> str:
             f"{tr.array.shape[0]:,} rows (`passivity_violations`). `proposed` sends r = v + λx, which carries "
             f"position: its RMS stays at or below {max(ens['proposed'][1]) * MM:.3f} mm. *Bottom:* the decomposition above for "
             f"the top run: at 60 s the channel accounts for {channel[-1] * MM:.2f} mm and the PC for "
-            f"{pc[-1] * MM:.2f} mm.").replace("−0.", "−0.")
-    return BEGIN + "\n".join(wrap(text)) + "\n" + END
-
-
-def wrap(text, width=100):
-    import textwrap
-
-    return textwrap.wrap(text, width=width, break_on_hyphens=False)
-
-
-def tr_seed(tr):
-    return load_scenario(SCENARIO).simulation.seed
+            f"{pc[-1] * MM:.2f} mm.")
+    return BEGIN + "\n".join(textwrap.wrap(text, width=100, break_on_hyphens=False)) + "\n" + END
 
 
 def main(argv=None):
@@ -142,7 +133,7 @@ def main(argv=None):
     sys.path.insert(0, str(ROOT / "scripts"))
     import generated_section
 
-    text = generated_section.render(DOC, BEGIN, END, section(ens, errors, tr, channel, pc, wave_violations))
+    text = generated_section.render(DOC, BEGIN, END, section(ens, errors, sc.simulation.seed, tr, channel, pc, wave_violations))
     if args.check:
         return generated_section.main(["--check"], DOC, text, "make_tdpa_drift_figure.py")
 
