@@ -60,15 +60,31 @@ def test_single_bit_flips_read_back_identical_or_fail_cleanly(trace_file, tmp_pa
 def test_a_flip_in_the_numbers_is_caught_by_the_page_checksum(trace_file, tmp_path):
     import pyarrow.parquet as pq
 
-    col = pq.ParquetFile(trace_file).metadata.row_group(0).column(1)  # a float column's data page
+    rg = pq.ParquetFile(trace_file).metadata.row_group(0)
+    # the float column with the most bytes: its numbers vary (a constant one compresses to a few
+    # copy instructions, which a flip breaks rather than changes)
+    i = max(range(rg.num_columns), key=lambda c: rg.column(c).total_compressed_size)
+    col = rg.column(i)
     start = col.data_page_offset
-    raw = bytearray(trace_file.read_bytes())
-    raw[start + col.total_compressed_size - 5] ^= 0x01  # inside the page body, past its header
+    clean = pq.read_table(trace_file).column(i).to_numpy()
+    raw0 = trace_file.read_bytes()
     p = tmp_path / "flipped.parquet"
-    p.write_bytes(bytes(raw))
+    # a flip inside the page body (past its header) that a reader without verification takes for
+    # other numbers (some flips break the compressed stream instead: those fail either way)
+    for back in range(5, col.total_compressed_size // 2):
+        raw = bytearray(raw0)
+        raw[start + col.total_compressed_size - back] ^= 0x01
+        p.write_bytes(bytes(raw))
+        try:
+            wrong = pq.read_table(p, page_checksum_verification=False).column(i).to_numpy()
+        except OSError:
+            continue
+        if not np.array_equal(wrong, clean, equal_nan=True):
+            break
+    else:
+        pytest.fail("no flip in the page body reads back as other numbers")
     with pytest.raises(TraceError, match="cannot read as Parquet"):
         read_trace(p)
-    pq.read_table(p, page_checksum_verification=False)  # without verification it would read (wrongly)
 
 
 def test_a_corrupt_trace_is_a_one_line_error_of_export(trace_file, tmp_path, capsys):

@@ -250,6 +250,23 @@ def raise_gc_threshold() -> tuple[int, int, int]:
     return previous
 
 
+# NumPy's OpenBLAS starts a worker thread per core as NumPy loads, and each spins for about 2^28
+# cycles (OpenBLAS's thread timeout) before it sleeps: ~0.1 s of the other core's CPU in every
+# command, measured (`run --no-figure`: 0.67 -> 0.57 CPU-s; with the other core busy, 0.63 -> 0.58 s
+# wall, the spinning thread no longer taking the main thread's time). The CLI's matrices are small
+# (MAX_DOF-sized solves, a MuJoCo Jacobian), where OpenBLAS runs one thread anyway; Dask's workers
+# set the same variable for themselves.
+BLAS_THREADS_ENV = "OPENBLAS_NUM_THREADS"
+
+
+def single_threaded_blas() -> None:
+    """One OpenBLAS thread for this command and the processes it starts, unless the user set
+    OPENBLAS_NUM_THREADS or NumPy is loaded already (main() called in a process that imported it:
+    too late, and not ours to change)."""
+    if "numpy" not in sys.modules:
+        os.environ.setdefault(BLAS_THREADS_ENV, "1")
+
+
 def _use_agg():
     """The CLI only writes figure files: matplotlib's Agg backend, whatever the environment names
     (the library never picks a backend, so a notebook keeps its own). Through MPLBACKEND, which costs

@@ -23,8 +23,8 @@ from . import device_cmd, live_cmd, maps_cmd, sweep_cmd, warmup_cmd
 from ..core.io import check_output_dir, stage_outputs
 from .figure_opts import check_figure_options, format_option, style_option
 from .common import (CONTROLLER_HELP, CONTROLLERS_PLACEHOLDER, SCHEMA_VERSION, SET_HELP, SET_METAVAR, CliError, RegistryHelpCommand,
-                     console, document, metrics_table, provenance, raise_gc_threshold, run_cli, split_names, status_line,
-                     warn_lines, write_json)
+                     console, document, metrics_table, provenance, raise_gc_threshold, run_cli, single_threaded_blas, split_names,
+                     status_line, warn_lines, write_json)
 
 app = typer.Typer(
     add_completion=True,
@@ -436,6 +436,7 @@ def main(argv=None, *, exit_quickly: bool = False):
 
     entry = exit_quickly and argv is None
     args = list(sys.argv[1:] if argv is None else argv)
+    single_threaded_blas()  # before NumPy loads, here or in the forked child
     previous = raise_gc_threshold()  # before the fork: the child imports as much
     _fork_early(args)
     try:

@@ -193,10 +193,18 @@ def outputs_complete(out: str | Path) -> bool:
 
 def write_parquet(path: str | Path, table) -> Path:
     """A pyarrow Table as Parquet, atomically, with a CRC-32 checksum in every data page header so
-    that a flipped bit is an error when read back (read_parquet), not silently different numbers."""
-    import pyarrow.parquet as pq  # lazy: pyarrow (~0.1-0.3 s) only when a Parquet file is written
+    that a flipped bit is an error when read back (read_parquet), not silently different numbers.
 
-    return atomic_write(Path(path), lambda p: pq.write_table(table, p, write_page_checksum=True))
+    Dictionary encoding only for text columns (as sweep/results.py writes its table): on float
+    columns, where nearly every value differs, pyarrow tries it page by page and falls back, which
+    was most of the write time of a trace (5,000 x 36 float64: 9.2 ms with it, 3.6 ms without, and
+    a 17 % smaller file; measured)."""
+    import pyarrow as pa  # lazy: pyarrow (~0.1-0.3 s) only when a Parquet file is written
+    import pyarrow.parquet as pq
+
+    text = [f.name for f in table.schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
+    return atomic_write(Path(path), lambda p: pq.write_table(table, p, write_page_checksum=True,
+                                                             use_dictionary=text or False))
 
 
 def read_parquet(path: str | Path, columns: list[str] | None = None):
