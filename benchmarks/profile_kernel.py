@@ -1,13 +1,14 @@
 """Where the batch kernel's instructions spend their time, on a machine without hardware counters.
 
-    python benchmarks/profile_kernel.py [--runs N] [--top K] [--workload pinned-1khz|defaults]
+    python benchmarks/profile_kernel.py [--runs N] [--top K] [--show S] [--workload pinned-1khz|defaults]
 
 This VM exposes no performance counters (`perf stat` shows no cycles or instructions), but `perf
 record -e cpu-clock` samples the instruction pointer on a timer. Numba's machine code has no
 symbols, so the child process (this script with --child) runs the 1-DOF batch kernel on one thread
 and, before it exits, copies its executable anonymous memory (the JIT code) to files; the parent
 then histograms the sampled addresses, disassembles the code with objdump and prints the hottest
-256-byte regions and the instructions of the hottest one, each with its sample count.
+256-byte regions and the instructions of the S hottest ones (--show, default 1), each with its
+sample count.
 
 How to read it: a timer sample lands on the instruction the core is waiting to retire, so samples
 pile up just after long-latency work (a division, a load that waits for a store) on the chain of
@@ -63,6 +64,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=2000)
     ap.add_argument("--top", type=int, default=12, help="regions to list")
     ap.add_argument("--workload", default="pinned-1khz")
+    ap.add_argument("--show", type=int, default=1, help="hottest regions whose instructions to print")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -91,15 +93,15 @@ def main(argv=None) -> int:
             regions[ip // 256 * 256] += c
         for base, c in sorted(regions.most_common(args.top)):
             print(f"  {base:#x}  {c:6d}  {100 * c / total:5.1f} %")
-        hottest = regions.most_common(1)[0][0]
-        lo = max(b for b in images if b <= hottest)
-        dis = subprocess.run(["objdump", "-D", "-b", "binary", "-mi386:x86-64", f"--adjust-vma={lo:#x}",
-                              str(images[lo])], check=True, capture_output=True, text=True).stdout
-        print(f"\nhottest region {hottest:#x} (samples, instruction):")
-        for ln in dis.splitlines():
-            m = re.match(r"\s*([0-9a-f]+):\s", ln)
-            if m and hottest <= int(m.group(1), 16) < hottest + 256:
-                print(f"{ips.get(int(m.group(1), 16), 0):6d} {ln.rstrip()}")
+        for hottest, _ in regions.most_common(args.show):
+            lo = max(b for b in images if b <= hottest)
+            dis = subprocess.run(["objdump", "-D", "-b", "binary", "-mi386:x86-64", f"--adjust-vma={lo:#x}",
+                                  str(images[lo])], check=True, capture_output=True, text=True).stdout
+            print(f"\nregion {hottest:#x} (samples, instruction):")
+            for ln in dis.splitlines():
+                m = re.match(r"\s*([0-9a-f]+):\s", ln)
+                if m and hottest <= int(m.group(1), 16) < hottest + 256:
+                    print(f"{ips.get(int(m.group(1), 16), 0):6d} {ln.rstrip()}")
     return 0
 
 
