@@ -33,7 +33,8 @@ In fresh processes:
                                (--engine compiled); warm: the same command again (see
                                bench_startup). auto_*: the engine choice's measured costs and
                                break-even, next to engine/choice.py's (auto_rule_*).
-                               Each start-up key has a *_cpu_s twin (the child's CPU time);
+                               Each start-up key has a *_cpu_s twin (the child's CPU time),
+                               the warm ones (best of 5) a *_median_s twin too;
                                warmup_run_one_controller_s and startup_first_run_after_warmup_s
                                are the compile-ahead and the run after it (README's first-run
                                section: --startup-only --write-readme measures only these).
@@ -379,6 +380,19 @@ AUTO_DURATIONS_S = (1.0, 4.0)
 AUTO_STEPS_PER_S = 5000  # free-motion's control rate
 
 
+# warm start-ups timed per key: this VM stalls for tens of milliseconds now and then, so the best
+# of two was ~0.05 s apart from run to run; the median is reported next to the best
+STARTUP_WARM_REPS = 5
+
+
+def _warm_keys(out: dict, key: str, runs: list[tuple[float, float]]) -> None:
+    """key_s (best wall), key_cpu_s (best CPU) and key_median_s (median wall) of the runs."""
+    walls = sorted(w for w, _ in runs)
+    out[f"{key}_s"] = walls[0]
+    out[f"{key}_cpu_s"] = min(c for _, c in runs)
+    out[f"{key}_median_s"] = walls[len(walls) // 2] if len(walls) % 2 else 0.5 * (walls[len(walls) // 2 - 1] + walls[len(walls) // 2])
+
+
 def _best(cmd, env, reps=2) -> tuple[float, float]:
     runs = [_timed(cmd, env) for _ in range(reps)]
     return min(w for w, _ in runs), min(c for _, c in runs)
@@ -395,8 +409,8 @@ def bench_startup(out):
     without PYTHONDONTWRITEBYTECODE (set in some environments, e.g. this VM's shells; with it, and an
     editable install, passivelink's own modules are compiled from source in every process, ~0.1 s
     CPU of each start-up, which no installed package pays: pip compiles them at install). Warm: the
-    same command again (best of 2; best of 2 without the figure). Each `*_s` key has a `*_cpu_s` twin:
-    the best CPU time of the same runs. `run` draws its figure in a forked child on the other core
+    same command again and with `--no-figure` (best of STARTUP_WARM_REPS each, their median in
+    `*_median_s`). Each `*_s` key has a `*_cpu_s` twin: the best CPU time of the same runs. `run` draws its figure in a forked child on the other core
     (cli/output_process.py): the *_serial_s keys are the same warm runs with
     PASSIVELINK_OUTPUT_PROCESS=0, everything in one process, for the wall time that saves (its CPU
     time is not saved: the twins say what each costs; without a figure nothing is forked). Then, in a second empty cache, the compile-ahead the README recommends
@@ -417,13 +431,11 @@ def bench_startup(out):
     with tempfile.TemporaryDirectory() as d:
         env = dict(base_env, NUMBA_CACHE_DIR=str(Path(d) / "numba"))
         cmd = [str(exe), *STARTUP_RUN, "--out", str(Path(d) / "o")]
-        runs = [_timed(cmd, env) for _ in range(3)]
+        runs = [_timed(cmd, env) for _ in range(1 + STARTUP_WARM_REPS)]
         out["startup_cold_s"], out["startup_cold_cpu_s"] = runs[0]
-        out["startup_warm_s"] = min(w for w, _ in runs[1:])
-        out["startup_warm_cpu_s"] = min(c for _, c in runs[1:])
-        nofig = [_timed(cmd + ["--no-figure"], env) for _ in range(2)]
-        out["startup_warm_no_figure_s"] = min(w for w, _ in nofig)
-        out["startup_warm_no_figure_cpu_s"] = min(c for _, c in nofig)
+        _warm_keys(out, "startup_warm", runs[1:])
+        _warm_keys(out, "startup_warm_no_figure", [_timed(cmd + ["--no-figure"], env) for _ in range(STARTUP_WARM_REPS)])
+        out["startup_warm_reps"] = STARTUP_WARM_REPS
         serial = dict(env, PASSIVELINK_OUTPUT_PROCESS="0")
         out["startup_warm_serial_s"], out["startup_warm_serial_cpu_s"] = _best(cmd, serial)
         out["startup_warm_no_figure_serial_s"], out["startup_warm_no_figure_serial_cpu_s"] = _best(
@@ -661,7 +673,10 @@ def render_doc(out: dict) -> str:
             continue
         met = "" if test is None else ("yes" if test(out) else "**no**")
         cpu = f"{key[:-2]}_cpu_s" if key.endswith("_s") else None  # the start-up keys' CPU twins
-        value = fmt(out[key]) + (f" (CPU {fmt(out[cpu])})" if cpu in out else "")
+        median = f"{key[:-2]}_median_s" if key.endswith("_s") else None  # and their medians
+        extra = [f"CPU {fmt(out[cpu])}"] if cpu in out else []
+        extra += [f"median {fmt(out[median])}"] if median in out else []
+        value = fmt(out[key]) + (f" ({'; '.join(extra)})" if extra else "")
         lines.append(f"| `{key}` | {what} | {goal} | {value} | {met} |")
     lines += ["", f"`batch_end_to_end_steps_per_s` / kernel = "
                   f"{out['batch_end_to_end_steps_per_s'] / out['compiled_batch_steps_per_s']:.3f}; "
