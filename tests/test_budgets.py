@@ -46,7 +46,7 @@ def test_the_memory_estimate_bounds_a_real_run_closely(tmp_path):
     est = cfg.run_memory_bytes(STEPS)
     print(f"\n{STEPS:,} steps: peak RSS {peak / 2**20:.0f} MiB (runs: {', '.join(f'{p / 2**20:.0f}' for p in peaks)}), "
           f"estimate {est / 2**20:.0f} MiB ({est / peak:.2f}x)")
-    # The base 600 MiB dominates a short run (measured 1.67x at 5 kHz, 1.46x in a fresh venv).
+    # The base 550 MiB dominates a short run (measured 1.75x at 5 kHz).
     assert 0.8 * peak <= est <= 1.8 * peak
 
 

@@ -717,9 +717,11 @@ MAX_RING = 10_000_000  # packets buffered per direction (channel.max_delay_s / s
 # Peak memory of one `passivelink run` (figure included): a fixed part (interpreter, Numba, pyarrow,
 # matplotlib) plus a part per control period (the operator and channel inputs, the 36-column trace,
 # its Parquet copy, the metrics' temporaries, the figure's lines). Fitted to the peak RSS of
-# free-motion runs of 1, 2 and 10 M steps (1.38, 2.43, 9.87 GB; estimate 1.56, 2.49, 9.93 GB);
-# tests/test_budgets.py re-measures a run against it.
-RUN_BASE_BYTES = 600 * 2**20
+# free-motion runs of 1, 2 and 10 M steps (1.38, 2.43, 9.87 GB; estimate 1.56, 2.49, 9.93 GB), with
+# the base lowered by the 50 MiB that one OpenBLAS thread instead of two saves (cli/common.py; peaks
+# re-measured 2026-12-17: 0.46, 0.93, 1.61 GiB at 0.3, 1, 2 M steps, figure drawn in the process or
+# not; the estimate stays above them). tests/test_budgets.py re-measures a run against it.
+RUN_BASE_BYTES = 550 * 2**20
 RUN_BYTES_PER_STEP = 930
 
 
