@@ -362,3 +362,56 @@ def test_ctrl_c_during_a_chunk_ends_it_with_no_thread_left_running(monkeypatch):
     assert len(calls) == n_calls  # no call of the interrupted chunk ran on
     assert np.array_equal(again.metrics, expected.metrics, equal_nan=True)
     assert np.array_equal(again.rows, expected.rows)
+
+
+def test_the_metric_columns_are_the_ones_the_metric_pass_reads():
+    """analysis.metrics.METRIC_COLUMNS (what a run whose trace is not kept writes) names exactly the
+    columns metric_columns, metric_rows and metric_finish index (their source, read as text)."""
+    import inspect
+    import re
+
+    from passivelink.analysis import metrics as M
+
+    src = "".join(inspect.getsource(f) for f in (M.metric_columns, M.metric_rows, M.metric_finish))
+    read = {L.TRACE_COLUMNS[getattr(L, c)] for c in re.findall(r"\bL\.(C_\w+)", src)}
+    assert read == set(M.METRIC_COLUMNS)
+
+
+def test_the_metric_rows_variant_writes_the_metric_columns_only_and_the_same_values(scenario_factory, channels):
+    """engine/period.py rows="metrics", interpreted: every column of METRIC_COLUMNS as the full loop
+    writes it, every other column untouched -- for every architecture, in contact, on a lossy link."""
+    from passivelink.analysis.metrics import METRIC_COLUMNS
+    from passivelink.controllers import get_controller
+    from passivelink.engine.loop import make_run_loop
+
+    link = channels["uniform+bernoulli"]
+    sc = scenario_factory(duration_s=0.25, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=11)
+    for name in CONTROLLERS:
+        inp = prepare(sc, name)
+        ctrl = get_controller(name).for_mode(sc.passivity.mode)
+        outs = {}
+        for rows in ("full", "metrics"):
+            out = np.full((inp.n_steps, len(inp.columns)), 123.0)
+            n, _ = make_run_loop(ctrl, 1, rows)(inp.params, inp.controller_params, inp.x_ref, inp.v_ref,
+                                                inp.f_script, inp.held_fwd, inp.held_bwd, inp.delay_fwd,
+                                                inp.delay_bwd, inp.ring_n, out)
+            outs[rows] = out[:n]
+        for j, col in enumerate(inp.columns):
+            if col in METRIC_COLUMNS:
+                assert np.array_equal(outs["metrics"][:, j], outs["full"][:, j], equal_nan=True), (name, col)
+            else:
+                assert (outs["metrics"][:, j] == 123.0).all(), (name, col)
+
+
+def test_runs_not_kept_give_the_metrics_of_kept_ones_for_every_architecture(scenario_factory, channels):
+    """A 1-DOF run whose trace is not kept runs on the kernel of rows="metrics" (engine/batch.py);
+    kept, on the full one: the same metric vector, and simulate()'s."""
+    link = channels["uniform+bernoulli"]
+    sc = scenario_factory(duration_s=0.6, walls=[cfg.Wall(position_m=0.004)], fwd=link, bwd=link, seed=3)
+    names = list(CONTROLLERS)
+    n = len(names)
+    res = simulate_batch([sc] * (2 * n), names * 2, keep=tuple(range(n)))  # the first n kept
+    assert set(res.traces) == set(range(n))
+    for i, c in enumerate(names):
+        assert np.array_equal(res.metrics[n + i], res.metrics[i], equal_nan=True), c
+        assert np.array_equal(res.metrics[n + i], trace_metric_vector(simulate(sc, c)), equal_nan=True), c

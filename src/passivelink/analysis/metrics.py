@@ -73,6 +73,12 @@ METRIC_NAMES = (
     "channel_energy_min_J",
 )
 N_METRICS = len(METRIC_NAMES)
+# The trace columns the 1-DOF metric pass reads (metric_columns, metric_rows, metric_finish). A batch
+# run whose trace is not kept writes only these into its rows (engine/period.py, rows="metrics"):
+# ~20 stores a period fewer. tests/test_batch.py checks this list against the three functions'
+# source and the narrow kernel's metrics against the full one's.
+METRIC_COLUMNS = ("t", "x_m", "x_s", "f_h", "f_e", "f_fb", "f_s", "T2", "P_m", "P_s", "E_m", "E_s", "E_Bact",
+                  "P_ch_m", "P_ch_s")
 
 # How tables show metrics: (key, label with the unit shown, scale from SI; None = count/flag).
 METRIC_LABELS = (

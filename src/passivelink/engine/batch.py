@@ -14,7 +14,8 @@ compiles for single runs) inlined into the kernel -- and the metrics of `metrics
 axis the incremental pass of `analysis.metrics.metric_vector` (metric_columns, metric_rows,
 metric_finish), folded block by block while the run is simulated (`run_blocks_1dof`: BLOCK_ROWS
 periods at a time into a window of rows that stays in cache, instead of a second pass over a
-whole trace that does not), `ndof_metric_vector` over the whole trace on nd > 1 axes (the n-DOF
+whole trace that does not; a run whose trace is not kept writes only the columns that pass reads,
+the loop's rows="metrics" variant, a kernel of its own), `ndof_metric_vector` over the whole trace on nd > 1 axes (the n-DOF
 metric vector, NDOF_METRIC_NAMES: the 1-DOF names on norms, then the n-DOF-only ones) -- so there
 is no second copy of the maths.
 
@@ -55,7 +56,7 @@ from ..core.jit import jitable_alloc, specialise
 from ..core.jitcache import configure_cache
 from ..scenario.config import Scenario
 from .loop import make_run_loop, run_loop_parts
-from .period import period_tag
+from .period import rows_tag
 from .prepare import operator_inputs, pack_params
 from .threads import run_ranges, split_ranges
 
@@ -83,7 +84,7 @@ BLOCK_ROWS = 256
 WINDOW_ROWS = 2048
 
 
-_KERNELS: dict[tuple[str, int, str], object] = {}
+_KERNELS: dict[tuple[tuple[str, int, str], str], object] = {}
 _BUILD = threading.Lock()
 
 
@@ -94,20 +95,24 @@ def kernel_key(controller: str, nd: int = 1, mode: str = "per-axis") -> tuple[st
     return controller, nd, get_controller(controller).for_mode(mode).axes
 
 
-def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis"):
+def batch_kernel(controller: str, nd: int = 1, mode: str = "per-axis", rows: str = "full"):
     """The kernel of one controller on devices of nd axes in one passivity.mode (built once per
     process, also when threads -- a Dask worker's -- ask at once; compiled on its first call, cached
     on disk): kernel(lo, hi, ...) runs the runs of [lo, hi). On one axis in per-axis mode it is the
-    1-DOF kernel (metrics: metric_vector); above, its metrics are ndof_metric_vector's."""
+    1-DOF kernel (metrics: metric_vector); above, its metrics are ndof_metric_vector's.
+
+    rows="metrics" (1-DOF only): its periods write only the columns of the metric pass
+    (engine/period.ROWS), so it takes no run whose trace is kept; run_inputs gives those to the
+    "full" kernel (compiled only if a chunk keeps a trace)."""
     key = kernel_key(controller, nd, mode)
-    if key not in _KERNELS:
+    if (key, rows) not in _KERNELS:
         with _BUILD:
-            if key not in _KERNELS:
-                _KERNELS[key] = _make_kernel(controller, nd, key)
-    return _KERNELS[key]
+            if (key, rows) not in _KERNELS:
+                _KERNELS[(key, rows)] = _make_kernel(controller, nd, key, rows)
+    return _KERNELS[(key, rows)]
 
 
-def _make_kernel(controller: str, nd: int, key: tuple[str, int, str]):
+def _make_kernel(controller: str, nd: int, key: tuple[str, int, str], rows: str):
     ctrl = get_controller(controller).for_mode(key[2])
     # The plain loop (register_jitable), not its dispatcher run_loop_jit(controller): Numba keys a
     # cached closure by the pickled values of its free variables, and a dispatcher pickles with a
@@ -119,8 +124,8 @@ def _make_kernel(controller: str, nd: int, key: tuple[str, int, str]):
     width = len(columns)
     run_metrics = run_metrics_1dof if nd == 1 else run_metrics_ndof
     cols = column_map(columns) if nd > 1 else np.zeros((1, 2), dtype=np.int64)  # ndof_metric_vector's column map
-    tag = period_tag(ctrl, nd)
-    new_run, run_block = run_loop_parts(ctrl, nd)
+    tag = rows_tag(ctrl, nd, rows)
+    new_run, run_block = run_loop_parts(ctrl, nd, rows)
 
     @jitable_alloc
     @specialise(tag)
@@ -459,7 +464,8 @@ def ensure_schedules(inp: ChunkInputs) -> None:
 
 def run_inputs(inp: ChunkInputs) -> ChunkResult:
     """Run prepared chunk arrays on numba.get_num_threads() threads, kernel by kernel (controller,
-    axes, mode), the runs of each dealt out in ranges as the threads free up (engine/threads.py)."""
+    axes, mode; on one axis the runs whose trace is kept apart, batch_kernel's rows), the runs of
+    each dealt out in ranges as the threads free up (engine/threads.py)."""
     n_runs = len(inp.controllers)
     width_m = N_NDOF_METRICS if inp.ndof else N_METRICS
     metrics = np.full((n_runs, width_m), np.nan)
@@ -470,30 +476,43 @@ def run_inputs(inp: ChunkInputs) -> ChunkResult:
     n_threads = numba.get_num_threads()
     for key in dict.fromkeys(inp.groups):
         sel = np.array([i for i, g in enumerate(inp.groups) if g == key], dtype=np.int64)
-        c, nd, mode = key
-        width = len(get_controller(c).for_mode(mode).columns_for(nd))
-        keep = inp.keep[sel]
-        slots = np.full(sel.shape[0], -1, dtype=np.int64)
-        kept_here = np.nonzero(keep >= 0)[0]
-        slots[kept_here] = np.arange(kept_here.shape[0])
-        n_trace = int(inp.n_steps.max()) if kept_here.shape[0] else 0
-        traces = np.full((kept_here.shape[0], n_trace, width), np.nan)
-        m = np.full((sel.shape[0], N_METRICS if nd == 1 else N_NDOF_METRICS), np.nan)
-        r = np.zeros(sel.shape[0], dtype=np.int64)
-        kernel = batch_kernel(c, nd, mode)
-        pidx = inp.pidx[sel]
-        args = (pidx, inp.cidx[sel], inp.oidx, inp.params, inp.pcs[key], inp.x_ref, inp.v_ref, inp.f_script,
-                inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd, inp.delay_fwd, inp.delay_bwd,
-                inp.seeds[sel], inp.chan, inp.bidx, inp.base_fwd, inp.base_bwd, inp.walls, inp.n_walls, slots, m,
-                r, traces)
-        kernel(0, 0, *args)  # compiled (or loaded from the cache) here, before the threads start
-        run_ranges(lambda lo, hi: kernel(lo, hi, *args), split_ranges(inp.n_steps[pidx], n_threads, RANGE_STEPS),
-                   n_threads)
-        metrics[sel, :m.shape[1]] = m
-        rows[sel] = r
-        for j in kept_here:
-            kept[int(sel[j])] = traces[slots[j], :r[j]].copy()
+        if key[1] == 1:  # a 1-DOF run whose trace is not kept writes only the metric columns
+            parts = ((sel[inp.keep[sel] < 0], "metrics"), (sel[inp.keep[sel] >= 0], "full"))
+        else:
+            parts = ((sel, "full"),)
+        for part, variant in parts:
+            if part.shape[0]:
+                _launch(inp, key, part, variant, n_threads, metrics, rows, kept)
     return ChunkResult(metrics=metrics, rows=rows, traces=kept, steps=int(rows.sum()))
+
+
+def _launch(inp: ChunkInputs, key: tuple[str, int, str], sel: np.ndarray, variant: str, n_threads: int,
+            metrics: np.ndarray, rows: np.ndarray, kept: dict[int, np.ndarray]) -> None:
+    """Runs sel of the chunk (all of kernel group key) on the kernel of row variant `variant`:
+    their metric rows and row counts into metrics and rows, their kept traces into kept."""
+    c, nd, mode = key
+    width = len(get_controller(c).for_mode(mode).columns_for(nd))
+    keep = inp.keep[sel]
+    slots = np.full(sel.shape[0], -1, dtype=np.int64)
+    kept_here = np.nonzero(keep >= 0)[0]
+    slots[kept_here] = np.arange(kept_here.shape[0])
+    n_trace = int(inp.n_steps.max()) if kept_here.shape[0] else 0
+    traces = np.full((kept_here.shape[0], n_trace, width), np.nan)
+    m = np.full((sel.shape[0], N_METRICS if nd == 1 else N_NDOF_METRICS), np.nan)
+    r = np.zeros(sel.shape[0], dtype=np.int64)
+    kernel = batch_kernel(c, nd, mode, variant)
+    pidx = inp.pidx[sel]
+    args = (pidx, inp.cidx[sel], inp.oidx, inp.params, inp.pcs[key], inp.x_ref, inp.v_ref, inp.f_script,
+            inp.n_steps, inp.ring_n, inp.mconf, inp.held_fwd, inp.held_bwd, inp.delay_fwd, inp.delay_bwd,
+            inp.seeds[sel], inp.chan, inp.bidx, inp.base_fwd, inp.base_bwd, inp.walls, inp.n_walls, slots, m,
+            r, traces)
+    kernel(0, 0, *args)  # compiled (or loaded from the cache) here, before the threads start
+    run_ranges(lambda lo, hi: kernel(lo, hi, *args), split_ranges(inp.n_steps[pidx], n_threads, RANGE_STEPS),
+               n_threads)
+    metrics[sel, :m.shape[1]] = m
+    rows[sel] = r
+    for j in kept_here:
+        kept[int(sel[j])] = traces[slots[j], :r[j]].copy()
 
 
 def run_chunk(spec: ChunkSpec) -> ChunkResult:

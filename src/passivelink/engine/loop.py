@@ -15,10 +15,10 @@ from ..controllers.base import Controller
 from ..core.jit import jitable, jitable_alloc, specialise
 from ..core.layout import DEVICE, MAX_DOF, P_MASTER, P_SLAVE, RX_SEQ, RX_WIDTH, SE_WIDTH
 from ..plants.builtin import PLANT_WORK
-from .period import PERIOD_WORK, make_period, period_tag
+from .period import PERIOD_WORK, make_period, rows_tag
 
-_LOOPS: dict[tuple[str, int, str], object] = {}
-_PARTS: dict[tuple[str, int, str], tuple[object, object]] = {}
+_LOOPS: dict[tuple[str, int, str, str], object] = {}
+_PARTS: dict[tuple[str, int, str, str], tuple[object, object]] = {}
 
 
 @jitable_alloc
@@ -29,21 +29,23 @@ def new_receiver():
     return rx
 
 
-def make_run_loop(ctrl: Controller, nd: int = 1):
+def make_run_loop(ctrl: Controller, nd: int = 1, rows: str = "full"):
     """run_loop(p, pc, x_ref, v_ref, f_script, held_fwd, held_bwd, delay_fwd, delay_bwd, ring_n, out)
     of controller `ctrl` on devices of nd axes -> (rows_valid, diverged); fills out (n_steps x
-    len(ctrl.columns_for(nd))). The operator's inputs hold nd values per period, period after period."""
-    key = (ctrl.name, nd, ctrl.axes)
+    len(ctrl.columns_for(nd))). The operator's inputs hold nd values per period, period after period.
+    rows: which columns of a row the periods write (engine/period.ROWS; "metrics" leaves the rest
+    as they were)."""
+    key = (ctrl.name, nd, ctrl.axes, rows)
     if key in _LOOPS:
         return _LOOPS[key]
-    step = make_period(ctrl, nd).step
+    step = make_period(ctrl, nd, rows).step
     copies = ctrl.copies(nd)
     w_ms = ctrl.master_state.width * copies
     w_ss = ctrl.slave_state.width * copies
     w_fw = ctrl.forward.width * copies
     w_bw = ctrl.backward.width * copies
     w_devs = DEVICE.width * MAX_DOF
-    tag = period_tag(ctrl, nd)
+    tag = rows_tag(ctrl, nd, rows)
 
     @jitable
     @specialise(tag)
@@ -113,8 +115,8 @@ def make_run_loop(ctrl: Controller, nd: int = 1):
     return run_loop
 
 
-def run_loop_parts(ctrl: Controller, nd: int = 1):
-    """(new_run, run_block) of make_run_loop(ctrl, nd): run_loop is new_run then one run_block over
-    all periods; the batch kernel calls run_block on blocks of periods (engine/batch.py)."""
-    make_run_loop(ctrl, nd)
-    return _PARTS[(ctrl.name, nd, ctrl.axes)]
+def run_loop_parts(ctrl: Controller, nd: int = 1, rows: str = "full"):
+    """(new_run, run_block) of make_run_loop(ctrl, nd, rows): run_loop is new_run then one run_block
+    over all periods; the batch kernel calls run_block on blocks of periods (engine/batch.py)."""
+    make_run_loop(ctrl, nd, rows)
+    return _PARTS[(ctrl.name, nd, ctrl.axes, rows)]

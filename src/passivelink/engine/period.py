@@ -44,11 +44,11 @@ from ..plants.builtin import device_read, master_advance, slave_advance, slave_c
 NAN = math.nan
 
 
-def make_log_half(ctrl: Controller, side: str, nd: int = 1):
+def make_log_half(ctrl: Controller, side: str, nd: int = 1, rows: str = "full"):
     """Step 6 of one side, generated for controller `ctrl` on devices of nd axes: log(t, rx, st,
     row) writes the age and delay rate of the packet in use, the half's declared signals
     (row[column of axis i] = st[axis i's slot]) and NaN in the standard signal columns it does not
-    log.
+    log. rows="metrics": only those of analysis.metrics.METRIC_COLUMNS (make_period).
 
     Generated as straight-line code with constant offsets (one assignment per column), because a
     loop over index arrays compiles to gathers and scatters: measured 1.20 vs 1.05 ms for a 20 s
@@ -61,7 +61,8 @@ def make_log_half(ctrl: Controller, side: str, nd: int = 1):
     trace = trace_layout(ctrl, nd)
     c_age, c_tdot = (trace.offset("T2"), trace.offset("Tdot2")) if side == "master" else \
         (trace.offset("T1"), trace.offset("Tdot1"))
-    name = f"log_{side}__{re.sub(r'[^0-9A-Za-z_]', '_', period_tag(ctrl, nd))}"
+    name = f"log_{side}__{re.sub(r'[^0-9A-Za-z_]', '_', rows_tag(ctrl, nd, rows))}"
+    written = _written_columns(trace, rows)
     pairs = []
     for col, slot in signals.items():
         k = state.offset(slot)
@@ -80,9 +81,9 @@ def make_log_half(ctrl: Controller, side: str, nd: int = 1):
     # every load before the first store: the compiler must assume that `row` may alias `st` and
     # `rx`, so a load after a store to the row could not be moved ahead of it
     lines += [f"    s{j} = st[{k}]" for j, (_, k) in enumerate(pairs)]
-    lines += [f"    row[{c_age}] = age", f"    row[{c_tdot}] = tdot"]
-    lines += [f"    row[{c}] = s{j}" for j, (c, _) in enumerate(pairs)]
-    lines += [f"    row[{c}] = NAN" for c in _unlogged(ctrl, side, signals, nd)]
+    lines += [f"    row[{c}] = {v}" for c, v in ((c_age, "age"), (c_tdot, "tdot")) if c in written]
+    lines += [f"    row[{c}] = s{j}" for j, (c, _) in enumerate(pairs) if c in written]
+    lines += [f"    row[{c}] = NAN" for c in _unlogged(ctrl, side, signals, nd) if c in written]
     namespace = {"NAN": NAN}
     exec(compile("\n".join(lines) + "\n", f"<passivelink.engine.period {name}>", "exec"), namespace)
     fn = namespace[name]
@@ -100,6 +101,39 @@ def trace_layout(ctrl: Controller, nd: int) -> Block:
 def period_tag(ctrl: Controller, nd: int) -> str:
     """The name the compiled functions of (ctrl, nd, its axes mode) carry (core/jit.specialise)."""
     return ctrl.name + (f"__dof{nd}" if nd > 1 else "") + ("__vector" if ctrl.axes == "vector" else "")
+
+
+# What a period writes into its row: "full", every trace column (every engine, every kept trace);
+# "metrics", only the columns the 1-DOF metric pass reads (analysis.metrics.METRIC_COLUMNS), for
+# the batch kernel's runs whose trace is not kept: the other ~20 stores a period were ~6 % of such a
+# run (docs/benchmarks.md). The period's operations and their order are the same in both.
+ROWS = ("full", "metrics")
+
+
+def rows_tag(ctrl: Controller, nd: int, rows: str) -> str:
+    """period_tag, plus the row variant when it is not the full one."""
+    return period_tag(ctrl, nd) + ("" if rows == "full" else "__metric_rows")
+
+
+def _written_columns(trace: Block, rows: str):
+    """The column offsets a period of this row variant writes (None: all)."""
+    if rows not in ROWS:
+        raise ValueError(f"rows {rows!r}: must be one of {', '.join(ROWS)}")
+    if rows == "full":
+        return _ALL
+    from ..analysis.metrics import METRIC_COLUMNS  # the columns the metric pass reads
+
+    return frozenset(trace.offset(c) for c in METRIC_COLUMNS)
+
+
+class _All:
+    """Every column (the full rows' `written`)."""
+
+    def __contains__(self, c) -> bool:
+        return True
+
+
+_ALL = _All()
 
 
 @jitable
@@ -220,22 +254,24 @@ def _unlogged(ctrl: Controller, side: str, signals: dict, nd: int) -> list[int]:
     return out
 
 
-_CACHE: dict[tuple[str, int, str], Period] = {}
+_CACHE: dict[tuple[str, int, str, str], Period] = {}
 
 
-def make_period(ctrl: Controller, nd: int = 1) -> Period:
+def make_period(ctrl: Controller, nd: int = 1, rows: str = "full") -> Period:
     """The period functions of controller `ctrl` on devices of nd axes (built once per controller,
-    nd and process). Every axis runs the controller's halves on its own state and payload (the
-    per-axis generalisation: docs/ndof.md)."""
-    key = (ctrl.name, nd, ctrl.axes)
+    nd, row variant (ROWS) and process). Every axis runs the controller's halves on its own state
+    and payload (the per-axis generalisation: docs/ndof.md)."""
+    key = (ctrl.name, nd, ctrl.axes, rows)
     if key in _CACHE:
         return _CACHE[key]
     if not 1 <= nd <= MAX_DOF:
         raise ValueError(f"ndof {nd}: must be 1 to {MAX_DOF}")
-    tag = period_tag(ctrl, nd)
+    if rows != "full" and nd != 1:
+        raise ValueError(f"rows {rows!r}: the metric pass's rows are those of one axis (nd = 1)")
+    tag = rows_tag(ctrl, nd, rows)
     vector = ctrl.axes == "vector"
-    log_master = make_log_half(ctrl, "master", nd)
-    log_slave = make_log_half(ctrl, "slave", nd)
+    log_master = make_log_half(ctrl, "master", nd, rows)
+    log_slave = make_log_half(ctrl, "slave", nd, rows)
     master_step = ctrl.master_step
     slave_step = ctrl.slave_step
     w_ms, w_ss = ctrl.master_state.width, ctrl.slave_state.width  # one axis's (per-axis halves)
@@ -245,6 +281,10 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
     c_t, c_xm, c_vm, c_xs, c_vs, c_fh, c_fe, c_ffb, c_fs, c_xref, c_dfw, c_dbw = (
         trace.offset(c) for c in ("t", "x_m", "v_m", "x_s", "v_s", "f_h", "f_e", "f_fb", "f_s", "x_ref",
                                   "delay_fwd", "delay_bwd"))
+    # constants of the closure, so the compiler drops the stores a row variant does not make
+    written = _written_columns(trace, rows)
+    w_t, w_xm, w_vm, w_xs, w_vs, w_fh, w_fe, w_ffb, w_fs, w_xref, w_dfw, w_dbw = (
+        c in written for c in (c_t, c_xm, c_vm, c_xs, c_vs, c_fh, c_fe, c_ffb, c_fs, c_xref, c_dfw, c_dbw))
 
     @jitable
     @specialise(tag)
@@ -339,26 +379,38 @@ def make_period(ctrl: Controller, nd: int = 1) -> Period:
         # plant and channel columns
         log_master(t, rx_m, ms, row)
         log_slave(t, rx_s, ss, row)
-        row[c_t] = t
+        if w_t:
+            row[c_t] = t
         hand = p[P_OP_HAND] > 0.0
         bad = False
         xb = p[P_X_BOUND]
         vb = p[P_V_BOUND]
         for i in range(nd):
-            row[c_xm + i] = x_m[i]
-            row[c_vm + i] = v_m[i]
-            row[c_xs + i] = x_s[i]
-            row[c_vs + i] = v_s[i]
-            row[c_fh + i] = f_h[i]
-            row[c_fe + i] = f_e[i]
-            row[c_ffb + i] = -fa_m[i]
-            row[c_fs + i] = fa_s[i]
-            row[c_xref + i] = x_ref[o + i] if hand else NAN
+            if w_xm:
+                row[c_xm + i] = x_m[i]
+            if w_vm:
+                row[c_vm + i] = v_m[i]
+            if w_xs:
+                row[c_xs + i] = x_s[i]
+            if w_vs:
+                row[c_vs + i] = v_s[i]
+            if w_fh:
+                row[c_fh + i] = f_h[i]
+            if w_fe:
+                row[c_fe + i] = f_e[i]
+            if w_ffb:
+                row[c_ffb + i] = -fa_m[i]
+            if w_fs:
+                row[c_fs + i] = fa_s[i]
+            if w_xref:
+                row[c_xref + i] = x_ref[o + i] if hand else NAN
             xm1, vm1, xs1, vs1 = x_m1[i], v_m1[i], x_s1[i], v_s1[i]
             bad = bad or not (math.isfinite(xm1) and math.isfinite(vm1) and math.isfinite(xs1) and math.isfinite(vs1))
             bad = bad or abs(xm1) > xb or abs(xs1) > xb or abs(vm1) > vb or abs(vs1) > vb
-        row[c_dfw] = delay_fwd[n]
-        row[c_dbw] = delay_bwd[n]
+        if w_dfw:
+            row[c_dfw] = delay_fwd[n]
+        if w_dbw:
+            row[c_dbw] = delay_bwd[n]
         return bad
 
     def packed(side):
