@@ -47,7 +47,7 @@ import math
 import numpy as np
 
 from ..controllers.base import PASSIVITY_CODES
-from ..core.jit import jitable, jitable_alloc
+from ..core.jit import index, jitable, jitable_alloc
 from ..core import layout as L
 
 METRIC_NAMES = (
@@ -155,10 +155,10 @@ def metric_columns(tr, off, lo, hi, contact, fe, contact_threshold):
     # previous row every row (the compiler cannot prove contact does not alias tr or fe)
     c = contact[lo]
     for i in range(lo, hi):
-        f_e = tr[i - off, L.C_FE]
-        fe[i] = f_e
+        f_e = tr[index(i - off), L.C_FE]
+        fe[index(i)] = f_e
         c += 1 if abs(f_e) > contact_threshold else 0
-        contact[i + 1] = c
+        contact[index(i + 1)] = c
 
 
 @jitable
@@ -197,7 +197,7 @@ def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_thres
     free_next = st[MS_FREE_NEXT] != 0.0
     i = int(st[MS_DONE])
     while i < hi:
-        row = tr[i - off]
+        row = tr[index(i - off)]  # index(): rows, contact and fe are read at indices >= 0
         t2 = row[L.C_T2]
         j = i - int(round(t2 * inv_dt)) if t2 == t2 else -1
         if not final and j >= n:
@@ -214,18 +214,18 @@ def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_thres
             emax = abs(e)
         if t2 == t2:
             if 0 <= j < n:  # a negative age (a clock offset's uncertainty, --ages offset) stays in the trace
-                fa = fe[j]
+                fa = fe[index(j)]
                 if abs(fa) > contact_threshold:
                     d = f_fb - fa
                     s_ft += d * d
                     cnt += 1
         free = free_next
         if i + 1 < n:
-            free_next = contact[min(n, i + g + 2)] - contact[max(0, i + 1 - g)] == 0
+            free_next = contact[index(min(n, i + g + 2))] - contact[index(max(0, i + 1 - g))] == 0
         else:
             free_next = False
         if i + 1 < n:
-            f_fb1 = tr[i + 1 - off, L.C_FFB]
+            f_fb1 = tr[index(i + 1 - off), L.C_FFB]
             step_change = abs(f_fb1 - f_fb)
             if step_change > peak_rate:
                 peak_rate = step_change
@@ -249,24 +249,24 @@ def metric_rows(st, tr, off, hi, n, final, contact, fe, check, dt, contact_thres
             if row[L.C_PM] < -power_eps or row[L.C_PS] < -power_eps:
                 viol += 1
         if i > 0:
-            y = a * (y + f_fb - tr[i - 1 - off, L.C_FFB])
+            y = a * (y + f_fb - tr[index(i - 1 - off), L.C_FFB])
         if free:
             s_hf += y * y
             n_hf += 1
             if free_next:
-                d = tr[i + 1 - off, L.C_FFB] - f_fb
+                d = tr[index(i + 1 - off), L.C_FFB] - f_fb
                 tv += abs(d)
                 n_tv += 1
-                if i + 2 < n and contact[min(n, i + g + 3)] - contact[max(0, i + 2 - g)] == 0:
-                    d1 = tr[i + 2 - off, L.C_FFB] - tr[i + 1 - off, L.C_FFB]
+                if i + 2 < n and contact[index(min(n, i + g + 3))] - contact[index(max(0, i + 2 - g))] == 0:
+                    d1 = tr[index(i + 2 - off), L.C_FFB] - tr[index(i + 1 - off), L.C_FFB]
                     if abs(d) > chatter_threshold and abs(d1) > chatter_threshold and d * d1 < 0.0:
                         chatter += 1
         if i + 1 < n:
-            dxm = tr[i + 1 - off, L.C_XM] - x_m
+            dxm = tr[index(i + 1 - off), L.C_XM] - x_m
             e_op += row[L.C_FH] * dxm
             if e_op < e_min:
                 e_min = e_op
-            e_act += -f_fb * dxm + row[L.C_FS] * (tr[i + 1 - off, L.C_XS] - x_s)
+            e_act += -f_fb * dxm + row[L.C_FS] * (tr[index(i + 1 - off), L.C_XS] - x_s)
         e_ch += (row[L.C_P_CH_M] - row[L.C_P_CH_S]) * dt
         if e_ch < e_ch_min:
             e_ch_min = e_ch

@@ -57,7 +57,20 @@ def register_all() -> None:
         pending = list(_PENDING)
         _PENDING.clear()
         for fn, options in pending:  # as the decorators were written before: @register_jitable(_nrt=False), @register_jitable
-            register_jitable(**options)(fn) if options else register_jitable(fn)
+            build = options.get("compiled_by")
+            if build is not None:
+                _register_compiled_by(fn, build)
+            else:
+                register_jitable(**options)(fn) if options else register_jitable(fn)
+
+
+def _register_compiled_by(fn, build) -> None:
+    """Compiled callers of fn get build()'s function instead of fn's source (register_jitable's own
+    mechanism, an overload, with another implementation)."""
+    from numba.extending import overload
+
+    impl = build()
+    overload(fn, jit_options={"_nrt": False}, strict=False)(lambda *args, **kwargs: impl)
 
 
 def registered() -> bool:
@@ -82,6 +95,34 @@ def jitable_alloc(fn):
     return _mark(fn, {})
 
 
+def jitable_compiled_by(build):
+    """A block whose compiled form is not its Python source: compiled callers get build()'s
+    function, built at registration (after Numba is imported). The interpreter calls the decorated
+    function as is. The two must return the same values for every argument the callers pass."""
+
+    def mark(fn):
+        return _mark(fn, {"compiled_by": build})
+
+    return mark
+
+
+def _index_compiled():
+    import numpy as np
+
+    def index_compiled(i):
+        return np.uint64(i)
+
+    return index_compiled
+
+
+@jitable_compiled_by(_index_compiled)
+def index(i):
+    """An array index the caller knows is >= 0: the int itself; compiled, the same number as an
+    unsigned integer, for which Numba emits no negative-index wrap-around (a test, a shift and an
+    add per access: ~2 of the ~12 ns a row of the metric pass took, measured)."""
+    return i
+
+
 def specialise(tag: str):
     """Decorator: give a function generated per controller a name of its own, e.g. slave_half__tdpa.
 
@@ -101,4 +142,4 @@ def specialise(tag: str):
     return rename
 
 
-__all__ = ["INLINE_THRESHOLD", "jitable", "jitable_alloc", "register_all", "registered", "specialise"]
+__all__ = ["INLINE_THRESHOLD", "index", "jitable", "jitable_alloc", "jitable_compiled_by", "register_all", "registered", "specialise"]
