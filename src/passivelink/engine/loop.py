@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..controllers.base import Controller
-from ..core.jit import jitable, jitable_alloc, specialise
+from ..core.jit import index, jitable, jitable_alloc, specialise
 from ..core.layout import DEVICE, MAX_DOF, P_MASTER, P_SLAVE, RX_SEQ, RX_WIDTH, SE_WIDTH
 from ..plants.builtin import PLANT_WORK
 from .period import PERIOD_WORK, make_period, rows_tag
@@ -64,7 +64,7 @@ def make_run_loop(ctrl: Controller, nd: int = 1, rows: str = "full"):
             bad = step(n, p, pc, dev_m, dev_s, state[a], state[a + 1], state[a + 2], state[a + 3], state[b],
                        state[b + 1], state[b + 2], state[b + 3], ms, ss, rx_m, rx_s, se_m, se_s, pay_m, pay_s, tx_f,
                        tx_b, ring_f, ring_b, held_fwd, held_bwd, delay_fwd, delay_bwd, f_script, x_ref, v_ref,
-                       out[n - off], pw, plw)
+                       out[index(n - off)], pw, plw)
             if bad:
                 return n + 1, True
             a = b

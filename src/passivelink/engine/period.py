@@ -33,7 +33,7 @@ import re
 
 from ..channel.receiver import accept, delay_rate
 from ..controllers.base import Controller, state_signal_map
-from ..core.jit import jitable, specialise
+from ..core.jit import index, jitable, specialise
 from ..core.layout import (
     DEVICE, MAX_DOF, N_PARAMS, RECEIVER, P_DT, P_MASTER, P_OP_HAND, P_SLAVE, P_TDOT_MAX, P_TDOT_MODE, P_TDOT_TAU,
     P_V_BOUND, P_X_BOUND, P_SAMPLED, RX_N_ACCEPTED, RX_SEND_T, RX_TDOT, SIGNAL_COLUMNS, TRACE,
@@ -359,16 +359,16 @@ def make_period(ctrl: Controller, nd: int = 1, rows: str = "full") -> Period:
         slave_contact(p, x_s, v_s, nd, e[0], e[1], e[2])
         # 1 + 3. delivery and the halves; the packets sent go into the channel store
         slot = n % ring_n
-        kb = held_bwd[n]
-        master_half(t, p, pc, devs_m, ms, rx_m, pay_m, kb, kb * dt, ring_b[ring_slot(kb, n, slot, ring_n)], xm_meas,
-                    vm_meas, tx_f, cmd_m)
-        kf = held_fwd[n]
-        slave_half(t, p, pc, devs_s, ss, rx_s, pay_s, kf, kf * dt, ring_f[ring_slot(kf, n, slot, ring_n)], xs_meas,
-                   vs_meas, e, tx_b, cmd_s)
+        kb = held_bwd[index(n)]  # index(): n, the ring rows are >= 0 (no wrap-around code compiled)
+        master_half(t, p, pc, devs_m, ms, rx_m, pay_m, kb, kb * dt, ring_b[index(ring_slot(kb, n, slot, ring_n))],
+                    xm_meas, vm_meas, tx_f, cmd_m)
+        kf = held_fwd[index(n)]
+        slave_half(t, p, pc, devs_s, ss, rx_s, pay_s, kf, kf * dt, ring_f[index(ring_slot(kf, n, slot, ring_n))],
+                   xs_meas, vs_meas, e, tx_b, cmd_s)
         for j in range(tx_f.shape[0]):
-            ring_f[slot, j] = tx_f[j]
+            ring_f[index(slot), j] = tx_f[j]
         for j in range(tx_b.shape[0]):
-            ring_b[slot, j] = tx_b[j]
+            ring_b[index(slot), j] = tx_b[j]
         # 4-5. operator and plants over the period
         o = n * nd
         master_advance(p, nd, x_m, v_m, f_script[o:o + nd], x_ref[o:o + nd], v_ref[o:o + nd], cmd_m[0], cmd_m[1],
