@@ -59,3 +59,24 @@ def test_seed_pool_state_and_draws_are_numpys(words, n):
 
 def test_fits_words():
     assert P.fits_words(0, 2**32 - 1) and not P.fits_words(2**32) and not P.fits_words(-1)
+
+
+U64 = st.integers(0, 2**64 - 1)
+
+
+@njit(cache=True)
+def _lcg128_compiled(s_hi, s_lo, inc_hi, inc_lo):
+    return P.lcg128(s_hi, s_lo, inc_hi, inc_lo)
+
+
+@settings(max_examples=300)
+@given(U64, U64, U64, U64)
+def test_lcg128_compiled_and_interpreted_are_the_128_bit_multiply_add(s_hi, s_lo, inc_hi, inc_lo):
+    """lcg128 has two forms (core/jit.jitable_compiled_by): the interpreter's 32-bit products and
+    the compiled i128 instructions. Oracle: Python's integers, mod 2^128."""
+    exact = (((s_hi << 64) | s_lo) * P.MULTIPLIER_128 + ((inc_hi << 64) | inc_lo)) % 2**128
+    want = (exact >> 64, exact & (2**64 - 1))
+    args = [np.uint64(w) for w in (s_hi, s_lo, inc_hi, inc_lo)]
+    assert tuple(int(w) for w in _lcg128_compiled(*args)) == want
+    with np.errstate(over="ignore"):  # NumPy scalars warn on the wrap-around the algorithm relies on
+        assert tuple(int(w) for w in P.lcg128(*args)) == want

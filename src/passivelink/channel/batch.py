@@ -174,29 +174,12 @@ def _packet_delay(k, uniform, low, span, base, bern, p, d_max, dh, dl, di_h, di_
 
 
 @jitable
-def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
-                       rng_state, work, words):
-    """All four channel arrays of one run drawn in compiled code (length = delay_fwd.shape[0]):
-    what prepare gives for a scenario whose kernel_channel is chan, run with seed -- the delays
-    of channel/models.direction_delays and the held sequences of channel/schedule.fill_held.
-
-    One pass over the packets: both directions' delay and loss generators advance together
-    (four independent dependency chains: the LCG's multiply latency is what a draw costs) and
-    each packet goes into its direction's held sequence as it is drawn (schedule.held_push), so
-    each array is written once, in order.
-    rng_state: (4, 4) uint64, work: 8 uint64, words: 4 uint64 scratch (blocks allocate nothing).
-    """
+def _draw_packets(uni_f, bern_f, uni_b, bern_b, low_f, span_f, p_f, max_f, low_b, span_b, p_b, max_b,
+                  base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state):
+    """sample_run_channel's pass over the packets, from the seeded generators in rng_state. Called
+    with literal flags for the common links (uniform delay, Bernoulli loss both ways): inlined, the
+    compiler then drops the four flag tests from the loop."""
     n = delay_fwd.shape[0]
-    cf = chan[0]
-    cb = chan[1]
-    _seed_link(seed, cf, rng_state[0], rng_state[1], work, words)
-    _seed_link(seed, cb, rng_state[2], rng_state[3], work, words)
-    uni_f = cf[CH_DELAY_KIND] == DELAY_UNIFORM
-    bern_f = cf[CH_LOSS_KIND] == LOSS_BERNOULLI
-    low_f, span_f, p_f, max_f = cf[CH_LOW], cf[CH_RANGE], cf[CH_LOSS_P], cf[CH_MAX_DELAY]
-    uni_b = cb[CH_DELAY_KIND] == DELAY_UNIFORM
-    bern_b = cb[CH_LOSS_KIND] == LOSS_BERNOULLI
-    low_b, span_b, p_b, max_b = cb[CH_LOW], cb[CH_RANGE], cb[CH_LOSS_P], cb[CH_MAX_DELAY]
     fdh, fdl, fdi_h, fdi_l = rng_state[0, 0], rng_state[0, 1], rng_state[0, 2], rng_state[0, 3]
     flh, fll, fli_h, fli_l = rng_state[1, 0], rng_state[1, 1], rng_state[1, 2], rng_state[1, 3]
     bdh, bdl, bdi_h, bdi_l = rng_state[2, 0], rng_state[2, 1], rng_state[2, 2], rng_state[2, 3]
@@ -212,6 +195,37 @@ def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, de
         delay_bwd[k] = d_b
         newest_f = held_push(k, d_f, dt, ring_n, held_fwd, newest_f)
         newest_b = held_push(k, d_b, dt, ring_n, held_bwd, newest_b)
+
+
+@jitable
+def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
+                       rng_state, work, words):
+    """All four channel arrays of one run drawn in compiled code (length = delay_fwd.shape[0]):
+    what prepare gives for a scenario whose kernel_channel is chan, run with seed -- the delays
+    of channel/models.direction_delays and the held sequences of channel/schedule.fill_held.
+
+    One pass over the packets: both directions' delay and loss generators advance together
+    (four independent dependency chains: the LCG's multiply latency is what a draw costs) and
+    each packet goes into its direction's held sequence as it is drawn (schedule.held_push), so
+    each array is written once, in order.
+    rng_state: (4, 4) uint64, work: 8 uint64, words: 4 uint64 scratch (blocks allocate nothing).
+    """
+    cf = chan[0]
+    cb = chan[1]
+    _seed_link(seed, cf, rng_state[0], rng_state[1], work, words)
+    _seed_link(seed, cb, rng_state[2], rng_state[3], work, words)
+    uni_f = cf[CH_DELAY_KIND] == DELAY_UNIFORM
+    bern_f = cf[CH_LOSS_KIND] == LOSS_BERNOULLI
+    low_f, span_f, p_f, max_f = cf[CH_LOW], cf[CH_RANGE], cf[CH_LOSS_P], cf[CH_MAX_DELAY]
+    uni_b = cb[CH_DELAY_KIND] == DELAY_UNIFORM
+    bern_b = cb[CH_LOSS_KIND] == LOSS_BERNOULLI
+    low_b, span_b, p_b, max_b = cb[CH_LOW], cb[CH_RANGE], cb[CH_LOSS_P], cb[CH_MAX_DELAY]
+    if uni_f and bern_f and uni_b and bern_b:  # the common links: flags the compiler sees as constants
+        _draw_packets(True, True, True, True, low_f, span_f, p_f, max_f, low_b, span_b, p_b, max_b,
+                      base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state)
+    else:
+        _draw_packets(uni_f, bern_f, uni_b, bern_b, low_f, span_f, p_f, max_f, low_b, span_b, p_b, max_b,
+                      base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state)
 
 
 @njit(cache=True, nogil=True)

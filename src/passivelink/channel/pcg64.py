@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.jit import jitable
+from ..core.jit import jitable, jitable_compiled_by
 
 U32_MASK = np.uint64(0xFFFFFFFF)
 _S16 = np.uint64(16)
@@ -43,6 +43,7 @@ _S58 = np.uint64(58)
 _S63 = np.uint64(63)
 _S64 = np.uint64(64)
 _TWO_M53 = 1.0 / 9007199254740992.0
+MULTIPLIER_128 = (int(MUL_HI) << 64) | int(MUL_LO)
 
 
 def fits_words(*words: int) -> bool:
@@ -100,9 +101,9 @@ def generate_state64(pool, out):
         out[i] = word
 
 
-@jitable
 def _mulhi64(a, b):
-    """High 64 bits of the 128-bit product a * b (uint64)."""
+    """High 64 bits of the 128-bit product a * b (uint64), from four 32 x 32-bit products (what the
+    interpreter's lcg128 runs)."""
     a_lo = a & U32_MASK
     a_hi = a >> _S32
     b_lo = b & U32_MASK
@@ -115,17 +116,58 @@ def _mulhi64(a, b):
     return hi_hi + (hi_lo >> _S32) + (cross >> _S32)
 
 
+def _lcg128_native():
+    """The compiled lcg128: (state * MULTIPLIER_128 + inc) mod 2^128 on LLVM's i128 (a numba
+    intrinsic, built at registration, when Numba is imported)."""
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic
+
+    u64 = types.uint64
+
+    @intrinsic
+    def lcg128_i128(typingctx, s_hi, s_lo, inc_hi, inc_lo):
+        if not all(a == u64 for a in (s_hi, s_lo, inc_hi, inc_lo)):
+            return None  # the callers' typed constants keep every word uint64
+        sig = types.UniTuple(u64, 2)(u64, u64, u64, u64)
+
+        def codegen(context, builder, signature, args):
+            i64, i128 = ir.IntType(64), ir.IntType(128)
+            w64 = ir.Constant(i128, 64)
+
+            def join(hi, lo):
+                return builder.or_(builder.shl(builder.zext(hi, i128), w64), builder.zext(lo, i128))
+
+            nxt = builder.add(builder.mul(join(args[0], args[1]), ir.Constant(i128, MULTIPLIER_128)),
+                              join(args[2], args[3]))
+            return context.make_tuple(builder, signature.return_type,
+                                      (builder.trunc(builder.lshr(nxt, w64), i64), builder.trunc(nxt, i64)))
+
+        return sig, codegen
+
+    def lcg128_compiled(s_hi, s_lo, inc_hi, inc_lo):
+        return lcg128_i128(s_hi, s_lo, inc_hi, inc_lo)
+
+    return lcg128_compiled
+
+
+@jitable_compiled_by(_lcg128_native)
+def lcg128(s_hi, s_lo, inc_hi, inc_lo):
+    """PCG64's LCG step, (state * MULTIPLIER_128 + inc) mod 2^128, on 128-bit numbers as (hi, lo)
+    uint64 halves: (new hi, new lo). The interpreter runs this body; compiled callers get
+    _lcg128_native's three i128 instructions (x86-64: one widening mul, two imuls), not the
+    high half of a product from four 32-bit ones. tests/test_pcg64.py compares both with NumPy."""
+    lo = s_lo * MUL_LO
+    hi = _mulhi64(s_lo, MUL_LO) + s_hi * MUL_LO + s_lo * MUL_HI
+    n_lo = lo + inc_lo
+    n_hi = hi + inc_hi + (_ONE if n_lo < lo else np.uint64(0))
+    return n_hi, n_lo
+
+
 @jitable
 def pcg_step(st):
     """One LCG step of the state st = [state_hi, state_lo, inc_hi, inc_lo] (in place)."""
-    s_hi = st[0]
-    s_lo = st[1]
-    lo = s_lo * MUL_LO
-    hi = _mulhi64(s_lo, MUL_LO) + s_hi * MUL_LO + s_lo * MUL_HI
-    new_lo = lo + st[3]
-    carry = _ONE if new_lo < lo else np.uint64(0)
-    st[0] = hi + st[2] + carry
-    st[1] = new_lo
+    st[0], st[1] = lcg128(st[0], st[1], st[2], st[3])
 
 
 @jitable
@@ -173,10 +215,7 @@ def next_double_state(s_hi, s_lo, inc_hi, inc_lo):
     What a sampling loop calls, so that the state stays in registers (an array state would be
     stored and reloaded at every draw: the compiler cannot prove the output does not alias it).
     """
-    lo = s_lo * MUL_LO
-    hi = _mulhi64(s_lo, MUL_LO) + s_hi * MUL_LO + s_lo * MUL_HI
-    n_lo = lo + inc_lo
-    n_hi = hi + inc_hi + (_ONE if n_lo < lo else np.uint64(0))
+    n_hi, n_lo = lcg128(s_hi, s_lo, inc_hi, inc_lo)
     v = n_hi ^ n_lo
     rot = n_hi >> _S58
     v = (v >> rot) | (v << ((_S64 - rot) & _S63))
