@@ -61,6 +61,7 @@ import json
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -74,23 +75,28 @@ sys.path.insert(0, str(HERE))
 
 
 CPU = {}  # name -> CPU seconds (all threads) of the best repetition
+MEDIAN = {}  # name -> the median wall time of the repetitions
 
 
 def best_of(fn, reps, name=None):
     """Smallest wall time of `reps` calls (the machine is shared; the minimum is the least noisy).
 
     The CPU time of that call (process_time: all threads) is kept in CPU[name]: on a loaded
-    machine steps per CPU-second x cores says what an idle one would reach.
+    machine steps per CPU-second x cores says what an idle one would reach. The median wall time
+    of the calls goes into MEDIAN[name] (the table shows it next to the best where it is kept).
     """
     best = (float("inf"), 0.0)
+    walls = []
     out = None
     for _ in range(reps):
         c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        walls.append(wall)
         best = min(best, (wall, cpu))
     if name:
         CPU[name] = best[1]
+        MEDIAN[name] = statistics.median(walls)
     return best[0], out
 
 
@@ -175,6 +181,7 @@ def bench_engines(cfg, out):
     out["batch_threads"] = numba.get_num_threads()
     out["compiled_batch_steps_per_s"] = res.steps / t
     out["compiled_batch_steps_per_cpu_s"] = res.steps / CPU["batch"]
+    out["compiled_batch_steps_per_s_median"] = res.steps / MEDIAN["batch"]
     out["batch_prepare_s_per_run"] = t_prep / runs
     out["batch_end_to_end_steps_per_s"] = res.steps / (t + t_prep)
     out["batch_over_reference"] = out["compiled_batch_steps_per_s"] / out["reference_steps_per_s"]
@@ -184,6 +191,7 @@ def bench_engines(cfg, out):
     t_prep_np, inputs_np = best_of(lambda: prepare_chunk(spec_np), 1)
     t, res_np = best_of(lambda: run_inputs(inputs_np), cfg["reps"], "batch_predrawn")
     out["compiled_batch_predrawn_channel_steps_per_s"] = res_np.steps / t
+    out["compiled_batch_predrawn_channel_steps_per_s_median"] = res_np.steps / MEDIAN["batch_predrawn"]
     out["batch_numpy_prepare_s_per_run"] = t_prep_np / runs
     out["batch_predrawn_matches_drawn"] = bool(np.array_equal(res_np.metrics, res.metrics, equal_nan=True))
     del inputs_np
@@ -557,7 +565,7 @@ def write_readme(out: dict) -> None:
     README.write_text(head + render_readme(out) + tail)
 
 
-FULL = dict(duration_s=20.0, ref_duration_s=20.0, pc_duration_s=2.0, batch_runs=1000, reps=3,
+FULL = dict(duration_s=20.0, ref_duration_s=20.0, pc_duration_s=2.0, batch_runs=1000, reps=5,
             mc_runs=10_000, mem_small_runs=1000, mem_big_runs=100_000, ndof_runs=200)
 QUICK = dict(duration_s=20.0, ref_duration_s=2.0, pc_duration_s=0.5, batch_runs=100, reps=1,
              mc_runs=1000, mem_small_runs=100, mem_big_runs=0, ndof_runs=20)
@@ -673,7 +681,8 @@ def render_doc(out: dict) -> str:
             continue
         met = "" if test is None else ("yes" if test(out) else "**no**")
         cpu = f"{key[:-2]}_cpu_s" if key.endswith("_s") else None  # the start-up keys' CPU twins
-        median = f"{key[:-2]}_median_s" if key.endswith("_s") else None  # and their medians
+        # and their medians (start-up keys: key_median_s; throughputs: the median repetition's rate)
+        median = next((m for m in (f"{key[:-2]}_median_s", f"{key}_median") if m in out), None)
         extra = [f"CPU {fmt(out[cpu])}"] if cpu in out else []
         extra += [f"median {fmt(out[median])}"] if median in out else []
         value = fmt(out[key]) + (f" ({'; '.join(extra)})" if extra else "")
