@@ -175,7 +175,7 @@ def _packet_delay(k, uniform, low, span, base, bern, p, d_max, dh, dl, di_h, di_
 
 @jitable
 def _draw_packets(uni_f, bern_f, uni_b, bern_b, low_f, span_f, p_f, max_f, low_b, span_b, p_b, max_b,
-                  base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state):
+                  base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state, store_delays):
     """sample_run_channel's pass over the packets, from the seeded generators in rng_state. Called
     with literal flags for the common links (uniform delay, Bernoulli loss both ways): inlined, the
     compiler then drops the four flag tests from the loop."""
@@ -191,15 +191,16 @@ def _draw_packets(uni_f, bern_f, uni_b, bern_b, low_f, span_f, p_f, max_f, low_b
                                                 fdh, fdl, fdi_h, fdi_l, flh, fll, fli_h, fli_l)
         bdh, bdl, blh, bll, d_b = _packet_delay(k, uni_b, low_b, span_b, base_bwd, bern_b, p_b, max_b,
                                                 bdh, bdl, bdi_h, bdi_l, blh, bll, bli_h, bli_l)
-        delay_fwd[k] = d_f
-        delay_bwd[k] = d_b
+        if store_delays:
+            delay_fwd[k] = d_f
+            delay_bwd[k] = d_b
         newest_f = held_push(k, d_f, dt, ring_n, held_fwd, newest_f)
         newest_b = held_push(k, d_b, dt, ring_n, held_bwd, newest_b)
 
 
 @jitable
 def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
-                       rng_state, work, words):
+                       rng_state, work, words, store_delays):
     """All four channel arrays of one run drawn in compiled code (length = delay_fwd.shape[0]):
     what prepare gives for a scenario whose kernel_channel is chan, run with seed -- the delays
     of channel/models.direction_delays and the held sequences of channel/schedule.fill_held.
@@ -209,6 +210,8 @@ def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, de
     each packet goes into its direction's held sequence as it is drawn (schedule.held_push), so
     each array is written once, in order.
     rng_state: (4, 4) uint64, work: 8 uint64, words: 4 uint64 scratch (blocks allocate nothing).
+    store_delays: False leaves delay_fwd/delay_bwd as they were (a run whose rows do not record the
+    delays, engine/period.py rows="metrics", needs only the held sequences).
     """
     cf = chan[0]
     cb = chan[1]
@@ -222,17 +225,17 @@ def sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, de
     low_b, span_b, p_b, max_b = cb[CH_LOW], cb[CH_RANGE], cb[CH_LOSS_P], cb[CH_MAX_DELAY]
     if uni_f and bern_f and uni_b and bern_b:  # the common links: flags the compiler sees as constants
         _draw_packets(True, True, True, True, low_f, span_f, p_f, max_f, low_b, span_b, p_b, max_b,
-                      base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state)
+                      base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state, store_delays)
     else:
         _draw_packets(uni_f, bern_f, uni_b, bern_b, low_f, span_f, p_f, max_f, low_b, span_b, p_b, max_b,
-                      base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state)
+                      base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd, rng_state, store_delays)
 
 
 @njit(cache=True, nogil=True)
 def _sample_run_channel_jit(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd):
     sample_run_channel(seed, chan, base_fwd, base_bwd, dt, ring_n, delay_fwd, delay_bwd, held_fwd, held_bwd,
                        np.zeros((RNG_LINKS, 4), dtype=np.uint64), np.zeros(RNG_WORK, dtype=np.uint64),
-                       np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
+                       np.zeros(SEED_WORDS_MAX, dtype=np.uint64), True)
 
 
 def kernel_run_channel(sc: cfg.Scenario, seed: int, ring_n: int, n: int):

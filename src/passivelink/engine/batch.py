@@ -126,6 +126,7 @@ def _make_kernel(controller: str, nd: int, key: tuple[str, int, str], rows: str)
     cols = column_map(columns) if nd > 1 else np.zeros((1, 2), dtype=np.int64)  # ndof_metric_vector's column map
     tag = rows_tag(ctrl, nd, rows)
     new_run, run_block = run_loop_parts(ctrl, nd, rows)
+    full_rows = rows == "full"  # the rows record the packets' delays (a drawn channel stores them)
 
     @jitable_alloc
     @specialise(tag)
@@ -215,7 +216,8 @@ def _make_kernel(controller: str, nd: int, key: tuple[str, int, str], rows: str)
             b = bidx[p]
             sample_run_channel(seeds[i], chan[p], base_fwd[b], base_bwd[b], params[p, L.P_DT], ring_n[p],
                                df, db, hf, hb, np.zeros((RNG_LINKS, 4), dtype=np.uint64),
-                               np.zeros(RNG_WORK, dtype=np.uint64), np.zeros(SEED_WORDS_MAX, dtype=np.uint64))
+                               np.zeros(RNG_WORK, dtype=np.uint64), np.zeros(SEED_WORDS_MAX, dtype=np.uint64),
+                               full_rows)
         # Private copies: the compiled blocks take a reference on their array arguments at every
         # call; on the parameter array shared by all threads those atomic counts would bounce
         # one cache line between the cores and halve the throughput.
