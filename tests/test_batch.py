@@ -22,6 +22,9 @@ from passivelink.engine.prepare import prepare
 from passivelink.engine.simulate import simulate
 from passivelink.scenario import config as cfg
 from passivelink.scenario.loader import load_scenario
+# imported here, not in the test: importing a module of @given tests inside a running @given test
+# is hypothesis's nested-given error (it failed whenever this file ran without that one collected)
+from test_channel_held import oracle as held_oracle
 
 
 def with_seed(sc, seed):
@@ -208,10 +211,8 @@ def test_kernel_channel_draws_are_prepares_for_any_seed_and_link(df, lf, db, lb,
 def test_compiled_held_sequence_equals_a_vectorised_oracle(delays, dt, ring_n):
     # the independent construction of tests/test_channel_held.py (arrival = k + max(1, ceil(d/dt)),
     # dropped when lost or when the hop count reaches ring_n - 1; held = running max)
-    from test_channel_held import oracle
-
     d = np.array(delays)
-    assert np.array_equal(held_sequence(d, dt, ring_n), oracle(d, dt, ring_n))
+    assert np.array_equal(held_sequence(d, dt, ring_n), held_oracle(d, dt, ring_n))
 
 
 def test_seeded_channel_matches_prepare_for_every_random_model(scenario_factory, channels):
