@@ -281,10 +281,12 @@ def make_period(ctrl: Controller, nd: int = 1, rows: str = "full") -> Period:
     c_t, c_xm, c_vm, c_xs, c_vs, c_fh, c_fe, c_ffb, c_fs, c_xref, c_dfw, c_dbw = (
         trace.offset(c) for c in ("t", "x_m", "v_m", "x_s", "v_s", "f_h", "f_e", "f_fb", "f_s", "x_ref",
                                   "delay_fwd", "delay_bwd"))
-    # constants of the closure, so the compiler drops the stores a row variant does not make
+    # a constant of the closure, so the compiler drops the stores the metric rows do not make: the
+    # plant and channel columns outside METRIC_COLUMNS (v_m, v_s, x_ref, the delays)
+    full = rows == "full"
     written = _written_columns(trace, rows)
-    w_t, w_xm, w_vm, w_xs, w_vs, w_fh, w_fe, w_ffb, w_fs, w_xref, w_dfw, w_dbw = (
-        c in written for c in (c_t, c_xm, c_vm, c_xs, c_vs, c_fh, c_fe, c_ffb, c_fs, c_xref, c_dfw, c_dbw))
+    if not all(c in written for c in (c_t, c_xm, c_xs, c_fh, c_fe, c_ffb, c_fs)):
+        raise ValueError("analysis.metrics.METRIC_COLUMNS must hold t, x_m, x_s, f_h, f_e, f_fb and f_s")
 
     @jitable
     @specialise(tag)
@@ -379,37 +381,27 @@ def make_period(ctrl: Controller, nd: int = 1, rows: str = "full") -> Period:
         # plant and channel columns
         log_master(t, rx_m, ms, row)
         log_slave(t, rx_s, ss, row)
-        if w_t:
-            row[c_t] = t
+        row[c_t] = t
         hand = p[P_OP_HAND] > 0.0
         bad = False
         xb = p[P_X_BOUND]
         vb = p[P_V_BOUND]
         for i in range(nd):
-            if w_xm:
-                row[c_xm + i] = x_m[i]
-            if w_vm:
+            row[c_xm + i] = x_m[i]
+            row[c_xs + i] = x_s[i]
+            row[c_fh + i] = f_h[i]
+            row[c_fe + i] = f_e[i]
+            row[c_ffb + i] = -fa_m[i]
+            row[c_fs + i] = fa_s[i]
+            if full:
                 row[c_vm + i] = v_m[i]
-            if w_xs:
-                row[c_xs + i] = x_s[i]
-            if w_vs:
                 row[c_vs + i] = v_s[i]
-            if w_fh:
-                row[c_fh + i] = f_h[i]
-            if w_fe:
-                row[c_fe + i] = f_e[i]
-            if w_ffb:
-                row[c_ffb + i] = -fa_m[i]
-            if w_fs:
-                row[c_fs + i] = fa_s[i]
-            if w_xref:
                 row[c_xref + i] = x_ref[o + i] if hand else NAN
             xm1, vm1, xs1, vs1 = x_m1[i], v_m1[i], x_s1[i], v_s1[i]
             bad = bad or not (math.isfinite(xm1) and math.isfinite(vm1) and math.isfinite(xs1) and math.isfinite(vs1))
             bad = bad or abs(xm1) > xb or abs(xs1) > xb or abs(vm1) > vb or abs(vs1) > vb
-        if w_dfw:
+        if full:
             row[c_dfw] = delay_fwd[n]
-        if w_dbw:
             row[c_dbw] = delay_bwd[n]
         return bad
 
