@@ -398,7 +398,7 @@ def _warm_keys(out: dict, key: str, runs: list[tuple[float, float]]) -> None:
     walls = sorted(w for w, _ in runs)
     out[f"{key}_s"] = walls[0]
     out[f"{key}_cpu_s"] = min(c for _, c in runs)
-    out[f"{key}_median_s"] = walls[len(walls) // 2] if len(walls) % 2 else 0.5 * (walls[len(walls) // 2 - 1] + walls[len(walls) // 2])
+    out[f"{key}_median_s"] = statistics.median(walls)
 
 
 def _best(cmd, env, reps=2) -> tuple[float, float]:

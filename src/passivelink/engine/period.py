@@ -105,7 +105,7 @@ def period_tag(ctrl: Controller, nd: int) -> str:
 
 # What a period writes into its row: "full", every trace column (every engine, every kept trace);
 # "metrics", only the columns the 1-DOF metric pass reads (analysis.metrics.METRIC_COLUMNS), for
-# the batch kernel's runs whose trace is not kept: the other ~20 stores a period were ~6 % of such a
+# the batch kernel's runs whose trace is not kept: the other ~20 stores a period were ~7 % of such a
 # run (docs/benchmarks.md). The period's operations and their order are the same in both.
 ROWS = ("full", "metrics")
 
@@ -115,25 +115,15 @@ def rows_tag(ctrl: Controller, nd: int, rows: str) -> str:
     return period_tag(ctrl, nd) + ("" if rows == "full" else "__metric_rows")
 
 
-def _written_columns(trace: Block, rows: str):
-    """The column offsets a period of this row variant writes (None: all)."""
+def _written_columns(trace: Block, rows: str) -> frozenset:
+    """The column offsets a period of this row variant writes."""
     if rows not in ROWS:
         raise ValueError(f"rows {rows!r}: must be one of {', '.join(ROWS)}")
     if rows == "full":
-        return _ALL
+        return frozenset(range(trace.width))
     from ..analysis.metrics import METRIC_COLUMNS  # the columns the metric pass reads
 
     return frozenset(trace.offset(c) for c in METRIC_COLUMNS)
-
-
-class _All:
-    """Every column (the full rows' `written`)."""
-
-    def __contains__(self, c) -> bool:
-        return True
-
-
-_ALL = _All()
 
 
 @jitable
