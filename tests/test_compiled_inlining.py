@@ -39,6 +39,9 @@ def test_the_compiled_loop_calls_no_function_of_the_period(tmp_path):
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     called = [line for line in res.stdout.splitlines() if line]
-    # only the loop's own entry (its Python wrapper calls it) may remain; with LLVM's default
-    # threshold (PASSIVELINK_INLINE_THRESHOLD=0) the halves, step and the plants are calls
-    assert all("run_loop__proposed" in c for c in called), called
+    # only the loop's own functions may remain: its entry (its Python wrapper calls it) and the
+    # loop over a block of periods (run_steps, one call per run or block: whether LLVM inlines it
+    # into run_loop depends on the target's cost model -- on AMD Zen 3 it stays a call, on the
+    # Intel Xeon of the earlier runs it was inlined). With LLVM's default threshold
+    # (PASSIVELINK_INLINE_THRESHOLD=0) the halves, step and the plants are calls.
+    assert called and all("run_loop__proposed" in c or "run_steps__proposed" in c for c in called), called
