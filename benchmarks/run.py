@@ -50,6 +50,10 @@ In fresh processes:
                                proposed, vector mode) on 3 axes and the same scenario on one axis;
                                `--ndof-only` measures only these and, with --write-docs, rewrites
                                only their sections (docs/benchmarks.md and docs/ndof.md)
+Around the rest, before and after (bench_host): the host's own speed
+  host_trivial_loop_steps_per_s  issue 14's trivial delayed 1-DOF loop compiled, one core
+  host_python_loop_ns          a pure-Python loop, per iteration
+  kernel_per_trivial_loop_step the kernel's steps per core for each trivial-loop step
 Numba compile time is excluded from every throughput and reported as compile_*_s.
 --quick shrinks the sizes (say so in the output) for a fast check. Not a test: nothing asserts.
 """
@@ -223,6 +227,45 @@ def bench_engines(cfg, out):
 
     out["python_control_matches_reference"] = bool(np.array_equal(y[0], ref_pc[:, L.C_XM])
                                                    and np.array_equal(y[1], ref_pc[:, L.C_XS]))
+
+
+def bench_host(out, when):
+    """This host's speed, measured in the run itself (`when`: "before" the other keys, "after"
+    them): the machines this project runs on change (the runs up to 2026-12-17 05:21 on an Intel
+    Xeon, later ones on an AMD EPYC at 2.45 GHz) and their speed drifts with their neighbours, so a
+    goal missed says more next to the yardstick it was stated with. Two yardsticks:
+    - the trivial delayed 1-DOF loop of issue 14 (a mass-spring-damper coupled to a copy of itself
+      through a ring buffer of delayed positions: benchmarks/kernel_parts.trivial_loop), compiled,
+      one core: what compiled arithmetic runs at (the kernel's keys);
+    - a pure-Python loop (a float multiply-add and an int increment per iteration): what the
+      interpreter runs at (the start-up keys, whose interpreted run and imports are Python).
+    The best of 5 each; the key without a suffix is the better of the two measurements."""
+    from kernel_parts import trivial_loop
+
+    one, _ = trivial_loop()
+    n, delay = 2_000_000, 100  # ~20 ms a call: long enough for a stall to show in one repetition only
+    one(1000, delay, 1e-3)
+    t, _ = best_of(lambda: one(n, delay, 1e-3), 5)
+    out[f"host_trivial_loop_steps_per_s_{when}"] = n / t
+
+    k_py = 1_000_000
+
+    def python_loop(k=k_py):
+        s = 0.0
+        i = 0
+        while i < k:
+            s += i * 0.5
+            i += 1
+        return s
+
+    t, _ = best_of(python_loop, 5)
+    out[f"host_python_loop_ns_{when}"] = t / k_py * 1e9
+    if when == "after":
+        out["host_trivial_loop_steps_per_s"] = max(out["host_trivial_loop_steps_per_s_before"],
+                                                   out["host_trivial_loop_steps_per_s_after"])
+        out["host_python_loop_ns"] = min(out["host_python_loop_ns_before"], out["host_python_loop_ns_after"])
+        out["kernel_per_trivial_loop_step"] = (out["compiled_batch_steps_per_s"]
+                                               / (out["batch_threads"] * out["host_trivial_loop_steps_per_s"]))
 
 
 # The n-DOF batch workload (issue 10): oblique-wall-200ms (3-DOF, 5 kHz sampled control, 2 physics
@@ -604,6 +647,10 @@ def _mb(v):
     return f"{v:.0f} MB" if v is not None else "n/a"
 
 
+def _ns(v):
+    return f"{v:.1f} ns"
+
+
 def _us(v):
     return f"{v:.2f} µs"
 
@@ -642,6 +689,9 @@ GOALS = [
     ("compiled_batch_substeps_physics_steps_per_s", "the same: physics steps", "", None, _mega),
     ("live_node_halves_compiled_us_per_period", "live: both halves compiled, per period", "", None, _us),
     ("live_node_period_python_us", "live: one node's whole period", "", None, _us),
+    ("host_trivial_loop_steps_per_s", "host speed: the trivial delayed 1-DOF loop compiled, one core (bench_host)",
+     "", None, _mega),
+    ("host_python_loop_ns", "host speed: a pure-Python loop, per iteration (bench_host)", "", None, _ns),
 ]
 
 
@@ -693,7 +743,13 @@ def render_doc(out: dict) -> str:
                   f"Monte Carlo {out['monte_carlo_cpu_s']:.1f} CPU-s. Bit-for-bit checks in this run: "
                   f"compiled = reference {out['compiled_matches_reference']}, python-control = reference "
                   f"{out['python_control_matches_reference']}, kernel-drawn = NumPy-prepared channels "
-                  f"{out['batch_predrawn_matches_drawn']}.", ""]
+                  f"{out['batch_predrawn_matches_drawn']}.", "",
+              f"Host speed in this run (bench_host): the trivial delayed loop "
+              f"{_mega(out['host_trivial_loop_steps_per_s_before'])} before the other keys, "
+              f"{_mega(out['host_trivial_loop_steps_per_s_after'])} after; the pure-Python loop "
+              f"{_ns(out['host_python_loop_ns_before'])} and {_ns(out['host_python_loop_ns_after'])} an iteration. "
+              f"The kernel makes {out['kernel_per_trivial_loop_step']:.3f} steps per core for each step of the "
+              f"trivial loop (`kernel_per_trivial_loop_step`: the kernel's speed with the host's taken out).", ""]
     if "monte_carlo_chunks" in out:
         lines += [_sweep_note(out), ""]
     lines.append(end)
@@ -807,11 +863,13 @@ def main(argv=None) -> int:
     if args.quick:
         out["note"] = (f"--quick: batch over {cfg['batch_runs']} runs, Monte Carlo of {cfg['mc_runs']} runs "
                        "(not 10,000), shorter reference and python-control runs")
+    bench_host(out, "before")
     bench_engines(cfg, out)
     bench_live_node(cfg, out)
     bench_sweeps(cfg, out)
     bench_startup(out)
     bench_ndof(cfg, out)
+    bench_host(out, "after")
     out["load_average_after"] = os.getloadavg()[0]
     if args.write_docs:
         write_doc(out)
