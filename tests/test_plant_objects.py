@@ -115,3 +115,44 @@ def test_plant_objects_of_full_matrix_devices_on_a_3d_path_reproduce_the_referen
     ref, _ = simulate_arrays(inp)
     obj, _ = run_with_plants(inp, *_objects(inp))
     assert np.array_equal(ref, obj, equal_nan=True)
+
+
+@pytest.mark.parametrize("case", ["1-dof, 4 sub-steps", "3-dof oblique wall", "3-dof full matrices"])
+def test_compiled_plant_blocks_give_the_interpreted_plants_doubles(scenario_factory, case):
+    # plants/builtin.plant_blocks(compiled=True): the objects call the same blocks compiled (the
+    # compiled engine's object path, engine/simulate.py); the trace is the reference engine's bit
+    # for bit -- on one axis with sub-steps, in contact with an oblique wall (the coupled step) and
+    # with full mass and viscosity matrices (the coupled master).
+    from pathlib import Path
+
+    from passivelink.scenario.loader import load_scenario
+
+    if case.startswith("1-dof"):
+        sc = scenario_factory(duration_s=0.3, walls=[cfg.Wall(position_m=0.004)], fwd=LINK, bwd=LINK)
+        sc = sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"physics_substeps": 4})})
+    elif case.startswith("3-dof oblique"):
+        sc = _oblique_contact(["simulation.duration_s=0.3"])
+    else:
+        example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "anisotropic-3d.toml"
+        sc = load_scenario(str(example), ["simulation.duration_s=0.3"])
+    inp = prepare(sc, "proposed")
+    master = SimMasterPlant(inp.params, inp.x_ref, inp.v_ref, inp.f_script, compiled=True)
+    slave = SimSlavePlant(inp.params, compiled=True)
+    assert type(master._blocks["master_advance"]).__name__ == "CPUDispatcher"  # really compiled
+    obj, obj_div = run_with_plants(inp, master, slave, compiled=True)
+    ref, ref_div = simulate_arrays(inp)
+    assert obj_div == ref_div and np.array_equal(obj, ref, equal_nan=True)
+    # the force sensor of a compiled slave reads what the interpreted one reads
+    interp = SimSlavePlant(inp.params)
+    for plant in (slave, interp):
+        plant._x[:] = 0.0045
+        plant._v[:] = 0.01
+    assert np.array_equal(np.atleast_1d(slave.force_sensor(0)), np.atleast_1d(interp.force_sensor(0)))
+
+
+def test_only_plant_blocks_are_compiled_by_name():
+    from passivelink.plants.builtin import PLANT_BLOCKS, plant_blocks
+
+    assert set(plant_blocks(False)) == set(PLANT_BLOCKS)
+    with pytest.raises(KeyError, match="not a plant block"):
+        plant_blocks(True)["hand_step"]

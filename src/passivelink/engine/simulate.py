@@ -45,9 +45,10 @@ def simulate(sc: Scenario, controller: str | None = None, engine: str = "compile
         info["engine_choice"] = choice.reason
     info["engine"] = engine
     if object_plants_needed(sc):
-        slave = slave_plant(sc, inp.params)
-        master = master_plant(inp.params, inp.x_ref, inp.v_ref, inp.f_script)
-        arr, diverged = run_with_plants(inp, master, slave, compiled=engine == "compiled")
+        compiled = engine == "compiled"  # the halves and the built-in plant's blocks
+        slave = slave_plant(sc, inp.params, compiled)
+        master = master_plant(inp.params, inp.x_ref, inp.v_ref, inp.f_script, compiled)
+        arr, diverged = run_with_plants(inp, master, slave, compiled=compiled)
     elif engine == "reference":
         arr, diverged = simulate_arrays(inp)
     else:

@@ -13,6 +13,7 @@ Sensing: encoder quantization and the filtered-difference velocity (blocks/senso
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -304,6 +305,45 @@ def slave_advance(p, nd, x, v, f0, c, k, x1, v1, fa, fe, w):
         fe[i] = fe[i] / n_sub
 
 
+# The blocks the plant objects below call once a period. compiled=True (the compiled engine's
+# object path, engine/simulate.py: a MuJoCo slave's run; the MuJoCo plants' own read) calls them
+# compiled by Numba (cached on disk) instead of interpreted: the same functions, so the same
+# doubles (the reference and compiled engines give one trace bit for bit). A master with 10
+# physics sub-steps: ~34 -> ~12 us a period, the rest the objects' own Python (docs/benchmarks.md).
+PLANT_BLOCKS = ("device_read", "master_advance", "slave_advance", "slave_contact", "environment_force")
+
+
+class _CompiledBlocks(dict):
+    """PLANT_BLOCKS compiled, each on its first use (once per process: a Dask worker's threads may
+    ask at once)."""
+
+    _lock = threading.Lock()
+
+    def __missing__(self, name):
+        if name not in PLANT_BLOCKS:
+            raise KeyError(f"{name!r} is not a plant block; allowed: {', '.join(PLANT_BLOCKS)}")
+        with self._lock:
+            if name not in self.keys():
+                from numba import njit
+
+                from ..core.jitcache import configure_cache
+
+                configure_cache()
+                dict.__setitem__(self, name, njit(cache=True, nogil=True)(globals()[name]))
+        return dict.__getitem__(self, name)
+
+
+_COMPILED_BLOCKS = _CompiledBlocks()
+
+
+def plant_blocks(compiled: bool = False) -> dict:
+    """{name: function} of PLANT_BLOCKS: the Python functions, or (compiled) their Numba
+    compilations, made on first use."""
+    if not compiled:
+        return {name: globals()[name] for name in PLANT_BLOCKS}
+    return _COMPILED_BLOCKS
+
+
 class _SimPlant(Plant):
     """Shared part of the simulated plants: true state, encoder model, the period's command.
 
@@ -313,9 +353,11 @@ class _SimPlant(Plant):
 
     port_model = True  # the scenario's device is exactly this plant
 
-    def __init__(self, p: np.ndarray, d: int):
+    def __init__(self, p: np.ndarray, d: int, compiled: bool = False):
         self.p = p
         self.d = d
+        self.compiled = compiled
+        self._blocks = plant_blocks(compiled)
         self.dt = float(p[P_DT])
         self.ndof = nd = int(p[P_NDOF])
         self.se = np.zeros(SE_WIDTH * nd)
@@ -351,7 +393,8 @@ class _SimPlant(Plant):
         # After a stall the encoder difference spans several periods: divide by the real interval.
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
-        device_read(self.p, self.d, self.se, self._x, self._v, span, self.ndof, self._meas[0], self._meas[1])
+        self._blocks["device_read"](self.p, self.d, self.se, self._x, self._v, span, self.ndof, self._meas[0],
+                                    self._meas[1])
         self._last_read = (self._axes(self._meas[0]), self._axes(self._meas[1]))
         return self._last_read
 
@@ -381,8 +424,8 @@ class SimMasterPlant(_SimPlant):
 
     log_columns = ("x", "v", "f_h", "x_ref")
 
-    def __init__(self, p, x_ref, v_ref, f_script):
-        super().__init__(p, P_MASTER)
+    def __init__(self, p, x_ref, v_ref, f_script, compiled: bool = False):
+        super().__init__(p, P_MASTER, compiled)
         self.hand = p[P_OP_HAND] > 0.0
         nd = self.ndof
         # the operator's inputs, one row per period (engine/prepare: nd values per period)
@@ -400,8 +443,8 @@ class SimMasterPlant(_SimPlant):
         cmd = self._advance(f0, c, k_)
         op = self._op
         op[0], op[1], op[2] = self._inputs(k)
-        master_advance(self.p, self.ndof, self._x, self._v, op[0], op[1], op[2], cmd[0], cmd[1], cmd[2], self._x1,
-                       self._v1, self._out[0], self._out[1], self._work)
+        self._blocks["master_advance"](self.p, self.ndof, self._x, self._v, op[0], op[1], op[2], cmd[0], cmd[1],
+                                       cmd[2], self._x1, self._v1, self._out[0], self._out[1], self._work)
         x_ref = self._axes(op[1]) if self.hand else (math.nan if self.ndof == 1 else np.full(self.ndof, math.nan))
         self._row = (self.x, self.v, self._axes(self._out[1]), x_ref)  # the row logs the state at t_k
         self._commit()
@@ -413,24 +456,25 @@ class SimSlavePlant(_SimPlant):
 
     log_columns = ("x", "v", "f_e")
 
-    def __init__(self, p):
-        super().__init__(p, P_SLAVE)
+    def __init__(self, p, compiled: bool = False):
+        super().__init__(p, P_SLAVE, compiled)
         self._work = plant_work()
         self._contact = np.zeros((3, self.ndof))
 
     def contact(self, k):
         e = self._contact
-        slave_contact(self.p, self._x, self._v, self.ndof, e[0], e[1], e[2])
+        self._blocks["slave_contact"](self.p, self._x, self._v, self.ndof, e[0], e[1], e[2])
         return self._axes(e[0]), self._axes(e[1]), self._axes(e[2])
 
     def force_sensor(self, k):
-        environment_force(self.p, self._x, self._v, self.ndof, self._contact[0])  # what a force sensor would read now
+        # what a force sensor would read now
+        self._blocks["environment_force"](self.p, self._x, self._v, self.ndof, self._contact[0])
         return self._axes(self._contact[0])
 
     def command(self, k, f0, c, k_):
         cmd = self._advance(f0, c, k_)
-        slave_advance(self.p, self.ndof, self._x, self._v, cmd[0], cmd[1], cmd[2], self._x1, self._v1, self._out[0],
-                      self._out[1], self._work)
+        self._blocks["slave_advance"](self.p, self.ndof, self._x, self._v, cmd[0], cmd[1], cmd[2], self._x1, self._v1,
+                                      self._out[0], self._out[1], self._work)
         self._row = (self.x, self.v, self._axes(self._out[1]))
         self._commit()
         return self._axes(self._out[0])

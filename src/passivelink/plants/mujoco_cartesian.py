@@ -36,11 +36,17 @@ from numba import njit
 from ..core.jitcache import configure_cache
 from ..core.layout import D_FMAX, DEVICE_STRIDE, P_DT, P_NDOF, P_SAMPLED, P_SLAVE, SE_WIDTH
 from .base import PlantConfigError
-from .builtin import device_read
+from .builtin import plant_blocks
 from .mujoco import MujocoPlant, force_sensor_id, import_mujoco, joint_names, load_model
 
 
 configure_cache()
+
+
+def _device_read():
+    """The encoder model of the built-in slave (plants/builtin.device_read), compiled: this module
+    compiles its sub-step arithmetic anyway, and interpreted it was ~4 us of every read."""
+    return plant_blocks(compiled=True)["device_read"]
 
 
 # The arithmetic of a command's sub-step, compiled: per axis a handful of flops, which as NumPy
@@ -160,7 +166,7 @@ class MujocoCartesianPlant(MujocoPlant):
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
         x, v = self._true_axes()
-        device_read(self.p, P_SLAVE, self.se, x, v, span, self.ndof, self._meas[0], self._meas[1])
+        _device_read()(self.p, P_SLAVE, self.se, x, v, span, self.ndof, self._meas[0], self._meas[1])
         self._last_read = (self._axes(self._meas[0]), self._axes(self._meas[1]))
         return self._last_read
 

@@ -13,8 +13,9 @@ def object_plants_needed(sc) -> bool:
     return sc.environment.kind != "walls"
 
 
-def slave_plant(sc, p: np.ndarray) -> Plant:
-    """The slave plant of scenario `sc` on the run's parameters `p` (core/layout.PARAMS)."""
+def slave_plant(sc, p: np.ndarray, compiled: bool = False) -> Plant:
+    """The slave plant of scenario `sc` on the run's parameters `p` (core/layout.PARAMS);
+    compiled: a built-in slave calls its blocks compiled (plants/builtin.plant_blocks)."""
     env = sc.environment
     if env.kind == "mujoco":
         n = env.mujoco.physics_substeps or sc.simulation.physics_substeps
@@ -29,7 +30,7 @@ def slave_plant(sc, p: np.ndarray) -> Plant:
         from .mujoco_cartesian import MujocoSlavePlant  # lazy: MuJoCo is an optional extra
 
         return MujocoSlavePlant(env.mujoco, p, n)
-    return SimSlavePlant(p)
+    return SimSlavePlant(p, compiled)
 
 
 def check_slave_plant(sc, p: np.ndarray) -> None:
@@ -40,6 +41,7 @@ def check_slave_plant(sc, p: np.ndarray) -> None:
         slave_plant(sc, p).close()
 
 
-def master_plant(p: np.ndarray, x_ref, v_ref, f_script) -> Plant:
-    """The master plant: the built-in device held by the operator model."""
-    return SimMasterPlant(p, x_ref, v_ref, f_script)
+def master_plant(p: np.ndarray, x_ref, v_ref, f_script, compiled: bool = False) -> Plant:
+    """The master plant: the built-in device held by the operator model (compiled: its blocks
+    compiled, plants/builtin.plant_blocks)."""
+    return SimMasterPlant(p, x_ref, v_ref, f_script, compiled)
