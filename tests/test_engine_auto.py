@@ -70,6 +70,25 @@ def test_choose_for_reads_the_cache_state_of_the_runs_loops(monkeypatch):
     assert seen == ["run_loop__proposed"] * 2
 
 
+def test_an_object_plant_runs_choice_reads_its_halves_and_the_masters_blocks(monkeypatch):
+    # a MuJoCo slave's run compiled: the two packed halves and the built-in master's compiled
+    # blocks (plants/builtin.plant_blocks); after one compiled run every one of them is cached
+    pytest.importorskip("mujoco")
+    from passivelink.engine.simulate import simulate
+
+    sc = load_scenario("wall-contact", ["environment.kind=mujoco", "environment.walls=[]",
+                                        "environment.mujoco.model=slide-wall", "simulation.duration_s=0.02"])
+    inp = prepare(sc, "direct")
+    fns = C.compiled_functions(inp, True)
+    assert [f.__name__ for f in fns[2:]] == ["device_read", "master_advance"] and len(fns) == 4
+    simulate(sc, "direct", engine="compiled")
+    assert all(jitcache.is_cached(f) for f in fns)
+    seen = []
+    monkeypatch.setattr(jitcache, "is_cached", lambda fn: seen.append(fn.__name__) is None)
+    assert C.choose_for(sc, [inp], COSTS, numba_loaded=False).engine in ("reference", "compiled")
+    assert seen == [f.__name__ for f in fns]
+
+
 def test_is_cached_follows_numbas_own_cache_files(tmp_path, monkeypatch):
     numba = pytest.importorskip("numba")
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))

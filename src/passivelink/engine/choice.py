@@ -100,14 +100,17 @@ def choose_for(sc, inputs, costs: Costs = COSTS, numba_loaded: bool | None = Non
 
 def compiled_functions(inp, objects: bool) -> list:
     """The plain functions the compiled engine would load for one prepared run: the loop of
-    engine/loop.py (engine/compiled.run_loop_jit), or the two packed halves of a run around plant
-    objects (engine/compiled.half_jit)."""
+    engine/loop.py (engine/compiled.run_loop_jit), or, for a run around plant objects, the two
+    packed halves (engine/compiled.half_jit) and the built-in master's compiled blocks
+    (plants/builtin.plant_blocks: its encoder model and its advance)."""
     from ..controllers import get_controller
     from .loop import make_run_loop
     from .period import make_period
 
     ctrl = get_controller(inp.controller.name).for_mode(inp.controller.axes)
     if objects:
+        from ..plants.builtin import device_read, master_advance
+
         period = make_period(ctrl, inp.ndof)
-        return [period.master_packed, period.slave_packed]
+        return [period.master_packed, period.slave_packed, device_read, master_advance]
     return [make_run_loop(ctrl, inp.ndof)]
