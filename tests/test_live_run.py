@@ -111,10 +111,34 @@ def stall_slack_m(timing):
     return V_REF_MAX * longest_stall_s(timing)
 
 
+# Periods skipped in a row of short stalls add up: a node that skips most periods of a stretch
+# renders its held command for all of them (its plant coasts) and so controls less often than
+# every period. The time either side did not run within this window before a row counts as one
+# stall there (about three round trips of the 50-150 ms delay: what the controller takes to pull
+# the two back together; seen on a loaded host: 226 and 265 of 400 periods skipped by the two
+# nodes before a 9.6 mm error, whose longest single stall was 41 ms).
+SKIP_WINDOW_S = 0.4
+
+
+def skipped_slack_m(tr, dt=1e-3):
+    """Per row, the slack of stall_slack_m for the periods either node did not run (ran_m/ran_s
+    == 0) in the SKIP_WINDOW_S before it, as if they were one stall."""
+    w = int(round(SKIP_WINDOW_S / dt))
+    not_run = []
+    for side in ("m", "s"):
+        c = np.concatenate([[0], np.cumsum(tr[f"ran_{side}"] == 0)])
+        n = np.arange(1, c.size)
+        not_run.append(c[n] - c[np.maximum(n - w, 0)])
+    return V_REF_MAX * dt * np.maximum(*not_run)
+
+
 def assert_synchronised(tr, timing):
     # Catches a live loop that loses synchronisation or becomes unstable; a stall the run recorded
-    # can add its own slack (see stall_slack_m), nothing else can.
-    assert np.max(np.abs(tr["x_m"] - tr["x_s"])) < SYNC_TOL_M + stall_slack_m(timing)
+    # can add its own slack (see stall_slack_m and skipped_slack_m), nothing else can.
+    err = np.abs(tr["x_m"] - tr["x_s"])
+    allowed = SYNC_TOL_M + np.maximum(stall_slack_m(timing), skipped_slack_m(tr))
+    worst = int(np.argmax(err - allowed))
+    assert err[worst] < allowed[worst], (worst, err[worst], allowed[worst])
 
 
 def node_clock(t, ran, late):
@@ -323,7 +347,7 @@ def test_watchdog_holds_on_a_cut_link_and_the_run_recovers(tmp_path):
     normal = (tr["watchdog_m"] == 0) & (tr["gain_m"] == 1.0) & (tr["watchdog_s"] == 0) & (tr["gain_s"] == 1.0)
     assert np.any(normal & after)
     assert_bounded_and_passive(tr)
-    assert abs(tr["x_m"][-1] - tr["x_s"][-1]) < 0.006 + stall_slack_m(timing)
+    assert abs(tr["x_m"][-1] - tr["x_s"][-1]) < 0.006 + max(stall_slack_m(timing), skipped_slack_m(tr)[-1])
 
 
 def test_a_50ms_stall_is_survived_without_instability(tmp_path):
