@@ -356,7 +356,6 @@ class _SimPlant(Plant):
     def __init__(self, p: np.ndarray, d: int, compiled: bool = False):
         self.p = p
         self.d = d
-        self.compiled = compiled
         self._blocks = plant_blocks(compiled)
         self.dt = float(p[P_DT])
         self.ndof = nd = int(p[P_NDOF])

@@ -43,12 +43,6 @@ from .mujoco import MujocoPlant, force_sensor_id, import_mujoco, joint_names, lo
 configure_cache()
 
 
-def _device_read():
-    """The encoder model of the built-in slave (plants/builtin.device_read), compiled: this module
-    compiles its sub-step arithmetic anyway, and interpreted it was ~4 us of every read."""
-    return plant_blocks(compiled=True)["device_read"]
-
-
 # The arithmetic of a command's sub-step, compiled: per axis a handful of flops, which as NumPy
 # operations on arrays of 1-3 elements cost ~25 temporaries (~15 us) per sub-step against MuJoCo's
 # own ~7 us step. The same IEEE operations in the same order as element-wise NumPy, so the same
@@ -95,6 +89,9 @@ class MujocoCartesianPlant(MujocoPlant):
         """spec: scenario.config.MujocoModel (its `joints`); p: the run's parameters
         (core/layout.PARAMS); substeps: physics steps per control period."""
         mujoco = self._mj = import_mujoco()
+        # the built-in slave's encoder model (plants/builtin.device_read), compiled: this module
+        # compiles its sub-step arithmetic anyway, and interpreted it was ~4 us of every read
+        self._device_read = plant_blocks(compiled=True)["device_read"]
         self.spec = spec
         self.p = p
         self.ndof = nd = int(p[P_NDOF])
@@ -166,7 +163,7 @@ class MujocoCartesianPlant(MujocoPlant):
         span = self.dt * self._periods_since_read
         self._periods_since_read = 0
         x, v = self._true_axes()
-        _device_read()(self.p, P_SLAVE, self.se, x, v, span, self.ndof, self._meas[0], self._meas[1])
+        self._device_read(self.p, P_SLAVE, self.se, x, v, span, self.ndof, self._meas[0], self._meas[1])
         self._last_read = (self._axes(self._meas[0]), self._axes(self._meas[1]))
         return self._last_read
 
