@@ -45,35 +45,51 @@ configure_cache()
 
 # The arithmetic of a command's sub-step, compiled: per axis a handful of flops, which as NumPy
 # operations on arrays of 1-3 elements cost ~25 temporaries (~15 us) per sub-step against MuJoCo's
-# own ~7 us step. The same IEEE operations in the same order as element-wise NumPy, so the same
-# doubles (the cross-check and dry-run tests compare traces bit for bit).
+# own ~5 us step. The same IEEE operations in the same order as element-wise NumPy, so the same
+# doubles (the cross-check and dry-run tests compare traces bit for bit). A call from Python costs
+# ~0.3 us plus ~0.15 us an array argument, more than the arithmetic: hence the arrays packed by
+# role (cmd, idx, lim, work) and one call between two sub-steps (servo_between), not two.
+W_IMPLICIT, W_HELD, W_SPRING, W_APPLIED, W_CONSTRAINT = range(5)  # the rows of `work`, per axis
+
+
 @njit(cache=True, nogil=True)
-def servo_load(f0, c, k, qpos, qvel, qadr, dofs, f_max, b0, dof_damping, qfrc_applied, sub):
-    """Before a sub-step: each axis's impedance command F = f0 - c v - k x at the sub-step's start.
-    An axis whose damping is integrated implicitly (c != 0, F finite, |F| within the force limit)
-    gets c added to its joint damping b0 and its spring f0 - k x applied; the others hold their
-    force clamped at the limit (a non-finite F: zero). sub[0] = implicit?, sub[1] = the held force,
-    sub[2] = the spring, per axis, for servo_accumulate."""
-    for i in range(dofs.shape[0]):
-        x, v = qpos[qadr[i]], qvel[dofs[i]]
-        f = f0[i] - c[i] * v - k[i] * x
+def servo_load(cmd, qpos, qvel, idx, lim, dof_damping, qfrc_applied, work):
+    """Before a sub-step: each axis's impedance command F = f0 - c v - k x at the sub-step's start
+    (cmd rows f0, c, k; idx rows the joints' qpos address and dof; lim rows the force limit f_max
+    [N] and the joint's own damping b0 [N s/m]). An axis whose damping is integrated implicitly
+    (c != 0, F finite, |F| <= f_max) gets c added to its joint damping b0 and its spring f0 - k x
+    applied; the others hold their force clamped at the limit (a non-finite F: zero). work rows
+    W_IMPLICIT, W_HELD, W_SPRING: implicit?, the held force, the spring, for servo_accumulate."""
+    for i in range(idx.shape[1]):
+        x, v = qpos[idx[0, i]], qvel[idx[1, i]]
+        f0, c, k, f_max = cmd[0, i], cmd[1, i], cmd[2, i], lim[0, i]
+        f = f0 - c * v - k * x
         finite = math.isfinite(f)
-        implicit = c[i] != 0.0 and finite and abs(f) <= f_max[i]
-        held = min(max(f, -f_max[i]), f_max[i]) if finite else 0.0
-        spring = f0[i] - k[i] * x
-        dof_damping[dofs[i]] = b0[i] + (c[i] if implicit else 0.0)
-        qfrc_applied[dofs[i]] = spring if implicit else held
-        sub[0, i], sub[1, i], sub[2, i] = 1.0 if implicit else 0.0, held, spring
+        implicit = c != 0.0 and finite and abs(f) <= f_max
+        held = min(max(f, -f_max), f_max) if finite else 0.0
+        spring = f0 - k * x
+        dof_damping[idx[1, i]] = lim[1, i] + (c if implicit else 0.0)
+        qfrc_applied[idx[1, i]] = spring if implicit else held
+        work[W_IMPLICIT, i], work[W_HELD, i], work[W_SPRING, i] = 1.0 if implicit else 0.0, held, spring
 
 
 @njit(cache=True, nogil=True)
-def servo_accumulate(c, qvel, qfrc_constraint, dofs, sub, sums):
-    """After the sub-step: add the force the servo applied over it to sums[0] (the spring minus c
-    times the end-of-step velocity, or the held force) and the constraint force on each axis,
-    -qfrc_constraint, to sums[1] [N]."""
-    for i in range(dofs.shape[0]):
-        sums[0, i] += sub[2, i] - c[i] * qvel[dofs[i]] if sub[0, i] != 0.0 else sub[1, i]
-        sums[1, i] += -qfrc_constraint[dofs[i]]
+def servo_accumulate(cmd, qvel, qfrc_constraint, idx, work):
+    """After the sub-step: add the force the servo applied over it to work[W_APPLIED] (the spring
+    minus c times the end-of-step velocity, or the held force) and the constraint force on each
+    axis, -qfrc_constraint, to work[W_CONSTRAINT] [N]."""
+    for i in range(idx.shape[1]):
+        dof = idx[1, i]
+        work[W_APPLIED, i] += work[W_SPRING, i] - cmd[1, i] * qvel[dof] if work[W_IMPLICIT, i] != 0.0 else work[W_HELD, i]
+        work[W_CONSTRAINT, i] += -qfrc_constraint[dof]
+
+
+@njit(cache=True, nogil=True)
+def servo_between(cmd, qpos, qvel, qfrc_constraint, idx, lim, dof_damping, qfrc_applied, work):
+    """Between two sub-steps: servo_accumulate of the one just taken, then servo_load of the next,
+    in one call from Python."""
+    servo_accumulate(cmd, qvel, qfrc_constraint, idx, work)
+    servo_load(cmd, qpos, qvel, idx, lim, dof_damping, qfrc_applied, work)
 
 
 class MujocoCartesianPlant(MujocoPlant):
@@ -132,8 +148,12 @@ class MujocoCartesianPlant(MujocoPlant):
         self.se = np.zeros(SE_WIDTH * nd)
         self._meas = np.zeros((2, nd))
         self._periods_since_read = 1
-        self._f0, self._c, self._k = np.zeros(nd), np.zeros(nd), np.zeros(nd)  # the command, per axis
-        self._substep = np.zeros((3, nd))  # servo_load -> servo_accumulate
+        # the servo's arrays (servo_load): the command (f0, c, k), the joints' addresses, limits and
+        # own damping per axis, and the sub-steps' work rows
+        self._servo_cmd = np.zeros((3, nd))
+        self._servo_idx = np.stack([self.qadr, self.dofs])
+        self._servo_lim = np.stack([self.f_max_axes, self.joint_damping])
+        self._servo_work = np.zeros((5, nd))
         zeros = 0.0 if nd == 1 else np.zeros(nd)
         self._cmd = (zeros, zeros, zeros)
         self._row = ()
@@ -193,26 +213,26 @@ class MujocoCartesianPlant(MujocoPlant):
     # --- actuation -------------------------------------------------------------------------------
     def command(self, k, f0, c, k_):
         m, d = self.model, self.data
-        f0a, ca, ka = self._f0, self._c, self._k
-        f0a[:], ca[:], ka[:] = f0, c, k_
+        cmd, idx, lim, work = self._servo_cmd, self._servo_idx, self._servo_lim, self._servo_work
+        cmd[0], cmd[1], cmd[2] = f0, c, k_
+        work[W_APPLIED:] = 0.0  # the sub-steps' applied and constraint forces [N], summed
         self._cmd = (f0, c, k_)
         self._periods_since_read += 1
         x0, v0 = self._true_axes()
         x0, v0 = self._axes(x0), self._axes(v0)  # copies: qpos/qvel move on below
-        sums = np.zeros((2, self.ndof))  # the sub-steps' applied and constraint forces [N]
-        ax = (self.qadr, self.dofs, self.f_max_axes, self.joint_damping)
-        sub = self._substep  # implicit?, held force, spring per axis
         qpos, qvel, damping, applied, constraint = d.qpos, d.qvel, m.dof_damping, d.qfrc_applied, d.qfrc_constraint
         mj_step = self._mj.mj_step
-        for _ in range(self.substeps):
-            servo_load(f0a, ca, ka, qpos, qvel, *ax, damping, applied, sub)
+        servo_load(cmd, qpos, qvel, idx, lim, damping, applied, work)
+        for _ in range(self.substeps - 1):
             mj_step(m, d)
-            servo_accumulate(ca, qvel, constraint, self.dofs, sub, sums)
+            servo_between(cmd, qpos, qvel, constraint, idx, lim, damping, applied, work)
+        mj_step(m, d)
+        servo_accumulate(cmd, qvel, constraint, idx, work)
         m.dof_damping[self.dofs] = self.joint_damping
         self._fresh = False
         n = self.substeps
-        self._row = (x0, v0, self._axes(sums[1] / n))
-        self._last_force = self._axes(sums[0] / n)
+        self._row = (x0, v0, self._axes(work[W_CONSTRAINT] / n))
+        self._last_force = self._axes(work[W_APPLIED] / n)
         return self._last_force
 
     def state(self):
