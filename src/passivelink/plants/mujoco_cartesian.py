@@ -47,8 +47,9 @@ configure_cache()
 # operations on arrays of 1-3 elements cost ~25 temporaries (~15 us) per sub-step against MuJoCo's
 # own ~5 us step. The same IEEE operations in the same order as element-wise NumPy, so the same
 # doubles (the cross-check and dry-run tests compare traces bit for bit). A call from Python costs
-# ~0.3 us plus ~0.15 us an array argument, more than the arithmetic: hence the arrays packed by
-# role (cmd, idx, lim, work) and one call between two sub-steps (servo_between), not two.
+# ~0.2 us plus ~0.14 us an array argument (measured: 1 array 0.36 us, 14 arrays 2.16 us), more
+# than the arithmetic: hence the arrays packed by role (cmd, idx, lim, work) and one call between
+# two sub-steps (servo_between), not two.
 W_IMPLICIT, W_HELD, W_SPRING, W_APPLIED, W_CONSTRAINT = range(5)  # the rows of `work`, per axis
 
 
