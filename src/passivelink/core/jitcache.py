@@ -36,13 +36,14 @@ import re
 import sys
 from pathlib import Path
 
+from .blas_probe import preload as preload_blas
 from .jit import INLINE_THRESHOLD, register_all
 
 _PKG = Path(__file__).resolve().parent.parent
 # Folders whose code can end up inside a compiled function.
 _JIT_DIRS = ("core", "blocks", "controllers", "plants", "channel", "engine", "analysis")
 # ... except these, which only draw, drive compilation or choose the engine (relative to the package)
-NOT_JIT = ("analysis/plots.py", "engine/warmup.py", "engine/choice.py")
+NOT_JIT = ("analysis/plots.py", "engine/warmup.py", "engine/choice.py", "core/blas_probe.py")
 
 
 @functools.lru_cache(maxsize=None)
@@ -188,7 +189,9 @@ def configure_cache() -> Path:
     """Register the blocks with Numba (core/jit.register_all), set numba.config.CACHE_DIR and put
     PackageCacheLocator first among Numba's cache locators (unless the user set NUMBA_CACHE_DIR:
     then Numba's own locators in that directory, as Numba documents) and return the directory.
-    Every module that compiles calls it first."""
+    Every module that compiles calls it first. Numba's BLAS probe is answered first, before Numba's
+    first compilation would make it import all of scipy.linalg (core/blas_probe.py)."""
+    preload_blas()
     register_all()
     path = cache_dir()
     if os.environ.get("NUMBA_CACHE_DIR"):
