@@ -121,16 +121,22 @@ def stall_slack_m(timing):
 SKIP_WINDOW_S = 1.0
 
 
+def trailing_count(flags, w):
+    """Per row i: how many of flags[i - w + 1 .. i] are true (fewer rows at the start)."""
+    c = np.concatenate([[0], np.cumsum(flags)])
+    n = np.arange(1, c.size)
+    return c[n] - c[np.maximum(n - w, 0)]
+
+
+def not_run_in_window(tr, w):
+    """Per row: the most periods either node did not run (ran_m/ran_s == 0) in the w rows to it."""
+    return np.maximum(*(trailing_count(tr[f"ran_{side}"] == 0, w) for side in ("m", "s")))
+
+
 def skipped_slack_m(tr, dt=1e-3):
     """Per row, the slack of stall_slack_m for the periods either node did not run (ran_m/ran_s
     == 0) in the SKIP_WINDOW_S before it, as if they were one stall."""
-    w = int(round(SKIP_WINDOW_S / dt))
-    not_run = []
-    for side in ("m", "s"):
-        c = np.concatenate([[0], np.cumsum(tr[f"ran_{side}"] == 0)])
-        n = np.arange(1, c.size)
-        not_run.append(c[n] - c[np.maximum(n - w, 0)])
-    return V_REF_MAX * dt * np.maximum(*not_run)
+    return V_REF_MAX * dt * not_run_in_window(tr, int(round(SKIP_WINDOW_S / dt)))
 
 
 # A node that did not run more than STARVED_FRACTION of its periods within STARVED_WINDOW_S was starved
@@ -151,16 +157,8 @@ def starved_rows(tr, dt=1e-3):
     """Per row: True if, at it or in the RECOVERY_S before it, either node had not run more than
     STARVED_FRACTION of its periods in the STARVED_WINDOW_S before (ran_m/ran_s == 0)."""
     w = int(round(STARVED_WINDOW_S / dt))
-    frac = []
-    for side in ("m", "s"):
-        c = np.concatenate([[0], np.cumsum(tr[f"ran_{side}"] == 0)])
-        n = np.arange(1, c.size)
-        frac.append((c[n] - c[np.maximum(n - w, 0)]) / w)
-    starved = np.maximum(*frac) > STARVED_FRACTION
-    r = int(round(RECOVERY_S / dt))
-    c = np.concatenate([[0], np.cumsum(starved)])
-    n = np.arange(1, c.size)
-    return c[n] - c[np.maximum(n - r, 0)] > 0
+    starved = not_run_in_window(tr, w) / w > STARVED_FRACTION
+    return trailing_count(starved, int(round(RECOVERY_S / dt))) > 0
 
 
 def assert_synchronised(tr, timing):
